@@ -1,0 +1,230 @@
+"""Frozen, validated configuration: the scenario (paper Table I), the ego, and the reward.
+
+Defaults equal the paper's main experiment: 3 lanes, N = 60, gap_min 0.5 m, mixed drivers, no
+stop-and-go (E1). Every field is checked in ``__post_init__``; a bad value raises ``ValueError`` naming
+the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+DriverMode = Literal["cooperative", "mixed", "aggressive"]
+DRIVER_MODES: tuple[str, ...] = ("cooperative", "mixed", "aggressive")
+
+
+def _check_number(name: str, value: Any, lo: float, hi: float, *, integer: bool = False) -> None:
+    kind = "an integer" if integer else "a number"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (integer and not isinstance(value, int)):
+        raise ValueError(f"{name}={value!r}: must be {kind} in [{lo}, {hi}]")
+    if math.isnan(value) or not lo <= value <= hi:
+        raise ValueError(f"{name}={value!r}: must be {kind} in [{lo}, {hi}]")
+
+
+def _check_range(name: str, value: Any, lo: float, hi: float) -> None:
+    if not (isinstance(value, (tuple, list)) and len(value) == 2):
+        raise ValueError(f"{name}={value!r}: must be a (low, high) pair within [{lo}, {hi}]")
+    _check_number(f"{name}[0]", value[0], lo, hi)
+    _check_number(f"{name}[1]", value[1], lo, hi)
+    if value[0] > value[1]:
+        raise ValueError(f"{name}={tuple(value)!r}: low > high (reversed range); allowed within [{lo}, {hi}]")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """One episode's distribution: paper Table I plus the authors' unstated numbers (SPEC §2–§3).
+
+    Ranges are ``(low, high)`` of a uniform draw, per vehicle unless said otherwise.
+    """
+
+    lanes: int = 3
+    """Lanes on the approach edge, L ∈ {2, 3}; the ego starts in lane 0, which ends."""
+    n_vehicles: int = 60
+    """N, vehicles at the start including the ego, in [1, 100]."""
+    drivers: DriverMode = "mixed"
+    """Cooperativeness p_c: cooperative = 1, aggressive = 0, mixed = U[0, 1] per vehicle."""
+    stop_and_go: float = 0.0
+    """Fraction (probability per vehicle) of stop-and-go drivers: 0 for E1, 0.5 for E2."""
+    gap_min_m: float = 0.5
+    """Minimum initial bumper-to-bumper gap; each gap ~ U[gap_min, 1.6·(l + gap_min) − l]."""
+    v_des_mps: tuple[float, float] = (2.0, 5.0)
+    initial_speed_mps: tuple[float, float] = (1.0, 2.0)
+    deadend_distance_m: tuple[float, float] = (5.0, 40.0)
+    """s_D, from the ego's front bumper to the end of lane 0."""
+    perception_offset_m: tuple[float, float] = (-0.15, 0.15)
+    """λ_p: widens (or narrows) each driver's lateral field of view on each side of its lane."""
+    dt_s: float = 0.2
+    vehicle_length_m: float = 4.0
+    vehicle_width_m: float = 1.8
+    # IDM, per vehicle (authors' ranges); δ is quantised to 0.05 (SUMO sets it per vType only).
+    idm_delta: tuple[float, float] = (3.5, 4.5)
+    idm_time_headway_s: tuple[float, float] = (1.0, 2.0)
+    idm_min_gap_m: tuple[float, float] = (1.0, 3.0)
+    idm_accel_mps2: tuple[float, float] = (2.5, 3.5)
+    idm_decel_mps2: tuple[float, float] = (1.5, 2.5)
+    emergency_decel_mps2: float = 9.0
+    # stop-and-go (SPEC §3)
+    stop_go_cycle_s: tuple[float, float] = (12.5, 17.5)
+    stop_go_stop_s: tuple[float, float] = (7.0, 9.0)
+    stop_go_ramp_mps2: float = 1.5
+    """Rate limit on the commanded desired speed: a step change makes SUMO brake at emergency decel."""
+    # cooperation (SPEC §3)
+    coop_range_m: float = 50.0
+    """Drivers whose centre is behind the ego's centre and within this distance consider yielding."""
+    # random lane changes between the through lanes (3 lanes only)
+    lane_change_rate_per_s: float = 0.022
+    """Attempts per vehicle and second (authors: p = 0.04 every 9th draw at 5 Hz ≈ 0.022/s)."""
+    # episode
+    ego_front_slots: int = 11
+    """The ego takes a lane-0 slot among the front-most this many slots of the platoon."""
+    ego_lateral_offset_m: tuple[float, float] = (-0.75, 0.75)
+    ego_heading_rad: tuple[float, float] = (-0.1, 0.1)
+    refill: bool = True
+    """Keep the through lanes dense: spawn vehicles at each lane's upstream platoon end (SPEC §2)."""
+    timeout_s: float = 40.0
+    success_hold_s: float = 5.0
+    max_episode_s: float = 80.0
+    """Hard cap for an ego that entered the target lane but keeps leaving it (reported as timeout)."""
+
+    def __post_init__(self) -> None:
+        _check_number("lanes", self.lanes, 2, 3, integer=True)
+        _check_number("n_vehicles", self.n_vehicles, 1, 100, integer=True)
+        if self.drivers not in DRIVER_MODES:
+            raise ValueError(f"drivers={self.drivers!r}: must be one of {', '.join(DRIVER_MODES)}")
+        _check_number("stop_and_go", self.stop_and_go, 0.0, 1.0)
+        _check_number("gap_min_m", self.gap_min_m, 0.0, 50.0)
+        _check_range("v_des_mps", self.v_des_mps, 0.1, 30.0)
+        _check_range("initial_speed_mps", self.initial_speed_mps, 0.0, 30.0)
+        _check_range("deadend_distance_m", self.deadend_distance_m, 1.0, 500.0)
+        _check_range("perception_offset_m", self.perception_offset_m, -1.5, 1.5)
+        _check_number("dt_s", self.dt_s, 0.01, 1.0)
+        _check_number("vehicle_length_m", self.vehicle_length_m, 1.0, 20.0)
+        _check_number("vehicle_width_m", self.vehicle_width_m, 0.5, 3.0)
+        _check_range("idm_delta", self.idm_delta, 1.0, 10.0)
+        _check_range("idm_time_headway_s", self.idm_time_headway_s, 0.1, 10.0)
+        _check_range("idm_min_gap_m", self.idm_min_gap_m, 0.1, 20.0)
+        _check_range("idm_accel_mps2", self.idm_accel_mps2, 0.1, 10.0)
+        _check_range("idm_decel_mps2", self.idm_decel_mps2, 0.1, 10.0)
+        _check_number("emergency_decel_mps2", self.emergency_decel_mps2, self.idm_decel_mps2[1], 20.0)
+        _check_range("stop_go_cycle_s", self.stop_go_cycle_s, 1.0, 600.0)
+        _check_range("stop_go_stop_s", self.stop_go_stop_s, 0.0, 600.0)
+        if self.stop_go_stop_s[1] >= self.stop_go_cycle_s[0]:
+            raise ValueError(
+                f"stop_go_stop_s={self.stop_go_stop_s!r}: the stop period must be shorter than the "
+                f"cycle {self.stop_go_cycle_s!r}"
+            )
+        _check_number("stop_go_ramp_mps2", self.stop_go_ramp_mps2, 0.1, 10.0)
+        _check_number("coop_range_m", self.coop_range_m, 0.0, 500.0)
+        _check_number("lane_change_rate_per_s", self.lane_change_rate_per_s, 0.0, 1.0 / self.dt_s)
+        _check_number("ego_front_slots", self.ego_front_slots, 1, 100, integer=True)
+        _check_range("ego_lateral_offset_m", self.ego_lateral_offset_m, -1.5, 1.5)
+        _check_range("ego_heading_rad", self.ego_heading_rad, -0.5, 0.5)
+        if not isinstance(self.refill, bool):
+            raise ValueError(f"refill={self.refill!r}: must be True or False")
+        _check_number("timeout_s", self.timeout_s, self.dt_s, 3600.0)
+        _check_number("success_hold_s", self.success_hold_s, self.dt_s, 600.0)
+        _check_number("max_episode_s", self.max_episode_s, self.timeout_s, 7200.0)
+
+    # derived, in steps of dt
+    @property
+    def timeout_steps(self) -> int:
+        return round(self.timeout_s / self.dt_s)
+
+    @property
+    def success_steps(self) -> int:
+        return round(self.success_hold_s / self.dt_s)
+
+    @property
+    def max_steps(self) -> int:
+        return round(self.max_episode_s / self.dt_s)
+
+    @property
+    def gap_range_m(self) -> tuple[float, float]:
+        """Bumper-to-bumper initial gap range: centre spacing (l + gap_min)·U[1, 1.6] (authors)."""
+        l = self.vehicle_length_m
+        return self.gap_min_m, 1.6 * (l + self.gap_min_m) - l
+
+    def replace(self, **changes: Any) -> ScenarioConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class EgoConfig:
+    """Kinematic bicycle ego (paper §III-B; authors' limits)."""
+
+    l_front_m: float = 1.5
+    l_rear_m: float = 1.5
+    jerk_mps3: tuple[float, float] = (-4.0, 2.0)
+    steer_rate_radps: tuple[float, float] = (-0.4, 0.4)
+    accel_mps2: tuple[float, float] = (-4.0, 3.5)
+    steer_rad: tuple[float, float] = (-0.6, 0.6)
+
+    def __post_init__(self) -> None:
+        _check_number("l_front_m", self.l_front_m, 0.1, 10.0)
+        _check_number("l_rear_m", self.l_rear_m, 0.1, 10.0)
+        _check_range("jerk_mps3", self.jerk_mps3, -100.0, 100.0)
+        _check_range("steer_rate_radps", self.steer_rate_radps, -10.0, 10.0)
+        _check_range("accel_mps2", self.accel_mps2, -20.0, 20.0)
+        _check_range("steer_rad", self.steer_rad, -1.5, 1.5)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward constants (paper §III-E, values from the authors' code; SPEC §6)."""
+
+    form: Literal["potential", "per_step"] = "potential"
+    """``potential``: r = Φ_t − Φ_{t−1} − costs (authors); ``per_step``: r = Φ_t − costs (paper's equation)."""
+    v_des_mps: float = 5.0
+    v_cost: float = 2.5
+    t_cost: float = 10.0
+    phi_cost: float = 1.0
+    end_cost: float = 1.0
+    jerk_cost: float = 0.001
+    steer_rate_cost: float = 0.01
+    stall_penalty: float = 2.0
+    terminal_reward: float = 100.0
+
+    def __post_init__(self) -> None:
+        if self.form not in ("potential", "per_step"):
+            raise ValueError(f"form={self.form!r}: must be 'potential' or 'per_step'")
+        for f in dataclasses.fields(self):
+            if f.name != "form":
+                _check_number(f.name, getattr(self, f.name), 0.0, 1e4)
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Occupancy grid (paper §III-D): F one-metre cells ahead and behind the ego (SPEC §5)."""
+
+    fov_cells: int = 50
+    cell_m: float = 1.0
+    rel_speed_scale_mps: float = 5.0
+    deadend_scale_m: float = 50.0
+    speed_scale_mps: float = 10.0
+
+    def __post_init__(self) -> None:
+        _check_number("fov_cells", self.fov_cells, 1, 500, integer=True)
+        _check_number("cell_m", self.cell_m, 0.1, 10.0)
+        _check_number("rel_speed_scale_mps", self.rel_speed_scale_mps, 0.1, 100.0)
+        _check_number("deadend_scale_m", self.deadend_scale_m, 1.0, 1000.0)
+        _check_number("speed_scale_mps", self.speed_scale_mps, 0.1, 100.0)
+
+
+@dataclass(frozen=True)
+class SumoConfig:
+    """How SUMO is run (SPEC §3). No sublane model: it costs 4–10x and does not help (SUMO #7496)."""
+
+    net_dir: str = ""
+    """Folder with ``merge_<L>lane.net.xml``; empty = the nets shipped in ``sumo_nets/``."""
+    extra_args: tuple[str, ...] = field(default_factory=tuple)
+    context_radius_m: float = 65.0
+    """Vehicles read each step: within this distance of the ego (grid ±50 m, cooperation 50 m)."""
+
+    def __post_init__(self) -> None:
+        _check_number("context_radius_m", self.context_radius_m, 10.0, 5000.0)

@@ -1,0 +1,87 @@
+"""The ego: a kinematic bicycle with jerk and steering-rate controls (paper §III-B, SPEC §4).
+
+Pure Python/numpy, no SUMO. The reference point is the centre of the body (l_f = l_r = 1.5 m from
+it). Within one step δ is constant, so the centre moves on an exact circular arc of radius
+R = l_r / sin β, β = atan(l_r / (l_f + l_r) · tan δ), whatever the speed profile along it; the
+distance travelled is v·dt + ½·a·dt², or v² / (2|a|) if the ego stops within the step (no reversing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from densesumo.config import EgoConfig
+
+
+@dataclass(frozen=True)
+class EgoState:
+    x: float
+    """Centre of the body (m)."""
+    y: float
+    psi: float
+    """Heading (rad), 0 = +x, counter-clockwise positive."""
+    v: float
+    a: float
+    delta: float
+    """Front-wheel steering angle (rad)."""
+    jerk: float = 0.0
+    """Last commanded jerk (m/s³)."""
+    steer_rate: float = 0.0
+    """Last commanded steering rate (rad/s)."""
+    stalled: bool = False
+    """The last step braked the ego to a standstill (v would have gone negative while braking)."""
+
+    def front(self, half_length_m: float) -> tuple[float, float]:
+        """Centre of the front bumper."""
+        return (self.x + half_length_m * math.cos(self.psi), self.y + half_length_m * math.sin(self.psi))
+
+
+def _clip(value: float, bounds: tuple[float, float]) -> float:
+    return min(max(value, bounds[0]), bounds[1])
+
+
+def propagate(state: EgoState, a: float, delta: float, dt: float, cfg: EgoConfig) -> EgoState:
+    """Move the bicycle over ``dt`` with acceleration ``a`` and steering ``delta`` held constant."""
+    v_end = state.v + a * dt
+    if v_end >= 0.0:
+        s = state.v * dt + 0.5 * a * dt * dt
+    else:
+        s = state.v * state.v / (-2.0 * a) if a < 0.0 else 0.0
+        v_end = 0.0
+    beta = math.atan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * math.tan(delta))
+    course = state.psi + beta
+    sin_beta = math.sin(beta)
+    if abs(sin_beta) < 1e-9:
+        x = state.x + s * math.cos(course)
+        y = state.y + s * math.sin(course)
+        psi = state.psi
+    else:
+        radius = cfg.l_rear_m / sin_beta
+        dpsi = s / radius
+        x = state.x + radius * (math.sin(course + dpsi) - math.sin(course))
+        y = state.y + radius * (math.cos(course) - math.cos(course + dpsi))
+        psi = state.psi + dpsi
+    stalled = state.v + a * dt < 0.0 and a <= state.a
+    return replace(state, x=x, y=y, psi=psi, v=v_end, a=a, delta=delta, stalled=stalled)
+
+
+def step_jerk(state: EgoState, jerk: float, steer_rate: float, dt: float, cfg: EgoConfig) -> EgoState:
+    """Paper's control: a ← clip(a + j·dt), δ ← clip(δ + δ̇·dt), then propagate."""
+    jerk = _clip(jerk, cfg.jerk_mps3)
+    steer_rate = _clip(steer_rate, cfg.steer_rate_radps)
+    a = _clip(state.a + jerk * dt, cfg.accel_mps2)
+    delta = _clip(state.delta + steer_rate * dt, cfg.steer_rad)
+    return replace(propagate(state, a, delta, dt, cfg), jerk=jerk, steer_rate=steer_rate)
+
+
+def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: EgoConfig) -> EgoState:
+    """Baselines' control (SPEC §10): acceleration and steering angle, within the same limits.
+
+    The jerk and steering rate that this implies are recorded (for comfort metrics and the
+    observation), clipped to nothing: a direct controller may exceed the jerk bounds.
+    """
+    a = _clip(accel, cfg.accel_mps2)
+    delta = _clip(steer, cfg.steer_rad)
+    out = propagate(state, a, delta, dt, cfg)
+    return replace(out, jerk=(a - state.a) / dt, steer_rate=(delta - state.delta) / dt)

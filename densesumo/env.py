@@ -1,0 +1,250 @@
+"""``densesumo/DenseMerge-v0``: merge out of an ending lane into dense SUMO traffic."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from densesumo.config import (EgoConfig, ObservationConfig, RewardConfig, ScenarioConfig, SumoConfig)
+from densesumo.observation import EGO_HIGH, EGO_LOW, ObservationBuilder
+from densesumo.reward import potential, step_reward
+from densesumo.seeds import TRAIN_SEED_LIMIT
+from densesumo.world import World
+
+CONTROLS = ("jerk", "direct", "sumo")
+_SCENARIO_FIELDS = {f.name for f in dataclasses.fields(ScenarioConfig)}
+_ALIASES = {"gap_min": "gap_min_m"}
+
+
+def scenario_from_kwargs(base: ScenarioConfig | None = None, **kwargs: Any) -> ScenarioConfig:
+    """A :class:`ScenarioConfig` from keyword arguments (``gap_min`` is accepted for ``gap_min_m``)."""
+    fields = {}
+    for key, value in kwargs.items():
+        name = _ALIASES.get(key, key)
+        if name not in _SCENARIO_FIELDS:
+            raise TypeError(f"unknown scenario argument {key!r}; known: {', '.join(sorted(_SCENARIO_FIELDS))}")
+        fields[name] = tuple(value) if isinstance(value, list) else value
+    return dataclasses.replace(base or ScenarioConfig(), **fields)
+
+
+class DenseMergeEnv(gym.Env):
+    """Merge from an ending lane into dense traffic (Saxena et al., ICRA 2020) with SUMO traffic.
+
+    ## Description
+    A straight road of ``lanes`` lanes along +x. The ego (red) starts in lane 0, which ends s_D ∈ [5, 40] m
+    ahead of its front bumper (the *deadend*), near the front of a dense platoon. It must merge into lane 1
+    (the target lane) by negotiating a gap: drivers behind it yield with probability p_c once they see
+    it reaching into their lane (SPEC §3). SUMO drives the others (IDM, LC2013); the ego is a kinematic
+    bicycle model synced into SUMO every 0.2 s.
+
+    ## Action space
+    - ``control="jerk"`` (default, the paper's): ``Box(-1, 1, (2,))``, mapped linearly onto jerk
+      j ∈ [−4, 2] m/s³ (u=−1 → −4, u=1 → 2) and steering rate δ̇ ∈ [−0.4, 0.4] rad/s. Then
+      a ← clip(a + j·dt, −4, 3.5), δ ← clip(δ + δ̇·dt, −0.6, 0.6).
+    - ``control="direct"`` (the MPC baseline's): ``Box([−4, −0.6], [3.5, 0.6])``, acceleration (m/s²)
+      and steering angle (rad) applied directly.
+    - ``control="sumo"``: SUMO drives the ego itself (IDM + LC2013, the rule-based baseline); the
+      action (``Box(-1, 1, (2,))``) is ignored.
+
+    ## Observation space
+    ``Dict(grid=Box(-1, 1, (4, 3, 101), float32), ego=Box(EGO_LOW, EGO_HIGH, (9,), float32))``
+
+    | grid channel | meaning | unit / scale |
+    |---|---|---|
+    | 0 | occupancy (1 = a vehicle's body, the ego's own body, or not road: the deadend wall) | 0/1 |
+    | 1 | relative speed of the vehicle in the cell, Δv / 5 m/s, clipped | [−1, 1] |
+    | 2 | lateral displacement, signed Δy / lane width (left positive) | ≈[−1.5, 1.5] clipped to [−1, 1]... see below |
+    | 3 | relative heading, wrapped to [−π, π], / π | [−1, 1] |
+
+    Columns: left, current, right lane relative to the lane holding the ego's centre. Cells: 1 m each,
+    index 50 is the ego's centre, index 0 is 50 m behind, 100 is 50 m ahead. Lateral displacement of a
+    vehicle in an adjacent column is about ±1 (one lane width); values stay within [−1.7, 1.7] and the
+    grid space is ``Box(-2, 2)``.
+
+    | ego index | value | scale |
+    |---|---|---|
+    | 0 | distance from the front bumper to the end of lane 0 | / 50 m, clipped to [0, 1] |
+    | 1 | centre in the target lane | 0/1 |
+    | 2 | lateral offset from the target-lane centre, t | / lane width, clipped to [−3, 3] |
+    | 3 | heading relative to the lane, φ | / π |
+    | 4 | speed v | / 10 m/s, clipped to [0, 3] |
+    | 5 | acceleration a | / 4 m/s² |
+    | 6 | steering angle δ | / 0.6 rad |
+    | 7 | last jerk | / 4 m/s³, clipped to [−1, 1] |
+    | 8 | last steering rate | / 0.4 rad/s, clipped to [−1, 1] |
+
+    ## Rewards
+    Authors' potential form (default): r = Φ_t − Φ_{t−1} − 0.001·|j| − 0.01·|δ̇| − 2·I{v hit 0 while
+    braking}, Φ = −2.5·|v − 5| − 10·|t| − |φ|·I{lane} + (I{lane} ? 1 + d : −(1 − d)) with t in m, φ in rad;
+    ``reward_form="per_step"`` uses r = Φ_t − costs. A terminal step gives +100 (success) or −100
+    (failure). Every term is in ``info["reward_terms"]``.
+
+    ## Starting state
+    N vehicles (the ego included) in round-robin slots with bumper gaps U[gap_min, 1.6·(4 + gap_min) − 4];
+    speeds U[1, 2] m/s; the ego among the front-most 11 slots in lane 0, lateral offset U[−0.75, 0.75] m,
+    heading U[−0.1, 0.1] rad; nobody between it and the deadend. The through lanes are refilled at their
+    upstream end, so the target lane beside the ego never runs empty.
+
+    ## Episode end
+    - terminated, failure: ``collision`` (3-circle distance ≤ 0 to any vehicle), ``deadend`` (front bumper
+      past the end of lane 0 while the centre is in lane 0), ``offroad`` (centre more than 1.5 m beyond
+      the outer lane centres);
+    - terminated, success: the centre in the target lane for 25 consecutive steps (5 s);
+    - truncated: ``timeout`` — not in the target lane within 40 s (200 steps), or no success by 80 s.
+    The last step's ``info`` has ``outcome``, ``is_success``, ``relaxed_success`` (entered the target lane
+    before any failure), ``time_to_merge`` (s), ``time_to_success`` (s), ``min_distance`` (m),
+    ``max_abs_jerk``, ``max_abs_accel``, ``steps`` and ``episode_seed``.
+
+    ## Arguments
+    ``lanes`` (2/3), ``n_vehicles`` (1–100), ``drivers`` (cooperative/mixed/aggressive), ``stop_and_go``
+    (fraction of stop-and-go drivers: 0.5 for E2), ``gap_min`` (m), ``control``, ``reward_form``,
+    ``render_mode`` (None / "rgb_array"), ``curriculum`` (resample N and sparser gaps each reset, the
+    authors' training curriculum), and every other :class:`~densesumo.config.ScenarioConfig` field
+    by name. ``scenario=``, ``ego=``, ``reward=``, ``observation=``, ``sumo=`` take whole configs.
+
+    ## Seeding
+    ``reset(seed=s)`` plays episode ``s`` (SUMO's ``--seed`` and every Python draw derive from it), so the
+    same seed and actions give the same episode bit for bit; ``reset()`` draws the next episode seed from
+    the env's own generator.
+
+    ## Version history
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+
+    def __init__(self, lanes: int = 3, n_vehicles: int = 60, drivers: str = "mixed",
+                 stop_and_go: float = 0.0, gap_min: float = 0.5, control: str = "jerk",
+                 render_mode: str | None = None, reward_form: str = "potential", *,
+                 scenario: ScenarioConfig | None = None, ego: EgoConfig | None = None,
+                 reward: RewardConfig | None = None, observation: ObservationConfig | None = None,
+                 sumo: SumoConfig | None = None, curriculum: bool = False,
+                 **scenario_kwargs: Any) -> None:
+        if control not in CONTROLS:
+            raise ValueError(f"control={control!r}: must be one of {', '.join(CONTROLS)}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}: must be None or 'rgb_array'")
+        if scenario is None:
+            scenario = scenario_from_kwargs(lanes=lanes, n_vehicles=n_vehicles, drivers=drivers,
+                                            stop_and_go=stop_and_go, gap_min_m=gap_min, **scenario_kwargs)
+        elif scenario_kwargs:
+            scenario = scenario_from_kwargs(scenario, **scenario_kwargs)
+        self.scenario = scenario
+        self.ego_cfg = ego or EgoConfig()
+        self.reward_cfg = reward or RewardConfig(form=reward_form)
+        self.obs_cfg = observation or ObservationConfig()
+        self.sumo_cfg = sumo or SumoConfig()
+        self.control = control
+        self.curriculum = bool(curriculum)
+        self.render_mode = render_mode
+        self._world: World | None = None
+        from densesumo.net import load_geometry
+
+        self.road = load_geometry(scenario.lanes, self.sumo_cfg.net_dir)
+        self._obs = ObservationBuilder(self.road, scenario, self.ego_cfg, self.obs_cfg)
+        self.observation_space = spaces.Dict({
+            "grid": spaces.Box(-2.0, 2.0, self._obs.grid_shape, dtype=np.float32),
+            "ego": spaces.Box(EGO_LOW, EGO_HIGH, dtype=np.float32),
+        })
+        if control == "direct":
+            e = self.ego_cfg
+            self.action_space = spaces.Box(np.array([e.accel_mps2[0], e.steer_rad[0]], dtype=np.float32),
+                                           np.array([e.accel_mps2[1], e.steer_rad[1]], dtype=np.float32))
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        j, r = self.ego_cfg.jerk_mps3, self.ego_cfg.steer_rate_radps
+        self._act_mid = np.array([(j[0] + j[1]) / 2, (r[0] + r[1]) / 2])
+        self._act_half = np.array([(j[1] - j[0]) / 2, (r[1] - r[0]) / 2])
+        self._frame = None
+        self._phi = 0.0
+        self.episode_seed: int | None = None
+
+    # --- the world is made lazily, inside the process that steps it (libsumo: one per process)
+    @property
+    def world(self) -> World:
+        if self._world is None:
+            self._world = World(self.scenario, self.ego_cfg, self.sumo_cfg,
+                                ego_mode="sumo" if self.control == "sumo" else "external")
+        return self._world
+
+    def action_to_controls(self, action: np.ndarray) -> tuple[float, float]:
+        """Physical controls of an action: (jerk, steering rate) or (accel, steering angle)."""
+        a = np.asarray(action, dtype=np.float64).reshape(2)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action {action!r} is not finite")
+        if self.control == "direct":
+            return float(a[0]), float(a[1])
+        a = np.clip(a, -1.0, 1.0)
+        phys = self._act_mid + self._act_half * a
+        return float(phys[0]), float(phys[1])
+
+    def _curriculum_scenario(self) -> ScenarioConfig:
+        """Authors' curriculum, resampled each reset: N ~ U{10..N}, sparser gaps (gap_min ~ U[2, 6.4] m)."""
+        rng = self.np_random
+        n_max = self.scenario.n_vehicles
+        n = int(rng.integers(min(10, n_max), n_max + 1))
+        return self.scenario.replace(n_vehicles=n, gap_min_m=float(rng.uniform(2.0, 6.4)))
+
+    def _potential(self, frame) -> float:
+        ego, road = frame.ego, self.road
+        in_lane = frame.ego_lane == road.target_lane
+        x_front = ego.x + 0.5 * self.scenario.vehicle_length_m * math.cos(ego.psi)
+        d = min(max((road.deadend_x - x_front) / self.obs_cfg.deadend_scale_m, 0.0), 1.0)
+        t = ego.y - road.lane_center_y[road.target_lane]
+        phi = float((ego.psi + math.pi) % (2 * math.pi) - math.pi)
+        return potential(ego.v, t, phi, in_lane, d, self.reward_cfg)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is None:
+            seed = int(self.np_random.integers(0, TRAIN_SEED_LIMIT))
+        self.episode_seed = int(seed)
+        episode_scenario = None
+        if options and "scenario" in options:
+            episode_scenario = scenario_from_kwargs(self.scenario, **options["scenario"])
+        elif self.curriculum:
+            episode_scenario = self._curriculum_scenario()
+        frame = self.world.reset(self.episode_seed, episode_scenario)
+        self._frame = frame
+        self._phi = self._potential(frame)
+        info = {"episode_seed": self.episode_seed, "outcome": None,
+                "n_vehicles": self.world.cfg.n_vehicles, "gap_min_m": self.world.cfg.gap_min_m}
+        return self._obs(frame), info
+
+    def step(self, action):
+        if self._frame is None:
+            raise RuntimeError("call reset() before step()")
+        if self.control == "sumo":
+            frame = self.world.step(mode="none")
+        else:
+            frame = self.world.step(self.action_to_controls(action), self.control)
+        self._frame = frame
+        phi = self._potential(frame)
+        ego = frame.ego
+        reward, terms = step_reward(phi, self._phi, ego.jerk, ego.steer_rate, ego.stalled, frame.outcome,
+                                    self.reward_cfg)
+        self._phi = phi
+        tracker = self.world.tracker
+        info: dict[str, Any] = {"reward_terms": terms, "outcome": frame.outcome}
+        if frame.outcome is not None:
+            info.update(tracker.summary())
+            info["relaxed_success"] = tracker.merge_step is not None
+            info["episode_seed"] = self.episode_seed
+        return self._obs(frame), float(reward), tracker.terminated, tracker.truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._frame is None:
+            return None
+        from densesumo.render import render_frame
+
+        return render_frame(self._frame, self.world, self.scenario)
+
+    def close(self) -> None:
+        if self._world is not None:
+            self._world.close()
+            self._world = None

@@ -1,0 +1,87 @@
+"""Episode end and metrics (SPEC §7), as a small state machine with no SUMO in it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from densesumo.config import ScenarioConfig
+
+FAILURES = ("collision", "deadend", "offroad", "timeout")
+OUTCOMES = ("success", *FAILURES)
+
+
+@dataclass
+class EpisodeTracker:
+    """Counts steps in the target lane and decides the outcome.
+
+    - failure, terminated: collision, deadend, offroad (checked first, every step);
+    - failure, truncated: timeout — never in the target lane within ``timeout_s``, or no success by
+      the hard cap ``max_episode_s`` after having entered it;
+    - success: in the target lane for ``success_hold_s`` consecutive steps.
+    """
+
+    cfg: ScenarioConfig
+    step: int = 0
+    lane_steps: int = 0
+    merge_step: int | None = None
+    outcome: str | None = None
+    min_distance_m: float = float("inf")
+    max_abs_jerk: float = 0.0
+    max_abs_accel: float = 0.0
+
+    def reset(self, min_distance_m: float) -> None:
+        self.step, self.lane_steps, self.merge_step, self.outcome = 0, 0, None, None
+        self.min_distance_m = min_distance_m
+        self.max_abs_jerk = self.max_abs_accel = 0.0
+
+    def update(self, *, in_target: bool, min_distance_m: float, collision: bool, deadend: bool,
+               offroad: bool, jerk: float, accel: float) -> str | None:
+        """Advance one step; return the outcome if the episode ends now."""
+        if self.outcome is not None:
+            raise RuntimeError("the episode has ended: reset before stepping again")
+        self.step += 1
+        self.min_distance_m = min(self.min_distance_m, min_distance_m)
+        self.max_abs_jerk = max(self.max_abs_jerk, abs(jerk))
+        self.max_abs_accel = max(self.max_abs_accel, abs(accel))
+        if collision:
+            self.outcome = "collision"
+        elif deadend:
+            self.outcome = "deadend"
+        elif offroad:
+            self.outcome = "offroad"
+        else:
+            if in_target:
+                self.lane_steps += 1
+                if self.merge_step is None:
+                    self.merge_step = self.step
+            else:
+                self.lane_steps = 0
+            if self.lane_steps >= self.cfg.success_steps:
+                self.outcome = "success"
+            elif self.merge_step is None and self.step >= self.cfg.timeout_steps:
+                self.outcome = "timeout"
+            elif self.step >= self.cfg.max_steps:
+                self.outcome = "timeout"
+        return self.outcome
+
+    @property
+    def truncated(self) -> bool:
+        return self.outcome == "timeout"
+
+    @property
+    def terminated(self) -> bool:
+        return self.outcome is not None and self.outcome != "timeout"
+
+    def summary(self) -> dict[str, float | str | bool | None]:
+        dt = self.cfg.dt_s
+        return {
+            "outcome": self.outcome,
+            "is_success": self.outcome == "success",
+            "merged": self.merge_step is not None,
+            "time_to_merge": None if self.merge_step is None else self.merge_step * dt,
+            "time_to_success": self.step * dt if self.outcome == "success" else None,
+            "min_distance": self.min_distance_m,
+            "max_abs_jerk": self.max_abs_jerk,
+            "max_abs_accel": self.max_abs_accel,
+            "steps": self.step,
+        }

@@ -1,0 +1,48 @@
+"""Vehicle geometry: the authors' 3-circle collision distance and body extents (SPEC §4).
+
+Each car is covered by 3 circles of radius r = 1.01·w/2 at 0 and ±(1.01·l/2 − r) along its heading
+(0.909 m and ±1.111 m for a 4.0 × 1.8 m car). The distance between two cars is the smallest centre
+distance of their circles minus 2r, clipped at 0: 0 means a collision. It is also metric M2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def circle_layout(length_m: float, width_m: float) -> tuple[float, float]:
+    """(radius, offset of the front/rear circle from the centre)."""
+    radius = 1.01 * width_m / 2.0
+    return radius, 1.01 * length_m / 2.0 - radius
+
+
+def circle_distance(
+    x0: float, y0: float, psi0: float, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
+    length_m: float = 4.0, width_m: float = 1.8,
+) -> np.ndarray:
+    """Distance from one car (centre x0, y0, heading psi0) to each of the cars (x, y, psi)."""
+    radius, offset = circle_layout(length_m, width_m)
+    k = np.array([-offset, 0.0, offset])
+    ex = x0 + k * np.cos(psi0)  # (3,)
+    ey = y0 + k * np.sin(psi0)
+    ox = x[:, None] + k[None, :] * np.cos(psi)[:, None]  # (n, 3)
+    oy = y[:, None] + k[None, :] * np.sin(psi)[:, None]
+    dx = ox[:, :, None] - ex[None, None, :]
+    dy = oy[:, :, None] - ey[None, None, :]
+    d = np.sqrt(dx * dx + dy * dy).reshape(len(x), 9).min(axis=1) - 2.0 * radius
+    return np.maximum(d, 0.0)
+
+
+def half_extent_y(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
+    """Half of a rectangular body's extent across the road (along y) at heading ``psi``."""
+    return 0.5 * length_m * np.abs(np.sin(psi)) + 0.5 * width_m * np.abs(np.cos(psi))
+
+
+def half_extent_x(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
+    """Half of a rectangular body's extent along the road (along x) at heading ``psi``."""
+    return 0.5 * length_m * np.abs(np.cos(psi)) + 0.5 * width_m * np.abs(np.sin(psi))
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap to [−π, π)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi

@@ -1,0 +1,103 @@
+"""Road geometry read from a built SUMO net (sumolib); nothing here is hard-coded (SPEC §1).
+
+Road lanes are numbered as on the approach edge: 0 is the rightmost lane (it ends: the deadend), L−1
+the leftmost. On the exit edge SUMO numbers the same lanes from 0 again, so ``exit_k`` is road lane k+1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_NET_DIR = REPO_ROOT / "sumo_nets"
+APPROACH, EXIT = "approach", "exit"
+
+
+def net_path(lanes: int, net_dir: str | Path = "") -> Path:
+    folder = Path(net_dir) if net_dir else DEFAULT_NET_DIR
+    path = folder / f"merge_{lanes}lane.net.xml"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"road net {path} not found: build it with `python tools/make_net.py --lanes {lanes} "
+            f"--out {folder}`"
+        )
+    return path
+
+
+@dataclass(frozen=True)
+class RoadGeometry:
+    """Straight road along +x. All lengths in metres, in SUMO's coordinates."""
+
+    path: str
+    lanes: int
+    lane_width_m: float
+    lane_center_y: tuple[float, ...]
+    """Centre-line y of road lane k (k = 0 rightmost)."""
+    approach_start_x: float
+    approach_end_x: float
+    """Where the approach lanes end (lane 0 ends here: the deadend)."""
+    exit_start_x: float
+    exit_end_x: float
+
+    @property
+    def deadend_x(self) -> float:
+        return self.approach_end_x
+
+    @property
+    def target_lane(self) -> int:
+        return 1
+
+    def lane_of_y(self, y: np.ndarray | float) -> np.ndarray:
+        """Road lane holding lateral position ``y`` (unclipped: −1 or L mean off the road's side)."""
+        return np.floor((np.asarray(y) - self.lane_center_y[0]) / self.lane_width_m + 0.5).astype(np.int64)
+
+    def lane_exists(self, lane: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Whether road lane ``lane`` is road at longitudinal position ``x`` (lane 0 ends at the deadend)."""
+        lane = np.asarray(lane)
+        x = np.asarray(x)
+        inside = (lane >= 0) & (lane < self.lanes) & (x >= self.approach_start_x) & (x <= self.exit_end_x)
+        return inside & ((lane > 0) | (x <= self.approach_end_x))
+
+    def sumo_lane(self, lane: int, x: float) -> tuple[str, int]:
+        """(edge, SUMO lane index) of road lane ``lane`` at ``x`` — the lane hint for moveToXY."""
+        if x > self.approach_end_x and lane >= 1:
+            return EXIT, lane - 1
+        return APPROACH, lane
+
+
+@lru_cache(maxsize=8)
+def load_geometry(lanes: int, net_dir: str = "") -> RoadGeometry:
+    """Read the geometry of ``merge_<lanes>lane.net.xml`` with sumolib."""
+    import sumolib
+
+    path = net_path(lanes, net_dir)
+    net = sumolib.net.readNet(str(path))
+    approach, exit_ = net.getEdge(APPROACH), net.getEdge(EXIT)
+    if approach.getLaneNumber() != lanes or exit_.getLaneNumber() != lanes - 1:
+        raise ValueError(f"{path}: expected {lanes} approach lanes and {lanes - 1} exit lanes")
+    ys, widths = [], []
+    for k in range(lanes):
+        lane = approach.getLane(k)
+        shape = lane.getShape()
+        if abs(shape[0][1] - shape[-1][1]) > 1e-6:
+            raise ValueError(f"{path}: lane {lane.getID()} is not straight along x")
+        ys.append(shape[0][1])
+        widths.append(lane.getWidth())
+    if len(set(np.round(widths, 6))) != 1:
+        raise ValueError(f"{path}: lanes of unequal width {widths}")
+    a_shape = approach.getLane(0).getShape()
+    e_shape = exit_.getLane(0).getShape()
+    return RoadGeometry(
+        path=str(path),
+        lanes=lanes,
+        lane_width_m=float(widths[0]),
+        lane_center_y=tuple(float(y) for y in ys),
+        approach_start_x=float(a_shape[0][0]),
+        approach_end_x=float(a_shape[-1][0]),
+        exit_start_x=float(e_shape[0][0]),
+        exit_end_x=float(e_shape[-1][0]),
+    )

@@ -1,0 +1,100 @@
+"""The paper's observation (§III-D, SPEC §5): a 4 × 3 × (2F+1) occupancy grid and a 9-value ego vector.
+
+Grid axes: channel × lane column × longitudinal cell.
+- channels: 0 occupancy, 1 relative speed (Δv / 5, clipped to [−1, 1]), 2 lateral displacement
+  (signed Δy / lane width), 3 relative heading (wrapped to [−π, π], / π);
+- columns: 0 = the lane left of the ego's current lane, 1 = current, 2 = right;
+- cells: F one-metre cells behind (index 0 = F m behind) and ahead (index 2F = F m ahead) of the ego's
+  centre, which is cell F. A vehicle fills every cell whose centre lies within its body's extent
+  along the road. The ego itself is drawn in the current column (occupancy 1, other channels 0).
+- Cells that are not road — no lane there, or lane 0 beyond its end — read occupancy 1, the other
+  channels 0: the deadend is a wall (as the authors drew it).
+
+Ego vector (each scaled by its bound): [distance to deadend / 50 m (clipped to [0, 1]), in target
+lane (0/1), lateral offset from the target-lane centre / lane width, heading / π, v / 10 m/s, a / 4,
+δ / 0.6, last jerk / 4, last steering rate / 0.4].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from densesumo import geometry
+from densesumo.config import EgoConfig, ObservationConfig, ScenarioConfig
+from densesumo.net import RoadGeometry
+from densesumo.world import Frame
+
+EGO_VECTOR_NAMES = ("deadend_distance", "in_target_lane", "lateral_offset", "heading", "speed", "accel",
+                    "steer", "jerk", "steer_rate")
+EGO_LOW = np.array([0, 0, -3, -1, 0, -1, -1, -1, -1], dtype=np.float32)
+EGO_HIGH = np.array([1, 1, 3, 1, 3, 1, 1, 1, 1], dtype=np.float32)
+
+
+class ObservationBuilder:
+    """Builds the grid and ego vector from a :class:`~densesumo.world.Frame`, vectorised."""
+
+    def __init__(self, road: RoadGeometry, scenario: ScenarioConfig, ego: EgoConfig,
+                 cfg: ObservationConfig | None = None) -> None:
+        self.road, self.scn, self.ego_cfg = road, scenario, ego
+        self.cfg = cfg or ObservationConfig()
+        f = self.cfg.fov_cells
+        self.n_cells = 2 * f + 1
+        self.cell_dx = (np.arange(self.n_cells) - f) * self.cfg.cell_m  # cell centres, relative to the ego
+        self.grid_shape = (4, 3, self.n_cells)
+        self._len, self._wid = scenario.vehicle_length_m, scenario.vehicle_width_m
+        self._accel_scale = max(abs(v) for v in ego.accel_mps2)
+        self._steer_scale = max(abs(v) for v in ego.steer_rad)
+        self._jerk_scale = max(abs(v) for v in ego.jerk_mps3)
+        self._rate_scale = max(abs(v) for v in ego.steer_rate_radps)
+
+    def grid(self, frame: Frame) -> np.ndarray:
+        g = np.zeros(self.grid_shape, dtype=np.float32)
+        ego = frame.ego
+        # walls: cells where the column's lane is not road
+        lanes = frame.ego_lane + np.array([1, 0, -1])
+        xs = ego.x + self.cell_dx
+        g[0] = ~self.road.lane_exists(lanes[:, None], xs[None, :])
+        # the ego's own body in the current column
+        hx = geometry.half_extent_x(ego.psi, self._len, self._wid)
+        g[0, 1, np.abs(self.cell_dx) <= hx] = 1.0
+        # the others
+        col = 1 - (frame.lane - frame.ego_lane)
+        near = (col >= 0) & (col <= 2)
+        if near.any():
+            dx = frame.x[near] - ego.x
+            ohx = geometry.half_extent_x(frame.psi[near], self._len, self._wid)
+            covers = np.abs(self.cell_dx[None, :] - dx[:, None]) <= ohx[:, None]
+            veh, cells = np.nonzero(covers)
+            if len(veh):
+                c = col[near][veh]
+                rel_v = np.clip((frame.v[near] - ego.v) / self.cfg.rel_speed_scale_mps, -1.0, 1.0)
+                rel_y = (frame.y[near] - ego.y) / self.road.lane_width_m
+                rel_h = geometry.wrap_angle(frame.psi[near] - ego.psi) / math.pi
+                g[0, c, cells] = 1.0
+                g[1, c, cells] = rel_v[veh]
+                g[2, c, cells] = rel_y[veh]
+                g[3, c, cells] = rel_h[veh]
+        return g
+
+    def ego_vector(self, frame: Frame) -> np.ndarray:
+        e, road = frame.ego, self.road
+        x_front = e.x + 0.5 * self._len * math.cos(e.psi)
+        d = (road.deadend_x - x_front) / self.cfg.deadend_scale_m
+        t = (e.y - road.lane_center_y[road.target_lane]) / road.lane_width_m
+        vec = np.array([
+            d,
+            float(frame.ego_lane == road.target_lane),
+            t,
+            float(geometry.wrap_angle(e.psi)) / math.pi,
+            e.v / self.cfg.speed_scale_mps,
+            e.a / self._accel_scale,
+            e.delta / self._steer_scale,
+            e.jerk / self._jerk_scale,
+            e.steer_rate / self._rate_scale,
+        ], dtype=np.float32)
+        return np.clip(vec, EGO_LOW, EGO_HIGH)
+
+    def __call__(self, frame: Frame) -> dict[str, np.ndarray]:
+        return {"grid": self.grid(frame), "ego": self.ego_vector(frame)}

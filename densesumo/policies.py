@@ -1,0 +1,126 @@
+"""A Beta-distribution actor-critic for stable-baselines3 PPO (paper §III-C, Fig. 2; SPEC §9).
+
+- :class:`GridEgoExtractor`: Conv2d(4→32, kernel 3 lanes × 9 cells, stride 4 along the road) on the
+  (4, 3, 101) grid → 32 × 24 = 768 → Linear 64 → Linear 64, with the 9-value ego vector concatenated.
+- :class:`BetaPolicy`: actor and critic each get their own extractor (no shared parameters, as the
+  paper says trained more stably); actor head Linear 64 → Linear 64 → α, β = 1 + softplus(Linear) per
+  action dimension; critic head Linear 64 → value. About 128k parameters.
+- :class:`BetaDistribution`: a Beta per action dimension on [0, 1], mapped linearly onto ``Box(-1, 1)``
+  (the env's action space, so SB3's clipping never changes an action). Deterministic = the Beta mean
+  (the mode is 0/0 at α = β = 1).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import torch as th
+from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+from torch.distributions import Beta
+
+_EPS = 1e-6
+_LOG2 = math.log(2.0)
+
+
+class BetaDistribution(Distribution):
+    """Independent Betas, one per action dimension, on [−1, 1] (x ∈ [0, 1] ↦ 2x − 1)."""
+
+    def __init__(self, action_dim: int) -> None:
+        super().__init__()
+        self.action_dim = action_dim
+        self.distribution: Beta | None = None
+
+    def proba_distribution_net(self, latent_dim: int) -> nn.Module:
+        """One linear layer giving the pre-softplus (α, β) of every dimension."""
+        return nn.Linear(latent_dim, 2 * self.action_dim)
+
+    def proba_distribution(self, params: th.Tensor) -> BetaDistribution:
+        """Set α = 1 + softplus(·), β = 1 + softplus(·) from the head's output."""
+        alpha, beta = th.chunk(1.0 + nn.functional.softplus(params), 2, dim=-1)
+        self.distribution = Beta(alpha, beta)
+        return self
+
+    def log_prob(self, actions: th.Tensor) -> th.Tensor:
+        """Log-density of actions in [−1, 1], summed over dimensions (clamped off the bounds)."""
+        x = ((actions + 1.0) / 2.0).clamp(_EPS, 1.0 - _EPS)
+        return (self.distribution.log_prob(x) - _LOG2).sum(dim=-1)
+
+    def entropy(self) -> th.Tensor:
+        """Analytic entropy on [−1, 1] (the Beta's plus log 2 per dimension)."""
+        return (self.distribution.entropy() + _LOG2).sum(dim=-1)
+
+    def sample(self) -> th.Tensor:
+        return 2.0 * self.distribution.rsample() - 1.0
+
+    def mode(self) -> th.Tensor:
+        """The mean, our deterministic action."""
+        return 2.0 * self.distribution.mean - 1.0
+
+    def actions_from_params(self, params: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        self.proba_distribution(params)
+        return self.get_actions(deterministic=deterministic)
+
+    def log_prob_from_params(self, params: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        actions = self.actions_from_params(params)
+        return actions, self.log_prob(actions)
+
+
+class GridEgoExtractor(BaseFeaturesExtractor):
+    """The authors' "others" branch on the grid, with the ego vector concatenated raw."""
+
+    def __init__(self, observation_space: gym.spaces.Dict, channels: int = 32, hidden: int = 64) -> None:
+        grid = observation_space["grid"]
+        ego = observation_space["ego"]
+        c, lanes, cells = grid.shape
+        conv = nn.Conv2d(c, channels, kernel_size=(lanes, 9), stride=(1, 4))
+        with th.no_grad():
+            flat = conv(th.zeros(1, *grid.shape)).numel()
+        super().__init__(observation_space, features_dim=hidden + ego.shape[0])
+        self.grid_net = nn.Sequential(
+            conv, nn.ReLU(), nn.Flatten(), nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, hidden),
+            nn.ReLU(),
+        )
+        self.conv_out = flat
+
+    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        return th.cat([self.grid_net(obs["grid"]), obs["ego"]], dim=-1)
+
+
+class BetaPolicy(ActorCriticPolicy):
+    """ActorCriticPolicy with a Beta action distribution and unshared actor / critic."""
+
+    def __init__(self, observation_space: gym.spaces.Space, action_space: gym.spaces.Box, lr_schedule,
+                 **kwargs: Any) -> None:
+        if not isinstance(action_space, gym.spaces.Box) or not (
+            (action_space.low == -1).all() and (action_space.high == 1).all()
+        ):
+            raise ValueError(f"BetaPolicy needs the action space Box(-1, 1), got {action_space}")
+        kwargs.setdefault("features_extractor_class", GridEgoExtractor)
+        kwargs.setdefault("share_features_extractor", False)
+        kwargs.setdefault("net_arch", dict(pi=[64, 64], vf=[64]))
+        kwargs.setdefault("activation_fn", nn.ReLU)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+    def _build(self, lr_schedule) -> None:
+        self.action_dist = BetaDistribution(int(self.action_space.shape[0]))
+        self._build_mlp_extractor()
+        self.action_net = self.action_dist.proba_distribution_net(self.mlp_extractor.latent_dim_pi)
+        self.value_net = nn.Linear(self.mlp_extractor.latent_dim_vf, 1)
+        if self.ortho_init:
+            gains = {self.pi_features_extractor: math.sqrt(2), self.vf_features_extractor: math.sqrt(2),
+                     self.mlp_extractor: math.sqrt(2), self.action_net: 0.01, self.value_net: 1.0}
+            for module, gain in gains.items():
+                module.apply(lambda m, g=gain: self.init_weights(m, gain=g))
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> BetaDistribution:
+        return self.action_dist.proba_distribution(self.action_net(latent_pi))
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())

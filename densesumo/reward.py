@@ -1,0 +1,43 @@
+"""Reward (paper §III-E, constants from the authors' code; SPEC §6).
+
+Potential Φ = −2.5·|v − 5| − 10·|t| − 1.0·|φ|·I{lane} + (I{lane} ? 1 + d : −(1 − d)), with t the lateral
+offset from the target-lane centre (m), φ the heading (rad), d the ego vector's deadend distance
+(∈ [0, 1]) and I{lane} whether the ego's centre is in the target lane.
+
+- ``potential`` (default, authors' code): r = Φ_t − Φ_{t−1} − 0.001·|j| − 0.01·|δ̇| − 2·I{stalled};
+- ``per_step`` (the paper's equation read literally): r = Φ_t − the same costs.
+On a terminal step r is replaced by +100 (success) or −100 (any failure, timeout included).
+"""
+
+from __future__ import annotations
+
+import math
+
+from densesumo.config import RewardConfig
+
+
+def potential(v: float, t_m: float, phi_rad: float, in_lane: bool, d: float, cfg: RewardConfig) -> float:
+    lane_term = (cfg.end_cost * (1.0 + d)) if in_lane else -(cfg.end_cost * (1.0 - d))
+    return (-cfg.v_cost * abs(v - cfg.v_des_mps) - cfg.t_cost * abs(t_m)
+            - cfg.phi_cost * abs(phi_rad) * float(in_lane) + lane_term)
+
+
+def step_reward(phi_now: float, phi_prev: float, jerk: float, steer_rate: float, stalled: bool,
+                outcome: str | None, cfg: RewardConfig) -> tuple[float, dict[str, float]]:
+    """(reward, its terms). ``phi_*`` are potentials Φ."""
+    shaping = phi_now - phi_prev if cfg.form == "potential" else phi_now
+    terms = {
+        "potential": phi_now,
+        "shaping": shaping,
+        "jerk_cost": -cfg.jerk_cost * abs(jerk),
+        "steer_rate_cost": -cfg.steer_rate_cost * abs(steer_rate),
+        "stall_penalty": -cfg.stall_penalty * float(stalled),
+        "terminal": 0.0,
+    }
+    if outcome is not None:
+        terms["terminal"] = cfg.terminal_reward if outcome == "success" else -cfg.terminal_reward
+        return terms["terminal"], terms
+    r = shaping + terms["jerk_cost"] + terms["steer_rate_cost"] + terms["stall_penalty"]
+    if not math.isfinite(r):
+        raise FloatingPointError(f"non-finite reward {r} from terms {terms}")
+    return r, terms

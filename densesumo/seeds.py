@@ -1,0 +1,21 @@
+"""Episode seed ranges. Training, tuning and evaluation never share an episode.
+
+- training: the env draws episode seeds in [0, TRAIN_SEED_LIMIT) from its own generator;
+- tuning (the MPC sweep): TUNING_SEED_BASE + k;
+- evaluation (tables, heatmaps, the training eval callback): EVAL_SEED_BASE + k, the same k for every
+  policy and every cell, so methods are compared on identical episodes.
+"""
+
+from __future__ import annotations
+
+TRAIN_SEED_LIMIT = 1_000_000_000
+TUNING_SEED_BASE = 1_500_000_000
+EVAL_SEED_BASE = 2_000_000_000
+
+
+def eval_seeds(n: int, offset: int = 0) -> list[int]:
+    return [EVAL_SEED_BASE + offset + k for k in range(n)]
+
+
+def tuning_seeds(n: int) -> list[int]:
+    return [TUNING_SEED_BASE + k for k in range(n)]

@@ -1,0 +1,225 @@
+"""The only module that talks to SUMO (libsumo). Everything above it sees numpy arrays and strings.
+
+libsumo holds one simulation per process (SUMO issues #7694, #11804): starting a second one silently
+restarts the first. :class:`SumoSim` therefore refuses to start while another instance in the same
+process is running, with an error that says what to do instead.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+import libsumo as traci
+
+TraCIException = traci.TraCIException
+EGO_ID = "ego"
+_VARS = (traci.VAR_POSITION, traci.VAR_SPEED, traci.VAR_ANGLE)
+_POS, _SPEED, _ANGLE = _VARS
+
+_running: SumoSim | None = None
+
+
+class SumoError(RuntimeError):
+    """SUMO could not do what was asked; the message says what and why."""
+
+
+def sumo_version() -> str:
+    import sumolib
+
+    return str(getattr(sumolib, "__version__", "")) or traci.__name__
+
+
+def base_options(dt_s: float) -> list[str]:
+    """SUMO options of the benchmark (SPEC §3)."""
+    return [
+        "--step-length", f"{dt_s}",
+        "--time-to-teleport", "-1",
+        "--collision.action", "warn",
+        "--collision.mingap-factor", "0",
+        "--collision.check-junctions", "true",
+        "--no-step-log", "true",
+        "--no-warnings", "true",
+        "--duration-log.disable", "true",
+    ]
+
+
+class SumoSim:
+    """One libsumo simulation, restarted per episode with ``load`` (same process, new seed)."""
+
+    def __init__(self, additional_xml: str) -> None:
+        self._tmp = tempfile.mkdtemp(prefix="densesumo_")
+        self._types = os.path.join(self._tmp, "types.add.xml")
+        with open(self._types, "w") as f:
+            f.write(additional_xml)
+        self._started = False
+        self._context = False
+        atexit.register(self.close)
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def start(self, net_file: str, seed: int, dt_s: float, extra_args: Sequence[str] = ()) -> None:
+        """(Re)start the simulation on ``net_file`` with SUMO ``--seed seed``."""
+        global _running
+        if _running is not None and _running is not self:
+            raise SumoError(
+                "libsumo runs one simulation per process and another densesumo environment in this "
+                "process is still running: close() it first, or run each env in its own process "
+                "(gymnasium AsyncVectorEnv / stable-baselines3 SubprocVecEnv)."
+            )
+        args = ["-n", net_file, "-a", self._types, "--seed", str(int(seed)), *base_options(dt_s),
+                *extra_args]
+        try:
+            if self._started:
+                traci.load(args)
+            else:
+                traci.start(["sumo", *args])
+        except TraCIException as exc:
+            self._started = False
+            _running = None
+            raise SumoError(f"SUMO failed to start with {args}: {exc}") from exc
+        self._started = True
+        self._context = False
+        _running = self
+        traci.route.add("r_through", ["approach", "exit"])
+        traci.route.add("r_approach", ["approach"])
+
+    def close(self) -> None:
+        global _running
+        if self._started:
+            try:
+                traci.close()
+            except Exception:  # already closed by SUMO itself (e.g. at interpreter exit)
+                pass
+            self._started = False
+        if _running is self:
+            _running = None
+        if os.path.isdir(self._tmp):
+            shutil.rmtree(self._tmp, ignore_errors=True)
+
+    @property
+    def running(self) -> bool:
+        return self._started
+
+    # --- vehicles ----------------------------------------------------------------------------
+    def add_vehicle(self, vid: str, type_id: str, route: str, lane_id: str, pos_m: float, speed: float,
+                    *, max_speed: float, accel: float, decel: float, emergency_decel: float,
+                    min_gap: float, tau: float, lc_mode: int, speed_mode: int) -> None:
+        """Insert a background vehicle with its front bumper at ``pos_m`` on ``lane_id``, forced."""
+        traci.vehicle.add(vid, route, typeID=type_id, departSpeed=f"{speed:.6f}")
+        # add + moveTo forces insertion even at gaps SUMO would deem unsafe (dense start, SPEC §3)
+        traci.vehicle.moveTo(vid, lane_id, pos_m)
+        v = traci.vehicle
+        v.setMaxSpeed(vid, max_speed)
+        v.setAccel(vid, accel)
+        v.setDecel(vid, decel)
+        v.setEmergencyDecel(vid, emergency_decel)
+        v.setMinGap(vid, min_gap)
+        v.setTau(vid, tau)
+        v.setLaneChangeMode(vid, lc_mode)
+        v.setSpeedMode(vid, speed_mode)
+
+    def stop_at_lane_end(self, vid: str, edge: str, lane_index: int, pos_m: float) -> None:
+        """Make a vehicle wait at the end of a dead-end lane instead of leaving the network there."""
+        traci.vehicle.setStop(vid, edge, pos=pos_m, laneIndex=lane_index, duration=1e6)
+
+    def add_ego(self, type_id: str, route: str, lane_id: str, pos_m: float, speed: float,
+                *, external: bool) -> None:
+        """Insert the ego; ``external`` = driven by our bicycle model (speed and lane-change mode 0)."""
+        traci.vehicle.add(EGO_ID, route, typeID=type_id, departSpeed=f"{speed:.6f}")
+        traci.vehicle.moveTo(EGO_ID, lane_id, pos_m)
+        if external:
+            # mode 31 would apply SUMO's accel limits to the reported speed (notes §1)
+            traci.vehicle.setSpeedMode(EGO_ID, 0)
+            traci.vehicle.setLaneChangeMode(EGO_ID, 0)
+
+    def subscribe_context(self, radius_m: float) -> None:
+        traci.vehicle.subscribeContext(EGO_ID, traci.CMD_GET_VEHICLE_VARIABLE, radius_m, list(_VARS))
+        self._context = True
+
+    def move_ego(self, edge: str, lane_index: int, x_front: float, y_front: float, angle_deg: float,
+                 speed: float) -> None:
+        """Place the ego's front bumper; the edge/lane hint decides which SUMO lane holds it."""
+        traci.vehicle.moveToXY(EGO_ID, edge, lane_index, x_front, y_front, angle_deg, keepRoute=2)
+        traci.vehicle.setSpeed(EGO_ID, speed)
+
+    def ego_sumo_state(self) -> tuple[float, float, float, float, float]:
+        """(x_front, y_front, angle_deg, speed, accel) of a SUMO-driven ego."""
+        x, y = traci.vehicle.getPosition(EGO_ID)
+        return (x, y, traci.vehicle.getAngle(EGO_ID), traci.vehicle.getSpeed(EGO_ID),
+                traci.vehicle.getAcceleration(EGO_ID))
+
+    def set_speeds(self, ids: Iterable[str], speeds: Iterable[float]) -> None:
+        for vid, s in zip(ids, speeds, strict=True):
+            traci.vehicle.setSpeed(vid, s)
+
+    def release_speeds(self, ids: Iterable[str]) -> None:
+        for vid in ids:
+            traci.vehicle.setSpeed(vid, -1.0)
+
+    def set_max_speeds(self, ids: Iterable[str], speeds: Iterable[float]) -> None:
+        for vid, s in zip(ids, speeds, strict=True):
+            traci.vehicle.setMaxSpeed(vid, s)
+
+    def change_lanes(self, ids: Iterable[str], lane_indices: Iterable[int], duration_s: float) -> None:
+        for vid, k in zip(ids, lane_indices, strict=True):
+            traci.vehicle.changeLane(vid, int(k), duration_s)
+
+    def rear_vehicle(self, lane_id: str) -> tuple[str, float, float] | None:
+        """(id, front-bumper x, speed) of the rear-most vehicle on ``lane_id``, or None."""
+        ids = traci.lane.getLastStepVehicleIDs(lane_id)
+        if not ids:
+            return None
+        vid = ids[0]
+        return vid, traci.vehicle.getPosition(vid)[0], traci.vehicle.getSpeed(vid)
+
+    # --- stepping and reading ----------------------------------------------------------------
+    def step(self) -> None:
+        traci.simulationStep()
+
+    def read_context(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+        """Vehicles near the ego (its context subscription), without the ego.
+
+        Returns ids, front-bumper positions (n, 2), speeds (n,), SUMO angles in degrees (n,).
+        """
+        res = traci.vehicle.getContextSubscriptionResults(EGO_ID)
+        res.pop(EGO_ID, None)
+        ids = list(res)
+        n = len(ids)
+        if n == 0:
+            return ids, np.empty((0, 2)), np.empty(0), np.empty(0)
+        vals = list(res.values())
+        pos = np.array([r[_POS] for r in vals], dtype=np.float64)
+        speed = np.fromiter((r[_SPEED] for r in vals), dtype=np.float64, count=n)
+        angle = np.fromiter((r[_ANGLE] for r in vals), dtype=np.float64, count=n)
+        return ids, pos, speed, angle
+
+    def read_all(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+        """Every vehicle but the ego, with getters (slow; for tests and diagnostics)."""
+        ids = [v for v in traci.vehicle.getIDList() if v != EGO_ID]
+        pos = np.array([traci.vehicle.getPosition(v) for v in ids], dtype=np.float64).reshape(-1, 2)
+        speed = np.array([traci.vehicle.getSpeed(v) for v in ids], dtype=np.float64)
+        angle = np.array([traci.vehicle.getAngle(v) for v in ids], dtype=np.float64)
+        return ids, pos, speed, angle
+
+    def accelerations(self, ids: Sequence[str]) -> np.ndarray:
+        return np.array([traci.vehicle.getAcceleration(v) for v in ids], dtype=np.float64)
+
+    def arrived(self) -> tuple[str, ...]:
+        return traci.simulation.getArrivedIDList()
+
+    def collisions(self) -> list[tuple[str, str]]:
+        return [(c.collider, c.victim) for c in traci.simulation.getCollisions()]
+
+    def teleports(self) -> int:
+        return traci.simulation.getStartingTeleportNumber()
+
+    def time_s(self) -> float:
+        return traci.simulation.getTime()
+
+    def lane_of(self, vid: str) -> str:
+        return traci.vehicle.getLaneID(vid)

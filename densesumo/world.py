@@ -1,0 +1,386 @@
+"""The co-simulation of one episode: SUMO traffic + our drivers layer + the bicycle ego (SPEC §2–§4).
+
+:class:`World` is what the Gymnasium env, the baselines and the tests drive. It never exposes libsumo:
+each step returns a :class:`Frame` of numpy arrays.
+
+Per step (0.2 s):
+1. the ego moves (bicycle model, or SUMO itself for the rule-based ego);
+2. drivers behind it in adjacent lanes decide whether to yield (``drivers.yielders``) and yielders get
+   ``setSpeed(IDM with the ego as leader)``; the rest are released with ``setSpeed(-1)``;
+3. stop-and-go desired speeds are ramped and applied with ``setMaxSpeed``; random lane changes are
+   requested with ``changeLane``; the through lanes are refilled at their upstream end;
+4. the ego is synced with ``moveToXY(keepRoute=2)`` (lane hint = the lane holding its centre) and
+   ``setSpeed``; SUMO steps; nearby vehicles are read from the ego's context subscription.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from densesumo import drivers as drv
+from densesumo import geometry
+from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
+from densesumo.ego import EgoState, step_direct, step_jerk
+from densesumo.episode import EpisodeTracker
+from densesumo.net import APPROACH, EXIT, RoadGeometry, load_geometry
+from densesumo.scenario import Drivers, Episode, delta_grid, sample_drivers, sample_episode
+from densesumo.sim import SumoSim
+
+EGO_MODES = ("external", "sumo")
+CONTROL_MODES = ("jerk", "direct", "none")
+_LC_THROUGH = 0b1000000000  # 512: no own lane changes; TraCI requests respect others' gaps
+_LC_NONE = 0
+_SPEED_MODE_BG = 27  # 31 without "regard max decel": yielders may brake harder than comfortable
+_CHANGE_LANE_S = 2.0
+
+
+@dataclass
+class Frame:
+    """State after a step. ``others`` arrays hold the vehicles near the ego (context radius)."""
+
+    step: int
+    time_s: float
+    ego: EgoState
+    ego_lane: int
+    """Road lane holding the ego's centre (−1 / L: off the road's side)."""
+    idx: np.ndarray
+    """Registry index of each nearby vehicle (into :attr:`World.drivers`)."""
+    x: np.ndarray
+    """Centre x."""
+    y: np.ndarray
+    psi: np.ndarray
+    v: np.ndarray
+    lane: np.ndarray
+    distance: np.ndarray
+    """3-circle distance from the ego to each nearby vehicle (0 = collision)."""
+    yielding: np.ndarray
+    """Which nearby vehicles yielded to the ego in this step (decided before it)."""
+    min_distance_m: float
+    collision: bool
+    deadend: bool
+    offroad: bool
+    outcome: str | None
+
+
+def vtypes_xml(cfg: ScenarioConfig, ego: EgoConfig) -> str:
+    """vTypes: one IDM type per δ grid value (SUMO sets δ per type only), the ego types."""
+    l, w = cfg.vehicle_length_m, cfg.vehicle_width_m
+    lines = ["<additional>"]
+    for k, delta in enumerate(delta_grid(cfg)):
+        lines.append(
+            f'  <vType id="bg{k}" carFollowModel="IDM" delta="{delta:.4f}" length="{l}" width="{w}" '
+            f'emergencyDecel="{cfg.emergency_decel_mps2}" speedDev="0" speedFactor="1" '
+            f'maxSpeed="50" laneChangeModel="LC2013" color="0,200,0"/>'
+        )
+    brake = -ego.accel_mps2[0]
+    # followers keep gaps from the leader's decel: give the ego its real braking ability (SMARTS does)
+    lines.append(
+        f'  <vType id="ego" length="{l}" width="{w}" accel="{ego.accel_mps2[1]}" decel="{brake}" '
+        f'emergencyDecel="{brake}" speedDev="0" speedFactor="1" maxSpeed="50" minGap="0.5" '
+        f'color="255,0,0"/>'
+    )
+    lines.append(
+        f'  <vType id="ego_idm" carFollowModel="IDM" length="{l}" width="{w}" accel="2.5" decel="2.5" '
+        f'emergencyDecel="{brake}" tau="1.0" minGap="1.0" delta="4" speedDev="0" speedFactor="1" '
+        f'maxSpeed="5" laneChangeModel="LC2013" color="255,0,0"/>'
+    )
+    lines.append("</additional>\n")
+    return "\n".join(lines)
+
+
+class World:
+    """One SUMO-backed episode at a time. Not thread-safe; one per process (libsumo)."""
+
+    def __init__(self, scenario: ScenarioConfig | None = None, ego: EgoConfig | None = None,
+                 sumo: SumoConfig | None = None, ego_mode: str = "external") -> None:
+        if ego_mode not in EGO_MODES:
+            raise ValueError(f"ego_mode={ego_mode!r}: must be one of {', '.join(EGO_MODES)}")
+        self.cfg = scenario or ScenarioConfig()
+        self.ego_cfg = ego or EgoConfig()
+        self.sumo_cfg = sumo or SumoConfig()
+        self.ego_mode = ego_mode
+        self.road: RoadGeometry = load_geometry(self.cfg.lanes, self.sumo_cfg.net_dir)
+        self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg))
+        self.tracker = EpisodeTracker(self.cfg)
+        self._half_len = self.cfg.vehicle_length_m / 2.0
+        self._half_wid = self.cfg.vehicle_width_m / 2.0
+        self._lane_y = np.asarray(self.road.lane_center_y)
+        self.frame: Frame | None = None
+        self.episode: Episode | None = None
+
+    # --- registry of background vehicles -----------------------------------------------------
+    def _register(self, new: Drivers) -> np.ndarray:
+        start = len(self.drivers) if self._n else 0
+        self.drivers = new if not self._n else self.drivers.concat(new)
+        n_new = len(new)
+        self._n = start + n_new
+        idx = np.arange(start, start + n_new)
+        self._ids.extend(f"v{i}" for i in idx)
+        self._alive = np.concatenate([self._alive, np.ones(n_new, dtype=bool)])
+        self._yield = np.concatenate([self._yield, np.zeros(n_new, dtype=bool)])
+        self._vmax_cmd = np.concatenate([self._vmax_cmd, new.v_des.copy()])
+        return idx
+
+    def _insert(self, idx: np.ndarray, x_center: np.ndarray, lane: np.ndarray, speed: np.ndarray) -> None:
+        d, road = self.drivers, self.road
+        for i, xc, k, v in zip(idx, x_center, lane, speed, strict=True):
+            vid = self._ids[i]
+            self._index[vid] = int(i)
+            front = xc + self._half_len
+            if front <= road.approach_end_x or k == 0:
+                lane_id, pos = f"{APPROACH}_{k}", min(front, road.approach_end_x)
+            elif front >= road.exit_start_x:
+                lane_id, pos = f"{EXIT}_{k - 1}", front - road.exit_start_x
+            else:  # on the short internal lane through the junction
+                lane_id, pos = f":drop_0_{k - 1}", front - road.approach_end_x
+            through = k > 0
+            self.sim.add_vehicle(
+                vid, f"bg{d.delta_idx[i]}", "r_through" if through else "r_approach", lane_id, pos,
+                float(v), max_speed=float(d.v_des[i]), accel=float(d.accel[i]), decel=float(d.decel[i]),
+                emergency_decel=self.cfg.emergency_decel_mps2, min_gap=float(d.min_gap_m[i]),
+                tau=float(d.headway_s[i]), lc_mode=_LC_THROUGH if through else _LC_NONE,
+                speed_mode=_SPEED_MODE_BG,
+            )
+            if not through:  # wait at the deadend rather than leave the network there
+                self.sim.stop_at_lane_end(vid, APPROACH, 0, road.approach_end_x - 0.1)
+
+    # --- episode -----------------------------------------------------------------------------
+    def reset(self, seed: int, scenario: ScenarioConfig | None = None) -> Frame:
+        """Start the episode of ``seed``: everything about it follows from that integer.
+
+        ``scenario`` replaces the configuration from this episode on (same lanes and IDM δ range).
+        """
+        if scenario is not None:
+            if scenario.lanes != self.cfg.lanes or scenario.idm_delta != self.cfg.idm_delta:
+                raise ValueError("a per-episode scenario must keep lanes and idm_delta")
+            self.cfg = scenario
+            self.tracker = EpisodeTracker(scenario)
+        ep = sample_episode(seed, self.cfg, self.road)
+        self.episode = ep
+        self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
+        self._n = 0
+        self._ids: list[str] = []
+        self._index: dict[str, int] = {}
+        self._alive = np.zeros(0, dtype=bool)
+        self._yield = np.zeros(0, dtype=bool)
+        self._vmax_cmd = np.zeros(0)
+        self.drivers = ep.drivers
+        self._insert(self._register(ep.drivers), ep.x, ep.lane, ep.speed)
+        self._next_spacing = self.cfg.vehicle_length_m + ep.rng.uniform(*self.cfg.gap_range_m, self.cfg.lanes)
+        self.lane_changes = 0
+        self.ego = ep.ego
+        front = ep.ego.front(self._half_len)
+        if self.ego_mode == "external":
+            self.sim.add_ego("ego", "r_approach", f"{APPROACH}_0", front[0], ep.ego.v, external=True)
+            self._sync_ego()
+        else:
+            self.sim.add_ego("ego_idm", "r_through", f"{APPROACH}_0", front[0], ep.ego.v, external=False)
+        self.sim.subscribe_context(self.sumo_cfg.context_radius_m)
+        self.step_count = 0
+        self.sim.step()
+        if self.ego_mode == "sumo":
+            self._read_sumo_ego(jerk=0.0)
+        frame = self._observe(yielding_idx=np.zeros(0, dtype=np.int64))
+        self.tracker.reset(frame.min_distance_m)
+        return frame
+
+    def step(self, control: tuple[float, float] = (0.0, 0.0), mode: str = "jerk") -> Frame:
+        """Advance 0.2 s. ``mode``: ``jerk`` (j, δ̇), ``direct`` (a, δ) or ``none`` (SUMO-driven ego)."""
+        if self.frame is None or self.episode is None:
+            raise RuntimeError("call reset(seed) before step()")
+        if self.tracker.outcome is not None:
+            raise RuntimeError(f"the episode has ended ({self.tracker.outcome}): reset before stepping")
+        cfg, dt = self.cfg, self.cfg.dt_s
+        if self.ego_mode == "external":
+            if mode == "jerk":
+                self.ego = step_jerk(self.ego, float(control[0]), float(control[1]), dt, self.ego_cfg)
+            elif mode == "direct":
+                self.ego = step_direct(self.ego, float(control[0]), float(control[1]), dt, self.ego_cfg)
+            else:
+                raise ValueError(f"mode={mode!r}: an external ego takes 'jerk' or 'direct' control")
+        self.step_count += 1
+        t_s = self.step_count * dt
+        for vid in self.sim.arrived():
+            i = self._index.get(vid)
+            if i is not None:
+                self._alive[i] = False
+                self._yield[i] = False
+        yielding_idx = self._cooperate(dt)
+        self._stop_and_go(t_s, dt)
+        if cfg.lanes > 2 and cfg.lane_change_rate_per_s > 0:
+            self._random_lane_changes(yielding_idx, dt)
+        if cfg.refill:
+            self._refill()
+        if self.ego_mode == "external":
+            self._sync_ego()
+        self.sim.step()
+        if self.ego_mode == "sumo":
+            self._read_sumo_ego(jerk=None)
+        frame = self._observe(yielding_idx)
+        in_target = frame.ego_lane == self.road.target_lane
+        frame.outcome = self.tracker.update(
+            in_target=in_target, min_distance_m=frame.min_distance_m, collision=frame.collision,
+            deadend=frame.deadend, offroad=frame.offroad, jerk=self.ego.jerk, accel=self.ego.a,
+        )
+        return frame
+
+    def close(self) -> None:
+        self.sim.close()
+
+    # --- the drivers layer -------------------------------------------------------------------
+    def _cooperate(self, dt: float) -> np.ndarray:
+        """Decide and command who yields to the ego this step; release the others."""
+        f, ego, d = self.frame, self.ego, self.drivers
+        ego_lane = int(self.road.lane_of_y(ego.y))
+        yielding_idx = np.zeros(0, dtype=np.int64)
+        if len(f.idx):
+            idx = f.idx
+            alive = self._alive[idx]
+            hy = geometry.half_extent_y(ego.psi, self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
+            lane_c = self._lane_y[np.clip(f.lane, 0, self.cfg.lanes - 1)]
+            mask = drv.yielders(
+                self.episode.rng, x=f.x, y=f.y, lane=f.lane, lane_center_y=lane_c,
+                p_coop=d.p_coop[idx], percept_m=d.percept_m[idx], ego_x=ego.x, ego_lane=ego_lane,
+                ego_y_lo=ego.y - hy, ego_y_hi=ego.y + hy, lane_width_m=self.road.lane_width_m,
+                half_width_m=self._half_wid, coop_range_m=self.cfg.coop_range_m, ego_y=ego.y,
+            ) & alive
+            if mask.any():
+                yi = idx[mask]
+                hx = geometry.half_extent_x(ego.psi, self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
+                gap = (ego.x - hx) - (f.x[mask] + self._half_len)
+                v = f.v[mask]
+                acc = drv.idm_accel(
+                    v, self._vmax_cmd[yi], gap, ego.v, delta_grid(self.cfg)[d.delta_idx[yi]],
+                    d.headway_s[yi], d.min_gap_m[yi], d.accel[yi], d.decel[yi],
+                )
+                acc = np.clip(acc, -self.cfg.emergency_decel_mps2, d.accel[yi])
+                self.sim.set_speeds([self._ids[i] for i in yi], np.maximum(v + acc * dt, 0.0).tolist())
+                yielding_idx = yi
+        now = np.zeros_like(self._yield)
+        now[yielding_idx] = True
+        released = np.flatnonzero(self._yield & ~now & self._alive)
+        if len(released):
+            self.sim.release_speeds([self._ids[i] for i in released])
+        self._yield = now
+        return yielding_idx
+
+    def _stop_and_go(self, t_s: float, dt: float) -> None:
+        d = self.drivers
+        sg = np.flatnonzero(d.stop_go & self._alive)
+        if not len(sg):
+            return
+        target = drv.desired_speed(t_s, d.v_des[sg], d.stop_go[sg], d.cycle_s[sg], d.stop_s[sg], d.phase_s[sg])
+        old = self._vmax_cmd[sg]
+        new = drv.ramp(old, target, self.cfg.stop_go_ramp_mps2 * dt)
+        changed = np.abs(new - old) > 1e-12
+        if changed.any():
+            ch = sg[changed]
+            self._vmax_cmd[ch] = new[changed]
+            self.sim.set_max_speeds([self._ids[i] for i in ch], new[changed].tolist())
+
+    def _random_lane_changes(self, yielding_idx: np.ndarray, dt: float) -> None:
+        f = self.frame
+        n = len(f.idx)
+        if not n:
+            return
+        draw = self.episode.rng.random(n) < self.cfg.lane_change_rate_per_s * dt
+        pick = draw & (f.lane >= 1) & (f.lane <= self.cfg.lanes - 1) & self._alive[f.idx]
+        pick &= ~np.isin(f.idx, yielding_idx)
+        if not pick.any():
+            return
+        # between the through lanes only (1 <-> 2 on a 3-lane road); never into the deadend lane
+        target = np.where(f.lane[pick] == 1, 2, 1)
+        on_exit = f.x[pick] + self._half_len > self.road.approach_end_x
+        sumo_idx = np.where(on_exit, target - 1, target)
+        self.sim.change_lanes([self._ids[i] for i in f.idx[pick]], sumo_idx.tolist(), _CHANGE_LANE_S)
+        self.lane_changes += int(pick.sum())
+
+    def _refill(self) -> None:
+        """Keep the through lanes dense: add a vehicle behind each lane's last one at its spawn line."""
+        ep, cfg = self.episode, self.cfg
+        for k in range(1, cfg.lanes):
+            rear = self.sim.rear_vehicle(f"{APPROACH}_{k}")
+            spawn_x = ep.spawn_x[k]
+            if rear is None:
+                x_new, v_new = spawn_x, float(np.mean(cfg.initial_speed_mps))
+            else:
+                x_new = rear[1] - self._half_len - self._next_spacing[k]
+                v_new = rear[2]
+                if x_new < spawn_x:
+                    continue
+            idx = self._register(sample_drivers(ep.rng, 1, cfg))
+            self._insert(idx, np.array([x_new]), np.array([k]), np.array([v_new]))
+            self._next_spacing[k] = cfg.vehicle_length_m + ep.rng.uniform(*cfg.gap_range_m)
+
+    # --- ego sync and reads ------------------------------------------------------------------
+    def _sync_ego(self) -> None:
+        ego = self.ego
+        lane = int(np.clip(self.road.lane_of_y(ego.y), 0, self.cfg.lanes - 1))
+        xf, yf = ego.front(self._half_len)
+        if lane == 0 and xf > self.road.approach_end_x:
+            xf_hint = self.road.approach_end_x  # past the deadend: the episode ends this step
+        else:
+            xf_hint = xf
+        edge, k = self.road.sumo_lane(lane, xf_hint)
+        angle = (90.0 - math.degrees(ego.psi)) % 360.0
+        self.sim.move_ego(edge, k, xf, yf, angle, ego.v)
+
+    def _read_sumo_ego(self, jerk: float | None) -> None:
+        xf, yf, angle, v, a = self.sim.ego_sumo_state()
+        psi = math.radians(90.0 - angle)
+        prev = self.ego
+        j = (a - prev.a) / self.cfg.dt_s if jerk is None else jerk
+        self.ego = replace(prev, x=xf - self._half_len * math.cos(psi), y=yf - self._half_len * math.sin(psi),
+                           psi=psi, v=v, a=a, jerk=j, stalled=False)
+
+    def _observe(self, yielding_idx: np.ndarray) -> Frame:
+        ids, pos, v, angle = self.sim.read_context()
+        index = self._index
+        idx = np.fromiter((index[i] for i in ids), dtype=np.int64, count=len(ids))
+        psi = np.radians(90.0 - angle)
+        x = pos[:, 0] - self._half_len * np.cos(psi)
+        y = pos[:, 1] - self._half_len * np.sin(psi)
+        lane = self.road.lane_of_y(y)
+        ego = self.ego
+        dist = geometry.circle_distance(ego.x, ego.y, ego.psi, x, y, psi,
+                                        self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
+        min_d = float(dist.min()) if len(dist) else float("inf")
+        ego_lane = int(self.road.lane_of_y(ego.y))
+        xf = ego.x + self._half_len * math.cos(ego.psi)
+        deadend = ego_lane == 0 and xf > self.road.deadend_x
+        low_lane = 0 if ego.x <= self.road.deadend_x else 1
+        offroad = (ego.y < self._lane_y[low_lane] - 1.5) or (ego.y > self._lane_y[-1] + 1.5)
+        yielding = np.isin(idx, yielding_idx) if len(yielding_idx) else np.zeros(len(idx), dtype=bool)
+        self.frame = Frame(
+            step=self.step_count, time_s=self.step_count * self.cfg.dt_s, ego=ego, ego_lane=ego_lane,
+            idx=idx, x=x, y=y, psi=psi, v=v, lane=lane, distance=dist, yielding=yielding,
+            min_distance_m=min_d, collision=min_d <= 0.0, deadend=deadend, offroad=bool(offroad),
+            outcome=None,
+        )
+        return self.frame
+
+    # --- diagnostics (slow paths, for tests and tools) ---------------------------------------
+    def vehicle_ids(self, idx: np.ndarray) -> list[str]:
+        return [self._ids[i] for i in idx]
+
+    def read_all(self) -> dict[str, np.ndarray]:
+        """Every background vehicle (centre x, y, speed, registry index), with per-vehicle getters."""
+        ids, pos, v, angle = self.sim.read_all()
+        psi = np.radians(90.0 - angle)
+        idx = np.array([self._index[i] for i in ids], dtype=np.int64)
+        return {
+            "idx": idx,
+            "x": pos[:, 0] - self._half_len * np.cos(psi),
+            "y": pos[:, 1] - self._half_len * np.sin(psi),
+            "v": v,
+            "accel": self.sim.accelerations(ids),
+        }
+
+    def sumo_collisions(self) -> list[tuple[str, str]]:
+        return self.sim.collisions()
+
+    def sumo_teleports(self) -> int:
+        return self.sim.teleports()

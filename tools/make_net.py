@@ -1,0 +1,114 @@
+#!/usr/bin/env python3
+"""Build the densesumo road network: a straight road along +x with a lane drop.
+
+Edge ``approach`` (L lanes) is followed by edge ``exit`` (L-1 lanes). netconvert matches lanes from the
+left at a lane drop, so lane 0 (rightmost) of ``approach`` gets no outgoing connection: it is the
+deadend the ego must merge out of (SPEC §1). The output is deterministic for the same arguments.
+
+    python tools/make_net.py --lanes 3 --out sumo_nets        # -> sumo_nets/merge_3lane.net.xml
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+
+def net_filename(lanes: int) -> str:
+    return f"merge_{lanes}lane.net.xml"
+
+
+def build_net(
+    out_dir: Path,
+    lanes: int = 3,
+    approach_length_m: float = 1000.0,
+    exit_length_m: float = 500.0,
+    lane_width_m: float = 3.0,
+    speed_limit_mps: float = 13.89,
+) -> Path:
+    """Write ``merge_<lanes>lane.net.xml`` into ``out_dir`` and return its path."""
+    import sumolib
+
+    if lanes not in (2, 3):
+        raise ValueError(f"lanes={lanes!r}: the benchmark road has 2 or 3 lanes")
+    for name, value in (
+        ("approach_length_m", approach_length_m),
+        ("exit_length_m", exit_length_m),
+        ("lane_width_m", lane_width_m),
+        ("speed_limit_mps", speed_limit_mps),
+    ):
+        if not value > 0:
+            raise ValueError(f"{name}={value!r}: must be > 0")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / net_filename(lanes)
+    x_b = approach_length_m
+    x_c = approach_length_m + exit_length_m
+    nodes = (
+        "<nodes>\n"
+        '  <node id="start" x="0.00" y="0.00" type="priority"/>\n'
+        f'  <node id="drop" x="{x_b:.2f}" y="0.00" type="priority"/>\n'
+        f'  <node id="end" x="{x_c:.2f}" y="0.00" type="priority"/>\n'
+        "</nodes>\n"
+    )
+    edges = (
+        "<edges>\n"
+        f'  <edge id="approach" from="start" to="drop" numLanes="{lanes}" speed="{speed_limit_mps}" '
+        f'width="{lane_width_m}"/>\n'
+        f'  <edge id="exit" from="drop" to="end" numLanes="{lanes - 1}" speed="{speed_limit_mps}" '
+        f'width="{lane_width_m}"/>\n'
+        "</edges>\n"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        nod = Path(tmp) / "road.nod.xml"
+        edg = Path(tmp) / "road.edg.xml"
+        nod.write_text(nodes)
+        edg.write_text(edges)
+        cmd = [
+            sumolib.checkBinary("netconvert"),
+            "--node-files", str(nod),
+            "--edge-files", str(edg),
+            "--output-file", str(out),
+            "--no-turnarounds", "true",
+            "--default.junctions.radius", "1",
+            "--output.street-names", "false",
+            # no timestamp / absolute paths in the header, so the file is byte-reproducible
+            "--write-license", "false",
+            "--no-warnings", "true",
+        ]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"netconvert failed ({proc.returncode}):\n{proc.stderr}")
+    _strip_header_comment(out)
+    return out
+
+
+def _strip_header_comment(path: Path) -> None:
+    """Drop netconvert's leading comment (it records the temp paths and the build time)."""
+    text = path.read_text()
+    start = text.find("<!--")
+    end = text.find("-->", start)
+    if start != -1 and end != -1 and start < text.find("<net"):
+        text = text[:start] + text[end + 3 :].lstrip("\n")
+    path.write_text(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--lanes", type=int, default=3, choices=(2, 3), help="lanes on the approach edge")
+    p.add_argument("--approach-length", type=float, default=1000.0, help="approach edge length (m)")
+    p.add_argument("--exit-length", type=float, default=500.0, help="exit edge length (m)")
+    p.add_argument("--lane-width", type=float, default=3.0, help="lane width (m)")
+    p.add_argument("--speed-limit", type=float, default=13.89, help="lane speed limit (m/s)")
+    p.add_argument("--out", type=Path, default=Path("sumo_nets"), help="output folder")
+    args = p.parse_args(argv)
+    path = build_net(args.out, args.lanes, args.approach_length, args.exit_length, args.lane_width,
+                     args.speed_limit)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

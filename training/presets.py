@@ -1,0 +1,59 @@
+"""Training presets (SPEC §9: the authors' PPO hyperparameters)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on; saved as ``config.json`` in the run folder."""
+
+    preset: str = "paper-e1"
+    env: dict[str, Any] = field(default_factory=lambda: dict(lanes=3, n_vehicles=60, drivers="mixed",
+                                                             stop_and_go=0.0, gap_min=0.5))
+    """Keyword arguments of ``densesumo/DenseMerge-v0``."""
+    curriculum: bool = False
+    """Resample N ~ U{10..N} and sparser gaps at each reset (authors' heatmap models)."""
+    total_steps: int = 10_000_000
+    seed: int = 0
+    n_envs: int = 8
+    n_steps: int = 128
+    n_minibatches: int = 4
+    n_epochs: int = 4
+    learning_rate: float = 2.5e-4
+    lr_linear_decay: bool = True
+    clip_range: float = 0.1
+    clip_range_vf: float | None = 0.1
+    gamma: float = 0.995
+    gae_lambda: float = 0.95
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    adam_eps: float = 1e-5
+    normalize_reward: bool = True
+    """Return-RMS reward normalisation (VecNormalize, clip ±10), as the authors."""
+    normalize_obs: bool = False
+    """Off: the grid and the ego vector are already scaled to about [−1, 1] (the authors had none)."""
+    checkpoint_every: int = 200_000
+    eval_every: int = 200_000
+    eval_episodes: int = 20
+    eval_drivers: str = "mixed"
+    device: str = "cpu"
+    init_from: str = ""
+    """Optional model .zip to start from (e.g. E2 fine-tuned from the E1 policy)."""
+
+    def replace(self, **kw: Any) -> TrainConfig:
+        return replace(self, **kw)
+
+
+PRESETS: dict[str, TrainConfig] = {
+    "paper-e1": TrainConfig(preset="paper-e1"),
+    "paper-e2": TrainConfig(preset="paper-e2", env=dict(lanes=3, n_vehicles=60, drivers="mixed",
+                                                         stop_and_go=0.5, gap_min=0.5)),
+    "smoke": TrainConfig(preset="smoke", env=dict(lanes=3, n_vehicles=15, drivers="cooperative",
+                                                  stop_and_go=0.0, gap_min=0.5),
+                         total_steps=1024, n_envs=2, n_steps=256, checkpoint_every=512, eval_every=512,
+                         eval_episodes=2),
+}

@@ -1,0 +1,277 @@
+"""``densesumo train``: PPO with the Beta policy on DenseMerge-v0 (SPEC §9).
+
+    densesumo train --preset paper-e1                    # new run in runs/paper-e1-<time>/
+    densesumo train --resume runs/paper-e1-20261214-1800 # continue from its latest checkpoint
+    densesumo train --preset smoke --run-dir /tmp/smoke  # seconds
+
+A run folder holds config.json (every setting, the seed, the git commit, package versions), TensorBoard
+events, progress.csv, monitor*.csv (one per segment of a resumed run), eval.csv, checkpoints/ and at the
+end model.zip + vecnormalize.pkl. An existing run folder is never overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import platform
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training.presets import PRESETS, TrainConfig
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True)
+        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "")
+    except OSError:
+        return "unknown"
+
+
+def package_versions() -> dict[str, str]:
+    names = ["densesumo", "eclipse-sumo", "libsumo", "sumolib", "gymnasium", "stable-baselines3", "torch",
+             "numpy"]
+    out = {"python": platform.python_version()}
+    for n in names:
+        try:
+            out[n] = metadata.version(n)
+        except metadata.PackageNotFoundError:
+            out[n] = "not installed"
+    return out
+
+
+def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool, rank: int, seed: int):
+    def _make():
+        import gymnasium as gym
+
+        import densesumo  # noqa: F401  (registers the env inside the worker)
+
+        return gym.make("densesumo/DenseMerge-v0", curriculum=curriculum, **env_kwargs)
+
+    return _make
+
+
+def build_vec_env(cfg: TrainConfig, seed: int):
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    from densesumo.vec import RestartingSubprocVecEnv
+
+    fns = [make_env_fn(cfg.env, cfg.curriculum, i, seed) for i in range(cfg.n_envs)]
+    if cfg.n_envs == 1:
+        return SubprocVecEnv(fns, start_method="forkserver")
+    return RestartingSubprocVecEnv(fns, start_method="forkserver")
+
+
+def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int]) -> dict[str, float]:
+    """Deterministic episodes on fixed evaluation seeds, in this process (one SUMO)."""
+    import gymnasium as gym
+
+    import densesumo  # noqa: F401
+
+    env = gym.make("densesumo/DenseMerge-v0", **env_kwargs)
+    outcomes, merge = [], []
+    try:
+        for s in seeds:
+            obs, _ = env.reset(seed=s)
+            done = False
+            while not done:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, _, term, trunc, info = env.step(action)
+                done = term or trunc
+            outcomes.append(info["outcome"])
+            if info["outcome"] == "success":
+                merge.append(info["time_to_merge"])
+    finally:
+        env.close()
+    n = len(outcomes)
+    res = {"success_rate": outcomes.count("success") / n, "n": n,
+           "time_to_merge": float(np.mean(merge)) if merge else float("nan")}
+    for o in ("collision", "deadend", "offroad", "timeout"):
+        res[o] = outcomes.count(o) / n
+    return res
+
+
+def _latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
+    ckpts = sorted((run_dir / "checkpoints").glob("model_*_steps.zip"),
+                   key=lambda p: int(p.stem.split("_")[1]))
+    if not ckpts:
+        return None
+    model = ckpts[-1]
+    steps = int(model.stem.split("_")[1])
+    return model, run_dir / "checkpoints" / f"vecnormalize_{steps}_steps.pkl", steps
+
+
+def make_callback(cfg: TrainConfig, run_dir: Path):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from densesumo.seeds import eval_seeds
+
+    class RunCallback(BaseCallback):
+        """Checkpoints (model + normaliser) every K steps; success rate on fixed seeds every M steps."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_ckpt = self.next_eval = 0
+            self.t0 = time.time()
+
+        def _on_training_start(self) -> None:
+            n = self.model.num_timesteps
+            self.next_ckpt = (n // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+            self.next_eval = (n // cfg.eval_every + 1) * cfg.eval_every
+
+        def _on_step(self) -> bool:
+            n = self.model.num_timesteps
+            if n >= self.next_eval:
+                self.next_eval += cfg.eval_every
+                env_kwargs = dict(cfg.env, drivers=cfg.eval_drivers)
+                res = evaluate_policy_success(self.model, env_kwargs, eval_seeds(cfg.eval_episodes))
+                for k, v in res.items():
+                    self.logger.record(f"eval/{k}", v)
+                path = run_dir / "eval.csv"
+                new = not path.exists()
+                with path.open("a", newline="") as f:
+                    w = csv.writer(f)
+                    if new:
+                        w.writerow(["timesteps", "wall_s", *res])
+                    w.writerow([n, round(time.time() - self.t0, 1), *res.values()])
+                print(f"[eval] {n} steps: success {res['success_rate']:.0%} "
+                      f"(collision {res['collision']:.0%}, deadend {res['deadend']:.0%}, "
+                      f"offroad {res['offroad']:.0%}, timeout {res['timeout']:.0%})", flush=True)
+            if n >= self.next_ckpt:
+                self.next_ckpt += cfg.checkpoint_every
+                ck = run_dir / "checkpoints"
+                ck.mkdir(exist_ok=True)
+                self.model.save(ck / f"model_{n}_steps.zip")
+                venv = self.model.get_vec_normalize_env()
+                if venv is not None:
+                    venv.save(str(ck / f"vecnormalize_{n}_steps.pkl"))
+            return True
+
+    return RunCallback()
+
+
+def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool | None = None) -> Path:
+    """Train (or resume) into ``run_dir``; returns the final model path."""
+    import torch as th
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from densesumo.policies import BetaPolicy, count_parameters
+
+    th.set_num_threads(1)
+    if resume:
+        found = _latest_checkpoint(run_dir)
+        if found is None:
+            raise FileNotFoundError(f"{run_dir}: no checkpoint to resume from (checkpoints/model_*_steps.zip)")
+    else:
+        if run_dir.exists() and any(run_dir.iterdir()):
+            raise FileExistsError(f"run folder {run_dir} exists and is not empty: choose another --run-dir "
+                                  f"or --resume it")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        meta = {"config": dataclasses.asdict(cfg), "git_commit": git_commit(), "packages": package_versions(),
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": sys.argv}
+        (run_dir / "config.json").write_text(json.dumps(meta, indent=2))
+
+    segment = len(list(run_dir.glob("monitor*.csv")))
+    seed = cfg.seed + 7919 * segment  # a resumed segment gets fresh training episodes
+    venv = build_vec_env(cfg, seed)
+    venv = VecMonitor(venv, str(run_dir / ("monitor.csv" if segment == 0 else f"monitor-{segment}.csv")),
+                      info_keywords=("is_success", "time_to_merge"))
+    lr = cfg.learning_rate
+    schedule = (lambda p: lr * p) if cfg.lr_linear_decay else lr
+    batch = cfg.n_envs * cfg.n_steps // cfg.n_minibatches
+    if resume:
+        model_path, norm_path, steps = found
+        venv = VecNormalize.load(str(norm_path), venv) if norm_path.exists() else VecNormalize(
+            venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma)
+        model = PPO.load(model_path, env=venv, device=cfg.device,
+                         custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
+        print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
+    else:
+        venv = VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward,
+                            gamma=cfg.gamma, clip_reward=10.0)
+        model = PPO(
+            BetaPolicy, venv, learning_rate=schedule, n_steps=cfg.n_steps, batch_size=batch,
+            n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+            clip_range_vf=cfg.clip_range_vf, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
+            max_grad_norm=cfg.max_grad_norm, seed=cfg.seed, device=cfg.device,
+            policy_kwargs=dict(optimizer_kwargs=dict(eps=cfg.adam_eps)), verbose=0,
+        )
+        if cfg.init_from:
+            model.set_parameters(cfg.init_from, exact_match=True, device=cfg.device)
+            print(f"initialised from {cfg.init_from}")
+        print(f"policy parameters: {count_parameters(model.policy)}")
+    on_tty = sys.stdout.isatty() if progress is None else progress
+    fmt = ["csv", "tensorboard"] + (["log"] if on_tty else ["stdout"])
+    model.set_logger(configure(str(run_dir), fmt))
+    remaining = cfg.total_steps - model.num_timesteps
+    t0, n0 = time.time(), model.num_timesteps
+    try:
+        if remaining > 0:
+            model.learn(remaining, callback=make_callback(cfg, run_dir), reset_num_timesteps=False,
+                        progress_bar=on_tty)
+    finally:
+        rate = (model.num_timesteps - n0) / max(time.time() - t0, 1e-9)
+        print(f"{model.num_timesteps} steps, {rate:.0f} env steps/s this segment")
+        venv.close()
+    model.save(run_dir / "model.zip")
+    norm = model.get_vec_normalize_env()
+    if norm is not None:
+        norm.save(str(run_dir / "vecnormalize.pkl"))
+    return run_dir / "model.zip"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="densesumo train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", choices=sorted(PRESETS), default="paper-e1")
+    p.add_argument("--run-dir", type=Path, help="run folder (default runs/<preset>-<time>)")
+    p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue this run from its last checkpoint")
+    p.add_argument("--total-steps", type=int)
+    p.add_argument("--n-envs", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--curriculum", action="store_true", help="resample N and sparser gaps each reset")
+    p.add_argument("--checkpoint-every", type=int)
+    p.add_argument("--eval-every", type=int)
+    p.add_argument("--eval-episodes", type=int)
+    p.add_argument("--init-from", type=str, help="model .zip to initialise the policy from")
+    args = p.parse_args(argv)
+    if args.resume:
+        meta = json.loads((args.resume / "config.json").read_text())
+        cfg = TrainConfig(**meta["config"])
+        if args.total_steps:
+            cfg = cfg.replace(total_steps=args.total_steps)
+        train(cfg, args.resume, resume=True)
+        return 0
+    cfg = PRESETS[args.preset]
+    overrides = {k: v for k, v in dict(total_steps=args.total_steps, n_envs=args.n_envs, seed=args.seed,
+                                       checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
+                                       eval_episodes=args.eval_episodes, init_from=args.init_from).items()
+                 if v is not None}
+    if args.curriculum:
+        overrides["curriculum"] = True
+    cfg = cfg.replace(**overrides)
+    for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes"):
+        if getattr(cfg, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(cfg, name)}")
+    run_dir = args.run_dir or REPO / "runs" / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    path = train(cfg, run_dir)
+    print(f"model: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
