@@ -53,13 +53,12 @@ class SumoSim:
     """One libsumo simulation, restarted per episode with ``load`` (same process, new seed)."""
 
     def __init__(self, additional_xml: str) -> None:
+        self._additional = additional_xml
         self._tmp = tempfile.mkdtemp(prefix="densesumo_")
         self._types = os.path.join(self._tmp, "types.add.xml")
-        with open(self._types, "w") as f:
-            f.write(additional_xml)
         self._started = False
         self._context = False
-        atexit.register(self.close)
+        atexit.register(self._cleanup)
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self, net_file: str, seed: int, dt_s: float, extra_args: Sequence[str] = ()) -> None:
@@ -71,6 +70,10 @@ class SumoSim:
                 "process is still running: close() it first, or run each env in its own process "
                 "(gymnasium AsyncVectorEnv / stable-baselines3 SubprocVecEnv)."
             )
+        if not os.path.isfile(self._types):
+            os.makedirs(self._tmp, exist_ok=True)
+            with open(self._types, "w") as f:
+                f.write(self._additional)
         args = ["-n", net_file, "-a", self._types, "--seed", str(int(seed)), *base_options(dt_s),
                 *extra_args]
         try:
@@ -98,8 +101,10 @@ class SumoSim:
             self._started = False
         if _running is self:
             _running = None
-        if os.path.isdir(self._tmp):
-            shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def _cleanup(self) -> None:
+        self.close()
+        shutil.rmtree(self._tmp, ignore_errors=True)
 
     @property
     def running(self) -> bool:

@@ -1,0 +1,240 @@
+"""The co-simulation core against SUMO: determinism, cooperation, stop-and-go, soundness."""
+
+import dataclasses
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from densesumo.baselines.scripted import GapSeeker
+from densesumo.config import SumoConfig
+from densesumo.sim import SumoError
+from densesumo.world import World
+
+ALL = SumoConfig(context_radius_m=5000.0)
+
+
+def trajectory_hash(w: World, seed: int, steps: int = 200) -> str:
+    h = hashlib.sha256()
+    w.reset(seed)
+    for k in range(steps):
+        f = w.step((0.3 if k < 20 else -0.5, 0.01), "direct")
+        all_ = w.read_all()
+        order = np.argsort(all_["idx"])
+        for key in ("idx", "x", "y", "v"):
+            h.update(np.ascontiguousarray(all_[key][order]).tobytes())
+        h.update(np.array([f.ego.x, f.ego.y, f.ego.psi, f.ego.v]).tobytes())
+        if f.outcome is not None:
+            break
+    return h.hexdigest()
+
+
+def test_same_seed_replays_bit_identically(make_world):
+    with make_world(n_vehicles=60, stop_and_go=0.5) as w:
+        a = trajectory_hash(w, 11)
+        b = trajectory_hash(w, 11)  # the same process, after load
+        c = trajectory_hash(w, 12)
+        w.close()
+        d = trajectory_hash(w, 11)  # after close + start
+    assert a == b == d
+    assert a != c
+    code = ("import json,sys; sys.path.insert(0, 'tests'); from test_sim import trajectory_hash;"
+            "from densesumo.world import World; from densesumo.config import ScenarioConfig;"
+            "w = World(ScenarioConfig(n_vehicles=60, stop_and_go=0.5)); print(json.dumps(trajectory_hash(w, 11)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == a
+
+
+def test_second_simulation_in_one_process_is_refused(make_world):
+    with make_world() as w1:
+        w1.reset(0)
+        w2 = World()
+        with pytest.raises(SumoError, match="one simulation per process"):
+            w2.reset(0)
+        w2.close()
+        w1.step()  # the first is untouched
+
+
+def nose_in(w: World, seed: int, nose_m: float = 0.5):
+    """Place the ego still with its body ``nose_m`` into the target lane; return the frame."""
+    f = w.reset(seed)
+    road = w.road
+    y = road.lane_center_y[1] - road.lane_width_m / 2 + nose_m - 0.9
+    w.ego = dataclasses.replace(w.ego, y=y, psi=0.0, v=0.0, a=0.0)
+    return f
+
+
+def follower_of(f, ego_x):
+    """Registry index of the nearest target-lane vehicle whose front is behind the ego's rear."""
+    behind = (f.lane == 1) & (f.x + 2.0 < ego_x - 2.0) & (f.x > ego_x - 50)
+    return int(f.idx[behind][np.argmax(f.x[behind])]) if behind.any() else None
+
+
+def run_nose_in(w: World, seed: int, steps: int = 50):
+    f = nose_in(w, seed)
+    fol = follower_of(f, w.ego.x)
+    yielded, passed = False, False
+    for _ in range(steps):
+        f = w.step((0.0, 0.0), "direct")
+        if f.outcome is not None:
+            break
+        sel = f.idx == fol
+        if sel.any():
+            yielded |= bool(f.yielding[sel][0])
+            passed |= bool(f.x[sel][0] + 2.0 > w.ego.x - 2.0 + 0.5)
+    return fol, yielded, passed
+
+
+def test_cooperative_followers_yield_and_aggressive_ones_do_not(make_world):
+    seeds = range(20)
+    with make_world(drivers="cooperative") as w:
+        coop = [run_nose_in(w, s) for s in seeds]
+    with make_world(drivers="aggressive") as w:
+        aggr = [run_nose_in(w, s) for s in seeds]
+    coop = [r for r in coop if r[0] is not None]
+    aggr = [r for r in aggr if r[0] is not None]
+    assert len(coop) >= 15 and len(aggr) >= 15
+    # p_c = 1: the follower yields and keeps behind the ego's rear in (nearly) every run
+    assert sum(y for _, y, _ in coop) >= 0.9 * len(coop)
+    assert sum(not p for _, _, p in coop) >= 0.9 * len(coop)
+    # p_c = 0 and no footprint overlap: it never yields, and it drives on past the ego
+    assert sum(y for _, y, _ in aggr) == 0
+    assert sum(p for _, _, p in aggr) >= 0.5 * len(aggr)
+
+
+def test_mixed_yields_between(make_world):
+    with make_world(drivers="mixed") as w:
+        rates = []
+        for s in range(10):
+            nose_in(w, s)
+            n_seen = n_yield = 0
+            for _ in range(30):
+                f = w.step((0.0, 0.0), "direct")
+                seen = (f.lane == 1) & (f.x < w.ego.x) & (f.x > w.ego.x - 50)
+                n_seen += int(seen.sum())
+                n_yield += int(f.yielding[seen].sum())
+            rates.append(n_yield / max(n_seen, 1))
+    assert 0.2 < np.mean(rates) < 0.8
+
+
+def first_yield_step(w: World, seed: int, drift_m: float = 0.02) -> int | None:
+    """Drift the still ego sideways into the target lane; the step the follower first yields."""
+    nose_in(w, seed, nose_m=-0.5)
+    fol = follower_of(w.frame, w.ego.x)
+    for k in range(1, 80):
+        w.ego = dataclasses.replace(w.ego, y=w.ego.y + drift_m)
+        f = w.step((0.0, 0.0), "direct")
+        sel = f.idx == fol
+        if sel.any() and f.yielding[sel][0]:
+            return k
+    return None
+
+
+def test_perception_offset_shifts_the_first_reaction(make_world):
+    with make_world(drivers="cooperative", perception_offset_m=(0.15, 0.15)) as w:
+        wide = [first_yield_step(w, s) for s in range(5)]
+    with make_world(drivers="cooperative", perception_offset_m=(-0.15, -0.15)) as w:
+        narrow = [first_yield_step(w, s) for s in range(5)]
+    for a, b in zip(wide, narrow):
+        assert a is not None and b is not None
+        # 0.3 m more lateral field of view at 0.02 m per step: 15 steps earlier (±1 for the step grid)
+        assert abs((b - a) - 15) <= 1
+
+
+def record_speeds(w: World, seed: int, steps: int = 200):
+    w.reset(seed)
+    w.ego = dataclasses.replace(w.ego, y=w.road.lane_center_y[0], psi=0.0, v=0.0)
+    speeds, min_accel = {}, 0.0
+    for _ in range(steps):
+        w.step((0.0, 0.0), "direct")
+        a = w.read_all()
+        for i, v in zip(a["idx"], a["v"]):
+            speeds.setdefault(int(i), []).append(v)
+        min_accel = min(min_accel, float(a["accel"].min()))
+    return {i: np.array(v) for i, v in speeds.items() if len(v) == steps}, min_accel
+
+
+def stopped_and_restarted(v: np.ndarray) -> bool:
+    stops = np.flatnonzero(v < 0.1)
+    return bool(len(stops)) and bool(np.any(v[stops[0]:] > 1.0))
+
+
+def test_stop_and_go_vehicles_stop_and_restart(make_world):
+    # sparse traffic, so that what stops a vehicle is its own cycle rather than a jam
+    with make_world(sumo=ALL, stop_and_go=0.5, n_vehicles=30, gap_min_m=8.0) as w:
+        speeds, _ = record_speeds(w, 5)
+        flagged = [i for i in speeds if w.drivers.stop_go[i]]
+        others = [i for i in speeds if not w.drivers.stop_go[i] and w.drivers.p_coop[i] >= 0]
+        assert len(flagged) >= 8 and len(others) >= 8
+        assert sum(stopped_and_restarted(speeds[i]) for i in flagged) >= 0.8 * len(flagged)
+        # they spend far more time standing than the steady drivers
+        standing = lambda ids: np.mean([np.mean(speeds[i] < 0.1) for i in ids])  # noqa: E731
+        assert standing(flagged) > 2 * standing(others) + 0.1
+
+
+def test_nobody_brakes_harder_than_emergency_decel(make_world):
+    with make_world(sumo=ALL, stop_and_go=0.5, n_vehicles=60) as w:
+        _, min_accel = record_speeds(w, 6)
+        assert min_accel >= -w.cfg.emergency_decel_mps2 - 1e-6
+
+
+def test_desired_speed_is_rate_limited(make_world):
+    from densesumo.drivers import desired_speed, ramp
+
+    v_des, cycle, stop = np.array([4.0]), np.array([15.0]), np.array([8.0])
+    sg = np.array([True])
+    cmd, seen = v_des.copy(), []
+    for k in range(200):
+        target = desired_speed(k * 0.2, v_des, sg, cycle, stop, np.array([0.0]))
+        new = ramp(cmd, target, 1.5 * 0.2)
+        assert abs(new - cmd)[0] <= 0.3 + 1e-12
+        cmd = new
+        seen.append(cmd[0])
+    assert min(seen) == 0.0 and max(seen) == 4.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, stop_and_go", [(60, 0.0), (100, 0.0), (60, 0.5)])
+def test_dense_traffic_is_sound(make_world, n, stop_and_go):
+    """200 episodes with a slow, non-merging ego: no background collisions or teleports, and the
+    ego always has target-lane traffic beside it (E1: a vehicle within 25 m of its centre — IDM
+    spreads the platoon to 6–15 m spacings; E2, whose stopped drivers open holes ahead of them: a
+    vehicle behind it within 50 m, i.e. the traffic never passes the ego)."""
+    with make_world(n_vehicles=n, stop_and_go=stop_and_go) as w:
+        lane_c0 = w.road.lane_center_y[0]
+        for seed in range(200):
+            f = w.reset(seed)
+            w.ego = dataclasses.replace(w.ego, y=lane_c0, psi=0.0)
+            for _ in range(200):
+                to_end = w.road.deadend_x - (w.ego.x + 2.0)
+                f = w.step((0.5 * (1.0 - w.ego.v) if to_end > 3 else -4.0, 0.0), "direct")
+                assert f.outcome in (None, "timeout"), f"seed {seed}: {f.outcome}"
+                lane1 = f.lane == 1
+                dx = f.x[lane1] - w.ego.x
+                where = f"seed {seed}, t={f.time_s:.1f}s"
+                assert np.any((dx < 0) & (dx > -50.0)), f"{where}: no target-lane vehicle behind the ego"
+                if stop_and_go == 0.0:
+                    assert np.any(np.abs(dx) <= 25.0), f"{where}: target lane empty beside the ego"
+            bg = [c for c in w.sumo_collisions() if "ego" not in c]
+            assert bg == [], f"seed {seed}: background collisions {bg}"
+            assert w.sumo_teleports() == 0
+
+
+def test_scripted_gap_seeking_merge_is_solvable(make_world):
+    def successes(drivers: str) -> int:
+        with make_world(drivers=drivers) as w:
+            g, wins = GapSeeker(w.road), 0
+            for seed in range(20):
+                f = w.reset(seed)
+                g.reset()
+                while f.outcome is None:
+                    f = w.step(g.act(f), "direct")
+                wins += f.outcome == "success"
+            return wins
+
+    coop, aggr = successes("cooperative"), successes("aggressive")
+    assert coop >= 10
+    assert aggr < coop
