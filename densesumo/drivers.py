@@ -24,7 +24,7 @@ def desired_speed(t_s: float, v_des: np.ndarray, stop_go: np.ndarray, cycle_s: n
 
 def ramp(current: np.ndarray, target: np.ndarray, max_change: float) -> np.ndarray:
     """Move ``current`` towards ``target`` by at most ``max_change``."""
-    return current + np.clip(target - current, -max_change, max_change)
+    return current + np.minimum(np.maximum(target - current, -max_change), max_change)
 
 
 def idm_accel(v: np.ndarray, v0: np.ndarray, gap_m: np.ndarray, v_lead: float | np.ndarray,

@@ -9,7 +9,7 @@ distance travelled is v·dt + ½·a·dt², or v² / (2|a|) if the ego stops with
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from densesumo.config import EgoConfig
 
@@ -63,7 +63,7 @@ def propagate(state: EgoState, a: float, delta: float, dt: float, cfg: EgoConfig
         y = state.y + radius * (math.cos(course) - math.cos(course + dpsi))
         psi = state.psi + dpsi
     stalled = state.v + a * dt < 0.0 and a <= state.a
-    return replace(state, x=x, y=y, psi=psi, v=v_end, a=a, delta=delta, stalled=stalled)
+    return EgoState(x, y, psi, v_end, a, delta, state.jerk, state.steer_rate, stalled)
 
 
 def step_jerk(state: EgoState, jerk: float, steer_rate: float, dt: float, cfg: EgoConfig) -> EgoState:
@@ -72,7 +72,8 @@ def step_jerk(state: EgoState, jerk: float, steer_rate: float, dt: float, cfg: E
     steer_rate = _clip(steer_rate, cfg.steer_rate_radps)
     a = _clip(state.a + jerk * dt, cfg.accel_mps2)
     delta = _clip(state.delta + steer_rate * dt, cfg.steer_rad)
-    return replace(propagate(state, a, delta, dt, cfg), jerk=jerk, steer_rate=steer_rate)
+    out = propagate(state, a, delta, dt, cfg)
+    return EgoState(out.x, out.y, out.psi, out.v, out.a, out.delta, jerk, steer_rate, out.stalled)
 
 
 def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: EgoConfig) -> EgoState:
@@ -84,4 +85,5 @@ def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: Ego
     a = _clip(accel, cfg.accel_mps2)
     delta = _clip(steer, cfg.steer_rad)
     out = propagate(state, a, delta, dt, cfg)
-    return replace(out, jerk=(a - state.a) / dt, steer_rate=(delta - state.delta) / dt)
+    return EgoState(out.x, out.y, out.psi, out.v, out.a, out.delta, (a - state.a) / dt,
+                    (delta - state.delta) / dt, out.stalled)

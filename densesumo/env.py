@@ -174,14 +174,17 @@ class DenseMergeEnv(gym.Env):
 
     def action_to_controls(self, action: np.ndarray) -> tuple[float, float]:
         """Physical controls of an action: (jerk, steering rate) or (accel, steering angle)."""
-        a = np.asarray(action, dtype=np.float64).reshape(2)
-        if not np.all(np.isfinite(a)):
+        try:
+            u0, u1 = (float(v) for v in np.asarray(action).reshape(2))
+        except ValueError as exc:
+            raise ValueError(f"action {action!r}: expected 2 numbers") from exc
+        if not (math.isfinite(u0) and math.isfinite(u1)):
             raise ValueError(f"action {action!r} is not finite")
         if self.control == "direct":
-            return float(a[0]), float(a[1])
-        a = np.clip(a, -1.0, 1.0)
-        phys = self._act_mid + self._act_half * a
-        return float(phys[0]), float(phys[1])
+            return u0, u1
+        u0, u1 = min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0)
+        return (float(self._act_mid[0] + self._act_half[0] * u0),
+                float(self._act_mid[1] + self._act_half[1] * u1))
 
     def _curriculum_scenario(self) -> ScenarioConfig:
         """Authors' curriculum, resampled each reset: N ~ U{10..N}, sparser gaps (gap_min ~ U[2, 6.4] m)."""

@@ -48,34 +48,54 @@ class ObservationBuilder:
         self._steer_scale = max(abs(v) for v in ego.steer_rad)
         self._jerk_scale = max(abs(v) for v in ego.jerk_mps3)
         self._rate_scale = max(abs(v) for v in ego.steer_rate_radps)
+        # a car covers at most this many cells (rotated by up to 90°)
+        self._span = np.arange(math.ceil(2 * math.hypot(self._len, self._wid) / 2 / self.cfg.cell_m) + 1)
 
     def grid(self, frame: Frame) -> np.ndarray:
         g = np.zeros(self.grid_shape, dtype=np.float32)
-        ego = frame.ego
-        # walls: cells where the column's lane is not road
-        lanes = frame.ego_lane + np.array([1, 0, -1])
-        xs = ego.x + self.cell_dx
-        g[0] = ~self.road.lane_exists(lanes[:, None], xs[None, :])
+        ego, road, cell, f = frame.ego, self.road, self.cfg.cell_m, self.cfg.fov_cells
+        n = self.n_cells
+        occ = g[0]
+        # walls: cells whose column's lane is not road there (cell j is at ego.x + (j − F)·cell)
+        j_start = math.ceil(f + (road.approach_start_x - ego.x) / cell)  # first cell on the road
+        j_end = math.floor(f + (road.exit_end_x - ego.x) / cell)  # last cell on the road
+        j_dead = math.floor(f + (road.deadend_x - ego.x) / cell)  # last cell of lane 0
+        for c, lane in enumerate((frame.ego_lane + 1, frame.ego_lane, frame.ego_lane - 1)):
+            if lane < 0 or lane >= road.lanes:
+                occ[c] = 1.0
+                continue
+            last = j_dead if lane == 0 else j_end
+            if j_start > 0:
+                occ[c, : min(j_start, n)] = 1.0
+            if last < n - 1:
+                occ[c, max(last + 1, 0):] = 1.0
         # the ego's own body in the current column
-        hx = geometry.half_extent_x(ego.psi, self._len, self._wid)
-        g[0, 1, np.abs(self.cell_dx) <= hx] = 1.0
-        # the others
+        k = math.floor(geometry.half_extent_x(ego.psi, self._len, self._wid) / cell)
+        occ[1, max(f - k, 0): f + k + 1] = 1.0
+        # the others: each fills the cells whose centre lies within its extent along the road
+        dx = frame.x - ego.x
         col = 1 - (frame.lane - frame.ego_lane)
-        near = (col >= 0) & (col <= 2)
+        near = (col >= 0) & (col <= 2) & (np.abs(dx) <= f * cell + self._len)
         if near.any():
-            dx = frame.x[near] - ego.x
-            ohx = geometry.half_extent_x(frame.psi[near], self._len, self._wid)
-            covers = np.abs(self.cell_dx[None, :] - dx[:, None]) <= ohx[:, None]
-            veh, cells = np.nonzero(covers)
-            if len(veh):
-                c = col[near][veh]
-                rel_v = np.clip((frame.v[near] - ego.v) / self.cfg.rel_speed_scale_mps, -1.0, 1.0)
-                rel_y = (frame.y[near] - ego.y) / self.road.lane_width_m
-                rel_h = geometry.wrap_angle(frame.psi[near] - ego.psi) / math.pi
-                g[0, c, cells] = 1.0
-                g[1, c, cells] = rel_v[veh]
-                g[2, c, cells] = rel_y[veh]
-                g[3, c, cells] = rel_h[veh]
+            dx, col = dx[near], col[near]
+            psi = frame.psi[near]
+            ohx = geometry.half_extent_x(psi, self._len, self._wid)
+            lo = np.maximum(np.ceil(f + (dx - ohx) / cell), 0).astype(np.int64)
+            hi = np.minimum(np.floor(f + (dx + ohx) / cell), n - 1).astype(np.int64)
+            cells = lo[:, None] + self._span[None, :]
+            ok = cells <= hi[:, None]
+            veh = np.broadcast_to(np.arange(len(dx))[:, None], cells.shape)[ok]
+            flat = (col[:, None] * n + cells)[ok]
+            if len(flat):
+                rel_v = (frame.v[near] - ego.v) * (1.0 / self.cfg.rel_speed_scale_mps)
+                rel_v = np.minimum(np.maximum(rel_v, -1.0), 1.0)
+                rel_y = (frame.y[near] - ego.y) * (1.0 / road.lane_width_m)
+                rel_h = geometry.wrap_angle(psi - ego.psi) * (1.0 / math.pi)
+                gf = g.reshape(4, -1)
+                gf[0, flat] = 1.0
+                gf[1, flat] = rel_v[veh]
+                gf[2, flat] = rel_y[veh]
+                gf[3, flat] = rel_h[veh]
         return g
 
     def ego_vector(self, frame: Frame) -> np.ndarray:
@@ -94,7 +114,7 @@ class ObservationBuilder:
             e.jerk / self._jerk_scale,
             e.steer_rate / self._rate_scale,
         ], dtype=np.float32)
-        return np.clip(vec, EGO_LOW, EGO_HIGH)
+        return np.minimum(np.maximum(vec, EGO_LOW), EGO_HIGH)
 
     def __call__(self, frame: Frame) -> dict[str, np.ndarray]:
         return {"grid": self.grid(frame), "ego": self.ego_vector(frame)}

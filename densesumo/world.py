@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from time import perf_counter
 
 import numpy as np
 
@@ -54,8 +55,6 @@ class Frame:
     psi: np.ndarray
     v: np.ndarray
     lane: np.ndarray
-    distance: np.ndarray
-    """3-circle distance from the ego to each nearby vehicle (0 = collision)."""
     yielding: np.ndarray
     """Which nearby vehicles yielded to the ego in this step (decided before it)."""
     min_distance_m: float
@@ -108,6 +107,10 @@ class World:
         self._half_len = self.cfg.vehicle_length_m / 2.0
         self._half_wid = self.cfg.vehicle_width_m / 2.0
         self._lane_y = np.asarray(self.road.lane_center_y)
+        self._delta_values = delta_grid(self.cfg)
+        self._hx = geometry.half_extent_x(0.0, self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
+        self.timings: dict[str, float] | None = None
+        """Set to ``{}`` to accumulate seconds per phase of :meth:`step` (tools/bench_env.py)."""
         self.frame: Frame | None = None
         self.episode: Episode | None = None
 
@@ -203,6 +206,8 @@ class World:
                 raise ValueError(f"mode={mode!r}: an external ego takes 'jerk' or 'direct' control")
         self.step_count += 1
         t_s = self.step_count * dt
+        timings = self.timings
+        t0 = perf_counter() if timings is not None else 0.0
         for vid in self.sim.arrived():
             i = self._index.get(vid)
             if i is not None:
@@ -216,10 +221,18 @@ class World:
             self._refill()
         if self.ego_mode == "external":
             self._sync_ego()
+        if timings is not None:
+            t1 = perf_counter()
+            timings["drivers"] = timings.get("drivers", 0.0) + t1 - t0
         self.sim.step()
+        if timings is not None:
+            t2 = perf_counter()
+            timings["sumo_step"] = timings.get("sumo_step", 0.0) + t2 - t1
         if self.ego_mode == "sumo":
             self._read_sumo_ego(jerk=None)
         frame = self._observe(yielding_idx)
+        if timings is not None:
+            timings["read"] = timings.get("read", 0.0) + perf_counter() - t2
         in_target = frame.ego_lane == self.road.target_lane
         frame.outcome = self.tracker.update(
             in_target=in_target, min_distance_m=frame.min_distance_m, collision=frame.collision,
@@ -234,7 +247,7 @@ class World:
     def _cooperate(self, dt: float) -> np.ndarray:
         """Decide and command who yields to the ego this step; release the others."""
         f, ego, d = self.frame, self.ego, self.drivers
-        ego_lane = int(self.road.lane_of_y(ego.y))
+        ego_lane = self._lane_index(ego.y)
         yielding_idx = np.zeros(0, dtype=np.int64)
         if len(f.idx):
             idx = f.idx
@@ -253,10 +266,10 @@ class World:
                 gap = (ego.x - hx) - (f.x[mask] + self._half_len)
                 v = f.v[mask]
                 acc = drv.idm_accel(
-                    v, self._vmax_cmd[yi], gap, ego.v, delta_grid(self.cfg)[d.delta_idx[yi]],
+                    v, self._vmax_cmd[yi], gap, ego.v, self._delta_values[d.delta_idx[yi]],
                     d.headway_s[yi], d.min_gap_m[yi], d.accel[yi], d.decel[yi],
                 )
-                acc = np.clip(acc, -self.cfg.emergency_decel_mps2, d.accel[yi])
+                acc = np.minimum(np.maximum(acc, -self.cfg.emergency_decel_mps2), d.accel[yi])
                 self.sim.set_speeds([self._ids[i] for i in yi], np.maximum(v + acc * dt, 0.0).tolist())
                 yielding_idx = yi
         now = np.zeros_like(self._yield)
@@ -288,7 +301,7 @@ class World:
             return
         draw = self.episode.rng.random(n) < self.cfg.lane_change_rate_per_s * dt
         pick = draw & (f.lane >= 1) & (f.lane <= self.cfg.lanes - 1) & self._alive[f.idx]
-        pick &= ~np.isin(f.idx, yielding_idx)
+        pick &= ~self._yield[f.idx]
         if not pick.any():
             return
         # between the through lanes only (1 <-> 2 on a 3-lane road); never into the deadend lane
@@ -318,7 +331,7 @@ class World:
     # --- ego sync and reads ------------------------------------------------------------------
     def _sync_ego(self) -> None:
         ego = self.ego
-        lane = int(np.clip(self.road.lane_of_y(ego.y), 0, self.cfg.lanes - 1))
+        lane = min(max(self._lane_index(ego.y), 0), self.cfg.lanes - 1)
         xf, yf = ego.front(self._half_len)
         if lane == 0 and xf > self.road.approach_end_x:
             xf_hint = self.road.approach_end_x  # past the deadend: the episode ends this step
@@ -345,22 +358,44 @@ class World:
         y = pos[:, 1] - self._half_len * np.sin(psi)
         lane = self.road.lane_of_y(y)
         ego = self.ego
-        dist = geometry.circle_distance(ego.x, ego.y, ego.psi, x, y, psi,
-                                        self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
-        min_d = float(dist.min()) if len(dist) else float("inf")
-        ego_lane = int(self.road.lane_of_y(ego.y))
+        ego_lane = self._lane_index(ego.y)
+        min_d = self._min_distance(ego, x, y, psi)
         xf = ego.x + self._half_len * math.cos(ego.psi)
         deadend = ego_lane == 0 and xf > self.road.deadend_x
         low_lane = 0 if ego.x <= self.road.deadend_x else 1
         offroad = (ego.y < self._lane_y[low_lane] - 1.5) or (ego.y > self._lane_y[-1] + 1.5)
-        yielding = np.isin(idx, yielding_idx) if len(yielding_idx) else np.zeros(len(idx), dtype=bool)
+        yielding = self._yield[idx]
         self.frame = Frame(
             step=self.step_count, time_s=self.step_count * self.cfg.dt_s, ego=ego, ego_lane=ego_lane,
-            idx=idx, x=x, y=y, psi=psi, v=v, lane=lane, distance=dist, yielding=yielding,
+            idx=idx, x=x, y=y, psi=psi, v=v, lane=lane, yielding=yielding,
             min_distance_m=min_d, collision=min_d <= 0.0, deadend=deadend, offroad=bool(offroad),
             outcome=None,
         )
         return self.frame
+
+    def _lane_index(self, y: float) -> int:
+        """Road lane holding lateral position ``y`` (scalar version of RoadGeometry.lane_of_y)."""
+        return math.floor((y - self._lane_y[0]) / self.road.lane_width_m + 0.5)
+
+    def _min_distance(self, ego: EgoState, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> float:
+        """Smallest 3-circle distance from the ego to the others (inf if none), exactly.
+
+        Only cars inside a box around the ego can be nearer than 5.9 m (a centre offset of ≥ 10 m
+        along x or ≥ 6 m along y leaves ≥ 10 − 2·1.111 − 2·0.909 m); the rest are looked at only if the
+        box is empty or holds nobody that near.
+        """
+        if not len(x):
+            return float("inf")
+        box = (np.abs(x - ego.x) < 10.0) & (np.abs(y - ego.y) < 6.0)
+        if box.any():
+            d = geometry.circle_distance(ego.x, ego.y, ego.psi, x[box], y[box], psi[box],
+                                         self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
+            m = float(d.min())
+            if m < 5.9:
+                return m
+        d = geometry.circle_distance(ego.x, ego.y, ego.psi, x, y, psi, self.cfg.vehicle_length_m,
+                                     self.cfg.vehicle_width_m)
+        return float(d.min())
 
     # --- diagnostics (slow paths, for tests and tools) ---------------------------------------
     def vehicle_ids(self, idx: np.ndarray) -> list[str]:

@@ -1,0 +1,116 @@
+#!/usr/bin/env python3
+"""Env speed: full env steps/s vs the bare SUMO step + read of the same scenario (issue 3 §7).
+
+    python tools/bench_env.py                 # N = 15, 60, 100; 2000 steps each
+    python tools/bench_env.py --n 60 --steps 5000
+
+For each N, in one process and one run (this VM is noisy: compare the ratio, not absolute numbers):
+- ``sumo``: simulationStep + reading the ego's context subscription into numpy, ego parked;
+- ``core``: World.step (drivers layer + ego sync + SUMO + reads), no observation;
+- ``env``: DenseMergeEnv.step with random actions (core + observation + reward + info);
+and a per-step breakdown of the env step. Episodes are reset as they end (resets are not timed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def bench(n: int, steps: int, seed: int = 0) -> dict[str, float]:
+    from densesumo.env import DenseMergeEnv
+
+    env = DenseMergeEnv(n_vehicles=n)
+    rng = np.random.default_rng(seed)
+    w = env.world
+    out: dict[str, float] = {}
+
+    # bare SUMO step + read, same scenario
+    elapsed, done, ep = 0.0, 0, 0
+    while done < steps:
+        w.reset(seed + ep)
+        ep += 1
+        for _ in range(200):
+            t0 = time.perf_counter()
+            w.sim.step()
+            w.sim.read_context()
+            elapsed += time.perf_counter() - t0
+            done += 1
+    out["sumo_ms"] = 1e3 * elapsed / done
+
+    # World.step: the co-simulation without the observation
+    elapsed, done, ep = 0.0, 0, 0
+    while done < steps:
+        f = w.reset(seed + ep)
+        ep += 1
+        while f.outcome is None and done < steps:
+            a = (rng.uniform(-4, 2), rng.uniform(-0.4, 0.4))
+            t0 = time.perf_counter()
+            f = w.step(a, "jerk")
+            elapsed += time.perf_counter() - t0
+            done += 1
+    out["core_ms"] = 1e3 * elapsed / done
+
+    # the full env step, with a breakdown
+    w.timings = {}
+    obs_t = rew_t = 0.0
+    elapsed, done, ep = 0.0, 0, 0
+    orig_obs, orig_pot = env._obs, env._potential
+
+    def timed_obs(frame):
+        nonlocal obs_t
+        t = time.perf_counter()
+        r = orig_obs(frame)
+        obs_t += time.perf_counter() - t
+        return r
+
+    def timed_pot(frame):
+        nonlocal rew_t
+        t = time.perf_counter()
+        r = orig_pot(frame)
+        rew_t += time.perf_counter() - t
+        return r
+
+    env._obs, env._potential = timed_obs, timed_pot
+    while done < steps:
+        env.reset(seed=seed + ep)
+        w.timings, obs_t, rew_t = ({}, 0.0, 0.0) if done == 0 else (w.timings, obs_t, rew_t)
+        ep += 1
+        term = trunc = False
+        while not (term or trunc) and done < steps:
+            a = rng.uniform(-1, 1, 2)
+            t0 = time.perf_counter()
+            _, _, term, trunc, _ = env.step(a)
+            elapsed += time.perf_counter() - t0
+            done += 1
+    env.close()
+    out["env_ms"] = 1e3 * elapsed / done
+    for k, v in w.timings.items():
+        out[f"{k}_ms"] = 1e3 * v / done
+    out["observation_ms"] = 1e3 * obs_t / done
+    out["reward_ms"] = 1e3 * rew_t / done
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--n", type=int, nargs="+", default=[15, 60, 100], help="vehicles (N)")
+    p.add_argument("--steps", type=int, default=2000)
+    args = p.parse_args(argv)
+    print("| N | bare SUMO step+read (ms) | core step (ms) | env step (ms) | env steps/s | env / bare | "
+          "breakdown of the env step (ms): SUMO step · reads · drivers · observation · reward · rest |")
+    print("|---|---|---|---|---|---|---|")
+    for n in args.n:
+        r = bench(n, args.steps)
+        rest = r["env_ms"] - r["sumo_step_ms"] - r["read_ms"] - r["drivers_ms"] - r["observation_ms"] - r["reward_ms"]
+        print(f"| {n} | {r['sumo_ms']:.3f} | {r['core_ms']:.3f} | {r['env_ms']:.3f} | {1e3 / r['env_ms']:.0f} | "
+              f"{r['env_ms'] / r['sumo_ms']:.2f} | {r['sumo_step_ms']:.3f} · {r['read_ms']:.3f} · "
+              f"{r['drivers_ms']:.3f} · {r['observation_ms']:.3f} · {r['reward_ms']:.3f} · {rest:.3f} |",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
