@@ -1,0 +1,262 @@
+"""DenseMerge-v0: API, seeding, observation meaning, reward terms, outcomes, rendering."""
+
+import dataclasses
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import densesumo
+from densesumo.baselines.scripted import GapSeeker
+from densesumo.config import EgoConfig, RewardConfig, ScenarioConfig
+from densesumo.ego import EgoState
+from densesumo.env import DenseMergeEnv
+from densesumo.net import load_geometry
+from densesumo.observation import ObservationBuilder
+from densesumo.reward import potential, step_reward
+from densesumo.world import Frame
+
+
+@pytest.fixture
+def env():
+    e = gym.make(densesumo.ENV_ID)
+    yield e
+    e.close()
+
+
+def test_make_with_paper_arguments():
+    e = gym.make(densesumo.ENV_ID, lanes=2, n_vehicles=30, drivers="aggressive", stop_and_go=0.5,
+                 gap_min=2.0, control="jerk", render_mode=None, timeout_s=20.0)
+    u = e.unwrapped
+    assert (u.scenario.lanes, u.scenario.n_vehicles, u.scenario.gap_min_m, u.scenario.timeout_s) == (2, 30, 2.0, 20.0)
+    assert e.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
+    assert e.observation_space["grid"].shape == (4, 3, 101) and e.observation_space["ego"].shape == (9,)
+    e.close()
+    with pytest.raises(TypeError, match="unknown scenario argument 'n_cars'"):
+        DenseMergeEnv(n_cars=3)
+    with pytest.raises(ValueError, match="n_vehicles=0"):
+        DenseMergeEnv(n_vehicles=0)
+    with pytest.raises(ValueError, match="control"):
+        DenseMergeEnv(control="torque")
+
+
+def test_action_mapping_is_linear_onto_the_bounds():
+    e = DenseMergeEnv()
+    assert e.action_to_controls([-1, -1]) == pytest.approx((-4.0, -0.4))
+    assert e.action_to_controls([1, 1]) == pytest.approx((2.0, 0.4))
+    assert e.action_to_controls([0, 0]) == pytest.approx((-1.0, 0.0))
+    with pytest.raises(ValueError, match="finite"):
+        e.action_to_controls([np.nan, 0])
+    d = DenseMergeEnv(control="direct")
+    assert list(d.action_space.low) == pytest.approx([-4.0, -0.6]) and list(d.action_space.high) == pytest.approx([3.5, 0.6])
+
+
+def test_passes_gymnasium_and_sb3_env_checkers(env):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    # skip_render_check: the checker builds a second env and resets it while the first one's SUMO
+    # runs, which libsumo (one simulation per process) refuses by design; rendering is tested below.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+    assert [str(w.message) for w in caught] == []
+    # SB3's checker takes any 3-D Box for an image. The grid is float32 on purpose (a uint8 grid would
+    # be rescaled by SB3 as pixels) and BetaPolicy has its own extractor: these four are expected.
+    expected = ("observation grid is an image but its `dtype` is (float32)",
+                "observation space grid is an image but the upper and lower bounds",
+                "Treating image space as channels-last",
+                "minimal resolution for an image is 36x36")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(env.unwrapped)
+    for w in caught:
+        assert any(e in str(w.message) for e in expected), str(w.message)
+
+
+def rollout(e, seed, actions):
+    obs, info = e.reset(seed=seed)
+    out = [(obs, None, info)]
+    for a in actions:
+        obs, r, term, trunc, info = e.step(a)
+        out.append((obs, r, info))
+        if term or trunc:
+            break
+    return out
+
+
+def same(a, b):
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
+        assert np.array_equal(oa["grid"], ob["grid"]) and np.array_equal(oa["ego"], ob["ego"])
+        assert ra == rb
+        assert ia.keys() == ib.keys()
+        for k in ia:
+            assert ia[k] == ib[k] or (isinstance(ia[k], float) and math.isnan(ia[k]) and math.isnan(ib[k]))
+
+
+def test_seeded_reset_replays_exactly(env):
+    actions = np.random.default_rng(0).uniform(-1, 1, (120, 2)).astype(np.float32)
+    a = rollout(env, 42, actions)
+    b = rollout(env, 42, actions)
+    same(a, b)
+    c = rollout(env, 43, actions)
+    assert not np.array_equal(a[0][0]["grid"], c[0][0]["grid"])
+
+
+def test_unseeded_reset_continues_the_env_rng():
+    seqs = []
+    for _ in range(2):
+        e = DenseMergeEnv()
+        e.reset(seed=5)
+        seqs.append([e.reset()[1]["episode_seed"] for _ in range(3)])
+        e.close()
+    assert seqs[0] == seqs[1]
+    assert len(set(seqs[0])) == 3 and 5 not in seqs[0]
+
+
+# --- observation meaning, on crafted frames (no SUMO) --------------------------------------------
+ROAD = load_geometry(3)
+OBS = ObservationBuilder(ROAD, ScenarioConfig(), EgoConfig())
+
+
+def frame(ego, xs=(), ys=(), vs=(), psis=()):
+    xs, ys = np.array(xs, float), np.array(ys, float)
+    n = len(xs)
+    return Frame(step=0, time_s=0.0, ego=ego, ego_lane=int(ROAD.lane_of_y(ego.y)), idx=np.arange(n),
+                 x=xs, y=ys, psi=np.array(psis, float) if len(psis) else np.zeros(n),
+                 v=np.array(vs, float) if len(vs) else np.zeros(n), lane=ROAD.lane_of_y(ys),
+                 yielding=np.zeros(n, bool), min_distance_m=5.0, collision=False, deadend=False,
+                 offroad=False, outcome=None)
+
+
+def test_vehicle_fills_its_cells_with_its_values():
+    y0, y1 = ROAD.lane_center_y[0], ROAD.lane_center_y[1]
+    ego = EgoState(x=500.0, y=y0 + 0.3, psi=0.0, v=2.0, a=0.0, delta=0.0)
+    # a car in the lane to the left, 10 m ahead, 1 m/s faster, heading 0.1 rad
+    g = OBS.grid(frame(ego, [510.0], [y1], [3.0], [0.1]))
+    left = g[:, 0]
+    covered = np.flatnonzero(left[0])
+    hx = 2.0 * math.cos(0.1) + 0.9 * math.sin(0.1)
+    assert list(covered) == [j for j in range(101) if abs((j - 50) - 10.0) <= hx]
+    assert np.allclose(left[1, covered], 1.0 / 5.0)
+    assert np.allclose(left[2, covered], (y1 - ego.y) / 3.0)
+    assert np.allclose(left[3, covered], 0.1 / math.pi)
+    # the ego itself in the current column, the right column is off the road (a wall)
+    assert list(np.flatnonzero(g[0, 1])) == [48, 49, 50, 51, 52]
+    assert g[0, 2].all() and not g[1:, 2].any()
+    # nothing else anywhere
+    assert g[0, 0].sum() == len(covered) and not g[1:, 1].any()
+
+
+def test_deadend_is_a_wall_at_the_lane_end():
+    y0 = ROAD.lane_center_y[0]
+    ego = EgoState(x=ROAD.deadend_x - 12.0, y=y0, psi=0.0, v=1.0, a=0.0, delta=0.0)
+    g = OBS.grid(frame(ego))
+    cur = g[0, 1]
+    end_cell = 50 + 12
+    assert cur[end_cell + 1:].all() and not cur[53:end_cell + 1].any()
+    assert not g[1:, 1, end_cell + 1:].any()  # walls carry occupancy only
+    assert not g[0, 0].any()  # lane 1 goes on past the drop
+    vec = OBS.ego_vector(frame(ego))
+    assert vec[0] == pytest.approx((12.0 - 2.0) / 50.0) and vec[1] == 0.0
+    assert vec[2] == pytest.approx((y0 - ROAD.lane_center_y[1]) / 3.0)
+
+
+def test_relative_heading_wraps_to_plus_minus_pi():
+    y1 = ROAD.lane_center_y[1]
+    ego = EgoState(x=500.0, y=y1, psi=0.05, v=2.0, a=0.0, delta=0.0)
+    g = OBS.grid(frame(ego, [490.0], [y1], [2.0], [0.04]))
+    vals = g[3, 1][g[0, 1] > 0]
+    assert vals.min() == pytest.approx(-0.01 / math.pi, abs=1e-6)  # small negative stays small
+
+
+def test_reward_terms_match_hand_computation():
+    cfg = RewardConfig()
+    phi0 = potential(v=2.0, t_m=-3.0, phi_rad=0.05, in_lane=False, d=0.5, cfg=cfg)
+    assert phi0 == pytest.approx(-2.5 * 3 - 10 * 3 - (1 - 0.5))
+    phi1 = potential(v=3.0, t_m=-0.4, phi_rad=0.1, in_lane=True, d=0.2, cfg=cfg)
+    assert phi1 == pytest.approx(-2.5 * 2 - 10 * 0.4 - 0.1 + 1.2)
+    r, terms = step_reward(phi1, phi0, jerk=-2.0, steer_rate=0.3, stalled=True, outcome=None, cfg=cfg)
+    assert r == pytest.approx((phi1 - phi0) - 0.002 - 0.003 - 2.0)
+    assert terms["shaping"] == pytest.approx(phi1 - phi0) and terms["stall_penalty"] == -2.0
+    r, _ = step_reward(phi1, phi0, 0.0, 0.0, False, "success", cfg)
+    assert r == 100.0
+    r, _ = step_reward(phi1, phi0, 0.0, 0.0, False, "timeout", cfg)
+    assert r == -100.0
+    r, terms = step_reward(phi1, phi0, 0.0, 0.0, False, None, RewardConfig(form="per_step"))
+    assert r == pytest.approx(phi1)
+
+
+def test_reward_terms_in_info_sum_to_reward(env):
+    env.reset(seed=1)
+    for _ in range(20):
+        _, r, term, trunc, info = env.step(env.action_space.sample())
+        t = info["reward_terms"]
+        if info["outcome"] is None:
+            assert r == pytest.approx(t["shaping"] + t["jerk_cost"] + t["steer_rate_cost"] + t["stall_penalty"])
+        if term or trunc:
+            break
+
+
+# --- every outcome, from a scripted ego in a crafted scene ----------------------------------------
+def play(e, seed, policy, setup=None):
+    obs, info = e.reset(seed=seed)
+    if setup:
+        setup(e.unwrapped.world)
+    while True:
+        obs, r, term, trunc, info = e.step(policy(e.unwrapped))
+        if term or trunc:
+            return info, r, term, trunc
+
+
+def straighten(world):
+    world.ego = dataclasses.replace(world.ego, y=world.road.lane_center_y[0], psi=0.0)
+
+
+def test_every_outcome_is_reached_and_reported():
+    keys = {"outcome", "is_success", "relaxed_success", "time_to_merge", "time_to_success", "min_distance",
+            "max_abs_jerk", "max_abs_accel", "steps", "episode_seed"}
+    e = DenseMergeEnv(control="direct", drivers="cooperative")
+    try:
+        info, r, term, trunc = play(e, 0, lambda u: (3.5, 0.0), straighten)
+        assert info["outcome"] == "deadend" and term and not trunc and r == -100.0
+        info, *_ = play(e, 0, lambda u: (1.0, -0.5), straighten)
+        assert info["outcome"] == "offroad"
+        info, r, term, trunc = play(e, 0, lambda u: (-4.0, 0.0), straighten)
+        assert info["outcome"] == "timeout" and trunc and not term and info["steps"] == 200
+
+        def onto_a_car(world):
+            f = world.frame
+            j = int(np.argmin(np.abs(f.x - world.ego.x) + 10 * (f.lane != 1)))
+            world.ego = dataclasses.replace(world.ego, x=float(f.x[j]), y=float(f.y[j]), psi=0.0)
+
+        info, *_ = play(e, 0, lambda u: (0.0, 0.0), onto_a_car)
+        assert info["outcome"] == "collision" and info["min_distance"] == 0.0
+        g = GapSeeker(e.road)
+        for seed in range(10):
+            g.reset()
+            info, r, term, _ = play(e, seed, lambda u: g.act(u._frame))
+            if info["outcome"] == "success":
+                break
+        assert info["outcome"] == "success" and info["is_success"] and info["relaxed_success"] and r == 100.0
+        assert info["time_to_success"] == pytest.approx(info["time_to_merge"] + 24 * 0.2)
+        assert keys <= info.keys()
+    finally:
+        e.close()
+
+
+def test_rgb_render_shows_the_red_ego():
+    e = DenseMergeEnv(render_mode="rgb_array")
+    try:
+        e.reset(seed=2)
+        img = e.render()
+        assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+        red = (img[..., 0] > 200) & (img[..., 1] < 40) & (img[..., 2] < 40)
+        assert red.sum() > 200  # a 4 x 1.8 m car at 10 px/m
+        black = (img.sum(axis=2) < 40)
+        assert black.sum() > 200  # the deadend car
+    finally:
+        e.close()
+    assert DenseMergeEnv().render() is None
