@@ -5,7 +5,7 @@
     densesumo train --preset smoke --run-dir /tmp/smoke  # seconds
 
 A run folder holds config.json (every setting, the seed, the git commit, package versions), TensorBoard
-events, progress.csv, monitor*.csv (one per segment of a resumed run), eval.csv, checkpoints/ and at the
+events, progress.csv, monitor.csv (resume<k>.monitor.csv for each resumed segment), eval.csv, checkpoints/ and at the
 end model.zip + vecnormalize.pkl. An existing run folder is never overwritten.
 """
 
@@ -185,10 +185,10 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": sys.argv}
         (run_dir / "config.json").write_text(json.dumps(meta, indent=2))
 
-    segment = len(list(run_dir.glob("monitor*.csv")))
+    segment = len(list(run_dir.glob("*monitor.csv")))
     seed = cfg.seed + 7919 * segment  # a resumed segment gets fresh training episodes
     venv = build_vec_env(cfg, seed)
-    venv = VecMonitor(venv, str(run_dir / ("monitor.csv" if segment == 0 else f"monitor-{segment}.csv")),
+    venv = VecMonitor(venv, str(run_dir / ("monitor.csv" if segment == 0 else f"resume{segment}.monitor.csv")),
                       info_keywords=("is_success", "time_to_merge"))
     lr = cfg.learning_rate
     schedule = (lambda p: lr * p) if cfg.lr_linear_decay else lr

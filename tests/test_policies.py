@@ -1,0 +1,81 @@
+"""Beta policy for SB3: distribution properties, the network, save/load."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import PPO
+
+from densesumo.env import DenseMergeEnv
+from densesumo.policies import BetaDistribution, BetaPolicy, count_parameters
+
+
+def dist(params):
+    return BetaDistribution(2).proba_distribution(th.as_tensor(params, dtype=th.float32))
+
+
+def test_log_prob_finite_at_the_bounds():
+    d = dist(th.randn(4, 4) * 3)
+    for a in (-1.0, 1.0):
+        lp = d.log_prob(th.full((4, 2), a))
+        assert th.isfinite(lp).all()
+
+
+def test_monte_carlo_entropy_matches_analytic():
+    th.manual_seed(0)
+    d = dist(th.tensor([[0.3, -1.2, 2.0, 0.1]]))
+    x = th.stack([d.sample() for _ in range(20000)])
+    mc = -d.log_prob(x.squeeze(1)).mean()
+    assert mc.item() == pytest.approx(d.entropy().item(), abs=0.03)
+
+
+def test_alpha_beta_at_least_one_and_deterministic_is_the_mean():
+    d = dist(th.tensor([[-50.0, 0.0, 50.0, 0.0]]))
+    a, b = d.distribution.concentration1, d.distribution.concentration0
+    assert (a >= 1).all() and (b >= 1).all()
+    mean = 2 * a / (a + b) - 1
+    assert th.allclose(d.get_actions(deterministic=True), mean)
+    # samples stay inside the action space
+    assert d.sample().abs().max() <= 1
+
+
+def test_log_prob_is_the_beta_density_on_minus_one_one():
+    d = dist(th.tensor([[0.5, 0.5, 0.5, 0.5]]))
+    grid = th.linspace(-0.999, 0.999, 2001)
+    pdf = th.exp(dist(th.tensor([[0.5, 0.5, 0.5, 0.5]])).distribution.log_prob(((grid + 1) / 2)[:, None].expand(-1, 2)) - np.log(2))
+    integral = th.trapezoid(pdf[:, 0], grid)
+    assert integral.item() == pytest.approx(1.0, abs=1e-2)
+    assert th.isfinite(d.log_prob(th.zeros(1, 2))).all()
+
+
+@pytest.fixture(scope="module")
+def model():
+    env = DenseMergeEnv(n_vehicles=10)
+    m = PPO(BetaPolicy, env, n_steps=64, batch_size=32, device="cpu", seed=0)
+    yield m
+    env.close()
+
+
+def test_network_shape_and_parameter_count(model, capsys):
+    p = model.policy
+    n = count_parameters(p)
+    print(f"BetaPolicy parameters: {n}")
+    assert 110_000 <= n <= 135_000  # the paper: "around 120,000"
+    assert p.pi_features_extractor is not p.vf_features_extractor
+    pi = {id(x) for x in p.pi_features_extractor.parameters()}
+    vf = {id(x) for x in p.vf_features_extractor.parameters()}
+    assert not pi & vf
+    assert p.pi_features_extractor.conv_out == 32 * 24
+
+
+def test_save_load_round_trip_gives_the_same_actions(model, tmp_path):
+    env = DenseMergeEnv(n_vehicles=10)
+    try:
+        obs, _ = env.reset(seed=1)
+        before = model.predict(obs, deterministic=True)[0]
+        model.save(tmp_path / "m.zip")
+        loaded = PPO.load(tmp_path / "m.zip", device="cpu")
+        after = loaded.predict(obs, deterministic=True)[0]
+        assert np.array_equal(before, after)
+        assert isinstance(loaded.policy, BetaPolicy)
+    finally:
+        env.close()
