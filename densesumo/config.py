@@ -88,6 +88,11 @@ class ScenarioConfig:
     success_hold_s: float = 5.0
     max_episode_s: float = 80.0
     """Hard cap for an ego that entered the target lane but keeps leaving it (reported as timeout)."""
+    success_offset_m: float | None = None
+    """If set, a success step must also have |lateral offset from the target-lane centre| ≤ this. The
+    authors trained with such an alignment rule (0.15 m, 10°) and evaluated without it (the default)."""
+    success_heading_rad: float | None = None
+    """If set, a success step must also have |heading| ≤ this."""
 
     def __post_init__(self) -> None:
         _check_number("lanes", self.lanes, 2, 3, integer=True)
@@ -127,6 +132,10 @@ class ScenarioConfig:
         _check_number("timeout_s", self.timeout_s, self.dt_s, 3600.0)
         _check_number("success_hold_s", self.success_hold_s, self.dt_s, 600.0)
         _check_number("max_episode_s", self.max_episode_s, self.timeout_s, 7200.0)
+        if self.success_offset_m is not None:
+            _check_number("success_offset_m", self.success_offset_m, 0.0, 5.0)
+        if self.success_heading_rad is not None:
+            _check_number("success_heading_rad", self.success_heading_rad, 0.0, math.pi)
 
     # derived, in steps of dt
     @property

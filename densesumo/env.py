@@ -172,6 +172,11 @@ class DenseMergeEnv(gym.Env):
                                 ego_mode="sumo" if self.control == "sumo" else "external")
         return self._world
 
+    @property
+    def state(self):
+        """The current :class:`~densesumo.world.Frame` (for model-based policies and rendering)."""
+        return self._frame
+
     def action_to_controls(self, action: np.ndarray) -> tuple[float, float]:
         """Physical controls of an action: (jerk, steering rate) or (accel, steering angle)."""
         try:

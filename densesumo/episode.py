@@ -17,7 +17,8 @@ class EpisodeTracker:
     - failure, terminated: collision, deadend, offroad (checked first, every step);
     - failure, truncated: timeout — never in the target lane within ``timeout_s``, or no success by
       the hard cap ``max_episode_s`` after having entered it;
-    - success: in the target lane for ``success_hold_s`` consecutive steps.
+    - success: in the target lane for ``success_hold_s`` consecutive steps (``aligned`` steps, where the
+      scenario asks for alignment too).
     """
 
     cfg: ScenarioConfig
@@ -35,7 +36,7 @@ class EpisodeTracker:
         self.max_abs_jerk = self.max_abs_accel = 0.0
 
     def update(self, *, in_target: bool, min_distance_m: float, collision: bool, deadend: bool,
-               offroad: bool, jerk: float, accel: float) -> str | None:
+               offroad: bool, jerk: float, accel: float, aligned: bool | None = None) -> str | None:
         """Advance one step; return the outcome if the episode ends now."""
         if self.outcome is not None:
             raise RuntimeError("the episode has ended: reset before stepping again")
@@ -50,10 +51,10 @@ class EpisodeTracker:
         elif offroad:
             self.outcome = "offroad"
         else:
-            if in_target:
+            if in_target and self.merge_step is None:
+                self.merge_step = self.step
+            if in_target if aligned is None else aligned:
                 self.lane_steps += 1
-                if self.merge_step is None:
-                    self.merge_step = self.step
             else:
                 self.lane_steps = 0
             if self.lane_steps >= self.cfg.success_steps:

@@ -64,15 +64,22 @@ class Frame:
     outcome: str | None
 
 
-def vtypes_xml(cfg: ScenarioConfig, ego: EgoConfig) -> str:
-    """vTypes: one IDM type per δ grid value (SUMO sets δ per type only), the ego types."""
+def vtypes_xml(cfg: ScenarioConfig, ego: EgoConfig, sumo_ego: bool = False) -> str:
+    """vTypes: one IDM type per δ grid value (SUMO sets δ per type only), the ego types.
+
+    With a SUMO-driven ego (``sumo_ego``) the background drivers' own LC2013 cooperative speed
+    adjustment is switched off (``lcCooperativeSpeed=0``): otherwise they would slow down for the
+    ego's strategic lane-change wish whatever their p_c, a cooperation channel the bicycle ego never
+    gets. (With the bicycle ego nobody has such a wish, so the setting changes nothing there.)
+    """
     l, w = cfg.vehicle_length_m, cfg.vehicle_width_m
+    extra = ' lcCooperativeSpeed="0"' if sumo_ego else ""
     lines = ["<additional>"]
     for k, delta in enumerate(delta_grid(cfg)):
         lines.append(
             f'  <vType id="bg{k}" carFollowModel="IDM" delta="{delta:.4f}" length="{l}" width="{w}" '
             f'emergencyDecel="{cfg.emergency_decel_mps2}" speedDev="0" speedFactor="1" '
-            f'maxSpeed="50" laneChangeModel="LC2013" color="0,200,0"/>'
+            f'maxSpeed="50" laneChangeModel="LC2013"{extra} color="0,200,0"/>'
         )
     brake = -ego.accel_mps2[0]
     # followers keep gaps from the leader's decel: give the ego its real braking ability (SMARTS does)
@@ -102,7 +109,7 @@ class World:
         self.sumo_cfg = sumo or SumoConfig()
         self.ego_mode = ego_mode
         self.road: RoadGeometry = load_geometry(self.cfg.lanes, self.sumo_cfg.net_dir)
-        self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg))
+        self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
         self.tracker = EpisodeTracker(self.cfg)
         self._half_len = self.cfg.vehicle_length_m / 2.0
         self._half_wid = self.cfg.vehicle_width_m / 2.0
@@ -234,8 +241,14 @@ class World:
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + perf_counter() - t2
         in_target = frame.ego_lane == self.road.target_lane
+        aligned = in_target
+        if cfg.success_offset_m is not None:
+            t = self.ego.y - self._lane_y[self.road.target_lane]
+            aligned = aligned and abs(t) <= cfg.success_offset_m
+        if cfg.success_heading_rad is not None:
+            aligned = aligned and abs(geometry.wrap_angle(self.ego.psi)) <= cfg.success_heading_rad
         frame.outcome = self.tracker.update(
-            in_target=in_target, min_distance_m=frame.min_distance_m, collision=frame.collision,
+            in_target=in_target, aligned=aligned, min_distance_m=frame.min_distance_m, collision=frame.collision,
             deadend=frame.deadend, offroad=frame.offroad, jerk=self.ego.jerk, accel=self.ego.a,
         )
         return frame

@@ -48,10 +48,16 @@ class TrainConfig:
         return replace(self, **kw)
 
 
+# Training success also asks for an aligned ego (authors: |t| ≤ 0.15 m, |φ| ≤ 10° in training): with the
+# lane-tag rule alone a policy learned to park diagonally across the lane line, its centre just inside
+# the target lane. We use |t| ≤ 0.5 m, |φ| ≤ 10°. Evaluation uses the paper's lane-tag rule.
+ALIGNED = dict(success_offset_m=0.5, success_heading_rad=0.1745)
+
 PRESETS: dict[str, TrainConfig] = {
-    "paper-e1": TrainConfig(preset="paper-e1"),
+    "paper-e1": TrainConfig(preset="paper-e1", env=dict(lanes=3, n_vehicles=60, drivers="mixed",
+                                                         stop_and_go=0.0, gap_min=0.5, **ALIGNED)),
     "paper-e2": TrainConfig(preset="paper-e2", env=dict(lanes=3, n_vehicles=60, drivers="mixed",
-                                                         stop_and_go=0.5, gap_min=0.5)),
+                                                         stop_and_go=0.5, gap_min=0.5, **ALIGNED)),
     "smoke": TrainConfig(preset="smoke", env=dict(lanes=3, n_vehicles=15, drivers="cooperative",
                                                   stop_and_go=0.0, gap_min=0.5),
                          total_steps=1024, n_envs=2, n_steps=256, checkpoint_every=512, eval_every=512,

@@ -135,7 +135,9 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
             n = self.model.num_timesteps
             if n >= self.next_eval:
                 self.next_eval += cfg.eval_every
-                env_kwargs = dict(cfg.env, drivers=cfg.eval_drivers)
+                # the paper's evaluation rule: no alignment requirement for success
+                env_kwargs = {k: v for k, v in cfg.env.items() if not k.startswith("success_")}
+                env_kwargs["drivers"] = cfg.eval_drivers
                 res = evaluate_policy_success(self.model, env_kwargs, eval_seeds(cfg.eval_episodes))
                 for k, v in res.items():
                     self.logger.record(f"eval/{k}", v)
@@ -172,6 +174,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     from densesumo.policies import BetaPolicy, count_parameters
 
     th.set_num_threads(1)
+    if cfg.init_from and not Path(cfg.init_from).is_file():
+        raise FileNotFoundError(f"--init-from {cfg.init_from}: no such model file")
     if resume:
         found = _latest_checkpoint(run_dir)
         if found is None:

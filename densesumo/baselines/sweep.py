@@ -1,0 +1,87 @@
+"""``densesumo sweep-mpc``: all 50 MPC(s, c_f, c_m) variants on tuning seeds, E1 and E2; the top two.
+
+    densesumo sweep-mpc --episodes 10 --workers 2 --out results/mpc_sweep
+
+The paper ran every variant and reported its two best; so does this, on tuning seeds
+(``TUNING_SEED_BASE + k``) disjoint from the evaluation seeds, mixed drivers, 3 lanes, N = 60.
+Writes ``episodes.csv`` (resumable, like ``densesumo evaluate``), ``sweep.csv`` and ``sweep.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+from densesumo.baselines.mpc import ALL_VARIANTS
+from densesumo.evaluation.experiments import Cell
+from densesumo.evaluation.report import summarize
+from densesumo.evaluation.runner import RowWriter, plan_tasks, read_rows, run_local
+from densesumo.seeds import tuning_seeds
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="densesumo sweep-mpc", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=10, help="tuning episodes per variant and experiment")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--drivers", default="mixed")
+    p.add_argument("--variants", nargs="+", default=list(ALL_VARIANTS))
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args(argv)
+    cells = [Cell("E1", args.drivers, 60, 0.5), Cell("E2", args.drivers, 60, 0.5)]
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "episodes.csv"
+    done = {(r["policy"], r["cell"], r["seed"]) for r in read_rows(path)}
+    tasks = [t for t in plan_tasks(args.variants, cells, tuning_seeds(args.episodes)) if t.key not in done]
+    print(f"{len(args.variants)} variants × 2 experiments × {args.episodes} tuning episodes: "
+          f"{len(tasks)} to run", flush=True)
+    writer = RowWriter(path)
+    count = 0
+
+    def on_row(row):
+        nonlocal count
+        writer.write(row)
+        count += 1
+        if count % 25 == 0 or count == len(tasks):
+            print(f"[{count}/{len(tasks)}]", flush=True)
+
+    try:
+        run_local(tasks, args.workers, on_row)
+    finally:
+        writer.close()
+    summary = summarize([r for r in read_rows(path) if r["policy"] in args.variants])
+    table = []
+    for policy, cells_s in summary.items():
+        for cell, s in cells_s.items():
+            table.append({"experiment": s["experiment"], "variant": policy, "n": s["n"],
+                          "success_rate": s["success_rate"], "relaxed_success_rate": s["relaxed_success_rate"],
+                          "time_to_merge_s": s["time_to_merge_s"]["mean"],
+                          "min_distance_m": s["min_distance_m"]["mean"]})
+    table.sort(key=lambda r: (r["experiment"], -r["success_rate"], -r["relaxed_success_rate"], r["variant"]))
+    with (args.out / "sweep.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, list(table[0]))
+        w.writeheader()
+        w.writerows(table)
+    md = ["# MPC sweep (tuning seeds, mixed drivers, 3 lanes, N = 60)", ""]
+    best = {}
+    for exp in ("E1", "E2"):
+        rows = [r for r in table if r["experiment"] == exp]
+        best[exp] = [r["variant"] for r in rows[:2]]
+        md += [f"## {exp}: top two {', '.join(best[exp])}", "", "| variant | n | success | relaxed | M1 (s) | M2 (m) |",
+               "|---|---|---|---|---|---|"]
+        for r in rows:
+            m1 = "–" if r["time_to_merge_s"] is None else f"{r['time_to_merge_s']:.2f}"
+            m2 = "–" if r["min_distance_m"] is None else f"{r['min_distance_m']:.2f}"
+            md.append(f"| {r['variant']} | {r['n']} | {100 * r['success_rate']:.0f}% | "
+                      f"{100 * r['relaxed_success_rate']:.0f}% | {m1} | {m2} |")
+        md.append("")
+    (args.out / "sweep.md").write_text("\n".join(md))
+    for exp, b in best.items():
+        print(f"{exp}: top two {b}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

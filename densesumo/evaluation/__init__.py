@@ -1,0 +1,1 @@
+"""Headless batch evaluation: experiments, runners (local process pool, Ray), reports."""

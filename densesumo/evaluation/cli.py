@@ -1,0 +1,148 @@
+"""``densesumo evaluate``: batch evaluation of policies over the paper's experiments.
+
+    densesumo evaluate --policies ppo:models/e1/model.zip mpc:3,0.5,2 rule --experiment paper-tables \\
+        --episodes 100 --workers 2 --out results/tables
+    densesumo evaluate --policies mpc:3,0.25,2 --experiment heatmap --episodes 20 --out results/heatmap
+    densesumo evaluate --policies random --experiments E1 --drivers mixed --n-vehicles 30 60 \\
+        --gaps 0.5 4 --episodes 10 --out results/custom
+
+Evaluation seeds are ``EVAL_SEED_BASE + k`` (k = 0 … episodes−1, ``densesumo.seeds``), the same for every
+policy and cell, disjoint from training and tuning seeds. Running again with the same ``--out`` resumes:
+finished episodes (policy, cell, seed) are skipped, nothing is rewritten. ``--backend ray --address
+ray://HOST:10001`` (or ``auto``) sends the same episodes to a Ray cluster.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from densesumo.evaluation import experiments as ex
+from densesumo.evaluation.report import write_report
+from densesumo.evaluation.runner import RowWriter, plan_tasks, read_rows, run_local, run_ray
+from densesumo.seeds import EVAL_SEED_BASE, eval_seeds
+
+
+def _meta(args, policies, cells) -> dict:
+    from training.train import git_commit, package_versions
+
+    return {"command": sys.argv, "git_commit": git_commit(), "packages": package_versions(),
+            "policies": policies, "cells": [c.to_dict() for c in cells], "episodes_per_cell": args.episodes,
+            "seeds": f"{EVAL_SEED_BASE} + k, k < {args.episodes}", "backend": args.backend,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
+
+
+def build_cells(args) -> list[ex.Cell]:
+    if args.experiment == "custom":
+        return ex.custom(args.experiments, args.drivers, args.n_vehicles, args.gaps, args.lanes)
+    return ex.EXPERIMENTS[args.experiment](args.lanes)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="densesumo evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policies", nargs="+", required=True, help="ppo:PATH, mpc:S,CF,CM, rule, random, scripted")
+    p.add_argument("--experiment", choices=["paper-tables", "heatmap", "custom"], default="paper-tables")
+    p.add_argument("--experiments", nargs="+", default=["E1", "E2"], help="custom grid: E1 and/or E2")
+    p.add_argument("--drivers", nargs="+", default=["mixed"], help="custom grid: driver modes")
+    p.add_argument("--n-vehicles", nargs="+", type=int, default=[60], help="custom grid: N values")
+    p.add_argument("--gaps", nargs="+", type=float, default=[0.5], help="custom grid: gap_min values (m)")
+    p.add_argument("--lanes", type=int, default=3, choices=(2, 3))
+    p.add_argument("--episodes", type=int, default=100, help="episodes per cell and policy")
+    p.add_argument("--out", type=Path, required=True, help="output folder (resumed if it exists)")
+    p.add_argument("--workers", type=int, default=2, help="processes for the local backend")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--address", default=None, help="Ray cluster address (ray backend)")
+    p.add_argument("--no-renders", action="store_true", help="skip the example scene images")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    if args.episodes < 1 or args.workers < 1:
+        p.error("--episodes and --workers must be >= 1")
+    from densesumo.policy import make_policy
+
+    for spec in args.policies:  # fail fast on a bad spec or a missing model, before any work
+        make_policy(spec)
+    cells = build_cells(args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    csv_path = args.out / "episodes.csv"
+    done_rows = read_rows(csv_path)
+    done = {(r["policy"], r["cell"], r["seed"]) for r in done_rows}
+    tasks = [t for t in plan_tasks(args.policies, cells, eval_seeds(args.episodes)) if t.key not in done]
+    meta_path = args.out / "meta.json"
+    runs = json.loads(meta_path.read_text())["runs"] if meta_path.exists() else []
+    runs.append(_meta(args, args.policies, cells))
+    meta_path.write_text(json.dumps({"runs": runs}, indent=2))
+    total = len(tasks) + sum(1 for r in done_rows if r["policy"] in args.policies)
+    print(f"{len(cells)} cells × {len(args.policies)} policies × {args.episodes} episodes: "
+          f"{len(done)} already in {csv_path}, {len(tasks)} to run on {args.workers} "
+          f"{'worker' if args.workers == 1 else 'workers'} ({args.backend})", flush=True)
+
+    wins: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    for r in done_rows:
+        wins[r["policy"]][0] += r["outcome"] == "success"
+        wins[r["policy"]][1] += 1
+    writer = RowWriter(csv_path)
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=total - len(tasks), unit="ep", dynamic_ncols=True)
+    t0, count = time.time(), 0
+
+    def on_row(row: dict) -> None:
+        nonlocal count
+        writer.write(row)
+        count += 1
+        w = wins[row["policy"]]
+        w[0] += row["outcome"] == "success"
+        w[1] += 1
+        rates = "  ".join(f"{_name(k)} {v[0] / v[1]:.0%}" for k, v in wins.items())
+        if bar is not None:
+            bar.set_postfix_str(rates)
+            bar.update(1)
+        elif count % 10 == 0 or count == len(tasks):
+            el = time.time() - t0
+            eta = el / count * (len(tasks) - count)
+            print(f"[{count}/{len(tasks)}] {el:.0f}s elapsed, ETA {eta:.0f}s — success {rates}", flush=True)
+
+    try:
+        if args.backend == "ray":
+            run_ray(tasks, on_row, address=args.address, num_cpus=args.workers)
+        else:
+            run_local(tasks, args.workers, on_row)
+    finally:
+        writer.close()
+        if bar is not None:
+            bar.close()
+    wall = time.time() - t0
+    if tasks:
+        print(f"ran {len(tasks)} episodes in {wall:.0f}s ({60 * len(tasks) / max(wall, 1e-9):.1f} episodes/min)")
+    rows = [r for r in read_rows(csv_path) if r["policy"] in args.policies and
+            r["cell"] in {c.id for c in cells}]
+    summary = write_report(args.out, rows, args.policies, cells, runs[-1],
+                           None if args.no_renders else eval_seeds(1)[0])
+    print_table(summary, args.policies)
+    print(f"report: {args.out / 'report.md'}")
+    return 0
+
+
+def _name(policy: str) -> str:
+    return "ppo" if policy.startswith("ppo:") else policy
+
+
+def print_table(summary: dict, policies: list[str]) -> None:
+    print(f"\n{'policy':<24} {'cell':<34} {'n':>4} {'success':>8} {'M1 merge (s)':>14} {'M2 (m)':>12}")
+    for p in policies:
+        for cell, s in summary.get(p, {}).items():
+            m1, m2 = s["time_to_merge_s"], s["min_distance_m"]
+            m1s = f"{m1['mean']:.2f}±{m1['std']:.2f}" if m1["mean"] is not None else "–"
+            m2s = f"{m2['mean']:.2f}±{m2['std']:.2f}" if m2["mean"] is not None else "–"
+            print(f"{_name(p)[:24]:<24} {cell:<34} {s['n']:>4} {100 * s['success_rate']:>7.1f}% {m1s:>14} {m2s:>12}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""The paper's experiments as grids of cells (SPEC §8). A cell is one scenario configuration."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import asdict, dataclass
+
+DRIVERS = ("cooperative", "mixed", "aggressive")
+HEATMAP_N = (15, 30, 45, 60, 75, 90)
+HEATMAP_GAPS = (0.5, 2.0, 4.0, 6.0, 8.0)
+
+
+@dataclass(frozen=True)
+class Cell:
+    experiment: str
+    """E1 (no stop-and-go) or E2 (half the drivers stop-and-go)."""
+    drivers: str
+    n_vehicles: int
+    gap_min_m: float
+    lanes: int = 3
+
+    @property
+    def stop_and_go(self) -> float:
+        return 0.5 if self.experiment == "E2" else 0.0
+
+    @property
+    def id(self) -> str:
+        return f"{self.experiment}/{self.drivers}/N{self.n_vehicles}/gap{self.gap_min_m:g}/L{self.lanes}"
+
+    def env_kwargs(self) -> dict:
+        return dict(lanes=self.lanes, n_vehicles=self.n_vehicles, drivers=self.drivers,
+                    stop_and_go=self.stop_and_go, gap_min=self.gap_min_m)
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "stop_and_go": self.stop_and_go, "cell": self.id}
+
+
+def paper_tables(lanes: int = 3) -> list[Cell]:
+    """Tables II and III: E1 and E2 × cooperative / mixed / aggressive, N = 60, gap_min 0.5."""
+    return [Cell(e, d, 60, 0.5, lanes) for e in ("E1", "E2") for d in DRIVERS]
+
+
+def heatmap(lanes: int = 3) -> list[Cell]:
+    """Fig. 4: mixed drivers, N × gap_min, E1 and E2 (60 cells)."""
+    return [Cell(e, "mixed", n, g, lanes) for e in ("E1", "E2") for n in HEATMAP_N for g in HEATMAP_GAPS]
+
+
+def custom(experiments, drivers, n_vehicles, gaps, lanes: int = 3) -> list[Cell]:
+    for e in experiments:
+        if e not in ("E1", "E2"):
+            raise ValueError(f"experiment {e!r}: E1 or E2")
+    for d in drivers:
+        if d not in DRIVERS:
+            raise ValueError(f"drivers {d!r}: one of {', '.join(DRIVERS)}")
+    return [Cell(e, d, int(n), float(g), lanes)
+            for e, d, n, g in itertools.product(experiments, drivers, n_vehicles, gaps)]
+
+
+EXPERIMENTS = {"paper-tables": paper_tables, "heatmap": heatmap}

@@ -1,0 +1,236 @@
+"""summary.json, report.md (the paper's Tables II/III layout, with its numbers), Fig. 4 heatmaps."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from densesumo.episode import FAILURES
+from densesumo.evaluation.experiments import DRIVERS, HEATMAP_GAPS, HEATMAP_N
+
+# The paper's Tables II and III (3 lanes, N = 60): success %, M1 mean ± std (s), M2 mean ± std (m).
+PAPER = {
+    ("E1", "PPO (paper)"): {"cooperative": (90, 11.66, 5.07, 0.38, 0.23), "mixed": (90.5, 11.10, 4.99, 0.32, 0.21),
+                            "aggressive": (87, 11.51, 5.04, 0.30, 0.19)},
+    ("E1", "MPC(3,0.5,2) (paper)"): {"cooperative": (28.43, 19.64, None, 0.37, None),
+                                     "mixed": (30.61, 14.78, None, 0.39, None),
+                                     "aggressive": (22.73, 14.72, None, 0.42, None)},
+    ("E2", "PPO (paper)"): {"cooperative": (85.5, 16.40, 9.07, 0.38, 0.24), "mixed": (87, 18.02, 9.58, 0.35, 0.23),
+                            "aggressive": (80, 17.99, 9.94, 0.37, 0.23)},
+    ("E2", "MPC(3,0.25,2) (paper)"): {"cooperative": (25.95, 14.69, None, 0.38, None),
+                                      "mixed": (21.62, 8.43, None, 0.32, None),
+                                      "aggressive": (20.63, 8.71, None, 0.39, None)},
+    ("E2", "SGAN+MPC (paper, relaxed)"): {"cooperative": (99, 23.97, None, 0.49, None),
+                                         "mixed": (97, 25.76, None, 0.42, None),
+                                         "aggressive": (81, 29.32, None, 0.30, None)},
+}
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score 95% interval of a binomial proportion."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _f(v: str) -> float:
+    return float(v) if v not in ("", None) else float("nan")
+
+
+def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
+    vals = [v for v in values if not math.isnan(v)]
+    if not vals:
+        return None, None
+    return float(np.mean(vals)), float(np.std(vals))
+
+
+def summarize(rows: list[dict[str, str]]) -> dict[str, Any]:
+    """Per (policy, cell): n, success rate with a Wilson 95% interval, relaxed success, M1/M2, failures."""
+    groups: dict[tuple[str, str], list[dict[str, str]]] = defaultdict(list)
+    for r in rows:
+        groups[(r["policy"], r["cell"])].append(r)
+    out: dict[str, Any] = {}
+    for (policy, cell), rs in sorted(groups.items()):
+        n = len(rs)
+        succ = [r for r in rs if r["outcome"] == "success"]
+        relaxed = sum(r["relaxed_success"] == "True" for r in rs)
+        m1 = _mean_std([_f(r["time_to_success"]) for r in succ])
+        m1_merge = _mean_std([_f(r["time_to_merge"]) for r in succ])
+        m2 = _mean_std([_f(r["min_distance"]) for r in succ])
+        lo, hi = wilson(len(succ), n)
+        first = rs[0]
+        out.setdefault(policy, {})[cell] = {
+            "experiment": first["experiment"], "drivers": first["drivers"],
+            "n_vehicles": int(first["n_vehicles"]), "gap_min_m": float(first["gap_min_m"]),
+            "lanes": int(first["lanes"]), "n": n,
+            "success_rate": len(succ) / n, "success_ci95": [lo, hi],
+            "relaxed_success_rate": relaxed / n,
+            "time_to_success_s": {"mean": m1[0], "std": m1[1]},
+            "time_to_merge_s": {"mean": m1_merge[0], "std": m1_merge[1]},
+            "min_distance_m": {"mean": m2[0], "std": m2[1]},
+            "failures": {o: sum(r["outcome"] == o for r in rs) / n for o in FAILURES},
+        }
+    return out
+
+
+def _pm(mean, std, digits=2) -> str:
+    if mean is None:
+        return "–"
+    return f"{mean:.{digits}f}" + (f" ± {std:.{digits}f}" if std is not None else "")
+
+
+def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
+    """Tables II (E1) and III (E2): rows metric × drivers, columns policies, paper's numbers beside."""
+    lines = []
+    for exp, title in (("E1", "Table II — E1, no stop-and-go"), ("E2", "Table III — E2, stop-and-go")):
+        cells = {}
+        for p in policies:
+            for cell_id, s in summary.get(p, {}).items():
+                if s["experiment"] == exp and s["n_vehicles"] == 60 and s["gap_min_m"] == 0.5:
+                    cells[(p, s["drivers"])] = s
+        if not cells:
+            continue
+        papers = [k[1] for k in PAPER if k[0] == exp]
+        head = [*(_short(p) for p in policies), *papers]
+        lines += [f"### {title} (3 lanes, N = 60, gap_min 0.5 m)", "",
+                  "| metric | drivers | " + " | ".join(head) + " |",
+                  "|---|---|" + "---|" * len(head)]
+        for metric in ("success", "M1", "M2"):
+            for d in DRIVERS:
+                row = []
+                for p in policies:
+                    s = cells.get((p, d))
+                    if s is None:
+                        row.append("–")
+                    elif metric == "success":
+                        lo, hi = s["success_ci95"]
+                        row.append(f"{100 * s['success_rate']:.1f}% [{100 * lo:.0f}–{100 * hi:.0f}] (n={s['n']})")
+                    elif metric == "M1":
+                        row.append(_pm(s["time_to_merge_s"]["mean"], s["time_to_merge_s"]["std"]))
+                    else:
+                        row.append(_pm(s["min_distance_m"]["mean"], s["min_distance_m"]["std"]))
+                for pk in papers:
+                    v = PAPER[(exp, pk)][d]
+                    row.append(f"{v[0]}%" if metric == "success" else
+                               _pm(v[1], v[2]) if metric == "M1" else _pm(v[3], v[4]))
+                name = {"success": "success rate", "M1": "M1 time to merge (s)", "M2": "M2 min distance (m)"}[metric]
+                lines.append(f"| {name} | {d} | " + " | ".join(row) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
+    lines = ["| policy | cell | n | success | relaxed | " + " | ".join(FAILURES) + " |",
+             "|---|---|---|---|---|" + "---|" * len(FAILURES)]
+    for p in policies:
+        for cell, s in summary.get(p, {}).items():
+            fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
+            lines.append(f"| {_short(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
+                         f"{100 * s['relaxed_success_rate']:.1f}% | {fails} |")
+    return "\n".join(lines)
+
+
+def _short(policy: str) -> str:
+    if policy.startswith("ppo:"):
+        return f"PPO ({Path(policy[4:]).parent.name or Path(policy[4:]).stem})"
+    return policy
+
+
+def heatmaps(summary: dict[str, Any], policies: list[str], out_dir: Path) -> list[Path]:
+    """Fig. 4: success % over N × gap_min, a panel per policy, one figure each for E1 and E2."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for exp in ("E1", "E2"):
+        grids = {}
+        for p in policies:
+            g = np.full((len(HEATMAP_N), len(HEATMAP_GAPS)), np.nan)
+            for s in summary.get(p, {}).values():
+                if s["experiment"] == exp and s["drivers"] == "mixed" and s["n_vehicles"] in HEATMAP_N \
+                        and s["gap_min_m"] in HEATMAP_GAPS:
+                    g[HEATMAP_N.index(s["n_vehicles"]), HEATMAP_GAPS.index(s["gap_min_m"])] = 100 * s["success_rate"]
+            if np.isfinite(g).sum() >= 2:
+                grids[p] = g
+        if not grids:
+            continue
+        fig, axes = plt.subplots(1, len(grids), figsize=(4.2 * len(grids), 4.0), squeeze=False)
+        for ax, (p, g) in zip(axes[0], grids.items()):
+            im = ax.imshow(g, origin="lower", cmap="viridis", vmin=0, vmax=100, aspect="auto")
+            for i in range(g.shape[0]):
+                for j in range(g.shape[1]):
+                    if np.isfinite(g[i, j]):
+                        ax.text(j, i, f"{g[i, j]:.0f}", ha="center", va="center",
+                                color="white" if g[i, j] < 60 else "black", fontsize=8)
+            ax.set_xticks(range(len(HEATMAP_GAPS)), [f"{v:g}" for v in HEATMAP_GAPS])
+            ax.set_yticks(range(len(HEATMAP_N)), [str(v) for v in HEATMAP_N])
+            ax.set_xlabel("min. gap between cars (m)")
+            ax.set_ylabel("number of cars")
+            ax.set_title(_short(p), fontsize=9)
+        fig.colorbar(im, ax=axes[0].tolist(), label="success %")
+        fig.suptitle(f"{exp}: success rate, mixed drivers ({'stop-and-go' if exp == 'E2' else 'no stop-and-go'})")
+        path = out_dir / f"heatmap_{exp}.png"
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def scene_renders(cells, out_dir: Path, seed: int) -> list[Path]:
+    """Example initial scenes (Fig. 3), one per distinct experiment × drivers."""
+    from PIL import Image
+
+    from densesumo.env import DenseMergeEnv
+
+    paths, seen = [], set()
+    for cell in cells:
+        key = (cell.experiment, cell.drivers)
+        if key in seen or len(seen) >= 6:
+            continue
+        seen.add(key)
+        env = DenseMergeEnv(render_mode="rgb_array", **cell.env_kwargs())
+        try:
+            env.reset(seed=seed)
+            img = env.render()
+        finally:
+            env.close()
+        path = out_dir / f"scene_{cell.experiment}_{cell.drivers}.png"
+        Image.fromarray(img).save(path)
+        paths.append(path)
+    return paths
+
+
+def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str], cells, meta: dict,
+                 render_seed: int | None) -> dict[str, Any]:
+    summary = summarize(rows)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    figs = heatmaps(summary, policies, out_dir)
+    scenes = scene_renders(cells, out_dir, render_seed) if render_seed is not None else []
+    md = ["# densesumo evaluation report", "",
+          f"Policies: {', '.join(f'`{p}`' for p in policies)}. Episodes: {len(rows)}. "
+          f"Commit `{meta.get('git_commit', '?')}`, SUMO {meta.get('packages', {}).get('eclipse-sumo', '?')}.",
+          "",
+          "Success: in the target lane for 5 s without failure (SPEC §7). M1 = time to merge (the first step "
+          "the ego's centre is in the target lane, as the authors' code measured it; `summary.json` also has "
+          "the time to success, 4.8 s later), M2 = minimum 3-circle distance, both over successful "
+          "episodes, mean ± std. Brackets: Wilson 95% interval. "
+          "The paper's numbers (its Tables II and III) are in the columns marked (paper); its SGAN+MPC "
+          "success is relaxed (entered the target lane).", "",
+          tables_markdown(summary, policies), "## Every cell", "", failure_markdown(summary, policies), ""]
+    for f in figs:
+        md += [f"![{f.stem}]({f.name})", ""]
+    for s in scenes:
+        md += [f"![{s.stem}]({s.name})", ""]
+    (out_dir / "report.md").write_text("\n".join(md))
+    return summary

@@ -1,0 +1,128 @@
+"""One policy interface for evaluation, rendering and the demo (issue 5 §4).
+
+A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct`` or ``sumo``), a
+``reset(seed)`` and an ``act(obs, env)`` that returns the env action; ``env`` is the unwrapped
+:class:`~densesumo.env.DenseMergeEnv`, whose ``state`` (the current :class:`~densesumo.world.Frame`) and
+``road`` a model-based policy may read. :func:`make_policy` builds one from a spec string:
+
+- ``ppo:PATH`` — a trained stable-baselines3 PPO model (.zip), deterministic (the Beta mean);
+- ``mpc:S,CF,CM`` — MPC(s, c_f, c_m), e.g. ``mpc:3,0.5,2``;
+- ``rule`` — SUMO drives the ego (IDM + LC2013 strategic lane change to the target lane);
+- ``random`` — uniform random actions (seeded);
+- ``scripted`` — the scripted gap seeker.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+
+class Policy(Protocol):
+    name: str
+    control: str
+
+    def reset(self, seed: int) -> None: ...
+
+    def act(self, obs: dict[str, np.ndarray], env: Any) -> np.ndarray: ...
+
+
+class PPOPolicy:
+    control = "jerk"
+
+    def __init__(self, path: str | Path) -> None:
+        from stable_baselines3 import PPO
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"PPO model {path} not found")
+        self.model = PPO.load(path, device="cpu")
+        self.name = f"ppo:{path}"
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, obs, env) -> np.ndarray:
+        return self.model.predict(obs, deterministic=True)[0]
+
+
+class MPCPolicy:
+    control = "direct"
+
+    def __init__(self, spec: str, road=None) -> None:
+        from densesumo.baselines.mpc import parse_variant
+
+        self.s, self.cf, self.cm = parse_variant(spec)
+        self.name = f"mpc:{self.s},{self.cf:g},{self.cm}"
+        self._ctrl = None
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, obs, env) -> np.ndarray:
+        if self._ctrl is None or self._ctrl.road is not env.road:
+            from densesumo.baselines.mpc import MPCController
+
+            self._ctrl = MPCController(env.road, self.s, self.cf, self.cm, env.scenario.vehicle_length_m,
+                                       env.scenario.vehicle_width_m, env.ego_cfg, env.scenario.dt_s)
+        return np.array(self._ctrl.act(env.state), dtype=np.float32)
+
+
+class RulePolicy:
+    """IDM + LC2013 for the ego, i.e. SUMO drives it (the env ignores the action)."""
+
+    control = "sumo"
+    name = "rule"
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, obs, env) -> np.ndarray:
+        return np.zeros(2, dtype=np.float32)
+
+
+class RandomPolicy:
+    control = "jerk"
+    name = "random"
+
+    def __init__(self) -> None:
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs, env) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, 2).astype(np.float32)
+
+
+class ScriptedPolicy:
+    control = "direct"
+    name = "scripted"
+
+    def __init__(self) -> None:
+        self._g = None
+
+    def reset(self, seed: int) -> None:
+        if self._g is not None:
+            self._g.reset()
+
+    def act(self, obs, env) -> np.ndarray:
+        if self._g is None:
+            from densesumo.baselines.scripted import GapSeeker
+
+            self._g = GapSeeker(env.road)
+        return np.array(self._g.act(env.state), dtype=np.float32)
+
+
+def make_policy(spec: str) -> Policy:
+    """A policy from its spec string (see the module docstring)."""
+    if spec.startswith("ppo:"):
+        return PPOPolicy(spec[4:])
+    if spec.startswith("mpc:"):
+        return MPCPolicy(spec)
+    simple = {"rule": RulePolicy, "random": RandomPolicy, "scripted": ScriptedPolicy}
+    if spec in simple:
+        return simple[spec]()
+    raise ValueError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, rule, random or scripted")

@@ -1,0 +1,133 @@
+"""Batch evaluation: rows, resume after a kill, a killed worker, Ray, the report."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from densesumo.evaluation.experiments import Cell, custom, heatmap, paper_tables
+from densesumo.evaluation.report import summarize, wilson
+from densesumo.evaluation.runner import COLUMNS, plan_tasks, read_rows, run_local
+from densesumo.seeds import EVAL_SEED_BASE, TRAIN_SEED_LIMIT, TUNING_SEED_BASE, eval_seeds
+
+ARGS = ["--policies", "scripted", "random", "--experiment", "custom", "--experiments", "E1",
+        "--drivers", "cooperative", "--n-vehicles", "15", "--episodes", "4", "--no-renders", "--quiet"]
+
+
+def evaluate(out: Path, *extra: str, **popen):
+    cmd = [sys.executable, "-m", "densesumo.cli", "evaluate", *ARGS, "--out", str(out), *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True, **popen)
+
+
+def rows_without_wall(path: Path):
+    return sorted(tuple((k, v) for k, v in r.items() if k != "wall_s") for r in read_rows(path))
+
+
+def test_experiment_grids_and_seeds():
+    assert len(paper_tables()) == 6 and len(heatmap()) == 60
+    assert {c.stop_and_go for c in paper_tables()} == {0.0, 0.5}
+    with pytest.raises(ValueError, match="drivers"):
+        custom(["E1"], ["polite"], [60], [0.5])
+    seeds = eval_seeds(100)
+    assert seeds[0] == EVAL_SEED_BASE and len(set(seeds)) == 100
+    assert TRAIN_SEED_LIMIT <= TUNING_SEED_BASE < EVAL_SEED_BASE
+
+
+def test_wilson_interval():
+    lo, hi = wilson(90, 100)
+    assert lo == pytest.approx(0.826, abs=2e-3) and hi == pytest.approx(0.945, abs=2e-3)
+    assert wilson(0, 10)[0] == 0.0 and wilson(10, 10)[1] == 1.0
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_to_the_same_rows(tmp_path):
+    full = tmp_path / "full"
+    p = evaluate(full, "--workers", "2")
+    out, _ = p.communicate(timeout=300)
+    assert p.returncode == 0, out
+    expected = rows_without_wall(full / "episodes.csv")
+    assert len(expected) == 8  # 2 policies × 1 cell × 4 seeds
+    for name in ("summary.json", "report.md", "meta.json"):
+        assert (full / name).is_file()
+
+    part = tmp_path / "part"
+    p = evaluate(part, "--workers", "2")
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if len(read_rows(part / "episodes.csv")) >= 3 if (part / "episodes.csv").exists() else False:
+            break
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)  # the run and its workers, mid-way
+    p.wait()
+    n_before = len(read_rows(part / "episodes.csv"))
+    assert 3 <= n_before < 8
+    p = evaluate(part, "--workers", "2")
+    out, _ = p.communicate(timeout=300)
+    assert p.returncode == 0, out
+    assert f"{n_before} already in" in out
+    assert rows_without_wall(part / "episodes.csv") == expected  # nothing lost, nothing twice
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_only_its_episode(tmp_path):
+    import multiprocessing as mp
+
+    cell = Cell("E1", "cooperative", 15, 0.5)
+    tasks = list(plan_tasks(["random"], [cell], eval_seeds(6)))
+    rows, events = [], []
+
+    def on_row(row):
+        rows.append(row)
+        if len(rows) == 1:
+            victim = next(c for c in mp.active_children() if c.is_alive())
+            os.kill(victim.pid, signal.SIGKILL)
+
+    run_local(tasks, 2, on_row, on_event=events.append)
+    keys = [(r["policy"], r["cell"], r["seed"]) for r in rows]
+    assert sorted(keys) == sorted((t.policy, t.cell.id, t.seed) for t in tasks)
+    assert len(keys) == len(set(keys))
+    assert any("died" in e for e in events)
+
+
+@pytest.mark.slow
+def test_ray_backend_matches_local(tmp_path):
+    pytest.importorskip("ray")
+    local = tmp_path / "local"
+    p = evaluate(local, "--workers", "2")
+    assert p.wait(timeout=300) == 0
+    ray_out = tmp_path / "ray"
+    p = evaluate(ray_out, "--backend", "ray", "--workers", "2")
+    out, _ = p.communicate(timeout=600)
+    assert p.returncode == 0, out
+    assert rows_without_wall(ray_out / "episodes.csv") == rows_without_wall(local / "episodes.csv")
+
+
+def test_summary_and_torn_rows(tmp_path):
+    path = tmp_path / "episodes.csv"
+    base = {k: "" for k in COLUMNS}
+    base.update(policy="p", experiment="E1", cell="E1/mixed/N60/gap0.5/L3", lanes="3", n_vehicles="60",
+                drivers="mixed", stop_and_go="0.0", gap_min_m="0.5", steps="30", wall_s="0.1")
+    rows = []
+    for k, outcome in enumerate(["success", "success", "collision", "timeout"]):
+        r = dict(base, seed=str(k), outcome=outcome, is_success=str(outcome == "success"),
+                 relaxed_success=str(outcome != "timeout"), min_distance="0.5",
+                 time_to_merge="10.0" if outcome == "success" else "", time_to_success="14.8" if outcome == "success" else "")
+        rows.append(r)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+        f.write("p,E1,E1/mixed")  # a torn last line from a killed run
+    got = read_rows(path)
+    assert len(got) == 4 and path.read_text().endswith("\n")
+    s = summarize(got)["p"]["E1/mixed/N60/gap0.5/L3"]
+    assert s["n"] == 4 and s["success_rate"] == 0.5 and s["relaxed_success_rate"] == 0.75
+    assert s["failures"]["collision"] == 0.25 and s["time_to_merge_s"]["mean"] == 10.0
+    json.dumps(s)
