@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from densesumo.config import (EgoConfig, ObservationConfig, RewardConfig, ScenarioConfig, SumoConfig)
+from densesumo.config import EgoConfig, ObservationConfig, RewardConfig, ScenarioConfig, SumoConfig
 from densesumo.observation import EGO_HIGH, EGO_LOW, ObservationBuilder
 from densesumo.reward import potential, step_reward
 from densesumo.seeds import TRAIN_SEED_LIMIT

@@ -76,7 +76,7 @@ def render_frame(frame, world, scenario: ScenarioConfig, title: str = "") -> np.
     # the deadend: a black car at the end of lane 0
     _car(draw, to_px, road.deadend_x + L / 2, road.lane_center_y[0], 0.0, L, W, fill=(10, 10, 10))
     p_coop = world.drivers.p_coop
-    for i, x, y, psi, yl in zip(frame.idx, frame.x, frame.y, frame.psi, frame.yielding):
+    for i, x, y, psi, yl in zip(frame.idx, frame.x, frame.y, frame.psi, frame.yielding, strict=True):
         if x0 - L < x < x1 + L:
             _car(draw, to_px, x, y, psi, L, W, fill=driver_color(p_coop[i]),
                  outline=(255, 200, 0) if yl else (40, 40, 40))

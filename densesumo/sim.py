@@ -13,9 +13,8 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
 
-import numpy as np
-
 import libsumo as traci
+import numpy as np
 
 TraCIException = traci.TraCIException
 EGO_ID = "ego"

@@ -52,7 +52,7 @@ class RestartingSubprocVecEnv(SubprocVecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         self._sent = []
-        for i, (remote, action) in enumerate(zip(self.remotes, actions, strict=True)):
+        for remote, action in zip(self.remotes, actions, strict=True):
             try:
                 remote.send(("step", action))
                 self._sent.append(True)

@@ -50,7 +50,8 @@ def test_action_mapping_is_linear_onto_the_bounds():
     with pytest.raises(ValueError, match="finite"):
         e.action_to_controls([np.nan, 0])
     d = DenseMergeEnv(control="direct")
-    assert list(d.action_space.low) == pytest.approx([-4.0, -0.6]) and list(d.action_space.high) == pytest.approx([3.5, 0.6])
+    assert list(d.action_space.low) == pytest.approx([-4.0, -0.6])
+    assert list(d.action_space.high) == pytest.approx([3.5, 0.6])
 
 
 def test_passes_gymnasium_and_sb3_env_checkers(env):

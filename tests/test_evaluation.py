@@ -118,7 +118,8 @@ def test_summary_and_torn_rows(tmp_path):
     for k, outcome in enumerate(["success", "success", "collision", "timeout"]):
         r = dict(base, seed=str(k), outcome=outcome, is_success=str(outcome == "success"),
                  relaxed_success=str(outcome != "timeout"), min_distance="0.5",
-                 time_to_merge="10.0" if outcome == "success" else "", time_to_success="14.8" if outcome == "success" else "")
+                 time_to_merge="10.0" if outcome == "success" else "",
+                 time_to_success="14.8" if outcome == "success" else "")
         rows.append(r)
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, COLUMNS)

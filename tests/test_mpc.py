@@ -6,8 +6,7 @@ import types
 import numpy as np
 import pytest
 
-from densesumo.baselines.mpc import (ALL_VARIANTS, MPCController, TrajectoryPlanner, knot_basis, parse_variant,
-                                     rollout)
+from densesumo.baselines.mpc import ALL_VARIANTS, MPCController, TrajectoryPlanner, knot_basis, parse_variant, rollout
 from densesumo.config import EgoConfig
 from densesumo.ego import EgoState, propagate
 from densesumo.net import load_geometry

@@ -22,7 +22,7 @@ def test_geometry_read_from_net(lanes):
     g = load_geometry(lanes)
     assert g.lanes == lanes and g.lane_width_m == 3.0
     # lane 0 is rightmost, lanes step left by one width
-    assert all(abs((b - a) - 3.0) < 1e-9 for a, b in zip(g.lane_center_y, g.lane_center_y[1:]))
+    assert all(abs((b - a) - 3.0) < 1e-9 for a, b in zip(g.lane_center_y, g.lane_center_y[1:], strict=False))
     # small junction radius: lane 0 ends about 1 m before the node at x = 1000
     assert 998.0 < g.deadend_x < 1000.0
     assert g.exit_end_x == pytest.approx(1500.0)

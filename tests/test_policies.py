@@ -41,7 +41,8 @@ def test_alpha_beta_at_least_one_and_deterministic_is_the_mean():
 def test_log_prob_is_the_beta_density_on_minus_one_one():
     d = dist(th.tensor([[0.5, 0.5, 0.5, 0.5]]))
     grid = th.linspace(-0.999, 0.999, 2001)
-    pdf = th.exp(dist(th.tensor([[0.5, 0.5, 0.5, 0.5]])).distribution.log_prob(((grid + 1) / 2)[:, None].expand(-1, 2)) - np.log(2))
+    x = ((grid + 1) / 2)[:, None].expand(-1, 2)
+    pdf = th.exp(d.distribution.log_prob(x) - np.log(2))
     integral = th.trapezoid(pdf[:, 0], grid)
     assert integral.item() == pytest.approx(1.0, abs=1e-2)
     assert th.isfinite(d.log_prob(th.zeros(1, 2))).all()

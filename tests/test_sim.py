@@ -138,7 +138,7 @@ def test_perception_offset_shifts_the_first_reaction(make_world):
         wide = [first_yield_step(w, s) for s in range(5)]
     with make_world(drivers="cooperative", perception_offset_m=(-0.15, -0.15)) as w:
         narrow = [first_yield_step(w, s) for s in range(5)]
-    for a, b in zip(wide, narrow):
+    for a, b in zip(wide, narrow, strict=True):
         assert a is not None and b is not None
         # 0.3 m more lateral field of view at 0.02 m per step: 15 steps earlier (±1 for the step grid)
         assert abs((b - a) - 15) <= 1
@@ -151,7 +151,7 @@ def record_speeds(w: World, seed: int, steps: int = 200):
     for _ in range(steps):
         w.step((0.0, 0.0), "direct")
         a = w.read_all()
-        for i, v in zip(a["idx"], a["v"]):
+        for i, v in zip(a["idx"], a["v"], strict=True):
             speeds.setdefault(int(i), []).append(v)
         min_accel = min(min_accel, float(a["accel"].min()))
     return {i: np.array(v) for i, v in speeds.items() if len(v) == steps}, min_accel

@@ -15,7 +15,6 @@ def make(n_vehicles=15):
     def _f():
         import gymnasium as gym
 
-        import densesumo  # noqa: F401
 
         return gym.make(densesumo.ENV_ID, n_vehicles=n_vehicles)
 

@@ -131,10 +131,9 @@ class TrajectoryPlanner:
         eye = np.eye(8) * h
         err = self._terminal_error(self._roll(start, p[None]), goal_arr)[0]
         cost = float(err @ err)
-        it = 0
-        for it in range(1, self.max_iter + 1):
-            if cost <= self.tolerance:
-                break
+        iterations = 0
+        while iterations < self.max_iter and cost > self.tolerance:
+            iterations += 1
             probe = np.concatenate([p + eye, p - eye])
             e_probe = self._terminal_error(self._roll(start, probe), goal_arr)
             jac = (e_probe[:8] - e_probe[8:]).T / (2 * h)  # (4, 8)
@@ -147,7 +146,7 @@ class TrajectoryPlanner:
                 break
             p, err, cost = cand[best], e_cand[best], float(costs[best])
         traj = self._roll(start, p[None])
-        return PlanResult(p, traj[0][0], traj[1][0], traj[2][0], traj[3][0], math.sqrt(cost), it)
+        return PlanResult(p, traj[0][0], traj[1][0], traj[2][0], traj[3][0], math.sqrt(cost), iterations)
 
 
 def parse_variant(name: str) -> tuple[int, float, int]:

@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize([r for r in read_rows(path) if r["policy"] in args.variants])
     table = []
     for policy, cells_s in summary.items():
-        for cell, s in cells_s.items():
+        for s in cells_s.values():
             table.append({"experiment": s["experiment"], "variant": policy, "n": s["n"],
                           "success_rate": s["success_rate"], "relaxed_success_rate": s["relaxed_success_rate"],
                           "time_to_merge_s": s["time_to_merge_s"]["mean"],

@@ -94,7 +94,7 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
     for exp, title in (("E1", "Table II — E1, no stop-and-go"), ("E2", "Table III — E2, stop-and-go")):
         cells = {}
         for p in policies:
-            for cell_id, s in summary.get(p, {}).items():
+            for s in summary.get(p, {}).values():
                 if s["experiment"] == exp and s["n_vehicles"] == 60 and s["gap_min_m"] == 0.5:
                     cells[(p, s["drivers"])] = s
         if not cells:
@@ -166,7 +166,7 @@ def heatmaps(summary: dict[str, Any], policies: list[str], out_dir: Path) -> lis
         if not grids:
             continue
         fig, axes = plt.subplots(1, len(grids), figsize=(4.2 * len(grids), 4.0), squeeze=False)
-        for ax, (p, g) in zip(axes[0], grids.items()):
+        for ax, (p, g) in zip(axes[0], grids.items(), strict=True):
             im = ax.imshow(g, origin="lower", cmap="viridis", vmin=0, vmax=100, aspect="auto")
             for i in range(g.shape[0]):
                 for j in range(g.shape[1]):

@@ -1,0 +1,57 @@
+"""``densesumo demo`` (``make demo``): the shipped E1 policy, the best MPC and the rule-based ego on a
+small ``paper-tables`` run (10 episodes per cell), with the paper's numbers beside ours.
+
+    densesumo demo [--episodes 10] [--workers 2] [--out results/demo]
+
+Writes the report to ``--out`` (a fresh ``results/demo-<time>`` folder by default, so an earlier demo's
+results are never overwritten) and renders one episode of the PPO policy to a GIF there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from densesumo.net import REPO_ROOT
+
+SHIPPED_E1 = REPO_ROOT / "models" / "paper-e1" / "model.zip"
+BEST_MPC_E1 = "mpc:3,0.25,2"
+"""Best MPC variant in E1 of our sweep (results/mpc_sweep/sweep.md); the paper's E1 best was MPC(3, 0.5, 2)."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="densesumo demo", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", type=Path, default=None)
+    args = p.parse_args(argv)
+    out = args.out or REPO_ROOT / "results" / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
+    if SHIPPED_E1.is_file():
+        ppo = f"ppo:{SHIPPED_E1}"
+    else:
+        print(f"no shipped policy at {SHIPPED_E1}; using the scripted gap seeker instead", flush=True)
+        ppo = "scripted"
+    from densesumo.evaluation import cli
+
+    t0 = time.time()
+    rc = cli.main(["--policies", ppo, BEST_MPC_E1, "rule", "--experiment", "paper-tables",
+                   "--episodes", str(args.episodes), "--workers", str(args.workers), "--out", str(out)])
+    if rc:
+        return rc
+    from densesumo.seeds import eval_seeds
+
+    gif = out / "ppo_merge.gif"
+    if not gif.exists():
+        sys.path.insert(0, str(REPO_ROOT / "tools"))
+        import render_episode
+
+        render_episode.main(["--policy", ppo, "--seed", str(eval_seeds(1)[0] + 1), "--out", str(gif)])
+    print(f"\ndemo done in {time.time() - t0:.0f}s: tables in {out / 'report.md'}, a merge in {gif}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
