@@ -36,6 +36,8 @@ _LC_THROUGH = 0b1000000000  # 512: no own lane changes; TraCI requests respect o
 _LC_NONE = 0
 _SPEED_MODE_BG = 27  # 31 without "regard max decel": yielders may brake harder than comfortable
 _CHANGE_LANE_S = 2.0
+_REFILL_EVERY = 5
+"""Steps between refill checks: a lane admits at most one car per ~0.9 s (≥ 4.5 m spacing at ≤ 5 m/s)."""
 
 
 @dataclass
@@ -115,7 +117,6 @@ class World:
         self._half_wid = self.cfg.vehicle_width_m / 2.0
         self._lane_y = np.asarray(self.road.lane_center_y)
         self._delta_values = delta_grid(self.cfg)
-        self._hx = geometry.half_extent_x(0.0, self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
         self.timings: dict[str, float] | None = None
         """Set to ``{}`` to accumulate seconds per phase of :meth:`step` (tools/bench_env.py)."""
         self.frame: Frame | None = None
@@ -224,7 +225,7 @@ class World:
         self._stop_and_go(t_s, dt)
         if cfg.lanes > 2 and cfg.lane_change_rate_per_s > 0:
             self._random_lane_changes(yielding_idx, dt)
-        if cfg.refill:
+        if cfg.refill and self.step_count % _REFILL_EVERY == 0:
             self._refill()
         if self.ego_mode == "external":
             self._sync_ego()

@@ -5,7 +5,8 @@
     python tools/bench_env.py --n 60 --steps 5000
 
 For each N, in one process and one run (this VM is noisy: compare the ratio, not absolute numbers):
-- ``sumo``: simulationStep + reading the ego's context subscription into numpy, ego parked;
+- ``sumo``: the ego's moveToXY + setSpeed sync, simulationStep and reading its context subscription into
+  numpy (what SUMO itself must do for this scenario), with the ego parked;
 - ``core``: World.step (drivers layer + ego sync + SUMO + reads), no observation;
 - ``env``: DenseMergeEnv.step with random actions (core + observation + reward + info);
 and a per-step breakdown of the env step. Episodes are reset as they end (resets are not timed).
@@ -34,6 +35,7 @@ def bench(n: int, steps: int, seed: int = 0) -> dict[str, float]:
         ep += 1
         for _ in range(200):
             t0 = time.perf_counter()
+            w._sync_ego()
             w.sim.step()
             w.sim.read_context()
             elapsed += time.perf_counter() - t0
@@ -99,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, nargs="+", default=[15, 60, 100], help="vehicles (N)")
     p.add_argument("--steps", type=int, default=2000)
     args = p.parse_args(argv)
-    print("| N | bare SUMO step+read (ms) | core step (ms) | env step (ms) | env steps/s | env / bare | "
+    print("| N | bare SUMO sync+step+read (ms) | core step (ms) | env step (ms) | env steps/s | env / bare | "
           "breakdown of the env step (ms): SUMO step · reads · drivers · observation · reward · rest |")
     print("|---|---|---|---|---|---|---|")
     for n in args.n:
