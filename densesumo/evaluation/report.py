@@ -165,7 +165,8 @@ def heatmaps(summary: dict[str, Any], policies: list[str], out_dir: Path) -> lis
                 grids[p] = g
         if not grids:
             continue
-        fig, axes = plt.subplots(1, len(grids), figsize=(4.2 * len(grids), 4.0), squeeze=False)
+        fig, axes = plt.subplots(1, len(grids), figsize=(4.4 * len(grids) + 1.0, 4.2), squeeze=False,
+                                 constrained_layout=True)
         for ax, (p, g) in zip(axes[0], grids.items(), strict=True):
             im = ax.imshow(g, origin="lower", cmap="viridis", vmin=0, vmax=100, aspect="auto")
             for i in range(g.shape[0]):
@@ -181,7 +182,7 @@ def heatmaps(summary: dict[str, Any], policies: list[str], out_dir: Path) -> lis
         fig.colorbar(im, ax=axes[0].tolist(), label="success %")
         fig.suptitle(f"{exp}: success rate, mixed drivers ({'stop-and-go' if exp == 'E2' else 'no stop-and-go'})")
         path = out_dir / f"heatmap_{exp}.png"
-        fig.savefig(path, dpi=110, bbox_inches="tight")
+        fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
     return paths
