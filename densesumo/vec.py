@@ -77,9 +77,24 @@ class RestartingSubprocVecEnv(SubprocVecEnv):
         return _stack_obs(obs, self.observation_space), np.stack(rews), np.stack(dones), infos
 
     def close(self) -> None:
+        """Close the live workers; dead ones are only reaped (no respawn on the way out)."""
         if self.closed:
             return
-        for i, p in enumerate(self.processes):
-            if not p.is_alive():
-                self._respawn(i)  # so the base close() can talk to every worker
-        super().close()
+        if self.waiting:
+            for remote in self.remotes:
+                try:
+                    remote.recv()
+                except _DEAD:
+                    pass
+        for remote in self.remotes:
+            try:
+                remote.send(("close", None))
+            except _DEAD:
+                pass
+        for process in self.processes:
+            process.join(timeout=10)
+            if process.is_alive():
+                process.kill()
+        for remote in self.remotes:
+            remote.close()
+        self.closed = True

@@ -223,14 +223,25 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     model.set_logger(configure(str(run_dir), fmt))
     remaining = cfg.total_steps - model.num_timesteps
     t0, n0 = time.time(), model.num_timesteps
+    interrupted = False
     try:
         if remaining > 0:
             model.learn(remaining, callback=make_callback(cfg, run_dir), reset_num_timesteps=False,
                         progress_bar=on_tty)
+    except KeyboardInterrupt:  # Ctrl-C: keep what was learnt as a checkpoint, resumable
+        interrupted = True
+        ck = run_dir / "checkpoints"
+        ck.mkdir(exist_ok=True)
+        model.save(ck / f"model_{model.num_timesteps}_steps.zip")
+        if model.get_vec_normalize_env() is not None:
+            model.get_vec_normalize_env().save(str(ck / f"vecnormalize_{model.num_timesteps}_steps.pkl"))
+        print(f"interrupted: checkpoint at {model.num_timesteps} steps; continue with --resume {run_dir}")
     finally:
         rate = (model.num_timesteps - n0) / max(time.time() - t0, 1e-9)
         print(f"{model.num_timesteps} steps, {rate:.0f} env steps/s this segment")
         venv.close()
+    if interrupted:
+        return run_dir / "checkpoints" / f"model_{model.num_timesteps}_steps.zip"
     model.save(run_dir / "model.zip")
     norm = model.get_vec_normalize_env()
     if norm is not None:
