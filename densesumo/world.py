@@ -267,7 +267,7 @@ class World:
             idx = f.idx
             alive = self._alive[idx]
             hy = geometry.half_extent_y(ego.psi, self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
-            lane_c = self._lane_y[np.clip(f.lane, 0, self.cfg.lanes - 1)]
+            lane_c = self._lane_y[np.minimum(np.maximum(f.lane, 0), self.cfg.lanes - 1)]
             mask = drv.yielders(
                 self.episode.rng, x=f.x, y=f.y, lane=f.lane, lane_center_y=lane_c,
                 p_coop=d.p_coop[idx], percept_m=d.percept_m[idx], ego_x=ego.x, ego_lane=ego_lane,
