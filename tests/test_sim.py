@@ -238,3 +238,12 @@ def test_scripted_gap_seeking_merge_is_solvable(make_world):
     coop, aggr = successes("cooperative"), successes("aggressive")
     assert coop >= 10
     assert aggr < coop
+
+
+def test_only_sim_py_imports_libsumo():
+    from pathlib import Path
+
+    pkg = Path(__file__).resolve().parent.parent / "densesumo"
+    importers = sorted(p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py")
+                       if "import libsumo" in p.read_text() or "from libsumo" in p.read_text())
+    assert importers == ["sim.py"]
