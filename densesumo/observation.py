@@ -79,7 +79,8 @@ class ObservationBuilder:
         if near.any():
             dx, col = dx[near], col[near]
             psi = frame.psi[near]
-            ohx = geometry.half_extent_x(psi, self._len, self._wid)
+            straight = not psi.any()  # the usual case: SUMO's cars all head along +x
+            ohx = self._len / 2 if straight else geometry.half_extent_x(psi, self._len, self._wid)
             lo = np.maximum(np.ceil(f + (dx - ohx) / cell), 0).astype(np.int64)
             hi = np.minimum(np.floor(f + (dx + ohx) / cell), n - 1).astype(np.int64)
             cells = lo[:, None] + self._span[None, :]
@@ -90,7 +91,10 @@ class ObservationBuilder:
                 rel_v = (frame.v[near] - ego.v) * (1.0 / self.cfg.rel_speed_scale_mps)
                 rel_v = np.minimum(np.maximum(rel_v, -1.0), 1.0)
                 rel_y = (frame.y[near] - ego.y) * (1.0 / road.lane_width_m)
-                rel_h = geometry.wrap_angle(psi - ego.psi) * (1.0 / math.pi)
+                if straight:
+                    rel_h = np.full(len(dx), geometry.wrap_angle(-ego.psi) * (1.0 / math.pi))
+                else:
+                    rel_h = geometry.wrap_angle(psi - ego.psi) * (1.0 / math.pi)
                 gf = g.reshape(4, -1)
                 gf[0, flat] = 1.0
                 gf[1, flat] = rel_v[veh]

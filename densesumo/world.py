@@ -367,9 +367,14 @@ class World:
         ids, pos, v, angle = self.sim.read_context()
         index = self._index
         idx = np.fromiter((index[i] for i in ids), dtype=np.int64, count=len(ids))
-        psi = np.radians(90.0 - angle)
-        x = pos[:, 0] - self._half_len * np.cos(psi)
-        y = pos[:, 1] - self._half_len * np.sin(psi)
+        if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
+            psi = np.zeros(len(angle))
+            x = pos[:, 0] - self._half_len
+            y = pos[:, 1]
+        else:
+            psi = np.radians(90.0 - angle)
+            x = pos[:, 0] - self._half_len * np.cos(psi)
+            y = pos[:, 1] - self._half_len * np.sin(psi)
         lane = self.road.lane_of_y(y)
         ego = self.ego
         ego_lane = self._lane_index(ego.y)
