@@ -7,6 +7,8 @@ distance of their circles minus 2r, clipped at 0: 0 means a collision. It is als
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -23,14 +25,18 @@ def circle_distance(
     """Distance from one car (centre x0, y0, heading psi0) to each of the cars (x, y, psi)."""
     radius, offset = circle_layout(length_m, width_m)
     k = np.array([-offset, 0.0, offset])
-    ex = x0 + k * np.cos(psi0)  # (3,)
-    ey = y0 + k * np.sin(psi0)
-    ox = x[:, None] + k[None, :] * np.cos(psi)[:, None]  # (n, 3)
-    oy = y[:, None] + k[None, :] * np.sin(psi)[:, None]
+    ex = x0 + k * math.cos(psi0)  # (3,)
+    ey = y0 + k * math.sin(psi0)
+    if psi.any():
+        ox = x[:, None] + k[None, :] * np.cos(psi)[:, None]  # (n, 3)
+        oy = y[:, None] + k[None, :] * np.sin(psi)[:, None]
+    else:  # all heading along +x (SUMO's cars without the sublane model)
+        ox = x[:, None] + k[None, :]
+        oy = np.broadcast_to(y[:, None], ox.shape)
     dx = ox[:, :, None] - ex[None, None, :]
     dy = oy[:, :, None] - ey[None, None, :]
-    d = np.sqrt(dx * dx + dy * dy).reshape(len(x), 9).min(axis=1) - 2.0 * radius
-    return np.maximum(d, 0.0)
+    d2 = (dx * dx + dy * dy).reshape(len(x), 9).min(axis=1)
+    return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
 
 
 def half_extent_y(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
