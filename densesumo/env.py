@@ -217,7 +217,8 @@ class DenseMergeEnv(gym.Env):
             episode_scenario = scenario_from_kwargs(self.scenario, **options["scenario"])
         elif self.curriculum:
             episode_scenario = self._curriculum_scenario()
-        frame = self.world.reset(self.episode_seed, episode_scenario)
+        # every reset names its scenario, so a one-off options['scenario'] does not stick
+        frame = self.world.reset(self.episode_seed, episode_scenario or self.scenario)
         self._frame = frame
         self._phi = self._potential(frame)
         info = {"episode_seed": self.episode_seed, "outcome": None,

@@ -164,7 +164,7 @@ class World:
 
         ``scenario`` replaces the configuration from this episode on (same lanes and IDM δ range).
         """
-        if scenario is not None:
+        if scenario is not None and scenario != self.cfg:
             if scenario.lanes != self.cfg.lanes or scenario.idm_delta != self.cfg.idm_delta:
                 raise ValueError("a per-episode scenario must keep lanes and idm_delta")
             self.cfg = scenario

@@ -261,3 +261,22 @@ def test_rgb_render_shows_the_red_ego():
     finally:
         e.close()
     assert DenseMergeEnv().render() is None
+
+
+def test_per_episode_scenario_options_and_curriculum():
+    e = DenseMergeEnv(n_vehicles=40)
+    try:
+        _, info = e.reset(seed=1, options={"scenario": {"n_vehicles": 12, "gap_min": 4.0}})
+        assert (info["n_vehicles"], info["gap_min_m"]) == (12, 4.0)
+        _, info = e.reset(seed=1)  # a one-off option does not stick
+        assert (info["n_vehicles"], info["gap_min_m"]) == (40, 0.5)
+    finally:
+        e.close()
+    c = DenseMergeEnv(n_vehicles=40, curriculum=True)
+    try:
+        seen = {c.reset(seed=s)[1]["n_vehicles"] for s in range(8)}
+        gaps = {c.reset()[1]["gap_min_m"] for _ in range(4)}
+        assert len(seen) > 1 and all(10 <= n <= 40 for n in seen)
+        assert all(2.0 <= g <= 6.4 for g in gaps)
+    finally:
+        c.close()
