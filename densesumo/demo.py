@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.path.insert(0, str(REPO_ROOT / "tools"))
         import render_episode
 
-        render_episode.main(["--policy", ppo, "--seed", str(eval_seeds(1)[0] + 1), "--out", str(gif)])
+        render_episode.main(["--policy", ppo, "--seed", str(eval_seeds(1)[0] + 1), "--out", str(gif), "--aligned"])
     print(f"\ndemo done in {time.time() - t0:.0f}s: tables in {out / 'report.md'}, a merge in {gif}")
     return 0
 

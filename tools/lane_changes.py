@@ -12,8 +12,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-import numpy as np
-
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -28,6 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("episode.gif"))
     p.add_argument("--fps", type=int, default=10, help="frames per second (5 = real time)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.add_argument("--aligned", action="store_true",
+                   help="end on the training success rule (aligned in the lane for 5 s: |t| ≤ 0.5 m, "
+                        "|φ| ≤ 10°) instead of the paper's lane-tag rule, to show the whole merge")
     args = p.parse_args(argv)
     if args.out.exists() and not args.force:
         p.error(f"{args.out} exists: choose another --out or pass --force")
@@ -38,8 +41,11 @@ def main(argv: list[str] | None = None) -> int:
     from densesumo.render import render_frame
 
     policy = make_policy(args.policy)
+    from training.presets import ALIGNED
+
+    extra = ALIGNED if args.aligned else {}
     env = DenseMergeEnv(lanes=args.lanes, n_vehicles=args.n_vehicles, drivers=args.drivers,
-                        stop_and_go=args.stop_and_go, gap_min=args.gap_min, control=policy.control)
+                        stop_and_go=args.stop_and_go, gap_min=args.gap_min, control=policy.control, **extra)
     try:
         policy.reset(args.seed)
         obs, _ = env.reset(seed=args.seed)
