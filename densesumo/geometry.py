@@ -32,7 +32,7 @@ def circle_distance(
         oy = y[:, None] + k[None, :] * np.sin(psi)[:, None]
     else:  # all heading along +x (SUMO's cars without the sublane model)
         ox = x[:, None] + k[None, :]
-        oy = np.broadcast_to(y[:, None], ox.shape)
+        oy = y[:, None]  # (n, 1): broadcasts against the ego's circles below
     dx = ox[:, :, None] - ex[None, None, :]
     dy = oy[:, :, None] - ey[None, None, :]
     d2 = (dx * dx + dy * dy).reshape(len(x), 9).min(axis=1)
