@@ -1,4 +1,4 @@
-"""A stable-baselines3 ``SubprocVecEnv`` that survives a dead worker.
+"""Vector envs that survive a dead worker: for stable-baselines3 and for gymnasium.
 
 libsumo runs one simulation per process, so vector envs are subprocess envs. If a worker dies (killed,
 or SUMO crashes), :class:`RestartingSubprocVecEnv` starts a new one in its place, resets it, and
@@ -98,3 +98,80 @@ class RestartingSubprocVecEnv(SubprocVecEnv):
         for remote in self.remotes:
             remote.close()
         self.closed = True
+
+
+class RestartingAsyncVectorEnv(gym.vector.AsyncVectorEnv):
+    """gymnasium's ``AsyncVectorEnv`` that replaces a dead worker and reports its episode lost.
+
+    The lost env's slot in that step comes back as the first observation of a fresh episode with
+    reward 0, ``truncated=True`` and ``info["lost_episode"]`` set; the run goes on. Observations go
+    through the pipes (``shared_memory=False``), so a new worker needs nothing of the old one's.
+    """
+
+    def __init__(self, env_fns, context: str | None = "forkserver", **kwargs) -> None:
+        kwargs["shared_memory"] = False
+        self._context_name = context or "forkserver"
+        self.lost_episodes = 0
+        super().__init__(env_fns, context=context, **kwargs)
+
+    def _respawn(self, i: int):
+        from gymnasium.vector.async_vector_env import _async_worker
+        from gymnasium.vector.utils import CloudpickleWrapper as GymCloudpickleWrapper
+
+        old = self.processes[i]
+        if old.is_alive():
+            old.kill()
+        old.join(timeout=5)
+        ctx = mp.get_context(self._context_name)
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_async_worker, name=f"Worker<{type(self).__name__}>-{i}", daemon=True,
+                           args=(i, GymCloudpickleWrapper(self.env_fns[i]), child, parent, None, self.error_queue,
+                                 self.autoreset_mode, None))
+        proc.start()
+        child.close()
+        self.parent_pipes[i] = parent
+        self.processes[i] = proc
+        parent.send(("reset", {}))
+        (obs, info), ok = parent.recv()
+        if not ok:
+            raise RuntimeError(f"worker {i} failed to reset after a restart")
+        return obs, info
+
+    def step_async(self, actions) -> None:
+        from gymnasium.vector.async_vector_env import AsyncState
+        from gymnasium.vector.utils import iterate
+
+        self._assert_is_running()
+        for pipe, action in zip(self.parent_pipes, iterate(self.action_space, actions), strict=True):
+            try:
+                pipe.send(("step", action))
+            except _DEAD:  # a dead worker: step_wait replaces it; the others still get their action
+                pass
+        self._state = AsyncState.WAITING_STEP
+
+    def step_wait(self, timeout: float | None = None):
+        from gymnasium.vector.async_vector_env import AsyncState
+        from gymnasium.vector.utils import concatenate
+
+        obs_list, rewards, terms, truncs, infos, successes = [], [], [], [], {}, []
+        for i, pipe in enumerate(self.parent_pipes):
+            try:
+                if not self.processes[i].is_alive() and not pipe.poll():
+                    raise EOFError
+                (ret, ok) = pipe.recv()
+            except _DEAD:
+                self.lost_episodes += 1
+                obs, info = self._respawn(i)
+                ret, ok = (obs, 0.0, False, True, {**info, "lost_episode": True}), True
+            successes.append(ok)
+            if ok:
+                obs_list.append(ret[0])
+                rewards.append(ret[1])
+                terms.append(ret[2])
+                truncs.append(ret[3])
+                infos = self._add_info(infos, ret[4], i)
+        self._raise_if_errors(successes)
+        self.observations = concatenate(self.single_observation_space, obs_list, self.observations)
+        self._state = AsyncState.DEFAULT
+        return (self.observations, np.array(rewards, dtype=np.float64), np.array(terms, dtype=np.bool_),
+                np.array(truncs, dtype=np.bool_), infos)

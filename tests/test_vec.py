@@ -59,3 +59,26 @@ def test_sb3_subproc_vec_env_restarts_a_killed_worker(method):
         assert obs["grid"].shape == (2, 4, 3, 101) and not any(i.get("lost_episode") for i in infos)
     finally:
         venv.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["spawn", "forkserver"])
+def test_gymnasium_async_vector_env_restarts_a_killed_worker(method):
+    from densesumo.vec import RestartingAsyncVectorEnv
+
+    venv = RestartingAsyncVectorEnv([make(), make()], context=method)
+    try:
+        venv.reset(seed=[1, 2])
+        actions = np.zeros((2, 2), dtype=np.float32)
+        venv.step(actions)
+        victim = venv.processes[0]
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.join(timeout=10)
+        obs, r, term, trunc, info = venv.step(actions)
+        assert trunc[0] and r[0] == 0.0 and info["lost_episode"][0] and not info["_lost_episode"][1]
+        assert venv.lost_episodes == 1 and venv.processes[0].pid != victim.pid
+        for _ in range(3):
+            obs, r, term, trunc, info = venv.step(actions)
+        assert obs["grid"].shape == (2, 4, 3, 101) and np.isfinite(r).all()
+    finally:
+        venv.close()
