@@ -131,7 +131,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _name(policy: str) -> str:
-    return "ppo" if policy.startswith("ppo:") else policy
+    if policy.startswith("ppo:"):
+        path = Path(policy[4:])
+        return f"ppo({path.parent.name or path.stem})"
+    return policy
 
 
 def print_table(summary: dict, policies: list[str]) -> None:
