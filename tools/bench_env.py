@@ -57,28 +57,23 @@ def bench(n: int, steps: int, seed: int = 0) -> dict[str, float]:
 
     # the full env step, with a breakdown
     w.timings = {}
-    obs_t = rew_t = 0.0
+    spent = {"observation": 0.0, "reward": 0.0}
     elapsed, done, ep = 0.0, 0, 0
-    orig_obs, orig_pot = env._obs, env._potential
 
-    def timed_obs(frame):
-        nonlocal obs_t
-        t = time.perf_counter()
-        r = orig_obs(frame)
-        obs_t += time.perf_counter() - t
-        return r
+    def timed(fn, key):
+        def wrapper(frame):
+            t = time.perf_counter()
+            r = fn(frame)
+            spent[key] += time.perf_counter() - t
+            return r
 
-    def timed_pot(frame):
-        nonlocal rew_t
-        t = time.perf_counter()
-        r = orig_pot(frame)
-        rew_t += time.perf_counter() - t
-        return r
+        return wrapper
 
-    env._obs, env._potential = timed_obs, timed_pot
+    env._obs, env._potential = timed(env._obs, "observation"), timed(env._potential, "reward")
     while done < steps:
         env.reset(seed=seed + ep)
-        w.timings, obs_t, rew_t = ({}, 0.0, 0.0) if done == 0 else (w.timings, obs_t, rew_t)
+        if done == 0:  # the first reset's own observation and potential are not step time
+            w.timings, spent["observation"], spent["reward"] = {}, 0.0, 0.0
         ep += 1
         term = trunc = False
         while not (term or trunc) and done < steps:
@@ -91,8 +86,8 @@ def bench(n: int, steps: int, seed: int = 0) -> dict[str, float]:
     out["env_ms"] = 1e3 * elapsed / done
     for k, v in w.timings.items():
         out[f"{k}_ms"] = 1e3 * v / done
-    out["observation_ms"] = 1e3 * obs_t / done
-    out["reward_ms"] = 1e3 * rew_t / done
+    out["observation_ms"] = 1e3 * spent["observation"] / done
+    out["reward_ms"] = 1e3 * spent["reward"] / done
     return out
 
 
