@@ -21,6 +21,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from densesumo.env import scenario_from_kwargs
 from densesumo.evaluation import experiments as ex
 from densesumo.evaluation.report import write_report
 from densesumo.evaluation.runner import RowWriter, plan_tasks, read_rows, run_local, run_ray
@@ -31,7 +32,9 @@ def _meta(args, policies, cells) -> dict:
     from training.train import git_commit, package_versions
 
     return {"command": sys.argv, "git_commit": git_commit(), "packages": package_versions(),
-            "policies": policies, "cells": [c.to_dict() for c in cells], "episodes_per_cell": args.episodes,
+            "policies": policies, "episodes_per_cell": args.episodes,
+            # every scenario parameter of every cell, defaults included
+            "cells": [{**c.to_dict(), "scenario": scenario_from_kwargs(**c.env_kwargs()).to_dict()} for c in cells],
             "seeds": f"{EVAL_SEED_BASE} + k, k < {args.episodes}", "backend": args.backend,
             "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
 
