@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run", action="append", required=True, metavar="LABEL=DIR[:MAX],DIR...")
     p.add_argument("--out", type=Path, default=Path("fig2_training.png"))
     p.add_argument("--window", type=int, default=10, help="median over this many last episodes")
+    p.add_argument("--mark", action="append", default=[], metavar="STEPS:LABEL",
+                   help="a vertical line at STEPS, e.g. 750000:'aligned success rule'")
     args = p.parse_args(argv)
     import matplotlib
 
@@ -73,6 +75,11 @@ def main(argv: list[str] | None = None) -> int:
         ax.plot(x, rolling_median(y, args.window), label=label, linewidth=1.0)
         print(f"{label}: {len(y)} episodes, {int(x[-1]) if len(x) else 0} steps, "
               f"last median reward {rolling_median(y, args.window)[-1]:.1f}")
+    for m in args.mark:
+        steps, _, label = m.partition(":")
+        ax.axvline(float(steps), color="grey", linestyle="--", linewidth=0.8)
+        ax.annotate(label, (float(steps), 0.02), xycoords=("data", "axes fraction"), rotation=90,
+                    fontsize=8, color="grey", ha="right", va="bottom")
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"reward (median of last {args.window} episodes)")
     ax.set_title("Training reward (paper Fig. 2)")
