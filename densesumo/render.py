@@ -69,7 +69,7 @@ def render_frame(frame, world, scenario: ScenarioConfig, title: str = "") -> np.
             start = math.floor(xa / 6.0) * 6.0
             for xs in np.arange(start, xb, 6.0):
                 draw.line([to_px(xs, yb), to_px(min(xs + 3.0, xb), yb)], fill=(235, 235, 235), width=2)
-    if k == road.lanes and road.deadend_x < x1:  # after the lane drop the lowest edge is lane 1's
+    if road.deadend_x < x1:  # after the lane drop the lowest road edge is lane 1's
         yb = road.lane_center_y[1] - lw / 2
         draw.line([to_px(road.deadend_x, yb), to_px(x1, yb)], fill=(235, 235, 235), width=2)
     L, W = scenario.vehicle_length_m, scenario.vehicle_width_m

@@ -56,7 +56,6 @@ class SumoSim:
         self._tmp = tempfile.mkdtemp(prefix="densesumo_")
         self._types = os.path.join(self._tmp, "types.add.xml")
         self._started = False
-        self._context = False
         atexit.register(self._cleanup)
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -85,7 +84,6 @@ class SumoSim:
             _running = None
             raise SumoError(f"SUMO failed to start with {args}: {exc}") from exc
         self._started = True
-        self._context = False
         _running = self
         traci.route.add("r_through", ["approach", "exit"])
         traci.route.add("r_approach", ["approach"])
@@ -143,7 +141,6 @@ class SumoSim:
 
     def subscribe_context(self, radius_m: float) -> None:
         traci.vehicle.subscribeContext(EGO_ID, traci.CMD_GET_VEHICLE_VARIABLE, radius_m, list(_VARS))
-        self._context = True
 
     def move_ego(self, edge: str, lane_index: int, x_front: float, y_front: float, angle_deg: float,
                  speed: float) -> None:

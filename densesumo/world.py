@@ -124,7 +124,7 @@ class World:
 
     # --- registry of background vehicles -----------------------------------------------------
     def _register(self, new: Drivers) -> np.ndarray:
-        start = len(self.drivers) if self._n else 0
+        start = self._n
         self.drivers = new if not self._n else self.drivers.concat(new)
         n_new = len(new)
         self._n = start + n_new
@@ -178,7 +178,6 @@ class World:
         self._alive = np.zeros(0, dtype=bool)
         self._yield = np.zeros(0, dtype=bool)
         self._vmax_cmd = np.zeros(0)
-        self.drivers = ep.drivers
         self._insert(self._register(ep.drivers), ep.x, ep.lane, ep.speed)
         self._next_spacing = self.cfg.vehicle_length_m + ep.rng.uniform(*self.cfg.gap_range_m, self.cfg.lanes)
         self.lane_changes = 0
@@ -194,7 +193,7 @@ class World:
         self.sim.step()
         if self.ego_mode == "sumo":
             self._read_sumo_ego(jerk=0.0)
-        frame = self._observe(yielding_idx=np.zeros(0, dtype=np.int64))
+        frame = self._observe()
         self.tracker.reset(frame.min_distance_m)
         return frame
 
@@ -221,10 +220,10 @@ class World:
             if i is not None:
                 self._alive[i] = False
                 self._yield[i] = False
-        yielding_idx = self._cooperate(dt)
+        self._cooperate(dt)
         self._stop_and_go(t_s, dt)
         if cfg.lanes > 2 and cfg.lane_change_rate_per_s > 0:
-            self._random_lane_changes(yielding_idx, dt)
+            self._random_lane_changes(dt)
         if cfg.refill and self.step_count % _REFILL_EVERY == 0:
             self._refill()
         if self.ego_mode == "external":
@@ -238,7 +237,7 @@ class World:
             timings["sumo_step"] = timings.get("sumo_step", 0.0) + t2 - t1
         if self.ego_mode == "sumo":
             self._read_sumo_ego(jerk=None)
-        frame = self._observe(yielding_idx)
+        frame = self._observe()
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + perf_counter() - t2
         in_target = frame.ego_lane == self.road.target_lane
@@ -258,8 +257,8 @@ class World:
         self.sim.close()
 
     # --- the drivers layer -------------------------------------------------------------------
-    def _cooperate(self, dt: float) -> np.ndarray:
-        """Decide and command who yields to the ego this step; release the others."""
+    def _cooperate(self, dt: float) -> None:
+        """Decide and command who yields to the ego this step (``self._yield``); release the others."""
         f, ego, d = self.frame, self.ego, self.drivers
         ego_lane = self._lane_index(ego.y)
         yielding_idx = np.zeros(0, dtype=np.int64)
@@ -292,7 +291,6 @@ class World:
         if len(released):
             self.sim.release_speeds([self._ids[i] for i in released])
         self._yield = now
-        return yielding_idx
 
     def _stop_and_go(self, t_s: float, dt: float) -> None:
         d = self.drivers
@@ -308,7 +306,7 @@ class World:
             self._vmax_cmd[ch] = new[changed]
             self.sim.set_max_speeds([self._ids[i] for i in ch], new[changed].tolist())
 
-    def _random_lane_changes(self, yielding_idx: np.ndarray, dt: float) -> None:
+    def _random_lane_changes(self, dt: float) -> None:
         f = self.frame
         n = len(f.idx)
         if not n:
@@ -363,7 +361,7 @@ class World:
         self.ego = replace(prev, x=xf - self._half_len * math.cos(psi), y=yf - self._half_len * math.sin(psi),
                            psi=psi, v=v, a=a, jerk=j, stalled=False)
 
-    def _observe(self, yielding_idx: np.ndarray) -> Frame:
+    def _observe(self) -> Frame:
         ids, pos, v, angle = self.sim.read_context()
         index = self._index
         idx = np.fromiter((index[i] for i in ids), dtype=np.int64, count=len(ids))

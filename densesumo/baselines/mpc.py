@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -216,8 +217,7 @@ class MPCController:
         near = (np.abs(frame.x - xs[0]) < 40.0) & (np.abs(frame.y - ys[0]) < 8.0)
         if not near.any():
             return False
-        sub = type("F", (), {})()
-        sub.x, sub.y, sub.psi, sub.v = frame.x[near], frame.y[near], frame.psi[near], frame.v[near]
+        sub = SimpleNamespace(x=frame.x[near], y=frame.y[near], psi=frame.psi[near], v=frame.v[near])
         ox, oy, opsi = self.predict_others(sub, n)
         k = np.array([-self.offset, 0.0, self.offset])
         ex = xs[:, None] + k[None, :] * np.cos(psis)[:, None]  # (n, 3)
