@@ -13,6 +13,7 @@ def main(argv: list[str] | None = None) -> int:
         "demo": "densesumo.demo",
         "plot-training": "training.plot",
         "sweep-mpc": "densesumo.baselines.sweep",
+        "fingerprint": "densesumo.fingerprint",
     }
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         print("usage: densesumo {" + ",".join(commands) + "} [options]   (densesumo COMMAND --help)")

@@ -53,7 +53,8 @@ class ScenarioConfig:
     v_des_mps: tuple[float, float] = (2.0, 5.0)
     initial_speed_mps: tuple[float, float] = (1.0, 2.0)
     deadend_distance_m: tuple[float, float] = (5.0, 40.0)
-    """s_D, from the ego's front bumper to the end of lane 0."""
+    """s_D, from the ego's centre to the centre of the authors' 4 m blocker; the end of lane 0 is the
+    blocker's rear, so the free distance ahead of the ego's front bumper is s_D − l (U[1, 36] m)."""
     perception_offset_m: tuple[float, float] = (-0.15, 0.15)
     """λ_p: widens (or narrows) each driver's lateral field of view on each side of its lane."""
     dt_s: float = 0.2
@@ -69,19 +70,38 @@ class ScenarioConfig:
     # stop-and-go (SPEC §3)
     stop_go_cycle_s: tuple[float, float] = (12.5, 17.5)
     stop_go_stop_s: tuple[float, float] = (7.0, 9.0)
+    stop_and_go_phase: Literal["go", "random"] = "go"
+    """``go``: every stop-and-go driver starts its cycle in the go phase (authors); ``random``: at a
+    random point of its cycle."""
     stop_go_ramp_mps2: float = 1.5
     """Rate limit on the commanded desired speed: a step change makes SUMO brake at emergency decel."""
     # cooperation (SPEC §3)
     coop_range_m: float = 50.0
     """Drivers whose centre is behind the ego's centre and within this distance consider yielding."""
+    background_intrusion: bool = True
+    """Drivers also take an intruding background car of an adjacent lane as their leader, by the same
+    rule as the ego (authors' leader selection; matters while the initial lateral offsets relax)."""
     # random lane changes between the through lanes (3 lanes only)
     lane_change_rate_per_s: float = 0.022
-    """Attempts per vehicle and second (authors: p = 0.04 every 9th draw at 5 Hz ≈ 0.022/s)."""
+    """Random lane-change attempts per vehicle and second (authors: p = 0.04 every 9th draw at 5 Hz ≈
+    0.022/s); an attempt is carried out only where the authors' changer accepts it (SPEC §3a)."""
+    lane_change_gap_m: float = 12.0
+    """Authors' acceptance gap: the side lane's leader at least this far ahead (rear to rear) and its
+    follower this far behind (front to front), i.e. ≈ 8 m bumper gaps for 4 m cars."""
+    lateral_kp: float = 3.0
+    """Authors' lateral PD of the background cars: a_lat = −kp·(t + bias·U) − kd·v_t, |a_lat| ≤ max."""
+    lateral_kd: float = 2.0
+    lateral_bias_m: float = 0.2
+    """Authors' random bias term (U ~ U[0, 1] per step): it pulls ≈ 0.1 m to the right on average."""
+    lateral_accel_max_mps2: float = 1.034
+    """3.5·sin(0.3) m/s² (authors)."""
     # episode
     ego_front_slots: int = 11
-    """The ego takes a lane-0 slot among the front-most this many slots of the platoon."""
-    ego_lateral_offset_m: tuple[float, float] = (-0.75, 0.75)
-    ego_heading_rad: tuple[float, float] = (-0.1, 0.1)
+    """The ego takes one of the front-most this many slots of its own lane (lane 0; authors)."""
+    lateral_offset_m: tuple[float, float] = (-0.75, 0.75)
+    """Initial lateral offset from the lane centre, the ego and every background car (authors)."""
+    heading_rad: tuple[float, float] = (-0.1, 0.1)
+    """Initial heading relative to the lane, the ego and every background car (authors)."""
     refill: bool = True
     """Keep the through lanes dense: spawn vehicles at each lane's upstream platoon end (SPEC §2)."""
     timeout_s: float = 40.0
@@ -121,12 +141,21 @@ class ScenarioConfig:
                 f"stop_go_stop_s={self.stop_go_stop_s!r}: the stop period must be shorter than the "
                 f"cycle {self.stop_go_cycle_s!r}"
             )
+        if self.stop_and_go_phase not in ("go", "random"):
+            raise ValueError(f"stop_and_go_phase={self.stop_and_go_phase!r}: must be 'go' or 'random'")
         _check_number("stop_go_ramp_mps2", self.stop_go_ramp_mps2, 0.1, 10.0)
         _check_number("coop_range_m", self.coop_range_m, 0.0, 500.0)
         _check_number("lane_change_rate_per_s", self.lane_change_rate_per_s, 0.0, 1.0 / self.dt_s)
+        _check_number("lane_change_gap_m", self.lane_change_gap_m, 0.0, 200.0)
+        _check_number("lateral_kp", self.lateral_kp, 0.0, 100.0)
+        _check_number("lateral_kd", self.lateral_kd, 0.0, 100.0)
+        _check_number("lateral_bias_m", self.lateral_bias_m, -1.5, 1.5)
+        _check_number("lateral_accel_max_mps2", self.lateral_accel_max_mps2, 0.0, 20.0)
         _check_number("ego_front_slots", self.ego_front_slots, 1, 100, integer=True)
-        _check_range("ego_lateral_offset_m", self.ego_lateral_offset_m, -1.5, 1.5)
-        _check_range("ego_heading_rad", self.ego_heading_rad, -0.5, 0.5)
+        _check_range("lateral_offset_m", self.lateral_offset_m, -1.5, 1.5)
+        _check_range("heading_rad", self.heading_rad, -0.5, 0.5)
+        if not isinstance(self.background_intrusion, bool):
+            raise ValueError(f"background_intrusion={self.background_intrusion!r}: must be True or False")
         if not isinstance(self.refill, bool):
             raise ValueError(f"refill={self.refill!r}: must be True or False")
         _check_number("timeout_s", self.timeout_s, self.dt_s, 3600.0)

@@ -4,14 +4,27 @@
   cycle) with a random phase, rate-limited so SUMO never has to brake at emergency decel.
 - Cooperation: SUMO never sees an ego that only partly overlaps a lane (SUMO issue #7496), so each
   step we decide who yields to it. A driver behind the ego in an adjacent lane perceives the ego when
-  the ego's body reaches into its lane widened by λ_p on each side; it always yields when the ego's
-  body overlaps its own lateral footprint, and otherwise with probability p_c, drawn again every step
-  (authors' code). Yielding is IDM with the ego as the leader.
+  the ego's body reaches into its lane widened by λ_p on each side; the perceived ego becomes one of
+  its leader candidates always when the ego's body overlaps its own lateral footprint, and otherwise
+  with probability p_c, drawn again every step. Its same-lane car ahead is a candidate too, and the
+  candidate nearest by body distance is its leader (authors' leader selection): a driver with a car
+  between it and the ego does not brake for the ego. Yielding is IDM with the ego as the leader.
+- Lateral motion: SUMO keeps its cars on their lane centres (no sublane model), so the authors'
+  lateral PD runs here, on top: an offset t and heading φ per car, used by collision distance,
+  footprint overlap, observation and render.
+- Random lane changes: the authors' changer — an attempt only where the side lane's cars are at least
+  ``gap`` ahead (rear to rear) and behind (front to front), left preferred; a slow-leader change where
+  the leader ahead is slow, the side lane has those gaps, its follower is not much faster and its
+  leader is faster than the current one.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from densesumo import geometry
 
 
 def desired_speed(t_s: float, v_des: np.ndarray, stop_go: np.ndarray, cycle_s: np.ndarray,
@@ -50,22 +63,164 @@ def footprint_overlap(y: np.ndarray, half_width_m: float, ego_y_lo: float, ego_y
     return (ego_y_hi > y - half_width_m) & (ego_y_lo < y + half_width_m)
 
 
+def same_lane_leader(x: np.ndarray, lane: np.ndarray) -> np.ndarray:
+    """Index of each car's nearest car ahead in the same lane (−1: none among these cars)."""
+    n = len(x)
+    leader = np.full(n, -1, dtype=np.int64)
+    if n < 2:
+        return leader
+    order = np.lexsort((x, lane))  # by lane, then x ascending
+    same = lane[order][1:] == lane[order][:-1]
+    leader[order[:-1][same]] = order[1:][same]
+    return leader
+
+
+def leader_distance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray, length_m: float,
+                    width_m: float) -> np.ndarray:
+    """Body distance of each car to its same-lane leader (inf: none among these cars)."""
+    lead = same_lane_leader(x, lane)
+    d = np.full(len(x), np.inf)
+    has = lead >= 0
+    if has.any():
+        i, j = np.flatnonzero(has), lead[has]
+        d[i] = geometry.pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
+    return d
+
+
+def intrusion_leaders(
+    rng: np.random.Generator, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
+    lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lead_dist: np.ndarray,
+    lane_width_m: float, length_m: float, width_m: float, coop_range_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Background cars that take an intruding background car of an adjacent lane as their leader.
+
+    The authors' leader selection applies to every car, not only the ego: a car ahead in an adjacent
+    lane, displaced towards the watcher (centre within a lane width of it) with its body within λ_p of
+    its lane's edge (the authors' ``|t| + extent > w_lane/2 − λ_p``, either side), is a leader candidate
+    always when it reaches over the watcher's footprint and otherwise with probability p_c (drawn per
+    pair and step); the nearest candidate by body distance wins against the same-lane leader
+    (``lead_dist``). Returns, per car, the intruder it follows (−1: none) and the body distance to it.
+    """
+    n = len(x)
+    none = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
+    if n < 2:
+        return none
+    t = y - lane_center_y
+    extent = math.hypot(length_m / 2, width_m / 2) * np.abs(np.sin(psi + math.atan2(width_m, length_m)))
+    reach = np.abs(t) + extent  # the authors' lateral reach of each car's body from its lane centre
+    dx = x[None, :] - x[:, None]  # (watcher i, other j)
+    dy = y[None, :] - y[:, None]
+    dist = np.hypot(dx, dy)
+    cand = (dx > 0.0) & (dist <= coop_range_m) & (lane[None, :] != lane[:, None]) & (np.abs(dy) < lane_width_m)
+    cand &= dist - width_m > 1.0
+    cand &= reach[None, :] > lane_width_m / 2 - percept_m[:, None]
+    draw = rng.random((n, n)) < p_coop[:, None]
+    if not cand.any():
+        return none
+    risk = reach[None, :] > lane_width_m - (np.abs(t)[:, None] + width_m / 2)
+    cand &= risk | draw
+    i, j = np.nonzero(cand)
+    if not len(i):
+        return none
+    d = geometry.pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
+    best = np.full(n, np.inf)
+    np.minimum.at(best, i, d)
+    win = d <= best[i]
+    leader, dist_out = none
+    leader[i[win]] = j[win]
+    dist_out[i[win]] = d[win]
+    follows = dist_out < np.minimum(lead_dist, coop_range_m)
+    leader[~follows] = -1
+    dist_out[~follows] = np.inf
+    return leader, dist_out
+
+
 def yielders(
-    rng: np.random.Generator, *, x: np.ndarray, y: np.ndarray, lane: np.ndarray,
+    rng: np.random.Generator, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray,
-    ego_x: float, ego_lane: int, ego_y_lo: float, ego_y_hi: float,
-    lane_width_m: float, half_width_m: float, coop_range_m: float, ego_y: float,
-) -> np.ndarray:
-    """Mask of the drivers that yield to the ego this step.
+    ego_x: float, ego_y: float, ego_psi: float, ego_lane: int, ego_y_lo: float, ego_y_hi: float,
+    lane_width_m: float, length_m: float, width_m: float, coop_range_m: float,
+    lead_dist: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mask of the drivers that yield to the ego this step, and their body distance to it.
 
     Candidates are drivers in a lane adjacent to the ego's (the lane holding its centre), with their
-    centre behind the ego's centre and within ``coop_range_m`` of it.
+    centre behind the ego's centre and within ``coop_range_m`` of it. A candidate that perceives the
+    ego and takes it as a leader candidate (always on footprint overlap, else with probability p_c)
+    yields only if the ego is nearer by body distance than its same-lane leader (authors' rule).
     """
+    n = len(x)
+    # one draw per vehicle every step, used or not, so the stream does not depend on who is a candidate
+    draw = rng.random(n) < p_coop
     dx = ego_x - x
     dist = np.hypot(dx, ego_y - y)
     candidate = (np.abs(lane - ego_lane) == 1) & (dx > 0.0) & (dist <= coop_range_m)
     seen = candidate & perceives(lane_center_y, lane_width_m, percept_m, ego_y_lo, ego_y_hi)
-    forced = seen & footprint_overlap(y, half_width_m, ego_y_lo, ego_y_hi)
-    # one draw per vehicle every step, used or not, so the stream does not depend on who is a candidate
-    draw = rng.random(len(x)) < p_coop
-    return forced | (seen & draw)
+    forced = seen & footprint_overlap(y, 0.5 * width_m, ego_y_lo, ego_y_hi)
+    wants = forced | (seen & draw)
+    d_ego = np.full(n, np.inf)
+    if not wants.any():
+        return wants, d_ego
+    w = np.flatnonzero(wants)
+    d_ego[w] = geometry.circle_distance(ego_x, ego_y, ego_psi, x[w], y[w], psi[w], length_m, width_m)
+    if lead_dist is None:
+        lead_dist = leader_distance(x, y, psi, lane, length_m, width_m)
+    mask = np.zeros(n, dtype=bool)
+    mask[w] = d_ego[w] < np.minimum(lead_dist[w], coop_range_m)
+    return mask, d_ego
+
+
+def lateral_step(offset_m: np.ndarray, heading_rad: np.ndarray, speed: np.ndarray, bias_draw: np.ndarray,
+                 dt: float, kp: float, kd: float, bias_m: float, accel_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """One step of the authors' lateral PD and Frenet point mass: new (offset, heading).
+
+    a_lat = −kp·(t + bias·U) − kd·v_t, clipped to ±``accel_max``; t += v_t·dt + ½·a_lat·dt²; the heading
+    is the direction of the new Frenet velocity, 0 once the longitudinal speed is ≤ 0.4 m/s (authors).
+    """
+    v_s = speed * np.cos(heading_rad)
+    v_t = speed * np.sin(heading_rad)
+    a = np.clip(-kp * (offset_m + bias_m * bias_draw) - kd * v_t, -accel_max, accel_max)
+    offset = offset_m + v_t * dt + 0.5 * a * dt * dt
+    v_t2 = v_t + a * dt
+    heading = np.where(v_s > 0.4, np.arctan2(v_t2, np.maximum(v_s, 1e-9)), 0.0)
+    return offset, heading
+
+
+def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des: np.ndarray,
+                        attempt: np.ndarray, movable: np.ndarray, lane_lo: int, lane_hi: int,
+                        gap_m: float, leader_range_m: float = 20.0, length_m: float = 4.0) -> np.ndarray:
+    """Target lane of each car that changes lanes now (−1: none), by the authors' changer.
+
+    ``movable`` cars may change between lanes ``lane_lo`` … ``lane_hi``; the other cars (and the ego,
+    if passed in the arrays) are there to be seen. A random ``attempt`` needs the side lane's leader
+    more than ``gap_m`` ahead (centre to centre, equal lengths: rear to rear) and its follower more
+    than ``gap_m`` behind; the slow-leader change (every step) needs the same gaps, a leader within
+    ``leader_range_m`` (bumper gap) no faster than min(v_des, v), a side follower no faster than v + 1
+    and a side leader faster than the current one. Left is preferred (the authors' code).
+    """
+    n = len(x)
+    target = np.full(n, -1, dtype=np.int64)
+    if n == 0 or not movable.any():
+        return target
+    dxm = x[None, :] - x[:, None]  # (i, j): j's centre ahead of i's
+    inf = np.inf
+    own = lane[None, :] == lane[:, None]
+    np.fill_diagonal(own, False)
+    ahead_own = np.where(own & (dxm > 0), dxm, inf)
+    lead = ahead_own.argmin(axis=1)
+    lead_gap = ahead_own.min(axis=1) - length_m
+    slow = (lead_gap < leader_range_m) & (v[lead] <= np.minimum(v_des, v))
+    lead_v = np.where(np.isfinite(lead_gap), v[lead], inf)
+    for side in (-1, 1):  # right first, so that left overrides it
+        s_lane = lane + side
+        ok_lane = movable & (s_lane >= lane_lo) & (s_lane <= lane_hi) & (lane >= lane_lo) & (lane <= lane_hi)
+        in_side = lane[None, :] == s_lane[:, None]
+        fore = np.where(in_side & (dxm >= 0), dxm, inf)
+        rear = np.where(in_side & (dxm < 0), -dxm, inf)
+        fore_gap, rear_gap = fore.min(axis=1), rear.min(axis=1)
+        room = ok_lane & (fore_gap > gap_m) & (rear_gap > gap_m)
+        fore_v = np.where(np.isfinite(fore_gap), v[fore.argmin(axis=1)], inf)
+        rear_v = np.where(np.isfinite(rear_gap), v[rear.argmin(axis=1)], -inf)
+        slow_ok = room & slow & (rear_v <= v + 1.0) & (fore_v > lead_v)
+        target[(attempt & room) | slow_ok] = s_lane[(attempt & room) | slow_ok]
+    return target

@@ -177,6 +177,13 @@ class DenseMergeEnv(gym.Env):
         """The current :class:`~densesumo.world.Frame` (for model-based policies and rendering)."""
         return self._frame
 
+    def snapshot(self):
+        """Every vehicle now (:class:`~densesumo.snapshot.Snapshot`): the read-only public picture of the
+        world that tools, metrics and exporters use. See ``densesumo.snapshot`` for the fields."""
+        if self._frame is None:
+            raise RuntimeError("call reset() before snapshot()")
+        return self.world.snapshot()
+
     def action_to_controls(self, action: np.ndarray) -> tuple[float, float]:
         """Physical controls of an action: (jerk, steering rate) or (accel, steering angle)."""
         try:
@@ -242,7 +249,7 @@ class DenseMergeEnv(gym.Env):
         info: dict[str, Any] = {"reward_terms": terms, "outcome": frame.outcome}
         if frame.outcome is not None:
             info.update(tracker.summary())
-            info["relaxed_success"] = tracker.merge_step is not None
+            info.update(self.world.courtesy.summary())
             info["episode_seed"] = self.episode_seed
         return self._obs(frame), float(reward), tracker.terminated, tracker.truncated, info
 

@@ -1,13 +1,37 @@
-"""Episode end and metrics (SPEC §7), as a small state machine with no SUMO in it."""
+"""Episode end and metrics (SPEC §7), as a small state machine with no SUMO in it.
+
+Three success rules are reported for every episode:
+
+- ``paper``: the episode ends in success — the centre in the target lane for 5 s without failure;
+- ``strict`` (the headline): paper, and at the success step the ego is aligned (|offset from the
+  target-lane centre| ≤ 0.5 m, |heading| ≤ 10°) with its whole body inside the target lane — not parked
+  diagonally across the line;
+- ``relaxed`` (the SGAN+MPC authors' rule): the centre reached the target lane before any failure ended
+  the episode, even if a failure followed; episodes of ≤ 5 steps are dropped when rates are computed.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from densesumo.config import ScenarioConfig
 
 FAILURES = ("collision", "deadend", "offroad", "timeout")
 OUTCOMES = ("success", *FAILURES)
+SUCCESS_RULES = ("strict", "paper", "relaxed")
+STRICT_OFFSET_M = 0.5
+STRICT_HEADING_RAD = math.radians(10.0)
+RELAXED_MIN_STEPS = 6
+"""The relaxed rule drops episodes of ≤ 5 steps."""
+HARD_BRAKE_MPS2 = 4.5
+"""A yielding driver braking harder than this is beyond the drivers' comfortable range (SPEC §7)."""
+
+
+def strictly_inside(offset_m: float, heading_rad: float, half_extent_y_m: float, lane_width_m: float) -> bool:
+    """Aligned with the target lane and the whole body inside it (the strict rule's success step)."""
+    return (abs(offset_m) <= STRICT_OFFSET_M and abs(heading_rad) <= STRICT_HEADING_RAD
+            and abs(offset_m) + half_extent_y_m <= lane_width_m / 2.0)
 
 
 @dataclass
@@ -29,15 +53,20 @@ class EpisodeTracker:
     min_distance_m: float = float("inf")
     max_abs_jerk: float = 0.0
     max_abs_accel: float = 0.0
+    strict_success: bool = False
 
     def reset(self, min_distance_m: float) -> None:
         self.step, self.lane_steps, self.merge_step, self.outcome = 0, 0, None, None
+        self.strict_success = False
         self.min_distance_m = min_distance_m
         self.max_abs_jerk = self.max_abs_accel = 0.0
 
     def update(self, *, in_target: bool, min_distance_m: float, collision: bool, deadend: bool,
-               offroad: bool, jerk: float, accel: float, aligned: bool | None = None) -> str | None:
-        """Advance one step; return the outcome if the episode ends now."""
+               offroad: bool, jerk: float, accel: float, aligned: bool | None = None,
+               strict_ok: bool = False) -> str | None:
+        """Advance one step; return the outcome if the episode ends now.
+
+        ``strict_ok``: this step's pose passes the strict rule (:func:`strictly_inside`)."""
         if self.outcome is not None:
             raise RuntimeError("the episode has ended: reset before stepping again")
         self.step += 1
@@ -59,6 +88,7 @@ class EpisodeTracker:
                 self.lane_steps = 0
             if self.lane_steps >= self.cfg.success_steps:
                 self.outcome = "success"
+                self.strict_success = bool(strict_ok)
             elif self.merge_step is None and self.step >= self.cfg.timeout_steps:
                 self.outcome = "timeout"
             elif self.step >= self.cfg.max_steps:
@@ -78,6 +108,9 @@ class EpisodeTracker:
         return {
             "outcome": self.outcome,
             "is_success": self.outcome == "success",
+            "paper_success": self.outcome == "success",
+            "strict_success": self.outcome == "success" and self.strict_success,
+            "relaxed_success": self.merge_step is not None,
             "merged": self.merge_step is not None,
             "time_to_merge": None if self.merge_step is None else self.merge_step * dt,
             "time_to_success": self.step * dt if self.outcome == "success" else None,

@@ -39,6 +39,23 @@ def circle_distance(
     return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
 
 
+def pair_circle_distance(
+    x0: np.ndarray, y0: np.ndarray, psi0: np.ndarray, x1: np.ndarray, y1: np.ndarray, psi1: np.ndarray,
+    length_m: float = 4.0, width_m: float = 1.8,
+) -> np.ndarray:
+    """Distance between car ``i`` of the first arrays and car ``i`` of the second, elementwise."""
+    radius, offset = circle_layout(length_m, width_m)
+    k = np.array([-offset, 0.0, offset])
+    ax = x0[:, None] + k * np.cos(psi0)[:, None]  # (n, 3)
+    ay = y0[:, None] + k * np.sin(psi0)[:, None]
+    bx = x1[:, None] + k * np.cos(psi1)[:, None]
+    by = y1[:, None] + k * np.sin(psi1)[:, None]
+    dx = ax[:, :, None] - bx[:, None, :]
+    dy = ay[:, :, None] - by[:, None, :]
+    d2 = (dx * dx + dy * dy).reshape(len(x0), 9).min(axis=1)
+    return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
+
+
 def half_extent_y(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
     """Half of a rectangular body's extent across the road (along y) at heading ``psi``."""
     return 0.5 * length_m * np.abs(np.sin(psi)) + 0.5 * width_m * np.abs(np.cos(psi))

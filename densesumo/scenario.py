@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from densesumo import geometry
 from densesumo.config import ScenarioConfig
 from densesumo.ego import EgoState
 from densesumo.net import RoadGeometry
@@ -45,6 +46,12 @@ class Drivers:
     cycle_s: np.ndarray
     stop_s: np.ndarray
     phase_s: np.ndarray
+    """Initial phase of the stop-and-go cycle: 0 (start in the go phase, authors) unless
+    ``stop_and_go_phase="random"``."""
+    lat_offset_m: np.ndarray
+    """Initial lateral offset from the lane centre (left positive), relaxed by the authors' lateral PD."""
+    lat_heading_rad: np.ndarray
+    """Initial heading relative to the lane."""
 
     def __len__(self) -> int:
         return len(self.p_coop)
@@ -55,17 +62,18 @@ class Drivers:
 
 
 def sample_drivers(rng: np.random.Generator, n: int, cfg: ScenarioConfig) -> Drivers:
-    """Draw ``n`` drivers from the scenario's distributions."""
-    if cfg.drivers == "cooperative":
-        p_coop = np.ones(n)
-    elif cfg.drivers == "aggressive":
-        p_coop = np.zeros(n)
-    else:
-        p_coop = rng.uniform(0.0, 1.0, n)
+    """Draw ``n`` drivers from the scenario's distributions.
+
+    The draws do not depend on the driver mode or on the stop-and-go options: the same stream gives the
+    same drivers (speeds, IDM parameters, λ_p, stop-and-go flags) for cooperative, mixed and aggressive
+    traffic, and only p_c differs — so the three columns of a table are paired comparisons.
+    """
+    u_coop = rng.uniform(0.0, 1.0, n)
+    p_coop = {"cooperative": np.ones(n), "aggressive": np.zeros(n)}.get(cfg.drivers, u_coop)
     grid = delta_grid(cfg)
     delta = rng.uniform(*cfg.idm_delta, n)
     cycle = rng.uniform(*cfg.stop_go_cycle_s, n)
-    return Drivers(
+    d = Drivers(
         p_coop=p_coop,
         percept_m=rng.uniform(*cfg.perception_offset_m, n),
         v_des=rng.uniform(*cfg.v_des_mps, n),
@@ -77,9 +85,13 @@ def sample_drivers(rng: np.random.Generator, n: int, cfg: ScenarioConfig) -> Dri
         stop_go=rng.uniform(0.0, 1.0, n) < cfg.stop_and_go,
         cycle_s=cycle,
         stop_s=rng.uniform(*cfg.stop_go_stop_s, n),
-        # random initial phase per vehicle (the authors started all in phase: SPEC §3)
         phase_s=rng.uniform(0.0, 1.0, n) * cycle,
+        lat_offset_m=rng.uniform(*cfg.lateral_offset_m, n),
+        lat_heading_rad=rng.uniform(*cfg.heading_rad, n),
     )
+    if cfg.stop_and_go_phase == "go":  # every stop-and-go driver starts in its go phase (authors)
+        d.phase_s = np.zeros(n)
+    return d
 
 
 @dataclass
@@ -90,6 +102,8 @@ class Episode:
     sumo_seed: int
     ego: EgoState
     deadend_distance_m: float
+    """s_D: ego centre to the centre of the authors' blocker; the lane ends s_D − l ahead of the ego's
+    front bumper."""
     x: np.ndarray
     """Centre x of each background vehicle at the start."""
     lane: np.ndarray
@@ -99,42 +113,55 @@ class Episode:
     spawn_x: np.ndarray
     """Per road lane: centre x of the upstream end of the platoon, where refills enter (nan: none)."""
     rng: np.random.Generator
-    """Run-time stream: per-step cooperation draws, random lane changes, refilled drivers and gaps."""
+    """Run-time stream: per-step cooperation draws."""
+    lane_change_rng: np.random.Generator
+    """Run-time stream: random lane-change attempts."""
+    lateral_rng: np.random.Generator
+    """Run-time stream: the lateral controller's random bias."""
+    refill_rng: np.random.Generator
+    """Run-time stream: refilled drivers and their gaps."""
+
+
+MAX_LATERAL_REDRAWS = 100
 
 
 def sample_episode(seed: int, cfg: ScenarioConfig, road: RoadGeometry) -> Episode:
-    """Lay out the platoon and the ego for ``seed`` (SPEC §2)."""
+    """Lay out the platoon and the ego for ``seed`` (SPEC §2).
+
+    Slots are filled round-robin over the lanes; each lane is laid from a common rear origin forwards
+    with centre spacings (l + gap_min)·U[1, 1.6] (authors). The ego takes one of the front-most
+    ``ego_front_slots`` slots of lane 0; the authors' blocker sits s_D ahead of its centre and the
+    lane ends at the blocker's rear. Lane-0 cars ahead of the ego stay (they queue at the lane end),
+    except those that would overlap the blocker or lie beyond it. Lateral offsets and headings of the
+    ego and every car are drawn again while the ego would start in a collision (the authors re-sampled
+    scenes that are terminal at t = 0).
+    """
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed={seed!r}: must be a non-negative integer")
     ss = np.random.SeedSequence(int(seed))
-    s_place, s_run, s_sumo = ss.spawn(3)
+    s_place, s_run, s_sumo, s_lc, s_lat, s_refill = ss.spawn(6)
     rng = np.random.default_rng(s_place)
     sumo_seed = int(np.random.default_rng(s_sumo).integers(0, 2**31 - 1))
     lanes, n = cfg.lanes, cfg.n_vehicles
     length = cfg.vehicle_length_m
     gap_lo, gap_hi = cfg.gap_range_m
 
-    # Slots round-robin over the lanes, each lane laid from a common rear origin forwards (authors).
     slot_lane = np.arange(n) % lanes
     x_slot = np.empty(n)
     for k in range(lanes):
         idx = np.flatnonzero(slot_lane == k)
         x_slot[idx] = np.cumsum(length + rng.uniform(gap_lo, gap_hi, len(idx)))
-    # The ego takes a lane-0 slot among the front-most `ego_front_slots` slots of the platoon.
-    front = np.argsort(-x_slot, kind="stable")[: cfg.ego_front_slots]
-    candidates = front[slot_lane[front] == 0]
-    if len(candidates) == 0:  # a tiny platoon whose lane 0 is behind: take lane 0's front slot
-        candidates = np.flatnonzero(slot_lane == 0)[-1:]
-    ego_slot = int(rng.choice(candidates))
+    own = np.flatnonzero(slot_lane == 0)  # ascending x: the front-most slots are last
+    ego_slot = int(rng.choice(own[-cfg.ego_front_slots:]))
 
     s_d = float(rng.uniform(*cfg.deadend_distance_m))
-    ego_x = road.deadend_x - s_d - length / 2.0
-    shift = ego_x - x_slot[ego_slot]
-    x_slot = x_slot + shift
-    # No other vehicle between the ego and the deadend.
+    ego_x = road.deadend_x + length / 2.0 - s_d
+    x_slot = x_slot + (ego_x - x_slot[ego_slot])
+    blocker_x = ego_x + s_d
     keep = np.ones(n, dtype=bool)
     keep[ego_slot] = False
-    keep &= ~((slot_lane == 0) & (x_slot > ego_x))
+    # authors: ego-lane slots within one slot spacing (l + gap_min) of the blocker's centre, or beyond it, go
+    keep &= ~((slot_lane == 0) & (x_slot > blocker_x - (length + cfg.gap_min_m)))
     x, lane = x_slot[keep], slot_lane[keep]
     speed = rng.uniform(*cfg.initial_speed_mps, len(x))
     drivers = sample_drivers(rng, len(x), cfg)
@@ -144,11 +171,22 @@ def sample_episode(seed: int, cfg: ScenarioConfig, road: RoadGeometry) -> Episod
         in_lane = x[lane == k]
         spawn_x[k] = in_lane.min() if len(in_lane) else ego_x
 
-    lat = float(rng.uniform(*cfg.ego_lateral_offset_m))
+    lane_y = np.asarray(road.lane_center_y)
+    for _ in range(MAX_LATERAL_REDRAWS):
+        ego_lat = float(rng.uniform(*cfg.lateral_offset_m))
+        ego_psi = float(rng.uniform(*cfg.heading_rad))
+        d = geometry.circle_distance(ego_x, lane_y[0] + ego_lat, ego_psi, x, lane_y[lane] + drivers.lat_offset_m,
+                                     drivers.lat_heading_rad, length, cfg.vehicle_width_m)
+        if not len(d) or d.min() > 0.0:
+            break
+        drivers.lat_offset_m = rng.uniform(*cfg.lateral_offset_m, len(x))
+        drivers.lat_heading_rad = rng.uniform(*cfg.heading_rad, len(x))
+    else:
+        raise RuntimeError(f"seed {seed}: no collision-free lateral start in {MAX_LATERAL_REDRAWS} draws")
     ego = EgoState(
         x=ego_x,
-        y=road.lane_center_y[0] + lat,
-        psi=float(rng.uniform(*cfg.ego_heading_rad)),
+        y=float(lane_y[0] + ego_lat),
+        psi=ego_psi,
         v=float(rng.uniform(*cfg.initial_speed_mps)),
         a=0.0,
         delta=0.0,
@@ -158,4 +196,6 @@ def sample_episode(seed: int, cfg: ScenarioConfig, road: RoadGeometry) -> Episod
     return Episode(
         seed=int(seed), sumo_seed=sumo_seed, ego=ego, deadend_distance_m=s_d, x=x, lane=lane,
         speed=speed, drivers=drivers, spawn_x=spawn_x, rng=np.random.default_rng(s_run),
+        lane_change_rng=np.random.default_rng(s_lc), lateral_rng=np.random.default_rng(s_lat),
+        refill_rng=np.random.default_rng(s_refill),
     )

@@ -25,10 +25,11 @@ from densesumo import drivers as drv
 from densesumo import geometry
 from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
 from densesumo.ego import EgoState, step_direct, step_jerk
-from densesumo.episode import EpisodeTracker
+from densesumo.episode import HARD_BRAKE_MPS2, EpisodeTracker, strictly_inside
 from densesumo.net import APPROACH, EXIT, RoadGeometry, load_geometry
 from densesumo.scenario import Drivers, Episode, delta_grid, sample_drivers, sample_episode
 from densesumo.sim import SumoSim
+from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
 
 EGO_MODES = ("external", "sumo")
 CONTROL_MODES = ("jerk", "direct", "none")
@@ -99,6 +100,36 @@ def vtypes_xml(cfg: ScenarioConfig, ego: EgoConfig, sumo_ego: bool = False) -> s
     return "\n".join(lines)
 
 
+class Courtesy:
+    """How hard the background drivers braked while yielding to the ego (SPEC §7 courtesy figures)."""
+
+    def __init__(self) -> None:
+        self.max_decel_mps2 = 0.0
+        self.yielded: set[int] = set()
+        self._idx = np.zeros(0, dtype=np.int64)
+        self._v = np.zeros(0)
+
+    def before(self, idx: np.ndarray, v: np.ndarray) -> None:
+        """The drivers ``idx`` yield in this step, at speeds ``v``."""
+        self._idx, self._v = idx, v
+        self.yielded.update(idx.tolist())
+
+    def after(self, speed_by_index: np.ndarray, dt: float) -> None:
+        """The step is done: ``speed_by_index`` holds every registry vehicle's last read speed."""
+        if len(self._idx):
+            decel = (self._v - speed_by_index[self._idx]) / dt
+            self.max_decel_mps2 = max(self.max_decel_mps2, float(decel.max()))
+            self._idx = np.zeros(0, dtype=np.int64)
+
+    @property
+    def n_yielders(self) -> int:
+        return len(self.yielded)
+
+    def summary(self) -> dict[str, float | int | bool]:
+        return {"max_yield_decel": self.max_decel_mps2, "hard_brake": self.max_decel_mps2 > HARD_BRAKE_MPS2,
+                "n_yielders": self.n_yielders}
+
+
 class World:
     """One SUMO-backed episode at a time. Not thread-safe; one per process (libsumo)."""
 
@@ -132,7 +163,11 @@ class World:
         self._ids.extend(f"v{i}" for i in idx)
         self._alive = np.concatenate([self._alive, np.ones(n_new, dtype=bool)])
         self._yield = np.concatenate([self._yield, np.zeros(n_new, dtype=bool)])
+        self._ctrl = np.concatenate([self._ctrl, np.zeros(n_new, dtype=bool)])
         self._vmax_cmd = np.concatenate([self._vmax_cmd, new.v_des.copy()])
+        self._lat_t = np.concatenate([self._lat_t, new.lat_offset_m])
+        self._lat_psi = np.concatenate([self._lat_psi, new.lat_heading_rad])
+        self._v_last = np.concatenate([self._v_last, np.zeros(n_new)])
         return idx
 
     def _insert(self, idx: np.ndarray, x_center: np.ndarray, lane: np.ndarray, speed: np.ndarray) -> None:
@@ -177,9 +212,15 @@ class World:
         self._index: dict[str, int] = {}
         self._alive = np.zeros(0, dtype=bool)
         self._yield = np.zeros(0, dtype=bool)
+        self._ctrl = np.zeros(0, dtype=bool)
         self._vmax_cmd = np.zeros(0)
+        self._lat_t = np.zeros(0)
+        self._lat_psi = np.zeros(0)
+        self._v_last = np.zeros(0)
         self._insert(self._register(ep.drivers), ep.x, ep.lane, ep.speed)
-        self._next_spacing = self.cfg.vehicle_length_m + ep.rng.uniform(*self.cfg.gap_range_m, self.cfg.lanes)
+        self._v_last[:] = ep.speed
+        self._next_spacing = self.cfg.vehicle_length_m + ep.refill_rng.uniform(*self.cfg.gap_range_m, self.cfg.lanes)
+        self.courtesy = Courtesy()
         self.lane_changes = 0
         self.ego = ep.ego
         front = ep.ego.front(self._half_len)
@@ -220,9 +261,11 @@ class World:
             if i is not None:
                 self._alive[i] = False
                 self._yield[i] = False
+                self._ctrl[i] = False
+        self._lateral(dt)
         self._cooperate(dt)
         self._stop_and_go(t_s, dt)
-        if cfg.lanes > 2 and cfg.lane_change_rate_per_s > 0:
+        if cfg.lanes > 2:
             self._random_lane_changes(dt)
         if cfg.refill and self.step_count % _REFILL_EVERY == 0:
             self._refill()
@@ -238,6 +281,7 @@ class World:
         if self.ego_mode == "sumo":
             self._read_sumo_ego(jerk=None)
         frame = self._observe()
+        self.courtesy.after(self._v_last, dt)
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + perf_counter() - t2
         in_target = frame.ego_lane == self.road.target_lane
@@ -247,9 +291,14 @@ class World:
             aligned = aligned and abs(t) <= cfg.success_offset_m
         if cfg.success_heading_rad is not None:
             aligned = aligned and abs(geometry.wrap_angle(self.ego.psi)) <= cfg.success_heading_rad
+        psi = float(geometry.wrap_angle(self.ego.psi))
+        strict_ok = in_target and strictly_inside(
+            self.ego.y - self._lane_y[self.road.target_lane], psi,
+            geometry.half_extent_y(psi, cfg.vehicle_length_m, cfg.vehicle_width_m), self.road.lane_width_m)
         frame.outcome = self.tracker.update(
             in_target=in_target, aligned=aligned, min_distance_m=frame.min_distance_m, collision=frame.collision,
             deadend=frame.deadend, offroad=frame.offroad, jerk=self.ego.jerk, accel=self.ego.a,
+            strict_ok=strict_ok,
         )
         return frame
 
@@ -258,39 +307,67 @@ class World:
 
     # --- the drivers layer -------------------------------------------------------------------
     def _cooperate(self, dt: float) -> None:
-        """Decide and command who yields to the ego this step (``self._yield``); release the others."""
-        f, ego, d = self.frame, self.ego, self.drivers
+        """Decide and command who yields this step: to the ego (``self._yield``) or to an intruding car.
+
+        A driver whose leader is the ego or an intruding car of an adjacent lane (the authors' leader
+        selection, ``drivers.yielders`` / ``drivers.intrusion_leaders``) gets ``setSpeed`` with IDM behind
+        that leader; SUMO still bounds it by its own safe speed. The others are released.
+        """
+        f, ego, d, cfg = self.frame, self.ego, self.drivers, self.cfg
         ego_lane = self._lane_index(ego.y)
-        yielding_idx = np.zeros(0, dtype=np.int64)
+        now = np.zeros_like(self._yield)
+        ctrl = np.zeros_like(self._yield)
         if len(f.idx):
             idx = f.idx
             alive = self._alive[idx]
-            hy = geometry.half_extent_y(ego.psi, self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
-            lane_c = self._lane_y[np.minimum(np.maximum(f.lane, 0), self.cfg.lanes - 1)]
-            mask = drv.yielders(
-                self.episode.rng, x=f.x, y=f.y, lane=f.lane, lane_center_y=lane_c,
-                p_coop=d.p_coop[idx], percept_m=d.percept_m[idx], ego_x=ego.x, ego_lane=ego_lane,
-                ego_y_lo=ego.y - hy, ego_y_hi=ego.y + hy, lane_width_m=self.road.lane_width_m,
-                half_width_m=self._half_wid, coop_range_m=self.cfg.coop_range_m, ego_y=ego.y,
-            ) & alive
-            if mask.any():
-                yi = idx[mask]
-                hx = geometry.half_extent_x(ego.psi, self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
-                gap = (ego.x - hx) - (f.x[mask] + self._half_len)
-                v = f.v[mask]
+            hy = geometry.half_extent_y(ego.psi, cfg.vehicle_length_m, cfg.vehicle_width_m)
+            lane_c = self._lane_y[np.minimum(np.maximum(f.lane, 0), cfg.lanes - 1)]
+            common = dict(x=f.x, y=f.y, psi=f.psi, lane=f.lane, lane_center_y=lane_c, p_coop=d.p_coop[idx],
+                          percept_m=d.percept_m[idx], lane_width_m=self.road.lane_width_m,
+                          length_m=cfg.vehicle_length_m, width_m=cfg.vehicle_width_m, coop_range_m=cfg.coop_range_m)
+            lead_dist = drv.leader_distance(f.x, f.y, f.psi, f.lane, cfg.vehicle_length_m, cfg.vehicle_width_m)
+            to_ego, gap = drv.yielders(
+                self.episode.rng, ego_x=ego.x, ego_y=ego.y, ego_psi=ego.psi, ego_lane=ego_lane,
+                ego_y_lo=ego.y - hy, ego_y_hi=ego.y + hy, lead_dist=lead_dist, **common)
+            v_lead = np.full(len(idx), ego.v)
+            if cfg.background_intrusion:
+                other, d_other = drv.intrusion_leaders(self.episode.rng, lead_dist=lead_dist, **common)
+                to_other = (other >= 0) & (d_other < gap)
+                to_ego &= ~to_other
+                gap = np.where(to_other, d_other, gap)
+                v_lead = np.where(to_other, f.v[np.maximum(other, 0)], v_lead)
+            else:
+                to_other = np.zeros(len(idx), dtype=bool)
+            to_ego &= alive
+            follow = (to_ego | to_other) & alive
+            if follow.any():
+                yi = idx[follow]
+                v = f.v[follow]
+                # headway = body distance to the leader, as the authors' leader selection measures it
                 acc = drv.idm_accel(
-                    v, self._vmax_cmd[yi], gap, ego.v, self._delta_values[d.delta_idx[yi]],
+                    v, self._vmax_cmd[yi], gap[follow], v_lead[follow], self._delta_values[d.delta_idx[yi]],
                     d.headway_s[yi], d.min_gap_m[yi], d.accel[yi], d.decel[yi],
                 )
-                acc = np.minimum(np.maximum(acc, -self.cfg.emergency_decel_mps2), d.accel[yi])
+                acc = np.minimum(np.maximum(acc, -cfg.emergency_decel_mps2), d.accel[yi])
                 self.sim.set_speeds([self._ids[i] for i in yi], np.maximum(v + acc * dt, 0.0).tolist())
-                yielding_idx = yi
-        now = np.zeros_like(self._yield)
-        now[yielding_idx] = True
-        released = np.flatnonzero(self._yield & ~now & self._alive)
+                ctrl[yi] = True
+                now[idx[to_ego]] = True
+                if to_ego.any():
+                    self.courtesy.before(idx[to_ego], f.v[to_ego])
+        released = np.flatnonzero(self._ctrl & ~ctrl & self._alive)
         if len(released):
             self.sim.release_speeds([self._ids[i] for i in released])
         self._yield = now
+        self._ctrl = ctrl
+
+    def _lateral(self, dt: float) -> None:
+        """The authors' lateral PD for every background car (SUMO keeps them on the lane centres)."""
+        cfg, ep = self.cfg, self.episode
+        u = ep.lateral_rng.random(self._n)
+        self._lat_t, self._lat_psi = drv.lateral_step(
+            self._lat_t, self._lat_psi, self._v_last, u, dt, cfg.lateral_kp, cfg.lateral_kd,
+            cfg.lateral_bias_m, cfg.lateral_accel_max_mps2,
+        )
 
     def _stop_and_go(self, t_s: float, dt: float) -> None:
         d = self.drivers
@@ -307,19 +384,29 @@ class World:
             self.sim.set_max_speeds([self._ids[i] for i in ch], new[changed].tolist())
 
     def _random_lane_changes(self, dt: float) -> None:
-        f = self.frame
+        """The authors' lane changer between the through lanes (SPEC §3a), carried out by SUMO."""
+        f, cfg = self.frame, self.cfg
         n = len(f.idx)
         if not n:
             return
-        draw = self.episode.rng.random(n) < self.cfg.lane_change_rate_per_s * dt
-        pick = draw & (f.lane >= 1) & (f.lane <= self.cfg.lanes - 1) & self._alive[f.idx]
-        pick &= ~self._yield[f.idx]
+        attempt = self.episode.lane_change_rng.random(n) < cfg.lane_change_rate_per_s * dt
+        # only cars whose side-lane neighbours are surely in the frame (context radius) may change
+        inner = np.abs(f.x - self.ego.x) < self.sumo_cfg.context_radius_m - 2.0 * cfg.lane_change_gap_m
+        movable = inner & self._alive[f.idx] & ~self._ctrl[f.idx]
+        # the ego is there to be seen (it never moves here)
+        x = np.append(f.x, self.ego.x)
+        lane = np.append(f.lane, f.ego_lane)
+        v = np.append(f.v, self.ego.v)
+        target = drv.lane_change_targets(
+            x=x, lane=lane, v=v, v_des=np.append(self._vmax_cmd[f.idx], 0.0),
+            attempt=np.append(attempt, False), movable=np.append(movable, False),
+            lane_lo=1, lane_hi=cfg.lanes - 1, gap_m=cfg.lane_change_gap_m, length_m=cfg.vehicle_length_m,
+        )[:n]
+        pick = target >= 0
         if not pick.any():
             return
-        # between the through lanes only (1 <-> 2 on a 3-lane road); never into the deadend lane
-        target = np.where(f.lane[pick] == 1, 2, 1)
         on_exit = f.x[pick] + self._half_len > self.road.approach_end_x
-        sumo_idx = np.where(on_exit, target - 1, target)
+        sumo_idx = np.where(on_exit, target[pick] - 1, target[pick])
         self.sim.change_lanes([self._ids[i] for i in f.idx[pick]], sumo_idx.tolist(), _CHANGE_LANE_S)
         self.lane_changes += int(pick.sum())
 
@@ -336,9 +423,10 @@ class World:
                 v_new = rear[2]
                 if x_new < spawn_x:
                     continue
-            idx = self._register(sample_drivers(ep.rng, 1, cfg))
+            idx = self._register(sample_drivers(ep.refill_rng, 1, cfg))
             self._insert(idx, np.array([x_new]), np.array([k]), np.array([v_new]))
-            self._next_spacing[k] = cfg.vehicle_length_m + ep.rng.uniform(*cfg.gap_range_m)
+            self._v_last[idx] = v_new
+            self._next_spacing[k] = cfg.vehicle_length_m + ep.refill_rng.uniform(*cfg.gap_range_m)
 
     # --- ego sync and reads ------------------------------------------------------------------
     def _sync_ego(self) -> None:
@@ -366,14 +454,17 @@ class World:
         index = self._index
         idx = np.fromiter((index[i] for i in ids), dtype=np.int64, count=len(ids))
         if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
-            psi = np.zeros(len(angle))
             x = pos[:, 0] - self._half_len
-            y = pos[:, 1]
+            y_lane = pos[:, 1]
+            psi = self._lat_psi[idx]
         else:
-            psi = np.radians(90.0 - angle)
-            x = pos[:, 0] - self._half_len * np.cos(psi)
-            y = pos[:, 1] - self._half_len * np.sin(psi)
-        lane = self.road.lane_of_y(y)
+            psi_sumo = np.radians(90.0 - angle)
+            x = pos[:, 0] - self._half_len * np.cos(psi_sumo)
+            y_lane = pos[:, 1] - self._half_len * np.sin(psi_sumo)
+            psi = psi_sumo + self._lat_psi[idx]
+        lane = self.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it
+        y = y_lane + self._lat_t[idx]
+        self._v_last[idx] = v
         ego = self.ego
         ego_lane = self._lane_index(ego.y)
         min_d = self._min_distance(ego, x, y, psi)
@@ -413,6 +504,31 @@ class World:
         d = geometry.circle_distance(ego.x, ego.y, ego.psi, x, y, psi, self.cfg.vehicle_length_m,
                                      self.cfg.vehicle_width_m)
         return float(d.min())
+
+    # --- the public picture (slow path: every vehicle, with getters) --------------------------
+    def snapshot(self) -> Snapshot:
+        """Every vehicle now, as :class:`~densesumo.snapshot.Snapshot` (read-only, SUMO-free)."""
+        if self.frame is None:
+            raise RuntimeError("call reset(seed) before snapshot()")
+        ids, pos, v, angle = self.sim.read_all()
+        idx = np.fromiter((self._index[i] for i in ids), dtype=np.int64, count=len(ids))
+        psi_sumo = np.radians(90.0 - angle)
+        y_lane = pos[:, 1] - self._half_len * np.sin(psi_sumo)
+        n = len(ids)
+        road, ego, cfg = self.road, self.ego, self.cfg
+        target_y = self._lane_y[road.target_lane]
+        return Snapshot.make(
+            self.frame.time_s, self.frame.step,
+            EgoSnapshot(x=ego.x, y=ego.y, heading=ego.psi, speed=ego.v, lane=self._lane_index(ego.y),
+                        lateral_offset=ego.y - target_y, length=cfg.vehicle_length_m, width=cfg.vehicle_width_m),
+            RoadSnapshot(lane_centers=road.lane_center_y, lane_width=road.lane_width_m,
+                         lane_end_x=road.deadend_x, target_lane=road.target_lane,
+                         start_x=road.approach_start_x, end_x=road.exit_end_x),
+            id=np.array(ids, dtype=str), x=pos[:, 0] - self._half_len * np.cos(psi_sumo),
+            y=y_lane + self._lat_t[idx], heading=psi_sumo + self._lat_psi[idx], speed=v,
+            lane=road.lane_of_y(y_lane), length=np.full(n, cfg.vehicle_length_m),
+            width=np.full(n, cfg.vehicle_width_m), yielding=self._yield[idx].copy(),
+        )
 
     # --- diagnostics (slow paths, for tests and tools) ---------------------------------------
     def vehicle_ids(self, idx: np.ndarray) -> list[str]:

@@ -16,6 +16,7 @@ from densesumo.env import DenseMergeEnv
 from densesumo.net import load_geometry
 from densesumo.observation import ObservationBuilder
 from densesumo.reward import potential, step_reward
+from densesumo.scenario import sample_episode
 from densesumo.world import Frame
 
 
@@ -216,16 +217,27 @@ def straighten(world):
     world.ego = dataclasses.replace(world.ego, y=world.road.lane_center_y[0], psi=0.0)
 
 
+def open_lane_seed(e) -> int:
+    """A seed whose ego has no lane-0 car between it and the lane end."""
+    for seed in range(200):
+        ep = sample_episode(seed, e.scenario, e.road)
+        if not np.any((ep.lane == 0) & (ep.x > ep.ego.x)):
+            return seed
+    raise AssertionError("no such seed")
+
+
 def test_every_outcome_is_reached_and_reported():
-    keys = {"outcome", "is_success", "relaxed_success", "time_to_merge", "time_to_success", "min_distance",
-            "max_abs_jerk", "max_abs_accel", "steps", "episode_seed"}
+    keys = {"outcome", "is_success", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
+            "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "episode_seed",
+            "max_yield_decel", "hard_brake", "n_yielders"}
     e = DenseMergeEnv(control="direct", drivers="cooperative")
     try:
-        info, r, term, trunc = play(e, 0, lambda u: (3.5, 0.0), straighten)
+        seed = open_lane_seed(e)
+        info, r, term, trunc = play(e, seed, lambda u: (3.5, 0.0), straighten)
         assert info["outcome"] == "deadend" and term and not trunc and r == -100.0
-        info, *_ = play(e, 0, lambda u: (1.0, -0.5), straighten)
+        info, *_ = play(e, seed, lambda u: (1.0, -0.5), straighten)
         assert info["outcome"] == "offroad"
-        info, r, term, trunc = play(e, 0, lambda u: (-4.0, 0.0), straighten)
+        info, r, term, trunc = play(e, seed, lambda u: (-4.0, 0.0), straighten)
         assert info["outcome"] == "timeout" and trunc and not term and info["steps"] == 200
 
         def onto_a_car(world):
@@ -242,10 +254,43 @@ def test_every_outcome_is_reached_and_reported():
             if info["outcome"] == "success":
                 break
         assert info["outcome"] == "success" and info["is_success"] and info["relaxed_success"] and r == 100.0
+        assert info["paper_success"]
         assert info["time_to_success"] == pytest.approx(info["time_to_merge"] + 24 * 0.2)
         assert keys <= info.keys()
     finally:
         e.close()
+
+
+def merge_alone(diagonal: bool):
+    """An empty road: cut across and park diagonally just over the line, or merge and straighten."""
+    e = DenseMergeEnv(control="direct", n_vehicles=1, refill=False)
+    try:
+        e.reset(seed=3)
+        w = e.unwrapped.world
+        w.ego = dataclasses.replace(w.ego, x=w.road.deadend_x - 80.0, y=w.road.lane_center_y[0], psi=0.0, v=2.0)
+        line = w.road.lane_center_y[0] + w.road.lane_width_m / 2
+        while True:
+            ego = w.ego
+            if diagonal:  # the centre just over the line, at 0.5 rad, stopped
+                steer = 0.6 if ego.psi < 0.5 and ego.y < line + 0.1 else -0.6 * (ego.psi > 0.5)
+                accel = -4.0 if ego.y > line + 0.1 else 0.0
+            else:  # drive to the lane centre and straighten
+                target = float(np.clip(1.0 * (w.road.lane_center_y[1] - ego.y), -0.3, 0.3))
+                steer, accel = float(np.clip(3.0 * (target - ego.psi), -0.6, 0.6)), 0.0
+            _, _, term, trunc, info = e.step(np.array([accel, steer], dtype=np.float32))
+            if term or trunc:
+                return info, w.ego
+    finally:
+        e.close()
+
+
+def test_success_stopped_across_the_line_is_paper_but_not_strict():
+    info, ego = merge_alone(diagonal=True)
+    assert info["outcome"] == "success" and info["paper_success"] and info["relaxed_success"]
+    assert abs(ego.psi) > 0.3 and ego.v == 0.0
+    assert not info["strict_success"]
+    info, ego = merge_alone(diagonal=False)
+    assert info["paper_success"] and info["strict_success"]
 
 
 def test_rgb_render_shows_the_red_ego():

@@ -116,7 +116,9 @@ def test_summary_and_torn_rows(tmp_path):
                 drivers="mixed", stop_and_go="0.0", gap_min_m="0.5", steps="30", wall_s="0.1")
     rows = []
     for k, outcome in enumerate(["success", "success", "collision", "timeout"]):
-        r = dict(base, seed=str(k), outcome=outcome, is_success=str(outcome == "success"),
+        r = dict(base, seed=str(k), outcome=outcome, paper_success=str(outcome == "success"),
+                 strict_success=str(outcome == "success" and k == 0), hard_brake=str(k == 2),
+                 max_yield_decel="5.0" if k == 2 else "1.0", n_yielders=str(k),
                  relaxed_success=str(outcome != "timeout"), min_distance="0.5",
                  time_to_merge="10.0" if outcome == "success" else "",
                  time_to_success="14.8" if outcome == "success" else "")
@@ -129,6 +131,7 @@ def test_summary_and_torn_rows(tmp_path):
     got = read_rows(path)
     assert len(got) == 4 and path.read_text().endswith("\n")
     s = summarize(got)["p"]["E1/mixed/N60/gap0.5/L3"]
-    assert s["n"] == 4 and s["success_rate"] == 0.5 and s["relaxed_success_rate"] == 0.75
+    assert s["n"] == 4 and s["success_rate"] == 0.25 and s["paper_success_rate"] == 0.5
+    assert s["relaxed_success_rate"] == 0.75 and s["hard_brake_rate"] == 0.25 and s["yielders"]["mean"] == 1.5
     assert s["failures"]["collision"] == 0.25 and s["time_to_merge_s"]["mean"] == 10.0
     json.dumps(s)

@@ -20,7 +20,7 @@ from densesumo.world import Frame
 @dataclass
 class GapSeeker:
     road: RoadGeometry
-    nose_m: float = 0.5
+    nose_m: float = 0.3
     creep_mps: float = 1.0
     stop_before_m: float = 2.0
     min_rear_gap_m: float = 1.0
@@ -39,7 +39,10 @@ class GapSeeker:
         half = self.length_m / 2
         target = road.target_lane
         y_lane = road.lane_center_y[target]
-        to_end = road.deadend_x - (e.x + half * math.cos(e.psi))
+        front = e.x + half * math.cos(e.psi)
+        queue = (f.lane == 0) & (f.x > e.x)  # lane-0 cars ahead of the ego queue at the lane end
+        obstacle = min(road.deadend_x, (f.x[queue] - half).min()) if queue.any() else road.deadend_x
+        to_end = obstacle - front
         in1 = f.lane == target
         rear_x, front_x = e.x - half, e.x + half
         behind = in1 & (f.x + half <= rear_x + 0.5)

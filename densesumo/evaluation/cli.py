@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
 
     wins: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     for r in done_rows:
-        wins[r["policy"]][0] += r["outcome"] == "success"
+        wins[r["policy"]][0] += r["strict_success"] == "True"
         wins[r["policy"]][1] += 1
     writer = RowWriter(csv_path)
     bar = None
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         writer.write(row)
         count += 1
         w = wins[row["policy"]]
-        w[0] += row["outcome"] == "success"
+        w[0] += bool(row["strict_success"])
         w[1] += 1
         rates = "  ".join(f"{_name(k)} {v[0] / v[1]:.0%}" for k, v in wins.items())
         if bar is not None:
@@ -141,7 +141,7 @@ def _name(policy: str) -> str:
 
 
 def print_table(summary: dict, policies: list[str]) -> None:
-    print(f"\n{'policy':<24} {'cell':<34} {'n':>4} {'success':>8} {'M1 merge (s)':>14} {'M2 (m)':>12}")
+    print(f"\n{'policy':<24} {'cell':<34} {'n':>4} {'strict':>8} {'M1 merge (s)':>14} {'M2 (m)':>12}")
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             m1, m2 = s["time_to_merge_s"], s["min_distance_m"]

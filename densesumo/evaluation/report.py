@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from densesumo.episode import FAILURES
+from densesumo.episode import FAILURES, HARD_BRAKE_MPS2, RELAXED_MIN_STEPS
 from densesumo.evaluation.experiments import DRIVERS, HEATMAP_GAPS, HEATMAP_N
 
 # The paper's Tables II and III (3 lanes, N = 60): success %, M1 mean ± std (s), M2 mean ± std (m).
@@ -53,30 +53,47 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return float(np.mean(vals)), float(np.std(vals))
 
 
+def _true(v: str) -> bool:
+    return v == "True"
+
+
 def summarize(rows: list[dict[str, str]]) -> dict[str, Any]:
-    """Per (policy, cell): n, success rate with a Wilson 95% interval, relaxed success, M1/M2, failures."""
+    """Per (policy, cell): n, the three success rules with Wilson 95% intervals, M1/M2, courtesy, failures.
+
+    ``success_rate`` is the strict rule (the headline, SPEC §7); ``paper_success_rate`` the paper's;
+    ``relaxed_success_rate`` the SGAN+MPC authors' (episodes of ≤ 5 steps dropped). M1 and M2 are over
+    strictly successful episodes.
+    """
     groups: dict[tuple[str, str], list[dict[str, str]]] = defaultdict(list)
     for r in rows:
         groups[(r["policy"], r["cell"])].append(r)
     out: dict[str, Any] = {}
     for (policy, cell), rs in sorted(groups.items()):
         n = len(rs)
-        succ = [r for r in rs if r["outcome"] == "success"]
-        relaxed = sum(r["relaxed_success"] == "True" for r in rs)
+        succ = [r for r in rs if _true(r["strict_success"])]
+        paper = sum(_true(r["paper_success"]) for r in rs)
+        long_enough = [r for r in rs if int(r["steps"]) >= RELAXED_MIN_STEPS]
+        relaxed = sum(_true(r["relaxed_success"]) for r in long_enough)
         m1 = _mean_std([_f(r["time_to_success"]) for r in succ])
         m1_merge = _mean_std([_f(r["time_to_merge"]) for r in succ])
         m2 = _mean_std([_f(r["min_distance"]) for r in succ])
-        lo, hi = wilson(len(succ), n)
+        decel = _mean_std([_f(r["max_yield_decel"]) for r in rs])
+        yielders = _mean_std([_f(r["n_yielders"]) for r in rs])
         first = rs[0]
         out.setdefault(policy, {})[cell] = {
             "experiment": first["experiment"], "drivers": first["drivers"],
             "n_vehicles": int(first["n_vehicles"]), "gap_min_m": float(first["gap_min_m"]),
             "lanes": int(first["lanes"]), "n": n,
-            "success_rate": len(succ) / n, "success_ci95": [lo, hi],
-            "relaxed_success_rate": relaxed / n,
+            "success_rate": len(succ) / n, "success_ci95": list(wilson(len(succ), n)),
+            "paper_success_rate": paper / n, "paper_success_ci95": list(wilson(paper, n)),
+            "relaxed_success_rate": relaxed / len(long_enough) if long_enough else float("nan"),
+            "relaxed_n": len(long_enough),
             "time_to_success_s": {"mean": m1[0], "std": m1[1]},
             "time_to_merge_s": {"mean": m1_merge[0], "std": m1_merge[1]},
             "min_distance_m": {"mean": m2[0], "std": m2[1]},
+            "hard_brake_rate": sum(_true(r["hard_brake"]) for r in rs) / n,
+            "max_yield_decel_mps2": {"mean": decel[0], "std": decel[1]},
+            "yielders": {"mean": yielders[0], "std": yielders[1]},
             "failures": {o: sum(r["outcome"] == o for r in rs) / n for o in FAILURES},
         }
     return out
@@ -104,7 +121,7 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
         lines += [f"### {title} (3 lanes, N = 60, gap_min 0.5 m)", "",
                   "| metric | drivers | " + " | ".join(head) + " |",
                   "|---|---|" + "---|" * len(head)]
-        for metric in ("success", "M1", "M2"):
+        for metric in ("success", "paper", "relaxed", "M1", "M2", "hard"):
             for d in DRIVERS:
                 row = []
                 for p in policies:
@@ -113,29 +130,48 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
                         row.append("–")
                     elif metric == "success":
                         lo, hi = s["success_ci95"]
-                        row.append(f"{100 * s['success_rate']:.1f}% [{100 * lo:.0f}–{100 * hi:.0f}] (n={s['n']})")
+                        row.append(f"**{100 * s['success_rate']:.1f}%** [{100 * lo:.0f}–{100 * hi:.0f}] (n={s['n']})")
+                    elif metric == "paper":
+                        row.append(f"{100 * s['paper_success_rate']:.1f}%")
+                    elif metric == "relaxed":
+                        row.append(f"{100 * s['relaxed_success_rate']:.1f}%")
+                    elif metric == "hard":
+                        row.append(f"{100 * s['hard_brake_rate']:.0f}%")
                     elif metric == "M1":
                         row.append(_pm(s["time_to_merge_s"]["mean"], s["time_to_merge_s"]["std"]))
                     else:
                         row.append(_pm(s["min_distance_m"]["mean"], s["min_distance_m"]["std"]))
                 for pk in papers:
                     v = PAPER[(exp, pk)][d]
-                    row.append(f"{v[0]}%" if metric == "success" else
-                               _pm(v[1], v[2]) if metric == "M1" else _pm(v[3], v[4]))
-                name = {"success": "success rate", "M1": "M1 time to merge (s)", "M2": "M2 min distance (m)"}[metric]
+                    relaxed_col = "relaxed" in pk
+                    if metric == "M1":
+                        row.append(_pm(v[1], v[2]))
+                    elif metric == "M2":
+                        row.append(_pm(v[3], v[4]))
+                    elif metric == ("relaxed" if relaxed_col else "paper"):
+                        row.append(f"{v[0]}%")
+                    else:
+                        row.append("–")
+                name = {"success": "**success, strict**", "paper": "success, paper rule",
+                        "relaxed": "success, relaxed rule", "M1": "M1 time to merge (s)",
+                        "M2": "M2 min distance (m)",
+                        "hard": f"hard-brake episodes (> {HARD_BRAKE_MPS2:g} m/s²)"}[metric]
                 lines.append(f"| {name} | {d} | " + " | ".join(row) + " |")
         lines.append("")
     return "\n".join(lines)
 
 
 def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
-    lines = ["| policy | cell | n | success | relaxed | " + " | ".join(FAILURES) + " |",
-             "|---|---|---|---|---|" + "---|" * len(FAILURES)]
+    lines = ["| policy | cell | n | strict | paper | relaxed | hard brake | yielders | "
+             + " | ".join(FAILURES) + " |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES)]
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
+            y = s["yielders"]["mean"]
             lines.append(f"| {_short(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
-                         f"{100 * s['relaxed_success_rate']:.1f}% | {fails} |")
+                         f"{100 * s['paper_success_rate']:.1f}% | {100 * s['relaxed_success_rate']:.1f}% | "
+                         f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} |")
     return "\n".join(lines)
 
 
@@ -222,12 +258,17 @@ def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str],
           f"Policies: {', '.join(f'`{p}`' for p in policies)}. Episodes: {len(rows)}. "
           f"Commit `{meta.get('git_commit', '?')}`, SUMO {meta.get('packages', {}).get('eclipse-sumo', '?')}.",
           "",
-          "Success: in the target lane for 5 s without failure (SPEC §7). M1 = time to merge (the first step "
+          "Success rules (SPEC §7): **strict** (the headline) — in the target lane for 5 s without failure, "
+          "and at that step aligned (|offset| ≤ 0.5 m, |heading| ≤ 10°) with the whole body inside the lane; "
+          "**paper** — in the target lane for 5 s without failure (the paper's rule, which counts an ego "
+          "parked diagonally across the line); **relaxed** — the centre reached the target lane before any "
+          "failure (SGAN+MPC authors' rule; episodes of ≤ 5 steps dropped). M1 = time to merge (the first step "
           "the ego's centre is in the target lane, as the authors' code measured it; `summary.json` also has "
-          "the time to success, 4.8 s later), M2 = minimum 3-circle distance, both over successful "
-          "episodes, mean ± std. Brackets: Wilson 95% interval. "
-          "The paper's numbers (its Tables II and III) are in the columns marked (paper); its SGAN+MPC "
-          "success is relaxed (entered the target lane).", "",
+          "the time to success), M2 = minimum 3-circle distance, both over strictly successful "
+          "episodes, mean ± std. Brackets: Wilson 95% interval. Hard-brake episodes: a driver yielding to "
+          f"the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². "
+          "The paper's numbers (its Tables II and III) are in the columns marked (paper), on the row of the "
+          "rule they used: paper for PPO and MPC, relaxed for SGAN+MPC.", "",
           tables_markdown(summary, policies), "## Every cell", "", failure_markdown(summary, policies), ""]
     for f in figs:
         md += [f"![{f.stem}]({f.name})", ""]

@@ -26,9 +26,11 @@ from typing import Any
 
 from densesumo.evaluation.experiments import Cell
 
+INFO_COLUMNS = ["outcome", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
+                "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "max_yield_decel",
+                "hard_brake", "n_yielders"]
 COLUMNS = ["policy", "experiment", "cell", "lanes", "n_vehicles", "drivers", "stop_and_go", "gap_min_m",
-           "seed", "outcome", "is_success", "relaxed_success", "time_to_merge", "time_to_success",
-           "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "wall_s"]
+           "seed", *INFO_COLUMNS, "wall_s"]
 KEY = ("policy", "cell", "seed")
 
 
@@ -78,8 +80,7 @@ class EpisodeRunner:
                 break
         row = {"policy": task.policy, **{k: v for k, v in task.cell.to_dict().items() if k in COLUMNS},
                "seed": task.seed}
-        for k in ("outcome", "is_success", "relaxed_success", "time_to_merge", "time_to_success",
-                  "min_distance", "max_abs_jerk", "max_abs_accel", "steps"):
+        for k in INFO_COLUMNS:
             row[k] = info[k]
         row["wall_s"] = round(time.perf_counter() - t0, 4)
         return row
@@ -91,12 +92,25 @@ class EpisodeRunner:
 
 
 # --- the output file ------------------------------------------------------------------------------
+class IncompatibleResults(ValueError):
+    """An ``episodes.csv`` written with other columns (an older densesumo): never rewritten."""
+
+
 def read_rows(path: Path) -> list[dict[str, str]]:
-    """Rows of ``episodes.csv``; a torn last line (a killed run) is dropped from the file."""
+    """Rows of ``episodes.csv``; a torn last line (a killed run) is dropped from the file.
+
+    A file whose header is not this version's columns is refused (:class:`IncompatibleResults`) and
+    left as it is: its rows were measured by another version and must not be mixed in or lost.
+    """
     if not path.exists():
         return []
     text = path.read_text()
     lines = text.splitlines(keepends=True)
+    if lines and lines[0].rstrip("\r\n").split(",") != COLUMNS:
+        raise IncompatibleResults(
+            f"{path} was written by another densesumo version (columns {lines[0].strip()!r}); it is left "
+            f"untouched — evaluate into a new --out folder"
+        )
     good = [ln for ln in lines if ln.endswith("\n")]
     rows = list(csv.DictReader(good))
     complete = [r for r in rows if None not in r.values() and len(r) == len(COLUMNS)]
