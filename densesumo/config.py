@@ -88,6 +88,10 @@ class ScenarioConfig:
     lane_change_gap_m: float = 12.0
     """Authors' acceptance gap: the side lane's leader at least this far ahead (rear to rear) and its
     follower this far behind (front to front), i.e. ≈ 8 m bumper gaps for 4 m cars."""
+    escape_past_deadend: bool = True
+    """A target-lane car wholly past the lane end may change right, by the authors' changer, into the
+    lane their blocker left empty beyond it; ours ends, so the car leaves the simulation (SPEC §13 and
+    README: without it the E2 traffic is harder than the authors')."""
     lateral_kp: float = 3.0
     """Authors' lateral PD of the background cars: a_lat = −kp·(t + bias·U) − kd·v_t, |a_lat| ≤ max."""
     lateral_kd: float = 2.0
@@ -154,6 +158,8 @@ class ScenarioConfig:
         _check_number("ego_front_slots", self.ego_front_slots, 1, 100, integer=True)
         _check_range("lateral_offset_m", self.lateral_offset_m, -1.5, 1.5)
         _check_range("heading_rad", self.heading_rad, -0.5, 0.5)
+        if not isinstance(self.escape_past_deadend, bool):
+            raise ValueError(f"escape_past_deadend={self.escape_past_deadend!r}: must be True or False")
         if not isinstance(self.background_intrusion, bool):
             raise ValueError(f"background_intrusion={self.background_intrusion!r}: must be True or False")
         if not isinstance(self.refill, bool):

@@ -187,12 +187,13 @@ def lateral_step(offset_m: np.ndarray, heading_rad: np.ndarray, speed: np.ndarra
 
 
 def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des: np.ndarray,
-                        attempt: np.ndarray, movable: np.ndarray, lane_lo: int, lane_hi: int,
+                        attempt: np.ndarray, movable: np.ndarray, lane_lo: int | np.ndarray, lane_hi: int,
                         gap_m: float, leader_range_m: float = 20.0, length_m: float = 4.0) -> np.ndarray:
     """Target lane of each car that changes lanes now (−1: none), by the authors' changer.
 
-    ``movable`` cars may change between lanes ``lane_lo`` … ``lane_hi``; the other cars (and the ego,
-    if passed in the arrays) are there to be seen. A random ``attempt`` needs the side lane's leader
+    ``movable`` cars may change between lanes ``lane_lo`` (per car, or one for all) … ``lane_hi``; the
+    other cars (and the ego or a blocker, if passed in the arrays) are there to be seen. A random
+    ``attempt`` needs the side lane's leader
     more than ``gap_m`` ahead (centre to centre, equal lengths: rear to rear) and its follower more
     than ``gap_m`` behind; the slow-leader change (every step) needs the same gaps, a leader within
     ``leader_range_m`` (bumper gap) no faster than min(v_des, v), a side follower no faster than v + 1
@@ -202,6 +203,44 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     target = np.full(n, -1, dtype=np.int64)
     if n == 0 or not movable.any():
         return target
+    lead = same_lane_leader(x, lane)
+    has_lead = lead >= 0
+    lead_gap = np.where(has_lead, x[lead] - x - length_m, np.inf)
+    lead_v = np.where(has_lead, v[lead], np.inf)
+    slow = (lead_gap < leader_range_m) & (lead_v <= np.minimum(v_des, v))
+    cand = np.flatnonzero(movable & (attempt | slow))
+    if not len(cand):
+        return target
+    lane_lo = np.broadcast_to(np.asarray(lane_lo), lane.shape)[cand]
+    by_lane = {}
+    for k in np.unique(lane):
+        m = np.flatnonzero(lane == k)
+        order = m[np.argsort(x[m], kind="stable")]
+        by_lane[int(k)] = (x[order], v[order])
+    xc, vc, lc = x[cand], v[cand], lane[cand]
+    for side in (-1, 1):  # right first, so that left overrides it
+        s_lane = lc + side
+        ok = (s_lane >= lane_lo) & (s_lane <= lane_hi) & (lc >= lane_lo) & (lc <= lane_hi)
+        fore_gap = np.full(len(cand), np.inf)
+        rear_gap = np.full(len(cand), np.inf)
+        fore_v = np.full(len(cand), np.inf)
+        rear_v = np.full(len(cand), -np.inf)
+        for k, (xs, vs) in by_lane.items():
+            sel = np.flatnonzero(ok & (s_lane == k))
+            if not len(sel):
+                continue
+            j = np.searchsorted(xs, xc[sel], side="left")  # xs[j] >= x: the side leader (or level)
+            has_f = j < len(xs)
+            fore_gap[sel[has_f]] = xs[j[has_f]] - xc[sel[has_f]]
+            fore_v[sel[has_f]] = vs[j[has_f]]
+            has_r = j > 0
+            rear_gap[sel[has_r]] = xc[sel[has_r]] - xs[j[has_r] - 1]
+            rear_v[sel[has_r]] = vs[j[has_r] - 1]
+        room = ok & (fore_gap > gap_m) & (rear_gap > gap_m)
+        slow_ok = room & slow[cand] & (rear_v <= vc + 1.0) & (fore_v > lead_v[cand])
+        go = (attempt[cand] & room) | slow_ok
+        target[cand[go]] = s_lane[go]
+    return target
     dxm = x[None, :] - x[:, None]  # (i, j): j's centre ahead of i's
     inf = np.inf
     own = lane[None, :] == lane[:, None]

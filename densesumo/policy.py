@@ -7,7 +7,9 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 
 - ``ppo:PATH`` — a trained stable-baselines3 PPO model (.zip), deterministic (the Beta mean);
 - ``mpc:S,CF,CM`` — MPC(s, c_f, c_m), e.g. ``mpc:3,0.5,2``;
-- ``rule`` — SUMO drives the ego (IDM + LC2013 strategic lane change to the target lane);
+- ``rule`` — IDM + MOBIL-like gap acceptance and a gradual lane change (``densesumo.baselines.rule``);
+- ``rule:sumo`` — SUMO drives the ego (IDM + LC2013; its lane change is instantaneous, so the drivers'
+  cooperation never sees it: kept for comparison with the first version);
 - ``random`` — uniform random actions (seeded);
 - ``scripted`` — the scripted gap seeker.
 """
@@ -71,10 +73,28 @@ class MPCPolicy:
 
 
 class RulePolicy:
+    """IDM + MOBIL-like gap acceptance, with a gradual lane change the drivers can see."""
+
+    control = "direct"
+    name = "rule"
+
+    def __init__(self) -> None:
+        from densesumo.baselines.rule import IDM, RuleEgo
+
+        self._ego = RuleEgo(IDM())
+
+    def reset(self, seed: int) -> None:
+        self._ego.reset()
+
+    def act(self, obs, env) -> np.ndarray:
+        return self._ego.act(env.snapshot())
+
+
+class SumoRulePolicy:
     """IDM + LC2013 for the ego, i.e. SUMO drives it (the env ignores the action)."""
 
     control = "sumo"
-    name = "rule"
+    name = "rule:sumo"
 
     def reset(self, seed: int) -> None:
         pass
@@ -122,7 +142,7 @@ def make_policy(spec: str) -> Policy:
         return PPOPolicy(spec[4:])
     if spec.startswith("mpc:"):
         return MPCPolicy(spec)
-    simple = {"rule": RulePolicy, "random": RandomPolicy, "scripted": ScriptedPolicy}
+    simple = {"rule": RulePolicy, "rule:sumo": SumoRulePolicy, "random": RandomPolicy, "scripted": ScriptedPolicy}
     if spec in simple:
         return simple[spec]()
-    raise ValueError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, rule, random or scripted")
+    raise ValueError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, rule, rule:sumo, random or scripted")

@@ -170,6 +170,10 @@ class SumoSim:
         for vid, k in zip(ids, lane_indices, strict=True):
             traci.vehicle.changeLane(vid, int(k), duration_s)
 
+    def remove_vehicles(self, ids: Iterable[str]) -> None:
+        for vid in ids:
+            traci.vehicle.remove(vid)
+
     def rear_vehicle(self, lane_id: str) -> tuple[str, float, float] | None:
         """(id, front-bumper x, speed) of the rear-most vehicle on ``lane_id``, or None."""
         ids = traci.lane.getLastStepVehicleIDs(lane_id)

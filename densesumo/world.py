@@ -222,6 +222,7 @@ class World:
         self._next_spacing = self.cfg.vehicle_length_m + ep.refill_rng.uniform(*self.cfg.gap_range_m, self.cfg.lanes)
         self.courtesy = Courtesy()
         self.lane_changes = 0
+        self.escapes = 0
         self.ego = ep.ego
         front = ep.ego.front(self._half_len)
         if self.ego_mode == "external":
@@ -384,8 +385,15 @@ class World:
             self.sim.set_max_speeds([self._ids[i] for i in ch], new[changed].tolist())
 
     def _random_lane_changes(self, dt: float) -> None:
-        """The authors' lane changer between the through lanes (SPEC §3a), carried out by SUMO."""
-        f, cfg = self.frame, self.cfg
+        """The authors' lane changer (SPEC §3a), carried out by SUMO.
+
+        Between the through lanes; and, for a target-lane car wholly past the lane end, to the right:
+        the authors' deadend was a parked car in a lane that went on, so the lane beyond it stayed empty
+        and their target-lane traffic could leave into it (their blocker being the rear car it must
+        clear by the acceptance gap). Our lane ends there, so such a car leaves the simulation instead
+        (``escapes``): for the traffic left in the target lane, the same thing.
+        """
+        f, cfg, road = self.frame, self.cfg, self.road
         n = len(f.idx)
         if not n:
             return
@@ -393,19 +401,30 @@ class World:
         # only cars whose side-lane neighbours are surely in the frame (context radius) may change
         inner = np.abs(f.x - self.ego.x) < self.sumo_cfg.context_radius_m - 2.0 * cfg.lane_change_gap_m
         movable = inner & self._alive[f.idx] & ~self._ctrl[f.idx]
-        # the ego is there to be seen (it never moves here)
-        x = np.append(f.x, self.ego.x)
-        lane = np.append(f.lane, f.ego_lane)
-        v = np.append(f.v, self.ego.v)
+        lowest = np.where(cfg.escape_past_deadend & (f.lane == road.target_lane)
+                          & (f.x - self._half_len > road.deadend_x), 0, 1)
+        # the ego and the authors' blocker (stopped, just past the lane end) are there to be seen
+        blocker_x = road.deadend_x + self._half_len
+        x = np.append(f.x, [self.ego.x, blocker_x])
+        lane = np.append(f.lane, [f.ego_lane, 0])
+        v = np.append(f.v, [self.ego.v, 0.0])
         target = drv.lane_change_targets(
-            x=x, lane=lane, v=v, v_des=np.append(self._vmax_cmd[f.idx], 0.0),
-            attempt=np.append(attempt, False), movable=np.append(movable, False),
-            lane_lo=1, lane_hi=cfg.lanes - 1, gap_m=cfg.lane_change_gap_m, length_m=cfg.vehicle_length_m,
+            x=x, lane=lane, v=v, v_des=np.append(self._vmax_cmd[f.idx], [0.0, 0.0]),
+            attempt=np.append(attempt, [False, False]), movable=np.append(movable, [False, False]),
+            lane_lo=np.append(lowest, [1, 1]), lane_hi=cfg.lanes - 1, gap_m=cfg.lane_change_gap_m,
+            length_m=cfg.vehicle_length_m,
         )[:n]
-        pick = target >= 0
+        leave = target == 0
+        if leave.any():
+            gone = f.idx[leave]
+            self.sim.remove_vehicles([self._ids[i] for i in gone])
+            self._alive[gone] = False
+            self._yield[gone] = self._ctrl[gone] = False
+            self.escapes += int(leave.sum())
+        pick = target >= 1
         if not pick.any():
             return
-        on_exit = f.x[pick] + self._half_len > self.road.approach_end_x
+        on_exit = f.x[pick] + self._half_len > road.approach_end_x
         sumo_idx = np.where(on_exit, target[pick] - 1, target[pick])
         self.sim.change_lanes([self._ids[i] for i in f.idx[pick]], sumo_idx.tolist(), _CHANGE_LANE_S)
         self.lane_changes += int(pick.sum())

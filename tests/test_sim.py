@@ -195,7 +195,7 @@ def stopped_and_restarted(v: np.ndarray) -> bool:
 
 def test_stop_and_go_vehicles_stop_and_restart(make_world):
     # sparse traffic, so that what stops a vehicle is its own cycle rather than a jam
-    with make_world(sumo=ALL, stop_and_go=0.5, n_vehicles=30, gap_min_m=8.0) as w:
+    with make_world(sumo=ALL, stop_and_go=0.5, n_vehicles=30, gap_min_m=8.0, escape_past_deadend=False) as w:
         speeds, _ = record_speeds(w, 5)
         flagged = [i for i in speeds if w.drivers.stop_go[i]]
         others = [i for i in speeds if not w.drivers.stop_go[i] and w.drivers.p_coop[i] >= 0]
@@ -280,3 +280,30 @@ def test_only_sim_py_imports_libsumo():
     importers = sorted(p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py")
                        if "import libsumo" in p.read_text() or "from libsumo" in p.read_text())
     assert importers == ["sim.py"]
+
+
+@pytest.mark.slow
+def test_rule_based_ego_does_better_with_cooperative_drivers():
+    """The rule-based ego's lane change is gradual, so the drivers see it: over 50 paired seeds it merges
+    more often, and collides less, with cooperative drivers than with aggressive ones."""
+    from densesumo.env import DenseMergeEnv
+    from densesumo.policy import make_policy
+
+    def outcomes(drivers: str) -> list[str]:
+        env, policy, out = DenseMergeEnv(control="direct", drivers=drivers), make_policy("rule"), []
+        try:
+            for seed in range(50):
+                obs, _ = env.reset(seed=2_000_000_000 + seed)
+                policy.reset(seed)
+                while True:
+                    obs, _, term, trunc, info = env.step(policy.act(obs, env))
+                    if term or trunc:
+                        out.append(info["outcome"])
+                        break
+        finally:
+            env.close()
+        return out
+
+    coop, aggr = outcomes("cooperative"), outcomes("aggressive")
+    assert coop.count("success") >= aggr.count("success") + 3
+    assert aggr.count("collision") > coop.count("collision")

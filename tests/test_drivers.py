@@ -1,0 +1,118 @@
+"""The drivers layer as pure numpy (SPEC §3): leader selection, lateral PD, the authors' lane changer."""
+
+import numpy as np
+import pytest
+
+from densesumo import drivers as drv
+
+LANES = np.array([-7.5, -4.5, -1.5])  # lane centres (y), lane 0 the one that ends
+
+
+def yield_to_ego(x, lane, p_coop, ego_y, y=None, rng=None):
+    x = np.asarray(x, float)
+    lane = np.asarray(lane)
+    y = LANES[lane] if y is None else np.asarray(y, float)
+    n = len(x)
+    return drv.yielders(
+        rng or np.random.default_rng(0), x=x, y=y, psi=np.zeros(n), lane=lane, lane_center_y=LANES[lane],
+        p_coop=np.full(n, p_coop), percept_m=np.zeros(n), ego_x=0.0, ego_y=ego_y, ego_psi=0.0, ego_lane=0,
+        ego_y_lo=ego_y - 0.9, ego_y_hi=ego_y + 0.9, lane_width_m=3.0, length_m=4.0, width_m=1.8,
+        coop_range_m=50.0,
+    )
+
+
+NOSE_IN = -6.0 + 0.3 - 0.9  # the ego's body 0.3 m over the lane line (at y = −6)
+
+
+def test_only_the_first_driver_behind_yields_to_a_nose_in():
+    mask, d = yield_to_ego([-7.0, -13.0, -19.0], [1, 1, 1], 1.0, NOSE_IN)
+    assert mask.tolist() == [True, False, False]
+    assert 0 < d[0] < 50
+
+
+def test_a_driver_with_a_car_between_it_and_the_ego_never_yields():
+    # the car alongside the ego is nearer to the second driver than the ego is
+    for p_c in (0.0, 0.5, 1.0):
+        for seed in range(20):
+            mask, _ = yield_to_ego([-1.0, -7.0], [1, 1], p_c, NOSE_IN, rng=np.random.default_rng(seed))
+            assert not mask[1]
+
+
+def test_aggressive_drivers_yield_only_to_a_footprint_overlap():
+    mask, _ = yield_to_ego([-7.0], [1], 0.0, NOSE_IN)
+    assert not mask.any()
+    deep = -6.0 + 1.2 - 0.9  # 1.2 m in: over the driver's own footprint (its edge at −6 + 0.6)
+    mask, _ = yield_to_ego([-7.0], [1], 0.0, deep)
+    assert mask.all()
+
+
+def test_a_driver_ahead_of_the_ego_or_beyond_range_does_not_yield():
+    mask, _ = yield_to_ego([3.0, -60.0], [1, 1], 1.0, NOSE_IN)
+    assert not mask.any()
+
+
+def test_intruding_background_car_becomes_a_leader():
+    # lane-2 car at x=0 pushed 0.8 m towards lane 1; a lane-1 driver 6 m behind it, its own leader far ahead
+    x, lane = np.array([0.0, -6.0, 30.0]), np.array([2, 1, 1])
+    y = LANES[lane] + np.array([-0.8, 0.0, 0.0])
+    common = dict(x=x, y=y, psi=np.zeros(3), lane=lane, lane_center_y=LANES[lane], percept_m=np.zeros(3),
+                  lane_width_m=3.0, length_m=4.0, width_m=1.8, coop_range_m=50.0)
+    lead = drv.leader_distance(x, y, np.zeros(3), lane, 4.0, 1.8)
+    who, d = drv.intrusion_leaders(np.random.default_rng(0), p_coop=np.ones(3), lead_dist=lead, **common)
+    assert who.tolist() == [-1, 0, -1] and 0 < d[1] < lead[1]
+    who, _ = drv.intrusion_leaders(np.random.default_rng(0), p_coop=np.zeros(3), lead_dist=lead, **common)
+    assert (who == -1).all()  # no footprint overlap, p_c = 0
+    # centred again: no longer a candidate for anyone
+    common["y"] = LANES[lane]
+    who, _ = drv.intrusion_leaders(np.random.default_rng(0), p_coop=np.ones(3), lead_dist=lead, **common)
+    assert (who == -1).all()
+
+
+def test_lateral_pd_relaxes_to_the_authors_right_bias():
+    rng = np.random.default_rng(1)
+    t, phi = rng.uniform(-0.75, 0.75, 300), rng.uniform(-0.1, 0.1, 300)
+    for _ in range(200):
+        t, phi = drv.lateral_step(t, phi, np.full(300, 3.0), rng.random(300), 0.2, 3.0, 2.0, 0.2, 1.034)
+    assert abs(t.mean() + 0.1) < 0.02 and np.all(np.abs(t + 0.1) < 0.15) and np.all(np.abs(phi) < 0.05)
+    # a car at (almost) a standstill keeps heading 0 (authors: below 0.4 m/s)
+    _, phi = drv.lateral_step(np.array([0.5]), np.array([0.05]), np.array([0.3]), np.zeros(1), 0.2, 3, 2, 0.2, 1.034)
+    assert phi[0] == 0.0
+
+
+def changes(x, lane, v, v_des=None, attempt=None, lane_lo=1, lane_hi=2):
+    x, lane, v = (np.asarray(a, float) for a in (x, lane, v))
+    lane = lane.astype(int)
+    n = len(x)
+    return drv.lane_change_targets(
+        x=x, lane=lane, v=v, v_des=np.full(n, 5.0) if v_des is None else np.asarray(v_des, float),
+        attempt=np.zeros(n, bool) if attempt is None else np.asarray(attempt), movable=np.ones(n, bool),
+        lane_lo=lane_lo, lane_hi=lane_hi, gap_m=12.0)
+
+
+def test_random_change_needs_the_authors_gaps():
+    # car 0 in lane 1; lane 2 has cars 13 m ahead and 13 m behind (centre to centre)
+    assert changes([0, 13, -13], [1, 2, 2], [3, 3, 3], attempt=[True, False, False])[0] == 2
+    assert changes([0, 11, -13], [1, 2, 2], [3, 3, 3], attempt=[True, False, False])[0] == -1
+    assert changes([0, 13, -11], [1, 2, 2], [3, 3, 3], attempt=[True, False, False])[0] == -1
+    assert changes([0, 13, -13], [1, 2, 2], [3, 3, 3])[0] == -1  # no attempt, no slow leader
+
+
+def test_slow_leader_change():
+    # a slow leader 6 m (bumper) ahead; lane 2 open with a faster leader and a follower no faster than v + 1
+    x, lane = [0, 10, 15, -15], [1, 1, 2, 2]
+    assert changes(x, lane, [3, 1, 3, 3.5])[0] == 2
+    assert changes(x, lane, [3, 1, 3, 4.5])[0] == -1  # the side follower is faster than v + 1
+    assert changes(x, lane, [3, 1, 0.5, 3])[0] == -1  # the side leader is no faster than the current one
+    assert changes(x, lane, [3, 3.5, 5, 3], v_des=[4, 5, 5, 5])[0] == -1  # the leader is not slow
+
+
+def test_left_is_preferred_and_the_lowest_lane_is_per_car():
+    # car in lane 1 of a 3-lane road, both sides empty
+    assert changes([0], [1], [3], attempt=[True], lane_lo=0)[0] == 2
+    assert changes([0, 0.5], [1, 2], [3, 3], attempt=[True, False], lane_lo=np.array([0, 1]))[0] == 0
+    assert changes([0], [1], [3], attempt=[True], lane_lo=1, lane_hi=1)[0] == -1
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_tiny_inputs(n):
+    assert len(changes(np.zeros(n), np.ones(n), np.zeros(n))) == n
