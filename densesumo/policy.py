@@ -7,6 +7,8 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 
 - ``ppo:PATH`` — a trained stable-baselines3 PPO model (.zip), deterministic (the Beta mean);
 - ``mpc:S,CF,CM`` — MPC(s, c_f, c_m), e.g. ``mpc:3,0.5,2``;
+- ``mpc-paper:S,CF,CM`` — the same MPC as the authors' baseline planned it (their point-mass ego, the
+  deadend left out of the collision check);
 - ``rule`` — IDM + MOBIL-like gap acceptance and a gradual lane change (``densesumo.baselines.rule``);
 - ``rule:sumo`` — SUMO drives the ego (IDM + LC2013; its lane change is instantaneous, so the drivers'
   cooperation never sees it: kept for comparison with the first version);
@@ -57,7 +59,8 @@ class MPCPolicy:
         from densesumo.baselines.mpc import parse_variant
 
         self.s, self.cf, self.cm = parse_variant(spec)
-        self.name = f"mpc:{self.s},{self.cf:g},{self.cm}"
+        self.paper = spec.startswith("mpc-paper:")
+        self.name = f"{'mpc-paper' if self.paper else 'mpc'}:{self.s},{self.cf:g},{self.cm}"
         self._ctrl = None
 
     def reset(self, seed: int) -> None:
@@ -65,10 +68,11 @@ class MPCPolicy:
 
     def act(self, obs, env) -> np.ndarray:
         if self._ctrl is None or self._ctrl.road is not env.road:
-            from densesumo.baselines.mpc import MPCController
+            from densesumo.baselines.mpc import MPCController, PaperMPCController
 
-            self._ctrl = MPCController(env.road, self.s, self.cf, self.cm, env.scenario.vehicle_length_m,
-                                       env.scenario.vehicle_width_m, env.ego_cfg, env.scenario.dt_s)
+            cls = PaperMPCController if self.paper else MPCController
+            self._ctrl = cls(env.road, self.s, self.cf, self.cm, env.scenario.vehicle_length_m,
+                             env.scenario.vehicle_width_m, env.ego_cfg, env.scenario.dt_s)
         return np.array(self._ctrl.act(env.state), dtype=np.float32)
 
 
@@ -140,9 +144,10 @@ def make_policy(spec: str) -> Policy:
     """A policy from its spec string (see the module docstring)."""
     if spec.startswith("ppo:"):
         return PPOPolicy(spec[4:])
-    if spec.startswith("mpc:"):
+    if spec.startswith(("mpc:", "mpc-paper:")):
         return MPCPolicy(spec)
     simple = {"rule": RulePolicy, "rule:sumo": SumoRulePolicy, "random": RandomPolicy, "scripted": ScriptedPolicy}
     if spec in simple:
         return simple[spec]()
-    raise ValueError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, rule, rule:sumo, random or scripted")
+    raise ValueError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, "
+                     "random or scripted")

@@ -6,10 +6,20 @@ import types
 import numpy as np
 import pytest
 
-from densesumo.baselines.mpc import ALL_VARIANTS, MPCController, TrajectoryPlanner, knot_basis, parse_variant, rollout
+from densesumo.baselines.mpc import (
+    ALL_VARIANTS,
+    MPCController,
+    PaperMPCController,
+    TrajectoryPlanner,
+    knot_basis,
+    parse_variant,
+    point_mass_rollout,
+    rollout,
+)
 from densesumo.config import EgoConfig
 from densesumo.ego import EgoState, propagate
 from densesumo.net import load_geometry
+from densesumo.policy import make_policy
 
 ROAD = load_geometry(3)
 Y0, Y1 = ROAD.lane_center_y[0], ROAD.lane_center_y[1]
@@ -97,3 +107,32 @@ def test_all_fifty_variants_parse():
         parse_variant("mpc:7,0.5,2")
     with pytest.raises(ValueError, match="expected mpc:S,CF,CM"):
         parse_variant("mpc:3")
+
+
+def test_authors_point_mass_ego_moves_sideways_by_lateral_acceleration():
+    # 2 s at 2 m/s with 0.5 m/s² "steering": the authors' baseline ego slides 1 m across, 4 m along
+    x, y, psi, v = point_mass_rollout(0.0, 0.0, 0.0, 2.0, np.zeros((1, 10)), np.full((1, 10), 0.5), 0.2)
+    assert x[0, -1] == pytest.approx(4.0) and y[0, -1] == pytest.approx(1.0)
+    assert psi[0, -1] == pytest.approx(math.atan2(1.0, 2.0)) and v[0, -1] == pytest.approx(math.hypot(2.0, 1.0))
+    # below 0.4 m/s along the road the heading is 0 (authors)
+    _, _, psi, _ = point_mass_rollout(0.0, 0.0, 0.0, 0.2, np.zeros((1, 2)), np.full((1, 2), 0.5), 0.2)
+    assert np.all(psi == 0.0)
+
+
+def test_paper_mpc_ignores_the_deadend_and_reaches_its_goal():
+    ego = EgoState(ROAD.deadend_x - 4.0, Y0, 0.0, 3.0, 0.0, 0.0)
+    xs = np.array([ROAD.deadend_x - 3.0, ROAD.deadend_x + 0.5])
+    assert not PaperMPCController(ROAD).collides(frame(ego, [], [], []), xs, np.full(2, Y0), np.zeros(2))
+    plan = PaperMPCController(ROAD).planner.plan((0.0, Y0, 0.0, 1.5), (12.0, Y1, 0.0, 0.0))
+    assert plan.error < 0.1
+    assert np.all(np.abs(plan.knots[4:]) <= 0.6 + 1e-12)  # lateral acceleration within the steering bounds
+
+
+def test_paper_mpc_steers_the_bicycle_towards_the_point_mass_heading():
+    c = PaperMPCController(ROAD, s_lengths=3, check_fraction=0.25, collision_model=2)
+    ego = EgoState(500.0, Y0, 0.0, 2.0, 0.0, 0.0)
+    a, d = c.act(frame(ego, [], [], []))
+    assert not c.last_blocked and d > 0.0  # the goal is to the left
+    e = propagate(ego, a, d, 0.2, EgoConfig())
+    assert e.psi == pytest.approx(c.last_plan.psi[1], abs=1e-6)
+    assert make_policy("mpc-paper:3,0.5,2").name == "mpc-paper:3,0.5,2"

@@ -240,7 +240,9 @@ def test_dense_traffic_is_sound(make_world, n, stop_and_go):
             f = w.reset(seed)
             w.ego = dataclasses.replace(w.ego, y=lane_c0, psi=0.0)
             for _ in range(200):
-                to_end = w.road.deadend_x - (w.ego.x + 2.0)
+                queue = (f.lane == 0) & (f.x > w.ego.x)  # lane-0 cars queue ahead of the ego
+                obstacle = min(w.road.deadend_x, (f.x[queue] - 2.0).min()) if queue.any() else w.road.deadend_x
+                to_end = obstacle - (w.ego.x + 2.0)
                 f = w.step((0.5 * (1.0 - w.ego.v) if to_end > 3 else -4.0, 0.0), "direct")
                 assert f.outcome in (None, "timeout"), f"seed {seed}: {f.outcome}"
                 lane1 = f.lane == 1

@@ -151,8 +151,8 @@ class TrajectoryPlanner:
 
 
 def parse_variant(name: str) -> tuple[int, float, int]:
-    """``mpc:S,CF,CM`` → (S, c_f, c_m), validated against the paper's grid."""
-    body = name.split(":", 1)[1] if name.startswith("mpc:") else name
+    """``mpc:S,CF,CM`` (or ``mpc-paper:S,CF,CM``) → (S, c_f, c_m), validated against the paper's grid."""
+    body = name.split(":", 1)[1] if name.startswith(("mpc:", "mpc-paper:")) else name
     try:
         s_str, cf_str, cm_str = body.split(",")
         s, cf, cm = int(s_str), float(cf_str), int(cm_str)
@@ -165,6 +165,9 @@ def parse_variant(name: str) -> tuple[int, float, int]:
 
 class MPCController:
     """MPC(s, c_f, c_m) acting on the env's state; returns (acceleration, steering angle)."""
+
+    check_road = True
+    """Check the deadend and the road edge as obstacles too (the authors did not)."""
 
     def __init__(self, road: RoadGeometry, s_lengths: int = 3, check_fraction: float = 0.5,
                  collision_model: int = 2, vehicle_length_m: float = 4.0, vehicle_width_m: float = 1.8,
@@ -203,13 +206,14 @@ class MPCController:
     def collides(self, frame, xs: np.ndarray, ys: np.ndarray, psis: np.ndarray) -> bool:
         """Whether the ego states (n,) hit a predicted vehicle, pass the deadend in lane 0, or leave the road."""
         road = self.road
-        lane = road.lane_of_y(ys)
-        front = xs + 0.5 * self.length * np.cos(psis)
-        if np.any((lane == 0) & (front > road.deadend_x)):
-            return True
-        low = np.where(xs <= road.deadend_x, road.lane_center_y[0], road.lane_center_y[1])
-        if np.any((ys < low - road.lane_width_m / 2) | (ys > road.lane_center_y[-1] + road.lane_width_m / 2)):
-            return True
+        if self.check_road:
+            lane = road.lane_of_y(ys)
+            front = xs + 0.5 * self.length * np.cos(psis)
+            if np.any((lane == 0) & (front > road.deadend_x)):
+                return True
+            low = np.where(xs <= road.deadend_x, road.lane_center_y[0], road.lane_center_y[1])
+            if np.any((ys < low - road.lane_width_m / 2) | (ys > road.lane_center_y[-1] + road.lane_width_m / 2)):
+                return True
         m = len(frame.x)
         if m == 0:
             return False
@@ -238,3 +242,78 @@ class MPCController:
         if blocked:
             return self.brake
         return float(plan.knots[0]), float(plan.knots[4])
+
+
+# --- the authors' MPC, as their baseline ran it (a reported check, SPEC §10, notes/authors-code.md §8) ---
+def point_mass_rollout(x0: float, y0: float, psi0: float, v0: float, accel: np.ndarray, lat_accel: np.ndarray,
+                       dt: float, v_max: float = 15.0) -> tuple[np.ndarray, ...]:
+    """Batch of the authors' baseline-ego rollouts: a point mass along and across the road whose
+    "steering" command acts as lateral acceleration (m/s²). Returns x, y, psi, v of shape (batch, n+1);
+    the heading is the direction of travel, 0 below 0.4 m/s along the road (authors)."""
+    b, n = accel.shape
+    vs = np.empty((b, n + 1))
+    vt = np.empty((b, n + 1))
+    vs[:, 0], vt[:, 0] = v0 * math.cos(psi0), v0 * math.sin(psi0)
+    x = np.empty((b, n + 1))
+    y = np.empty((b, n + 1))
+    x[:, 0], y[:, 0] = x0, y0
+    for k in range(n):  # 30 steps over a batch: the loop is over time only
+        vs[:, k + 1] = np.clip(vs[:, k] + accel[:, k] * dt, 0.0, v_max)
+        vt[:, k + 1] = vt[:, k] + lat_accel[:, k] * dt
+        x[:, k + 1] = x[:, k] + 0.5 * (vs[:, k] + vs[:, k + 1]) * dt
+        y[:, k + 1] = y[:, k] + 0.5 * (vt[:, k] + vt[:, k + 1]) * dt
+    psi = np.where(vs > 0.4, np.arctan2(vt, np.maximum(vs, 1e-9)), 0.0)
+    return x, y, psi, np.hypot(vs, vt)
+
+
+class PointMassPlanner(TrajectoryPlanner):
+    """The same Gauss–Newton knot optimisation, over the authors' point-mass baseline ego."""
+
+    def _roll(self, start, params: np.ndarray):
+        accel = params[:, :4] @ self.basis.T
+        lat = params[:, 4:] @ self.basis.T
+        return point_mass_rollout(*start, accel, lat, self.dt)
+
+
+class PaperMPCController(MPCController):
+    """``mpc-paper:S,CF,CM``: MPC(s, c_f, c_m) as the authors' baseline planned it.
+
+    It plans with their point-mass ego (the steering knots act as lateral acceleration, within the same
+    ±0.6 bounds) and leaves the deadend out of its collision check. Our ego is the bicycle, so the first
+    planned step is executed as the acceleration and the steering angle that turn the bicycle to the
+    point mass's direction of travel after that step. It is reported beside the paper's MPC figures and
+    never used to tune the traffic.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.planner = PointMassPlanner(self.planner.ego, self.planner.dt)
+
+    @property
+    def name(self) -> str:
+        return f"mpc-paper:{self.s_lengths},{self.cf:g},{self.cm}"
+
+    check_road = False
+    """The authors checked the other vehicles only: no deadend, no road edge."""
+
+    def act(self, frame) -> tuple[float, float]:
+        e = frame.ego
+        plan = self.planner.plan((e.x, e.y, e.psi, e.v), self.goal(e))
+        self.last_plan = plan
+        n = self.n_check
+        blocked = self.collides(frame, plan.x[1:n + 1], plan.y[1:n + 1], plan.psi[1:n + 1])
+        self.last_blocked = blocked
+        if blocked:
+            return (max(self.planner.ego.accel_mps2[0], -e.v / self.planner.dt), 0.0)
+        accel = float(plan.knots[0])
+        ego = self.planner.ego
+        # steering that turns the bicycle by the point mass's heading change over one step
+        v_end = max(e.v + accel * self.planner.dt, 0.0)
+        s = 0.5 * (e.v + v_end) * self.planner.dt
+        dpsi = float(plan.psi[1]) - e.psi
+        if s < 1e-6:
+            return accel, 0.0
+        sin_b = float(np.clip(dpsi * ego.l_rear_m / s, -0.99, 0.99))
+        beta = math.asin(sin_b)
+        steer = math.atan(math.tan(beta) * (ego.l_front_m + ego.l_rear_m) / ego.l_rear_m)
+        return accel, float(np.clip(steer, *ego.steer_rad))
