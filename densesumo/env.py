@@ -258,7 +258,7 @@ class DenseMergeEnv(gym.Env):
             return None
         from densesumo.render import render_frame
 
-        return render_frame(self._frame, self.world, self.scenario)
+        return render_frame(self.snapshot())
 
     def close(self) -> None:
         if self._world is not None:

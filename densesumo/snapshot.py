@@ -50,6 +50,8 @@ class VehiclesSnapshot:
     width: np.ndarray
     yielding: np.ndarray
     """Yielded to the ego in the last step (bool)."""
+    p_coop: np.ndarray
+    """The driver's cooperativeness p_c (privileged: for tools, renders and datasets, not for policies)."""
 
     def __len__(self) -> int:
         return len(self.id)
@@ -74,7 +76,13 @@ class Snapshot:
     ego: EgoSnapshot
     vehicles: VehiclesSnapshot
     road: RoadSnapshot
+    outcome: str | None = None
+    """How the episode ended, on its last step (success, collision, deadend, offroad, timeout)."""
 
     @staticmethod
-    def make(time_s: float, step: int, ego: EgoSnapshot, road: RoadSnapshot, **vehicles: np.ndarray) -> Snapshot:
-        return Snapshot(time_s, step, ego, VehiclesSnapshot(**{k: _frozen(v) for k, v in vehicles.items()}), road)
+    def make(time_s: float, step: int, ego: EgoSnapshot, road: RoadSnapshot, outcome: str | None = None,
+             **vehicles: np.ndarray) -> Snapshot:
+        if "p_coop" not in vehicles:
+            vehicles["p_coop"] = np.full(len(vehicles["id"]), np.nan)
+        return Snapshot(time_s, step, ego, VehiclesSnapshot(**{k: _frozen(v) for k, v in vehicles.items()}), road,
+                        outcome)

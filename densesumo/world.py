@@ -543,10 +543,12 @@ class World:
             RoadSnapshot(lane_centers=road.lane_center_y, lane_width=road.lane_width_m,
                          lane_end_x=road.deadend_x, target_lane=road.target_lane,
                          start_x=road.approach_start_x, end_x=road.exit_end_x),
+            outcome=self.tracker.outcome,
             id=np.array(ids, dtype=str), x=pos[:, 0] - self._half_len * np.cos(psi_sumo),
             y=y_lane + self._lat_t[idx], heading=psi_sumo + self._lat_psi[idx], speed=v,
             lane=road.lane_of_y(y_lane), length=np.full(n, cfg.vehicle_length_m),
             width=np.full(n, cfg.vehicle_width_m), yielding=self._yield[idx].copy(),
+            p_coop=self.drivers.p_coop[idx].copy(),
         )
 
     # --- diagnostics (slow paths, for tests and tools) ---------------------------------------

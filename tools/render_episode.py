@@ -4,7 +4,8 @@
     python tools/render_episode.py --policy ppo:models/paper-e1/model.zip --seed 2000000000 --out e1.gif
     python tools/render_episode.py --policy mpc:3,0.5,2 --drivers aggressive --stop-and-go 0.5 --out mpc.gif
 
-Policies are those of ``densesumo evaluate`` (ppo:PATH, mpc:S,CF,CM, rule, random, scripted).
+Policies are those of ``densesumo evaluate`` (ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo,
+random, scripted). Frames are drawn from the env's public snapshot.
 """
 
 from __future__ import annotations
@@ -50,10 +51,10 @@ def main(argv: list[str] | None = None) -> int:
         policy.reset(args.seed)
         obs, _ = env.reset(seed=args.seed)
         title = f"{policy.name}  seed {args.seed}  {args.drivers}  {'E2' if args.stop_and_go else 'E1'}"
-        frames = [render_frame(env.state, env.world, env.scenario, title)]
+        frames = [render_frame(env.snapshot(), title)]
         while True:
             obs, _, term, trunc, info = env.step(policy.act(obs, env))
-            frames.append(render_frame(env.state, env.world, env.scenario, title))
+            frames.append(render_frame(env.snapshot(), title))
             if term or trunc:
                 break
     finally:
