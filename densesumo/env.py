@@ -36,11 +36,15 @@ class DenseMergeEnv(gym.Env):
     """Merge from an ending lane into dense traffic (Saxena et al., ICRA 2020) with SUMO traffic.
 
     ## Description
-    A straight road of ``lanes`` lanes along +x. The ego (red) starts in lane 0, which ends s_D ∈ [5, 40] m
-    ahead of its front bumper (the *deadend*), near the front of a dense platoon. It must merge into lane 1
-    (the target lane) by negotiating a gap: drivers behind it yield with probability p_c once they see
-    it reaching into their lane (SPEC §3). SUMO drives the others (IDM, LC2013); the ego is a kinematic
-    bicycle model synced into SUMO every 0.2 s.
+    A straight road of ``lanes`` lanes along +x. The ego (red) starts in lane 0, which ends 1–36 m ahead of
+    its front bumper (the *deadend*), among the front-most 11 cars of its lane in a dense platoon (about
+    six target-lane cars start ahead of it). It must merge into lane 1 (the target lane) by negotiating a
+    gap: the driver whose nearest leader the intruding ego is yields with probability p_c once it sees the
+    ego reaching into its lane, always if the ego overlaps its footprint (SPEC §3, the authors' rules).
+    SUMO drives the others (IDM; their random lane changes are the authors' gap-accepted ones); their
+    lateral offsets and headings follow the authors' lateral PD on top of SUMO. The ego is a kinematic
+    bicycle model synced into SUMO every 0.2 s. ``densesumo fingerprint`` measures that this traffic is as
+    hard as the authors' (SPEC §13).
 
     ## Action space
     - ``control="jerk"`` (default, the paper's): ``Box(-1, 1, (2,))``, mapped linearly onto jerk
@@ -86,9 +90,12 @@ class DenseMergeEnv(gym.Env):
 
     ## Starting state
     N vehicles (the ego included) in round-robin slots with bumper gaps U[gap_min, 1.6·(4 + gap_min) − 4];
-    speeds U[1, 2] m/s; the ego among the front-most 11 slots in lane 0, lateral offset U[−0.75, 0.75] m,
-    heading U[−0.1, 0.1] rad; nobody between it and the deadend. The through lanes are refilled at their
-    upstream end, so the target lane beside the ego never runs empty.
+    speeds U[1, 2] m/s; the ego in one of the front-most 11 slots of lane 0; every vehicle's lateral offset
+    U[−0.75, 0.75] m and heading U[−0.1, 0.1] rad (drawn again if the ego would start in a collision).
+    Lane-0 cars ahead of the ego stay and queue at the lane end. Stop-and-go drivers start in their go
+    phase (``stop_and_go_phase="random"``: anywhere in their cycle). The through lanes are refilled at their
+    upstream end, so the target lane beside the ego never runs empty. The same seed gives the same scene
+    for every driver mode: only p_c differs.
 
     ## Episode end
     - terminated, failure: ``collision`` (3-circle distance ≤ 0 to any vehicle), ``deadend`` (front bumper
@@ -96,9 +103,21 @@ class DenseMergeEnv(gym.Env):
       the outer lane centres);
     - terminated, success: the centre in the target lane for 25 consecutive steps (5 s);
     - truncated: ``timeout`` — not in the target lane within 40 s (200 steps), or no success by 80 s.
-    The last step's ``info`` has ``outcome``, ``is_success``, ``relaxed_success`` (entered the target lane
-    before any failure), ``time_to_merge`` (s), ``time_to_success`` (s), ``min_distance`` (m),
-    ``max_abs_jerk``, ``max_abs_accel``, ``steps`` and ``episode_seed``.
+    The last step's ``info`` has ``outcome``; the three success rules (SPEC §7) ``strict_success`` (the
+    headline: success, and at that step aligned — |offset| ≤ 0.5 m, |heading| ≤ 10° — with the whole body
+    in the target lane), ``paper_success`` (= ``is_success``: the episode ended in success) and
+    ``relaxed_success`` (the centre entered the target lane before any failure; rates drop episodes of ≤ 5
+    steps); ``time_to_merge`` (s), ``time_to_success`` (s), ``min_distance`` (m), ``max_abs_jerk``,
+    ``max_abs_accel``, ``steps``, ``episode_seed``; and the courtesy figures ``max_yield_decel`` (m/s², the
+    hardest braking of a driver yielding to the ego), ``hard_brake`` (it exceeded 4.5 m/s²) and
+    ``n_yielders`` (drivers that yielded to the ego).
+
+    ## Snapshot
+    ``env.unwrapped.snapshot()`` returns a read-only :class:`~densesumo.snapshot.Snapshot` of every vehicle:
+    ``time_s``, ``step``, ``outcome``; ``ego`` (x, y, heading, speed, lane, lateral_offset from the target-lane
+    centre, length, width); ``vehicles`` as arrays (id, x, y, heading, speed, lane, length, width,
+    yielding, p_coop); ``road`` (lane_centers, lane_width, lane_end_x, target_lane, start_x, end_x). Tools,
+    metrics, renders and exporters read this, never the world's internals.
 
     ## Arguments
     ``lanes`` (2/3), ``n_vehicles`` (1–100), ``drivers`` (cooperative/mixed/aggressive), ``stop_and_go``
@@ -113,7 +132,8 @@ class DenseMergeEnv(gym.Env):
     the env's own generator.
 
     ## Version history
-    - v0: initial release.
+    - v0: initial release; calibrated to the authors' traffic (placement, leader selection, lane changer,
+      lateral PD, go-phase start) and the three success rules.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}

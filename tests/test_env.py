@@ -325,3 +325,46 @@ def test_per_episode_scenario_options_and_curriculum():
         assert all(2.0 <= g <= 6.4 for g in gaps)
     finally:
         c.close()
+
+
+def test_snapshot_is_the_public_read_only_picture():
+    e = DenseMergeEnv(control="direct")
+    try:
+        e.reset(seed=4)
+        for _ in range(5):
+            e.step(np.array([0.0, 0.0], dtype=np.float32))
+        snap, frame = e.unwrapped.snapshot(), e.unwrapped.state
+        v = snap.vehicles
+        assert len(v) > len(frame.x)  # every vehicle, not only those near the ego
+        pos = {vid: k for k, vid in enumerate(v.id)}
+        ids = e.unwrapped.world.vehicle_ids(frame.idx)
+        k = np.array([pos[i] for i in ids])
+        for name, arr in (("x", frame.x), ("y", frame.y), ("heading", frame.psi), ("speed", frame.v),
+                          ("lane", frame.lane), ("yielding", frame.yielding)):
+            assert np.allclose(getattr(v, name)[k], arr, atol=1e-9), name
+        assert (snap.ego.x, snap.ego.y, snap.ego.speed) == (frame.ego.x, frame.ego.y, frame.ego.v)
+        assert snap.ego.lateral_offset == pytest.approx(frame.ego.y - e.road.lane_center_y[1])
+        assert snap.road.lane_end_x == e.road.deadend_x and snap.road.target_lane == 1
+        assert snap.time_s == pytest.approx(1.0) and snap.outcome is None
+        with pytest.raises(ValueError):
+            v.x[0] = 0.0
+    finally:
+        e.close()
+
+
+@pytest.mark.parametrize("stop_and_go", [0.0, 0.5])
+def test_same_seed_same_scene_for_every_driver_mode(stop_and_go):
+    snaps = []
+    for drivers in ("cooperative", "mixed", "aggressive"):
+        e = DenseMergeEnv(drivers=drivers, stop_and_go=stop_and_go)
+        try:
+            e.reset(seed=2_000_000_005)
+            snaps.append(e.unwrapped.snapshot())
+        finally:
+            e.close()
+    a = snaps[0]
+    for b in snaps[1:]:
+        assert a.ego == b.ego
+        for name in ("id", "x", "y", "heading", "speed", "lane"):
+            assert np.array_equal(getattr(a.vehicles, name), getattr(b.vehicles, name)), name
+    assert np.all(snaps[0].vehicles.p_coop == 1.0) and np.all(snaps[2].vehicles.p_coop == 0.0)
