@@ -12,8 +12,32 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
+
 DriverMode = Literal["cooperative", "mixed", "aggressive"]
 DRIVER_MODES: tuple[str, ...] = ("cooperative", "mixed", "aggressive")
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars (``np.int64(60)``, ``np.float32(0.5)``) as the Python numbers they stand for."""
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, (tuple, list)):
+        return tuple(_plain(v) for v in value) if isinstance(value, tuple) else [_plain(v) for v in value]
+    return value
+
+
+def _normalise(cfg: Any) -> None:
+    """Replace numpy scalars in a frozen config's fields by Python numbers (before validation)."""
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        plain = _plain(value)
+        if plain is not value:
+            object.__setattr__(cfg, f.name, plain)
 
 
 def _check_number(name: str, value: Any, lo: float, hi: float, *, integer: bool = False) -> None:
@@ -119,6 +143,7 @@ class ScenarioConfig:
     """If set, a success step must also have |heading| ≤ this."""
 
     def __post_init__(self) -> None:
+        _normalise(self)
         _check_number("lanes", self.lanes, 2, 3, integer=True)
         _check_number("n_vehicles", self.n_vehicles, 1, 100, integer=True)
         if self.drivers not in DRIVER_MODES:
@@ -210,6 +235,7 @@ class EgoConfig:
     steer_rad: tuple[float, float] = (-0.6, 0.6)
 
     def __post_init__(self) -> None:
+        _normalise(self)
         _check_number("l_front_m", self.l_front_m, 0.1, 10.0)
         _check_number("l_rear_m", self.l_rear_m, 0.1, 10.0)
         _check_range("jerk_mps3", self.jerk_mps3, -100.0, 100.0)
@@ -235,6 +261,7 @@ class RewardConfig:
     terminal_reward: float = 100.0
 
     def __post_init__(self) -> None:
+        _normalise(self)
         if self.form not in ("potential", "per_step"):
             raise ValueError(f"form={self.form!r}: must be 'potential' or 'per_step'")
         for f in dataclasses.fields(self):
@@ -253,6 +280,7 @@ class ObservationConfig:
     speed_scale_mps: float = 10.0
 
     def __post_init__(self) -> None:
+        _normalise(self)
         _check_number("fov_cells", self.fov_cells, 1, 500, integer=True)
         _check_number("cell_m", self.cell_m, 0.1, 10.0)
         _check_number("rel_speed_scale_mps", self.rel_speed_scale_mps, 0.1, 100.0)
@@ -271,4 +299,5 @@ class SumoConfig:
     """Vehicles read each step: within this distance of the ego (grid ±50 m, cooperation 50 m)."""
 
     def __post_init__(self) -> None:
+        _normalise(self)
         _check_number("context_radius_m", self.context_radius_m, 10.0, 5000.0)

@@ -205,13 +205,18 @@ class DenseMergeEnv(gym.Env):
         return self.world.snapshot()
 
     def action_to_controls(self, action: np.ndarray) -> tuple[float, float]:
-        """Physical controls of an action: (jerk, steering rate) or (accel, steering angle)."""
-        try:
-            u0, u1 = (float(v) for v in np.asarray(action).reshape(2))
-        except ValueError as exc:
-            raise ValueError(f"action {action!r}: expected 2 numbers") from exc
-        if not (math.isfinite(u0) and math.isfinite(u1)):
+        """Physical controls of an action: (jerk, steering rate) or (accel, steering angle).
+
+        The action must be a finite float array of the action space's shape (2,): an int, bool or complex
+        array, a (2, 1) array or a NaN is refused with a ``ValueError`` rather than silently reinterpreted.
+        """
+        a = np.asarray(action)
+        if a.dtype.kind != "f" or a.shape != self.action_space.shape:
+            raise ValueError(f"action {action!r}: expected a float array of shape {self.action_space.shape}, "
+                             f"got dtype {a.dtype} and shape {a.shape}")
+        if not np.all(np.isfinite(a)):
             raise ValueError(f"action {action!r} is not finite")
+        u0, u1 = float(a[0]), float(a[1])
         if self.control == "direct":
             return u0, u1
         u0, u1 = min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0)

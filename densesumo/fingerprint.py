@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from densesumo.errors import UserError
 from densesumo.snapshot import Snapshot
 
 FINGERPRINT_SEED_BASE = 1_700_000_000
@@ -200,9 +201,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, help="also write the figures to this JSON file (must not exist)")
     args = p.parse_args(argv)
     if args.episodes < 1:
-        p.error(f"--episodes {args.episodes}: must be at least 1")
+        raise UserError(f"--episodes {args.episodes}: must be at least 1")
     if args.json is not None and args.json.exists():
-        p.error(f"--json {args.json}: exists already; choose a new file")
+        raise UserError(f"--json {args.json}: exists already; choose a new file")
     results = {}
     for e in args.experiments:
         results[e] = measure(e, args.episodes, args.drivers, progress=True)

@@ -23,6 +23,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from densesumo.errors import UserError
+
 
 class Policy(Protocol):
     name: str
@@ -41,8 +43,12 @@ class PPOPolicy:
 
         path = Path(path)
         if not path.is_file():
-            raise FileNotFoundError(f"PPO model {path} not found")
-        self.model = PPO.load(path, device="cpu")
+            raise UserError(f"PPO model {path} not found: give the path of a model.zip, e.g. models/paper-e1/model.zip")
+        try:
+            self.model = PPO.load(path, device="cpu")
+        except Exception as exc:  # a truncated zip, a pickle of something else, a foreign SB3 version
+            raise UserError(f"PPO model {path} could not be loaded ({type(exc).__name__}: {exc}); "
+                            f"is it a stable-baselines3 PPO model.zip?") from exc
         self.name = f"ppo:{path}"
 
     def reset(self, seed: int) -> None:
@@ -149,5 +155,5 @@ def make_policy(spec: str) -> Policy:
     simple = {"rule": RulePolicy, "rule:sumo": SumoRulePolicy, "random": RandomPolicy, "scripted": ScriptedPolicy}
     if spec in simple:
         return simple[spec]()
-    raise ValueError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, "
+    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, "
                      "random or scripted")

@@ -7,7 +7,6 @@ process is running, with an error that says what to do instead.
 
 from __future__ import annotations
 
-import atexit
 import os
 import shutil
 import tempfile
@@ -53,10 +52,7 @@ class SumoSim:
 
     def __init__(self, additional_xml: str) -> None:
         self._additional = additional_xml
-        self._tmp = tempfile.mkdtemp(prefix="densesumo_")
-        self._types = os.path.join(self._tmp, "types.add.xml")
         self._started = False
-        atexit.register(self._cleanup)
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self, net_file: str, seed: int, dt_s: float, extra_args: Sequence[str] = ()) -> None:
@@ -68,12 +64,13 @@ class SumoSim:
                 "process is still running: close() it first, or run each env in its own process "
                 "(gymnasium AsyncVectorEnv / stable-baselines3 SubprocVecEnv)."
             )
-        if not os.path.isfile(self._types):
-            os.makedirs(self._tmp, exist_ok=True)
-            with open(self._types, "w") as f:
-                f.write(self._additional)
-        args = ["-n", net_file, "-a", self._types, "--seed", str(int(seed)), *base_options(dt_s),
-                *extra_args]
+        # SUMO reads the vTypes only while it loads: the file lives just that long, so nothing is left
+        # behind even when the process is killed
+        tmp = tempfile.mkdtemp(prefix="densesumo_")
+        types = os.path.join(tmp, "types.add.xml")
+        with open(types, "w") as f:
+            f.write(self._additional)
+        args = ["-n", net_file, "-a", types, "--seed", str(int(seed)), *base_options(dt_s), *extra_args]
         try:
             if self._started:
                 traci.load(args)
@@ -83,6 +80,8 @@ class SumoSim:
             self._started = False
             _running = None
             raise SumoError(f"SUMO failed to start with {args}: {exc}") from exc
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
         self._started = True
         _running = self
         traci.route.add("r_through", ["approach", "exit"])
@@ -98,10 +97,6 @@ class SumoSim:
             self._started = False
         if _running is self:
             _running = None
-
-    def _cleanup(self) -> None:
-        self.close()
-        shutil.rmtree(self._tmp, ignore_errors=True)
 
     @property
     def running(self) -> bool:

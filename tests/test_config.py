@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 
 from densesumo.config import EgoConfig, RewardConfig, ScenarioConfig
@@ -49,3 +50,11 @@ def test_config_is_frozen_and_serialisable():
         c.lanes = 2  # type: ignore[misc]
     assert c.to_dict()["n_vehicles"] == 60
     assert c.replace(lanes=2).lanes == 2
+
+
+def test_numpy_scalars_are_accepted_as_the_numbers_they_are():
+    cfg = ScenarioConfig(n_vehicles=np.int64(60), lanes=np.int32(3), gap_min_m=np.float32(0.5),
+                         v_des_mps=(np.float64(2.0), 5))
+    assert cfg == ScenarioConfig(v_des_mps=(2.0, 5.0)) and type(cfg.n_vehicles) is int
+    with pytest.raises(ValueError, match="n_vehicles"):
+        ScenarioConfig(n_vehicles=np.float64(60.5))

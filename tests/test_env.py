@@ -45,11 +45,15 @@ def test_make_with_paper_arguments():
 
 def test_action_mapping_is_linear_onto_the_bounds():
     e = DenseMergeEnv()
-    assert e.action_to_controls([-1, -1]) == pytest.approx((-4.0, -0.4))
-    assert e.action_to_controls([1, 1]) == pytest.approx((2.0, 0.4))
-    assert e.action_to_controls([0, 0]) == pytest.approx((-1.0, 0.0))
+    assert e.action_to_controls([-1.0, -1.0]) == pytest.approx((-4.0, -0.4))
+    assert e.action_to_controls(np.array([1, 1], dtype=np.float32)) == pytest.approx((2.0, 0.4))
+    assert e.action_to_controls([0.0, 0.0]) == pytest.approx((-1.0, 0.0))
     with pytest.raises(ValueError, match="finite"):
-        e.action_to_controls([np.nan, 0])
+        e.action_to_controls([np.nan, 0.0])
+    # not silently reinterpreted: ints, bools, complex numbers, other shapes
+    for bad in ([0, 0], np.array([True, False]), np.array([1j, 0.0]), np.zeros((2, 1)), np.zeros(3), 0.5):
+        with pytest.raises(ValueError, match="float array of shape"):
+            e.action_to_controls(bad)
     d = DenseMergeEnv(control="direct")
     assert list(d.action_space.low) == pytest.approx([-4.0, -0.6])
     assert list(d.action_space.high) == pytest.approx([3.5, 0.6])
@@ -368,3 +372,16 @@ def test_same_seed_same_scene_for_every_driver_mode(stop_and_go):
         for name in ("id", "x", "y", "heading", "speed", "lane"):
             assert np.array_equal(getattr(a.vehicles, name), getattr(b.vehicles, name)), name
     assert np.all(snaps[0].vehicles.p_coop == 1.0) and np.all(snaps[2].vehicles.p_coop == 0.0)
+
+
+def test_no_temporary_files_are_left_behind(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    for _ in range(3):
+        e = DenseMergeEnv(n_vehicles=10)
+        e.reset(seed=1)
+        e.reset(seed=2)
+        assert list(tmp_path.iterdir()) == []  # SUMO's vTypes file lives only while SUMO loads it
+        e.close()
+    assert list(tmp_path.iterdir()) == []

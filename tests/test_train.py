@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from densesumo.errors import UserError
 from training.presets import PRESETS
 from training.train import main, train
 
@@ -26,11 +27,15 @@ def test_smoke_training_runs_saves_resumes_and_acts(tmp_path):
     # never overwrite an existing run
     with pytest.raises(FileExistsError):
         train(PRESETS["smoke"], run)
-    # resume from the last checkpoint and go on
+    # resume from the last checkpoint and go on: every log continues, nothing logged before is lost
+    before = [int(r["time/total_timesteps"]) for r in csv.DictReader((run / "progress.csv").open())]
     assert main(["--resume", str(run), "--total-steps", "3072"]) == 0
     assert (run / "resume1.monitor.csv").is_file()
     steps = [int(r["time/total_timesteps"]) for r in csv.DictReader((run / "progress.csv").open())]
-    assert max(steps) >= 3072
+    assert max(steps) >= 3072 and steps[:len(before)] == before
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    evals = [int(r["timesteps"]) for r in csv.DictReader((run / "eval.csv").open())]
+    assert evals == sorted(set(evals))
     # the saved model loads and acts
     from stable_baselines3 import PPO
 
@@ -45,3 +50,44 @@ def test_smoke_training_runs_saves_resumes_and_acts(tmp_path):
         env.step(action)
     finally:
         env.close()
+
+
+def _ckpts(run):
+    return sorted((run / "checkpoints").glob("model_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
+
+
+@pytest.mark.slow
+def test_resume_drops_the_killed_segment_and_skips_a_torn_checkpoint(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "2048"]) == 0
+    last = int(_ckpts(run)[-1].stem.split("_")[1])
+    # a run killed after its last checkpoint: rows logged past it, and a checkpoint torn while it was written
+    with (run / "eval.csv").open("a") as f:
+        f.write(f"{last + 512},1.0,0.5,2,1.0,0.5,0.5,0,0\n")
+    (run / "checkpoints" / f"model_{last + 1024}_steps.zip").write_bytes(b"PK\x03\x04torn")
+    (run / "checkpoints" / f"vecnormalize_{last + 1024}_steps.pkl").write_bytes(b"torn")
+    assert main(["--resume", str(run), "--total-steps", str(last + 512)]) == 0
+    out = capsys.readouterr().out
+    assert f"model_{last + 1024}_steps.zip is unreadable" in out and f"from model_{last}_steps.zip" in out
+    evals = [int(r["timesteps"]) for r in csv.DictReader((run / "eval.csv").open())]
+    assert evals == sorted(set(evals)) and evals[-1] == last + 512
+    # a checkpoint without its normaliser is refused unless told
+    (run / "checkpoints" / f"model_{last + 1024}_steps.zip").unlink()
+    newest = _ckpts(run)[-1]
+    (run / "checkpoints" / newest.name.replace("model_", "vecnormalize_").replace(".zip", ".pkl")).unlink()
+    with pytest.raises(UserError, match="--fresh-normalizer"):
+        main(["--resume", str(run), "--total-steps", str(last + 1024)])
+    assert main(["--resume", str(run), "--total-steps", str(last + 1024), "--fresh-normalizer"]) == 0
+
+
+def test_user_errors_of_train_leave_nothing_behind(tmp_path):
+    with pytest.raises(UserError, match="no config.json"):
+        main(["--resume", str(tmp_path)])
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a zip")
+    run = tmp_path / "run"
+    with pytest.raises(UserError, match="init-from"):
+        main(["--preset", "smoke", "--run-dir", str(run), "--init-from", str(bad)])
+    assert not run.exists()
+    with pytest.raises(UserError, match="total-steps"):
+        main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "0"])

@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="end on the training success rule (aligned in the lane for 5 s: |t| ≤ 0.5 m, "
                         "|φ| ≤ 10°) instead of the paper's lane-tag rule, to show the whole merge")
     args = p.parse_args(argv)
+    if args.fps < 1:
+        p.error(f"--fps {args.fps}: must be at least 1")
     if args.out.exists() and not args.force:
         p.error(f"{args.out} exists: choose another --out or pass --force")
     if args.out.suffix.lower() not in (".gif", ".mp4"):

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from densesumo.errors import UserError
 from training.presets import PRESETS, TrainConfig
 
 REPO = Path(__file__).resolve().parent.parent
@@ -103,14 +104,94 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int])
     return res
 
 
-def _latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
-    ckpts = sorted((run_dir / "checkpoints").glob("model_*_steps.zip"),
-                   key=lambda p: int(p.stem.split("_")[1]))
+def _checkpoints(run_dir: Path) -> list[tuple[Path, Path, int]]:
+    """(model, normaliser, steps) of every checkpoint, newest first."""
+    found = []
+    for model in (run_dir / "checkpoints").glob("model_*_steps.zip"):
+        try:
+            steps = int(model.stem.split("_")[1])
+        except (IndexError, ValueError):
+            continue
+        found.append((model, run_dir / "checkpoints" / f"vecnormalize_{steps}_steps.pkl", steps))
+    return sorted(found, key=lambda c: -c[2])
+
+
+def _model_problem(model: Path) -> str | None:
+    """Why ``model`` is not a readable SB3 model.zip (torn, or something else), or None."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(model) as z:
+            if z.testzip() is not None or "policy.pth" not in z.namelist():
+                return f"{model.name} is damaged"
+    except (OSError, zipfile.BadZipFile) as exc:
+        return f"{model.name} is unreadable ({exc})"
+    return None
+
+
+def _normaliser_problem(norm: Path) -> str | None:
+    import pickle
+
+    try:
+        with norm.open("rb") as f:
+            pickle.load(f)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a torn file
+        return f"{norm.name} is unreadable ({type(exc).__name__})"
+    return None
+
+
+def resume_point(run_dir: Path, fresh_normalizer: bool = False) -> tuple[Path, Path | None, int]:
+    """The newest intact checkpoint of ``run_dir`` (saying which ones it skipped, and why)."""
+    ckpts = _checkpoints(run_dir)
     if not ckpts:
-        return None
-    model = ckpts[-1]
-    steps = int(model.stem.split("_")[1])
-    return model, run_dir / "checkpoints" / f"vecnormalize_{steps}_steps.pkl", steps
+        raise UserError(f"{run_dir}: no checkpoint to resume from (checkpoints/model_*_steps.zip)")
+    for model, norm, steps in ckpts:
+        why = _model_problem(model) or (_normaliser_problem(norm) if norm.exists() else None)
+        if why is not None:
+            print(f"note: {why}; trying the previous checkpoint", flush=True)
+            continue
+        if not norm.exists():
+            if not fresh_normalizer:
+                raise UserError(f"{run_dir}: checkpoint {model.name} has no reward normaliser ({norm.name}); "
+                                f"resume with --fresh-normalizer to start a new one")
+            print(f"note: {norm.name} is missing: a fresh reward normaliser (--fresh-normalizer)", flush=True)
+            return model, None, steps
+        return model, norm, steps
+    raise UserError(f"{run_dir}: every checkpoint is damaged; nothing to resume from")
+
+
+def _trim_csv(path: Path, step_column: str, max_step: int) -> None:
+    """Drop the rows of ``path`` logged past ``max_step`` (a killed segment, redone after a resume)."""
+    if not path.exists():
+        return
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or step_column not in rows[0]:
+        return
+    k = rows[0].index(step_column)
+    keep = [r for r in rows[1:] if len(r) == len(rows[0]) and r[k] and float(r[k]) <= max_step]
+    with path.open("w", newline="") as f:
+        csv.writer(f).writerows([rows[0], *keep])
+
+
+def _appending_csv(path: Path):
+    """SB3's CSV log, but continuing an existing file (SB3's own opens it with "w" and truncates it)."""
+    from stable_baselines3.common.logger import CSVOutputFormat
+
+    class AppendingCSV(CSVOutputFormat):
+        def __init__(self, filename: str) -> None:  # noqa: D107 - SB3 interface
+            header: list[str] = []
+            if Path(filename).exists():
+                with open(filename, newline="") as f:
+                    header = next(csv.reader(f), [])
+            # SB3 rewrites the file from its start when new keys appear: "r+"/"w+", never "a"
+            self.file = open(filename, "r+" if header else "w+")  # noqa: SIM115 - closed by the logger
+            self.file.seek(0, 2)
+            self.keys = header
+            self.separator = ","
+            self.quotechar = '"'
+
+    return AppendingCSV(str(path))
 
 
 def make_callback(cfg: TrainConfig, run_dir: Path):
@@ -164,7 +245,8 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
     return RunCallback()
 
 
-def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool | None = None) -> Path:
+def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool | None = None,
+          fresh_normalizer: bool = False) -> Path:
     """Train (or resume) into ``run_dir``; returns the final model path."""
     import torch as th
     from stable_baselines3 import PPO
@@ -174,12 +256,15 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     from densesumo.policies import BetaPolicy, count_parameters
 
     th.set_num_threads(1)
-    if cfg.init_from and not Path(cfg.init_from).is_file():
-        raise FileNotFoundError(f"--init-from {cfg.init_from}: no such model file")
+    if cfg.init_from and not resume:
+        why = _model_problem(Path(cfg.init_from)) if Path(cfg.init_from).is_file() else "no such file"
+        if why is not None:  # checked before the run folder exists, so a bad file leaves nothing behind
+            raise UserError(f"--init-from {cfg.init_from}: not a readable model.zip ({why})")
     if resume:
-        found = _latest_checkpoint(run_dir)
-        if found is None:
-            raise FileNotFoundError(f"{run_dir}: no checkpoint to resume from (checkpoints/model_*_steps.zip)")
+        found = resume_point(run_dir, fresh_normalizer)
+        # the killed segment's rows past the checkpoint are redone: drop them from the logs
+        _trim_csv(run_dir / "progress.csv", "time/total_timesteps", found[2])
+        _trim_csv(run_dir / "eval.csv", "timesteps", found[2])
     else:
         if run_dir.exists() and any(run_dir.iterdir()):
             raise FileExistsError(f"run folder {run_dir} exists and is not empty: choose another --run-dir "
@@ -199,8 +284,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     batch = cfg.n_envs * cfg.n_steps // cfg.n_minibatches
     if resume:
         model_path, norm_path, steps = found
-        venv = VecNormalize.load(str(norm_path), venv) if norm_path.exists() else VecNormalize(
-            venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma)
+        venv = VecNormalize.load(str(norm_path), venv) if norm_path is not None else VecNormalize(
+            venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma, clip_reward=10.0)
         model = PPO.load(model_path, env=venv, device=cfg.device,
                          custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
         print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
@@ -219,8 +304,10 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
             print(f"initialised from {cfg.init_from}")
         print(f"policy parameters: {count_parameters(model.policy)}")
     on_tty = sys.stdout.isatty() if progress is None else progress
-    fmt = ["csv", "tensorboard"] + (["log"] if on_tty else ["stdout"])
-    model.set_logger(configure(str(run_dir), fmt))
+    fmt = ["tensorboard"] + (["log"] if on_tty else ["stdout"])
+    logger = configure(str(run_dir), fmt)
+    logger.output_formats.append(_appending_csv(run_dir / "progress.csv"))  # resume appends, never truncates
+    model.set_logger(logger)
     remaining = cfg.total_steps - model.num_timesteps
     t0, n0 = time.time(), model.num_timesteps
     interrupted = False
@@ -263,13 +350,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-every", type=int)
     p.add_argument("--eval-episodes", type=int)
     p.add_argument("--init-from", type=str, help="model .zip to initialise the policy from")
+    p.add_argument("--fresh-normalizer", action="store_true",
+                   help="with --resume: start a new reward normaliser if the checkpoint has none")
     args = p.parse_args(argv)
     if args.resume:
-        meta = json.loads((args.resume / "config.json").read_text())
-        cfg = TrainConfig(**meta["config"])
+        config = args.resume / "config.json"
+        if not config.is_file():
+            raise UserError(f"--resume {args.resume}: no config.json there; is it a densesumo run folder?")
+        try:
+            cfg = TrainConfig(**json.loads(config.read_text())["config"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"--resume {args.resume}: config.json is not a densesumo run config ({exc})") from None
         if args.total_steps:
             cfg = cfg.replace(total_steps=args.total_steps)
-        train(cfg, args.resume, resume=True)
+        train(cfg, args.resume, resume=True, fresh_normalizer=args.fresh_normalizer)
         return 0
     cfg = PRESETS[args.preset]
     overrides = {k: v for k, v in dict(total_steps=args.total_steps, n_envs=args.n_envs, seed=args.seed,
@@ -281,9 +375,12 @@ def main(argv: list[str] | None = None) -> int:
     cfg = cfg.replace(**overrides)
     for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes"):
         if getattr(cfg, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(cfg, name)}")
+            raise UserError(f"--{name.replace('_', '-')} {getattr(cfg, name)}: must be at least 1")
     run_dir = args.run_dir or REPO / "runs" / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
-    path = train(cfg, run_dir)
+    try:
+        path = train(cfg, run_dir)
+    except FileExistsError as exc:
+        raise UserError(str(exc)) from None
     print(f"model: {path}")
     return 0
 

@@ -23,6 +23,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from densesumo.config import EgoConfig
+from densesumo.errors import UserError
 from densesumo.geometry import circle_layout
 from densesumo.net import RoadGeometry
 
@@ -157,9 +158,9 @@ def parse_variant(name: str) -> tuple[int, float, int]:
         s_str, cf_str, cm_str = body.split(",")
         s, cf, cm = int(s_str), float(cf_str), int(cm_str)
     except ValueError as exc:
-        raise ValueError(f"MPC variant {name!r}: expected mpc:S,CF,CM, e.g. mpc:3,0.5,2") from exc
+        raise UserError(f"MPC variant {name!r}: expected mpc:S,CF,CM, e.g. mpc:3,0.5,2") from exc
     if s not in S_VALUES or cf not in CF_VALUES or cm not in CM_VALUES:
-        raise ValueError(f"MPC variant {name!r}: S ∈ {S_VALUES}, CF ∈ {CF_VALUES}, CM ∈ {CM_VALUES}")
+        raise UserError(f"MPC variant {name!r}: S ∈ {S_VALUES}, CF ∈ {CF_VALUES}, CM ∈ {CM_VALUES}")
     return s, cf, cm
 
 

@@ -14,8 +14,9 @@ import csv
 import sys
 from pathlib import Path
 
-from densesumo.baselines.mpc import ALL_VARIANTS
-from densesumo.evaluation.experiments import Cell
+from densesumo.baselines.mpc import ALL_VARIANTS, parse_variant
+from densesumo.errors import UserError
+from densesumo.evaluation.experiments import DRIVERS, Cell
 from densesumo.evaluation.report import summarize
 from densesumo.evaluation.runner import RowWriter, plan_tasks, read_rows, run_local
 from densesumo.seeds import tuning_seeds
@@ -30,6 +31,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variants", nargs="+", default=list(ALL_VARIANTS))
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
+    if args.episodes < 1:
+        raise UserError(f"--episodes {args.episodes}: must be at least 1")
+    if args.workers < 1:
+        raise UserError(f"--workers {args.workers}: must be at least 1")
+    for v in args.variants:
+        parse_variant(v)
+    if args.drivers not in DRIVERS:
+        raise UserError(f"--drivers {args.drivers!r}: one of {', '.join(DRIVERS)}")
     cells = [Cell("E1", args.drivers, 60, 0.5), Cell("E2", args.drivers, 60, 0.5)]
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "episodes.csv"

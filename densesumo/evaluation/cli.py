@@ -22,9 +22,11 @@ from collections import defaultdict
 from pathlib import Path
 
 from densesumo.env import scenario_from_kwargs
+from densesumo.errors import UserError
 from densesumo.evaluation import experiments as ex
+from densesumo.evaluation.lock import FolderLock
 from densesumo.evaluation.report import write_report
-from densesumo.evaluation.runner import RowWriter, plan_tasks, read_rows, run_local, run_ray
+from densesumo.evaluation.runner import IncompatibleResults, RowWriter, plan_tasks, read_rows, run_local, run_ray
 from densesumo.seeds import EVAL_SEED_BASE, eval_seeds
 
 
@@ -63,16 +65,38 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-renders", action="store_true", help="skip the example scene images")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
-    if args.episodes < 1 or args.workers < 1:
-        p.error("--episodes and --workers must be >= 1")
+    if args.episodes < 1:
+        raise UserError(f"--episodes {args.episodes}: must be at least 1")
+    if args.workers < 1:
+        raise UserError(f"--workers {args.workers}: must be at least 1")
     from densesumo.policy import make_policy
 
-    for spec in args.policies:  # fail fast on a bad spec or a missing model, before any work
+    policies = list(dict.fromkeys(args.policies))  # a policy named twice runs once
+    if len(policies) < len(args.policies):
+        print(f"note: each policy runs once: {' '.join(policies)}", flush=True)
+    args.policies = policies
+    for spec in policies:  # fail fast on a bad spec or a missing model, before any work
         make_policy(spec)
     cells = build_cells(args)
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.out.exists() and not args.out.is_dir():
+        raise UserError(f"--out {args.out}: is a file, not a folder; choose a folder")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        lock = FolderLock(args.out).acquire()
+    except PermissionError as exc:
+        raise UserError(f"--out {args.out}: cannot write there ({exc.strerror}); choose a writable folder") from None
+    try:
+        return _run(args, cells, lock)
+    finally:
+        lock.release()
+
+
+def _run(args, cells, lock) -> int:
     csv_path = args.out / "episodes.csv"
-    done_rows = read_rows(csv_path)
+    try:
+        done_rows = read_rows(csv_path)
+    except IncompatibleResults as exc:
+        raise UserError(str(exc)) from None
     done = {(r["policy"], r["cell"], r["seed"]) for r in done_rows}
     tasks = [t for t in plan_tasks(args.policies, cells, eval_seeds(args.episodes)) if t.key not in done]
     meta_path = args.out / "meta.json"
@@ -124,11 +148,20 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.time() - t0
     if tasks:
         print(f"ran {len(tasks)} episodes in {wall:.0f}s ({60 * len(tasks) / max(wall, 1e-9):.1f} episodes/min)")
-    rows = [r for r in read_rows(csv_path) if r["policy"] in args.policies and
-            r["cell"] in {c.id for c in cells}]
-    summary = write_report(args.out, rows, args.policies, cells, runs[-1],
-                           None if args.no_renders else eval_seeds(1)[0])
-    print_table(summary, args.policies)
+    # the summary covers every row on disk (every policy and cell ever run into this folder) for the
+    # requested episode count; rows beyond it are said, not mixed in
+    wanted = {str(s) for s in eval_seeds(args.episodes)}
+    all_rows = read_rows(csv_path)
+    rows = [r for r in all_rows if r["seed"] in wanted]
+    beyond = len(all_rows) - len(rows)
+    on_disk = list(dict.fromkeys(r["policy"] for r in rows))
+    order = [p for p in args.policies if p in on_disk] + [p for p in on_disk if p not in args.policies]
+    summary = write_report(args.out, rows, order, cells, runs[-1],
+                           None if args.no_renders else eval_seeds(1)[0], beyond=beyond)
+    print_table(summary, order)
+    if beyond:
+        print(f"note: {beyond} rows on disk are for seeds beyond the {args.episodes} requested episodes per cell; "
+              f"they are not in the summary (rerun with a larger --episodes to include them)")
     print(f"report: {args.out / 'report.md'}")
     return 0
 

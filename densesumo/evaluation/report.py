@@ -249,7 +249,7 @@ def scene_renders(cells, out_dir: Path, seed: int) -> list[Path]:
 
 
 def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str], cells, meta: dict,
-                 render_seed: int | None) -> dict[str, Any]:
+                 render_seed: int | None, beyond: int = 0) -> dict[str, Any]:
     summary = summarize(rows)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     figs = heatmaps(summary, policies, out_dir)
@@ -269,6 +269,8 @@ def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str],
           f"the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². "
           "The paper's numbers (its Tables II and III) are in the columns marked (paper), on the row of the "
           "rule they used: paper for PPO and MPC, relaxed for SGAN+MPC.", "",
+          *([f"{beyond} further rows on disk are for seeds beyond the requested episode count and are not "
+             "included here.", ""] if beyond else []),
           tables_markdown(summary, policies), "## Every cell", "", failure_markdown(summary, policies), ""]
     for f in figs:
         md += [f"![{f.stem}]({f.name})", ""]

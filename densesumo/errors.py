@@ -1,0 +1,10 @@
+"""Errors a user can make (a bad argument, a missing file): the CLI prints them as one line and exits 2.
+
+Anything else is a bug and shows its traceback; ``densesumo --debug COMMAND`` shows tracebacks always.
+"""
+
+from __future__ import annotations
+
+
+class UserError(ValueError):
+    """Something the user asked for cannot be done; the message says what, which value and what to do."""

@@ -1,0 +1,75 @@
+"""The CLI's one error path: a user error is one line on stderr and exit status 2, never a traceback."""
+
+import csv
+import json
+
+import pytest
+
+from densesumo.cli import main
+from densesumo.evaluation.lock import FolderLock
+
+SMALL = ["--experiment", "custom", "--experiments", "E1", "--drivers", "mixed", "--n-vehicles", "15",
+         "--workers", "1", "--no-renders", "--quiet"]
+
+
+def user_error(capsys, argv, match):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err, err
+    assert match in err, err
+    return err
+
+
+def test_user_errors_are_one_line(tmp_path, capsys):
+    out = str(tmp_path / "out")
+    user_error(capsys, ["evaluate", "--policies", "ppo:nope.zip", "--out", out, *SMALL], "nope.zip not found")
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a model")
+    user_error(capsys, ["evaluate", "--policies", f"ppo:{bad}", "--out", out, *SMALL], "could not be loaded")
+    user_error(capsys, ["evaluate", "--policies", "mpc:abc", "--out", out, *SMALL], "mpc:S,CF,CM")
+    user_error(capsys, ["evaluate", "--policies", "nonsense", "--out", out, *SMALL], "unknown policy")
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    user_error(capsys, ["evaluate", "--policies", "random", "--out", str(a_file), *SMALL], "is a file")
+    user_error(capsys, ["evaluate", "--policies", "random", "--out", out, "--episodes", "0", *SMALL], "--episodes 0")
+    user_error(capsys, ["sweep-mpc", "--episodes", "0", "--out", out], "--episodes 0")
+    user_error(capsys, ["sweep-mpc", "--workers", "0", "--out", out], "--workers 0")
+    user_error(capsys, ["train", "--resume", str(tmp_path)], "no config.json")
+    user_error(capsys, ["fingerprint", "--episodes", "1", "--json", str(a_file)], "exists already")
+    assert not (tmp_path / "out" / "episodes.csv").exists()
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    with pytest.raises(ValueError, match="unknown policy"):
+        main(["--debug", "evaluate", "--policies", "nonsense", "--out", str(tmp_path), *SMALL])
+
+
+def test_a_second_evaluation_on_the_same_folder_is_refused(tmp_path, capsys):
+    tmp_path.mkdir(exist_ok=True)
+    with FolderLock(tmp_path):
+        err = user_error(capsys, ["evaluate", "--policies", "random", "--out", str(tmp_path), "--episodes", "1",
+                                  *SMALL], "another densesumo evaluate")
+        import os
+
+        assert f"pid {os.getpid()}" in err
+    assert main(["evaluate", "--policies", "random", "--out", str(tmp_path), "--episodes", "1", *SMALL]) == 0
+
+
+def rows(path):
+    return list(csv.DictReader((path / "episodes.csv").open()))
+
+
+def test_summary_is_rebuilt_from_every_row_for_the_requested_episodes(tmp_path, capsys):
+    run = ["--out", str(tmp_path), *SMALL]
+    assert main(["evaluate", "--policies", "random", "random", "--episodes", "3", *run]) == 0
+    assert len(rows(tmp_path)) == 3  # named twice, run once
+    assert main(["evaluate", "--policies", "scripted", "--episodes", "3", *run]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary) == {"random", "scripted"}  # the policies not asked for this time stay
+    capsys.readouterr()
+    assert main(["evaluate", "--policies", "random", "--episodes", "2", *run]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert all(s["n"] == 2 for cells in summary.values() for s in cells.values())
+    assert "2 rows on disk are for seeds beyond the 2 requested" in capsys.readouterr().out
+    assert "2 further rows on disk" in (tmp_path / "report.md").read_text()
+    assert len(rows(tmp_path)) == 6
