@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
         "evaluate": "densesumo.evaluation.cli",
         "demo": "densesumo.demo",
         "plot-training": "training.plot",
-        "sweep-mpc": "densesumo.baselines.sweep",
+        "sweep-mpc": "densesumo.evaluation.sweep",
         "fingerprint": "densesumo.fingerprint",
     }
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:

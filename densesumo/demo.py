@@ -17,8 +17,6 @@ from pathlib import Path
 from densesumo.net import REPO_ROOT
 
 SHIPPED_E1 = REPO_ROOT / "models" / "paper-e1" / "model.zip"
-BEST_MPC_E1 = "mpc:3,0.25,2"
-"""Best MPC variant in E1 of our sweep (results/mpc_sweep/sweep.md); the paper's E1 best was MPC(3, 0.5, 2)."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,9 +33,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no shipped policy at {SHIPPED_E1}; using the scripted gap seeker instead", flush=True)
         ppo = "scripted"
     from densesumo.evaluation import cli
+    from densesumo.evaluation.sweep import best_variant
 
     t0 = time.time()
-    rc = cli.main(["--policies", ppo, BEST_MPC_E1, "rule", "--experiment", "paper-tables",
+    # the best E1 variant of our MPC sweep (results/mpc_sweep/sweep.csv); the paper's E1 best was MPC(3, 0.5, 2)
+    rc = cli.main(["--policies", ppo, best_variant("E1"), "rule", "--experiment", "paper-tables",
                    "--episodes", str(args.episodes), "--workers", str(args.workers), "--out", str(out)])
     if rc:
         return rc
@@ -45,10 +45,10 @@ def main(argv: list[str] | None = None) -> int:
 
     gif = out / "ppo_merge.gif"
     if not gif.exists():
-        sys.path.insert(0, str(REPO_ROOT / "tools"))
-        import render_episode
+        from densesumo.render import render_episode
 
-        render_episode.main(["--policy", ppo, "--seed", str(eval_seeds(1)[0] + 1), "--out", str(gif), "--aligned"])
+        info = render_episode(ppo, eval_seeds(1)[0] + 1, gif, aligned=True)
+        print(f"rendered one episode of {ppo}: {info['outcome']} after {info['steps'] * 0.2:.1f} s")
     print(f"\ndemo done in {time.time() - t0:.0f}s: tables in {out / 'report.md'}, a merge in {gif}")
     return 0
 

@@ -56,19 +56,19 @@ class DenseMergeEnv(gym.Env):
       action (``Box(-1, 1, (2,))``) is ignored.
 
     ## Observation space
-    ``Dict(grid=Box(-1, 1, (4, 3, 101), float32), ego=Box(EGO_LOW, EGO_HIGH, (9,), float32))``
+    ``Dict(grid=Box(-2, 2, (4, 3, 101), float32), ego=Box(EGO_LOW, EGO_HIGH, (9,), float32))``
 
     | grid channel | meaning | unit / scale |
     |---|---|---|
     | 0 | occupancy (1 = a vehicle's body, the ego's own body, or not road: the deadend wall) | 0/1 |
     | 1 | relative speed of the vehicle in the cell, Δv / 5 m/s, clipped | [−1, 1] |
-    | 2 | lateral displacement, signed Δy / lane width (left positive) | ≈[−1.5, 1.5] clipped to [−1, 1]... see below |
+    | 2 | lateral displacement, signed Δy / lane width (left positive), not clipped | within [−1.7, 1.7] |
     | 3 | relative heading, wrapped to [−π, π], / π | [−1, 1] |
 
     Columns: left, current, right lane relative to the lane holding the ego's centre. Cells: 1 m each,
-    index 50 is the ego's centre, index 0 is 50 m behind, 100 is 50 m ahead. Lateral displacement of a
-    vehicle in an adjacent column is about ±1 (one lane width); values stay within [−1.7, 1.7] and the
-    grid space is ``Box(-2, 2)``.
+    index 50 is the ego's centre, index 0 is 50 m behind, 100 is 50 m ahead. Only channel 1 is clipped;
+    the lateral displacement of a vehicle in an adjacent column is about ±1 (one lane width, plus the
+    cars' lateral offsets), so every value lies within the grid space ``Box(-2, 2)``.
 
     | ego index | value | scale |
     |---|---|---|

@@ -73,3 +73,12 @@ def test_summary_is_rebuilt_from_every_row_for_the_requested_episodes(tmp_path, 
     assert "2 rows on disk are for seeds beyond the 2 requested" in capsys.readouterr().out
     assert "2 further rows on disk" in (tmp_path / "report.md").read_text()
     assert len(rows(tmp_path)) == 6
+
+
+def test_render_episode_refuses_a_zero_frame_rate(tmp_path):
+    from densesumo.errors import UserError
+    from densesumo.render import render_episode
+
+    with pytest.raises(UserError, match="fps 0"):
+        render_episode("random", 1, tmp_path / "e.gif", fps=0)
+    assert not (tmp_path / "e.gif").exists()

@@ -18,8 +18,8 @@ from densesumo.baselines.mpc import (
 )
 from densesumo.config import EgoConfig
 from densesumo.ego import EgoState, propagate
+from densesumo.evaluation.policy import make_policy
 from densesumo.net import load_geometry
-from densesumo.policy import make_policy
 
 ROAD = load_geometry(3)
 Y0, Y1 = ROAD.lane_center_y[0], ROAD.lane_center_y[1]

@@ -198,7 +198,7 @@ def test_stop_and_go_vehicles_stop_and_restart(make_world):
     with make_world(sumo=ALL, stop_and_go=0.5, n_vehicles=30, gap_min_m=8.0, escape_past_deadend=False) as w:
         speeds, _ = record_speeds(w, 5)
         flagged = [i for i in speeds if w.drivers.stop_go[i]]
-        others = [i for i in speeds if not w.drivers.stop_go[i] and w.drivers.p_coop[i] >= 0]
+        others = [i for i in speeds if not w.drivers.stop_go[i]]
         assert len(flagged) >= 6 and len(others) >= 6
         assert sum(stopped_and_restarted(speeds[i]) for i in flagged) >= 0.8 * len(flagged)
         # they spend far more time standing than the steady drivers
@@ -298,7 +298,7 @@ def test_rule_based_ego_does_better_with_cooperative_drivers():
     """The rule-based ego's lane change is gradual, so the drivers see it: over 50 paired seeds it merges
     more often, and collides less, with cooperative drivers than with aggressive ones."""
     from densesumo.env import DenseMergeEnv
-    from densesumo.policy import make_policy
+    from densesumo.evaluation.policy import make_policy
 
     def outcomes(drivers: str) -> list[str]:
         env, policy, out = DenseMergeEnv(control="direct", drivers=drivers), make_policy("rule"), []

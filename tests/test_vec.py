@@ -24,16 +24,31 @@ def make(n_vehicles=15):
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["spawn", "forkserver"])
 def test_gymnasium_async_vector_env(method):
+    actions = np.random.default_rng(0).uniform(-1, 1, (5, 2, 2)).astype(np.float32)
     venv = gym.vector.AsyncVectorEnv([make(), make()], context=method)
     try:
         obs, info = venv.reset(seed=[1, 2])
-        assert obs["grid"].shape == (2, 4, 3, 101)
         assert list(info["episode_seed"]) == [1, 2]
-        for _ in range(5):
-            obs, r, term, trunc, info = venv.step(venv.action_space.sample())
-        assert np.isfinite(r).all()
+        grids, rewards = [obs["grid"]], []
+        for a in actions:
+            obs, r, term, trunc, info = venv.step(a)
+            grids.append(obs["grid"])
+            rewards.append(r)
     finally:
         venv.close()
+    # each worker plays exactly the episode a single env plays with the same seed and actions
+    for k, seed in enumerate((1, 2)):
+        env = make()()
+        try:
+            o, _ = env.reset(seed=seed)
+            assert np.array_equal(o["grid"], grids[0][k])
+            for t, a in enumerate(actions):
+                o, r, term, trunc, _ = env.step(a[k])
+                assert np.array_equal(o["grid"], grids[t + 1][k]) and r == rewards[t][k]
+                if term or trunc:
+                    break
+        finally:
+            env.close()
 
 
 @pytest.mark.slow

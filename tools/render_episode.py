@@ -14,8 +14,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -33,49 +31,19 @@ def main(argv: list[str] | None = None) -> int:
                    help="end on the training success rule (aligned in the lane for 5 s: |t| ≤ 0.5 m, "
                         "|φ| ≤ 10°) instead of the paper's lane-tag rule, to show the whole merge")
     args = p.parse_args(argv)
-    if args.fps < 1:
-        p.error(f"--fps {args.fps}: must be at least 1")
     if args.out.exists() and not args.force:
         p.error(f"{args.out} exists: choose another --out or pass --force")
-    if args.out.suffix.lower() not in (".gif", ".mp4"):
-        p.error("--out must end in .gif or .mp4")
-    from densesumo.env import DenseMergeEnv
-    from densesumo.policy import make_policy
-    from densesumo.render import render_frame
+    from densesumo.errors import UserError
+    from densesumo.render import render_episode
 
-    policy = make_policy(args.policy)
-    from training.presets import ALIGNED
-
-    extra = ALIGNED if args.aligned else {}
-    env = DenseMergeEnv(lanes=args.lanes, n_vehicles=args.n_vehicles, drivers=args.drivers,
-                        stop_and_go=args.stop_and_go, gap_min=args.gap_min, control=policy.control, **extra)
     try:
-        policy.reset(args.seed)
-        obs, _ = env.reset(seed=args.seed)
-        title = f"{policy.name}  seed {args.seed}  {args.drivers}  {'E2' if args.stop_and_go else 'E1'}"
-        frames = [render_frame(env.snapshot(), title)]
-        while True:
-            obs, _, term, trunc, info = env.step(policy.act(obs, env))
-            frames.append(render_frame(env.snapshot(), title))
-            if term or trunc:
-                break
-    finally:
-        env.close()
-    frames += [frames[-1]] * args.fps  # hold the last frame a second
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    if args.out.suffix.lower() == ".gif":
-        from PIL import Image
-
-        imgs = [Image.fromarray(f).convert("P", palette=Image.Palette.ADAPTIVE, colors=64) for f in frames]
-        imgs[0].save(args.out, save_all=True, append_images=imgs[1:], duration=int(1000 / args.fps), loop=0)
-    else:
-        try:
-            import imageio.v2 as imageio
-        except ImportError:
-            p.error("MP4 needs imageio and imageio-ffmpeg (pip install imageio imageio-ffmpeg); use .gif")
-        imageio.mimwrite(args.out, [np.asarray(f) for f in frames], fps=args.fps)
+        info = render_episode(args.policy, args.seed, args.out, fps=args.fps, aligned=args.aligned,
+                              lanes=args.lanes, n_vehicles=args.n_vehicles, drivers=args.drivers,
+                              stop_and_go=args.stop_and_go, gap_min=args.gap_min)
+    except UserError as exc:
+        p.error(str(exc))
     print(f"{info['outcome']} after {info['steps']} steps ({info['steps'] * 0.2:.1f} s); wrote {args.out} "
-          f"({len(frames)} frames)")
+          f"({info['frames']} frames)")
     return 0
 
 

@@ -15,42 +15,18 @@ import argparse
 import csv
 import dataclasses
 import json
-import platform
-import subprocess
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from densesumo.errors import UserError
+from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True)
-        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True).stdout.strip()
-        return out.stdout.strip() + ("-dirty" if dirty else "")
-    except OSError:
-        return "unknown"
-
-
-def package_versions() -> dict[str, str]:
-    names = ["densesumo", "eclipse-sumo", "libsumo", "sumolib", "gymnasium", "stable-baselines3", "torch",
-             "numpy"]
-    out = {"python": platform.python_version()}
-    for n in names:
-        try:
-            out[n] = metadata.version(n)
-        except metadata.PackageNotFoundError:
-            out[n] = "not installed"
-    return out
 
 
 def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool, rank: int, seed: int):

@@ -31,7 +31,7 @@ from densesumo.seeds import EVAL_SEED_BASE, eval_seeds
 
 
 def _meta(args, policies, cells) -> dict:
-    from training.train import git_commit, package_versions
+    from densesumo.provenance import git_commit, package_versions
 
     return {"command": sys.argv, "git_commit": git_commit(), "packages": package_versions(),
             "policies": policies, "episodes_per_cell": args.episodes,
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--episodes {args.episodes}: must be at least 1")
     if args.workers < 1:
         raise UserError(f"--workers {args.workers}: must be at least 1")
-    from densesumo.policy import make_policy
+    from densesumo.evaluation.policy import make_policy
 
     policies = list(dict.fromkeys(args.policies))  # a policy named twice runs once
     if len(policies) < len(args.policies):

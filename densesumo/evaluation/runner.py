@@ -65,7 +65,7 @@ class EpisodeRunner:
         return self._env
 
     def run(self, task: Task) -> dict[str, Any]:
-        from densesumo.policy import make_policy
+        from densesumo.evaluation.policy import make_policy
 
         policy = self._policies.get(task.policy)
         if policy is None:

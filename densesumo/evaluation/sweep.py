@@ -92,5 +92,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+DEFAULT_SWEEP = Path(__file__).resolve().parent.parent.parent / "results" / "mpc_sweep" / "sweep.csv"
+FALLBACK_BEST = {"E1": "mpc:3,0.25,2", "E2": "mpc:3,0.1,1"}
+
+
+def best_variant(experiment: str, sweep_csv: Path = DEFAULT_SWEEP) -> str:
+    """The top MPC variant of ``experiment`` in a sweep's ``sweep.csv`` (its rows are sorted best first);
+    without a sweep on disk, the first version's pick (``FALLBACK_BEST``)."""
+    if sweep_csv.is_file():
+        with sweep_csv.open(newline="") as f:
+            for row in csv.DictReader(f):
+                if row["experiment"] == experiment:
+                    return row["variant"]
+    return FALLBACK_BEST[experiment]
+
+
 if __name__ == "__main__":
     sys.exit(main())

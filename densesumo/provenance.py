@@ -1,0 +1,35 @@
+"""Where a result came from: the git commit of the checkout and the versions of what it ran on.
+
+Written next to every training run (``config.json``) and every evaluation (``meta.json``).
+"""
+
+from __future__ import annotations
+
+import platform
+import subprocess
+from importlib import metadata
+
+from densesumo.net import REPO_ROOT
+
+PACKAGES = ("densesumo", "eclipse-sumo", "libsumo", "sumolib", "gymnasium", "stable-baselines3", "torch", "numpy")
+
+
+def git_commit() -> str:
+    """HEAD of the checkout, with ``-dirty`` if tracked files differ from it ("unknown" outside git)."""
+    try:
+        out = subprocess.run(["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+        dirty = subprocess.run(["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "unknown"
+    return (out.stdout.strip() or "unknown") + ("-dirty" if dirty else "")
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
