@@ -61,12 +61,13 @@ def test_killed_run_resumes_to_the_same_rows(tmp_path):
     p = evaluate(part, "--workers", "2")
     deadline = time.time() + 120
     while time.time() < deadline:
-        if len(read_rows(part / "episodes.csv")) >= 3 if (part / "episodes.csv").exists() else False:
+        # read without repairing: the run is appending to the file
+        if len(read_rows(part / "episodes.csv", repair=False)) >= 3 if (part / "episodes.csv").exists() else False:
             break
         time.sleep(0.05)
     os.killpg(p.pid, signal.SIGKILL)  # the run and its workers, mid-way
     p.wait()
-    n_before = len(read_rows(part / "episodes.csv"))
+    n_before = len(read_rows(part / "episodes.csv", repair=False))
     assert 3 <= n_before < 8
     p = evaluate(part, "--workers", "2")
     out, _ = p.communicate(timeout=300)

@@ -71,6 +71,11 @@ def test_resume_drops_the_killed_segment_and_skips_a_torn_checkpoint(tmp_path, c
     assert f"model_{last + 1024}_steps.zip is unreadable" in out and f"from model_{last}_steps.zip" in out
     evals = [int(r["timesteps"]) for r in csv.DictReader((run / "eval.csv").open())]
     assert evals == sorted(set(evals)) and evals[-1] == last + 512
+    from training.plot import monitor_episodes
+
+    steps, _ = monitor_episodes(run)  # Fig. 2's x-axis: each step once, the killed segment's tail dropped
+    assert np.all(np.diff(steps) > 0) and steps[-1] <= last + 512
+    assert json.loads((run / "resume1.json").read_text())["from_steps"] == last
     # a checkpoint without its normaliser is refused unless told
     (run / "checkpoints" / f"model_{last + 1024}_steps.zip").unlink()
     newest = _ckpts(run)[-1]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 from pathlib import Path
 
@@ -20,11 +21,19 @@ import numpy as np
 
 def monitor_episodes(run: Path) -> tuple[np.ndarray, np.ndarray]:
     """(cumulative env steps at each episode end, episode reward), over all segments of a run."""
-    files = sorted(run.glob("*monitor.csv"), key=lambda p: (p.name != "monitor.csv", p.name))
+    def segment(p: Path) -> int:
+        return 0 if p.name == "monitor.csv" else int(p.name[len("resume"):-len(".monitor.csv")])
+
+    files = sorted(run.glob("*monitor.csv"), key=segment)
     if not files:
         raise FileNotFoundError(f"{run}: no monitor.csv (is it a training run folder?)")
     steps, rewards, total = [], [], 0
     for f in files:
+        start = run / f"resume{segment(f)}.json"
+        if start.is_file():  # a resumed segment redoes what the killed one did past its checkpoint
+            total = int(json.loads(start.read_text())["from_steps"])
+            keep = [k for k, s in enumerate(steps) if s <= total]
+            steps, rewards = [steps[k] for k in keep], [rewards[k] for k in keep]
         lines = f.read_text().splitlines()
         for row in csv.DictReader(ln for ln in lines if not ln.startswith("#")):
             # SubprocVecEnv workers run in parallel: an episode's steps add to the run's total

@@ -265,6 +265,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
         model = PPO.load(model_path, env=venv, device=cfg.device,
                          custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
         print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
+        (run_dir / f"resume{segment}.json").write_text(json.dumps(
+            {"from_steps": steps, "checkpoint": model_path.name, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
     else:
         venv = VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward,
                             gamma=cfg.gamma, clip_reward=10.0)

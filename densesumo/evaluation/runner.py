@@ -96,8 +96,10 @@ class IncompatibleResults(ValueError):
     """An ``episodes.csv`` written with other columns (an older densesumo): never rewritten."""
 
 
-def read_rows(path: Path) -> list[dict[str, str]]:
-    """Rows of ``episodes.csv``; a torn last line (a killed run) is dropped from the file.
+def read_rows(path: Path, repair: bool = True) -> list[dict[str, str]]:
+    """Rows of ``episodes.csv``; a torn last line (a killed run) is dropped from the file (``repair``;
+    only the process that holds the folder's lock may repair: a reader must not rewrite a file that
+    another process is appending to).
 
     A file whose header is not this version's columns is refused (:class:`IncompatibleResults`) and
     left as it is: its rows were measured by another version and must not be mixed in or lost.
@@ -114,7 +116,7 @@ def read_rows(path: Path) -> list[dict[str, str]]:
     good = [ln for ln in lines if ln.endswith("\n")]
     rows = list(csv.DictReader(good))
     complete = [r for r in rows if None not in r.values() and len(r) == len(COLUMNS)]
-    if len(good) != len(lines) or len(complete) != len(rows):
+    if repair and (len(good) != len(lines) or len(complete) != len(rows)):
         with path.open("w", newline="") as f:
             w = csv.DictWriter(f, COLUMNS)
             w.writeheader()
