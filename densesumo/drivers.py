@@ -75,21 +75,42 @@ def same_lane_leader(x: np.ndarray, lane: np.ndarray) -> np.ndarray:
     return leader
 
 
+class LeaderDistance:
+    """Body distance of each car to its same-lane leader (inf: none among these cars), computed only for
+    the cars asked about (few: those that consider yielding) and remembered."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray, length_m: float,
+                 width_m: float) -> None:
+        self.x, self.y, self.psi, self.length_m, self.width_m = x, y, psi, length_m, width_m
+        self.lead = same_lane_leader(x, lane)
+        self._d = np.full(len(x), np.nan)
+
+    def __getitem__(self, idx: np.ndarray) -> np.ndarray:
+        idx = np.asarray(idx, dtype=np.int64)
+        todo = idx[np.isnan(self._d[idx])]
+        if len(todo):
+            todo = np.unique(todo)
+            j = self.lead[todo]
+            d = np.full(len(todo), np.inf)
+            has = j >= 0
+            if has.any():
+                i, jj = todo[has], j[has]
+                x, y, psi = self.x, self.y, self.psi
+                d[has] = geometry.pair_circle_distance(x[i], y[i], psi[i], x[jj], y[jj], psi[jj], self.length_m,
+                                                       self.width_m)
+            self._d[todo] = d
+        return self._d[idx]
+
+
 def leader_distance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray, length_m: float,
                     width_m: float) -> np.ndarray:
-    """Body distance of each car to its same-lane leader (inf: none among these cars)."""
-    lead = same_lane_leader(x, lane)
-    d = np.full(len(x), np.inf)
-    has = lead >= 0
-    if has.any():
-        i, j = np.flatnonzero(has), lead[has]
-        d[i] = geometry.pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
-    return d
+    """Body distance of every car to its same-lane leader (inf: none among these cars)."""
+    return LeaderDistance(x, y, psi, lane, length_m, width_m)[np.arange(len(x))]
 
 
 def intrusion_leaders(
     rng: np.random.Generator, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
-    lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lead_dist: np.ndarray,
+    lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lead_dist: np.ndarray | LeaderDistance,
     lane_width_m: float, length_m: float, width_m: float, coop_range_m: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Background cars that take an intruding background car of an adjacent lane as their leader.
@@ -108,20 +129,26 @@ def intrusion_leaders(
     t = y - lane_center_y
     extent = math.hypot(length_m / 2, width_m / 2) * np.abs(np.sin(psi + math.atan2(width_m, length_m)))
     reach = np.abs(t) + extent  # the authors' lateral reach of each car's body from its lane centre
-    dx = x[None, :] - x[:, None]  # (watcher i, other j)
-    dy = y[None, :] - y[:, None]
-    dist = np.hypot(dx, dy)
-    cand = (dx > 0.0) & (dist <= coop_range_m) & (lane[None, :] != lane[:, None]) & (np.abs(dy) < lane_width_m)
-    cand &= dist - width_m > 1.0
-    cand &= reach[None, :] > lane_width_m / 2 - percept_m[:, None]
+    intruders = np.flatnonzero(reach > lane_width_m / 2 - percept_m.max())
+    # the per-pair draws are made whether used or not, so the stream does not depend on the scene
     draw = rng.random((n, n)) < p_coop[:, None]
+    if not len(intruders):  # the usual case once the initial offsets have relaxed
+        return none
+    draw = draw[:, intruders]
+    dx = x[intruders][None, :] - x[:, None]  # (watcher i, intruder j)
+    dy = y[intruders][None, :] - y[:, None]
+    dist = np.hypot(dx, dy)
+    cand = (dx > 0.0) & (dist <= coop_range_m) & (lane[intruders][None, :] != lane[:, None])
+    cand &= (np.abs(dy) < lane_width_m) & (dist - width_m > 1.0)
+    cand &= reach[intruders][None, :] > lane_width_m / 2 - percept_m[:, None]
     if not cand.any():
         return none
-    risk = reach[None, :] > lane_width_m - (np.abs(t)[:, None] + width_m / 2)
+    risk = reach[intruders][None, :] > lane_width_m - (np.abs(t)[:, None] + width_m / 2)
     cand &= risk | draw
     i, j = np.nonzero(cand)
     if not len(i):
         return none
+    j = intruders[j]
     d = geometry.pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
     best = np.full(n, np.inf)
     np.minimum.at(best, i, d)
@@ -129,9 +156,10 @@ def intrusion_leaders(
     leader, dist_out = none
     leader[i[win]] = j[win]
     dist_out[i[win]] = d[win]
-    follows = dist_out < np.minimum(lead_dist, coop_range_m)
-    leader[~follows] = -1
-    dist_out[~follows] = np.inf
+    w = np.flatnonzero(leader >= 0)
+    beaten = dist_out[w] >= np.minimum(lead_dist[w], coop_range_m)
+    leader[w[beaten]] = -1
+    dist_out[w[beaten]] = np.inf
     return leader, dist_out
 
 
@@ -140,7 +168,7 @@ def yielders(
     lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray,
     ego_x: float, ego_y: float, ego_psi: float, ego_lane: int, ego_y_lo: float, ego_y_hi: float,
     lane_width_m: float, length_m: float, width_m: float, coop_range_m: float,
-    lead_dist: np.ndarray | None = None,
+    lead_dist: np.ndarray | LeaderDistance | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mask of the drivers that yield to the ego this step, and their body distance to it.
 
@@ -164,7 +192,7 @@ def yielders(
     w = np.flatnonzero(wants)
     d_ego[w] = geometry.circle_distance(ego_x, ego_y, ego_psi, x[w], y[w], psi[w], length_m, width_m)
     if lead_dist is None:
-        lead_dist = leader_distance(x, y, psi, lane, length_m, width_m)
+        lead_dist = LeaderDistance(x, y, psi, lane, length_m, width_m)
     mask = np.zeros(n, dtype=bool)
     mask[w] = d_ego[w] < np.minimum(lead_dist[w], coop_range_m)
     return mask, d_ego
@@ -212,30 +240,24 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     if not len(cand):
         return target
     lane_lo = np.broadcast_to(np.asarray(lane_lo), lane.shape)[cand]
-    by_lane = {}
-    for k in np.unique(lane):
-        m = np.flatnonzero(lane == k)
-        order = m[np.argsort(x[m], kind="stable")]
-        by_lane[int(k)] = (x[order], v[order])
+    # every car keyed by (lane, x) in one sorted array: a side lane's leader and follower of a car are
+    # the neighbours of its (side lane, x) key
+    big = 1e6
+    keys = lane * big + x
+    order = np.argsort(keys, kind="stable")
+    sk, sx, sv, sl = keys[order], x[order], v[order], lane[order]
     xc, vc, lc = x[cand], v[cand], lane[cand]
     for side in (-1, 1):  # right first, so that left overrides it
         s_lane = lc + side
         ok = (s_lane >= lane_lo) & (s_lane <= lane_hi) & (lc >= lane_lo) & (lc <= lane_hi)
-        fore_gap = np.full(len(cand), np.inf)
-        rear_gap = np.full(len(cand), np.inf)
-        fore_v = np.full(len(cand), np.inf)
-        rear_v = np.full(len(cand), -np.inf)
-        for k, (xs, vs) in by_lane.items():
-            sel = np.flatnonzero(ok & (s_lane == k))
-            if not len(sel):
-                continue
-            j = np.searchsorted(xs, xc[sel], side="left")  # xs[j] >= x: the side leader (or level)
-            has_f = j < len(xs)
-            fore_gap[sel[has_f]] = xs[j[has_f]] - xc[sel[has_f]]
-            fore_v[sel[has_f]] = vs[j[has_f]]
-            has_r = j > 0
-            rear_gap[sel[has_r]] = xc[sel[has_r]] - xs[j[has_r] - 1]
-            rear_v[sel[has_r]] = vs[j[has_r] - 1]
+        j = np.searchsorted(sk, s_lane * big + xc, side="left")  # sk[j] >= key: the side leader (or level)
+        jf, jr = np.minimum(j, n - 1), np.maximum(j - 1, 0)
+        has_f = (j < n) & (sl[jf] == s_lane)
+        has_r = (j > 0) & (sl[jr] == s_lane)
+        fore_gap = np.where(has_f, sx[jf] - xc, np.inf)
+        rear_gap = np.where(has_r, xc - sx[jr], np.inf)
+        fore_v = np.where(has_f, sv[jf], np.inf)
+        rear_v = np.where(has_r, sv[jr], -np.inf)
         room = ok & (fore_gap > gap_m) & (rear_gap > gap_m)
         slow_ok = room & slow[cand] & (rear_v <= vc + 1.0) & (fore_v > lead_v[cand])
         go = (attempt[cand] & room) | slow_ok

@@ -326,7 +326,7 @@ class World:
             common = dict(x=f.x, y=f.y, psi=f.psi, lane=f.lane, lane_center_y=lane_c, p_coop=d.p_coop[idx],
                           percept_m=d.percept_m[idx], lane_width_m=self.road.lane_width_m,
                           length_m=cfg.vehicle_length_m, width_m=cfg.vehicle_width_m, coop_range_m=cfg.coop_range_m)
-            lead_dist = drv.leader_distance(f.x, f.y, f.psi, f.lane, cfg.vehicle_length_m, cfg.vehicle_width_m)
+            lead_dist = drv.LeaderDistance(f.x, f.y, f.psi, f.lane, cfg.vehicle_length_m, cfg.vehicle_width_m)
             to_ego, gap = drv.yielders(
                 self.episode.rng, ego_x=ego.x, ego_y=ego.y, ego_psi=ego.psi, ego_lane=ego_lane,
                 ego_y_lo=ego.y - hy, ego_y_hi=ego.y + hy, lead_dist=lead_dist, **common)
