@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
-"""One env's memory over many episodes (issue 3 §8): RSS should stay flat (within 20 MB).
+"""One env's memory over many episodes: RSS should stay flat (within ±5 MB after warm-up, issue 13).
 
-    python tools/mem_env.py --episodes 1000 --steps 50
+    python tools/mem_env.py --episodes 5000 --steps 50
 
 Each episode is a full reset (libsumo load + insertion) followed by ``--steps`` random steps.
+``--bare`` runs the same number of libsumo loads, insertions and steps without densesumo (what SUMO
+itself keeps per load).
 """
 
 from __future__ import annotations
@@ -26,7 +28,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--n", type=int, default=60)
+    p.add_argument("--bare", action="store_true", help="libsumo alone: load, add the cars, step")
     args = p.parse_args(argv)
+    if args.bare:
+        return bare(args)
     from densesumo.env import DenseMergeEnv
 
     env = DenseMergeEnv(n_vehicles=args.n)
@@ -37,18 +42,57 @@ def main(argv: list[str] | None = None) -> int:
     for ep in range(1, args.episodes + 1):
         env.reset(seed=ep)
         for _ in range(args.steps):
-            _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 2))
+            _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
             if term or trunc:
                 break
         if ep == 10:
             base = rss_mb()  # after warm-up (allocator pools, lazy imports)
-        if ep % 100 == 0 or ep == args.episodes:
+        if ep % 500 == 0 or ep == args.episodes:
             now = rss_mb()
             print(f"{ep:7d}  {now:6.1f}  {now - base:+9.1f}", flush=True)
     growth = rss_mb() - base
     env.close()
-    print(f"growth over episodes 10..{args.episodes}: {growth:+.1f} MB ({'flat' if abs(growth) < 20 else 'NOT flat'})")
-    return 0 if abs(growth) < 20 else 1
+    flat = abs(growth) <= 5.0
+    print(f"growth over episodes 10..{args.episodes}: {growth:+.1f} MB ({'flat' if flat else 'NOT flat'})")
+    return 0 if flat else 1
+
+
+def bare(args) -> int:
+    import os
+    import tempfile
+
+    import libsumo as traci
+
+    from densesumo.config import EgoConfig, ScenarioConfig
+    from densesumo.net import load_geometry
+    from densesumo.world import vtypes_xml
+
+    road = load_geometry(3)
+    types = os.path.join(tempfile.mkdtemp(prefix="densesumo_mem_"), "types.add.xml")
+    with open(types, "w") as f:
+        f.write(vtypes_xml(ScenarioConfig(), EgoConfig()))
+    opts = ["-n", road.path, "-a", types, "--step-length", "0.2", "--no-step-log", "true", "--no-warnings", "true"]
+    traci.start(["sumo", *opts])
+    base = None
+    print("episode  rss_MB  growth_MB  (libsumo alone)")
+    for ep in range(1, args.episodes + 1):
+        traci.load([*opts, "--seed", str(ep)])
+        traci.route.add("r", ["approach", "exit"])
+        for i in range(args.n - 1):
+            traci.vehicle.add(f"v{i}", "r", typeID="bg0", departSpeed="1.5")
+            traci.vehicle.moveTo(f"v{i}", f"approach_{1 + i % 2}", 700.0 + 5.0 * i)
+        for _ in range(args.steps):
+            traci.simulationStep()
+        if ep == 10:
+            base = rss_mb()
+        if ep % 500 == 0 or ep == args.episodes:
+            now = rss_mb()
+            print(f"{ep:7d}  {now:6.1f}  {now - base:+9.1f}", flush=True)
+    traci.close()
+    os.remove(types)
+    os.rmdir(os.path.dirname(types))
+    print(f"growth over loads 10..{args.episodes}: {rss_mb() - base:+.1f} MB")
+    return 0
 
 
 if __name__ == "__main__":
