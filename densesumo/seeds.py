@@ -2,14 +2,17 @@
 
 - training: the env draws episode seeds in [0, TRAIN_SEED_LIMIT) from its own generator;
 - tuning (the MPC sweep): TUNING_SEED_BASE + k;
-- evaluation (tables, heatmaps, the training eval callback): EVAL_SEED_BASE + k, the same k for every
-  policy and every cell, so methods are compared on identical episodes.
+- the difficulty fingerprint: 1_700_000_000 + k (``densesumo.fingerprint``);
+- validation (the training eval callback, model selection): VALIDATION_SEED_BASE + k;
+- evaluation (tables, heatmaps): EVAL_SEED_BASE + k, the same k for every policy and every cell, so
+  methods are compared on identical episodes; never used to choose a model.
 """
 
 from __future__ import annotations
 
 TRAIN_SEED_LIMIT = 1_000_000_000
 TUNING_SEED_BASE = 1_500_000_000
+VALIDATION_SEED_BASE = 1_800_000_000
 EVAL_SEED_BASE = 2_000_000_000
 
 
@@ -19,3 +22,7 @@ def eval_seeds(n: int, offset: int = 0) -> list[int]:
 
 def tuning_seeds(n: int) -> list[int]:
     return [TUNING_SEED_BASE + k for k in range(n)]
+
+
+def validation_seeds(n: int) -> list[int]:
+    return [VALIDATION_SEED_BASE + k for k in range(n)]

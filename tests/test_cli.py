@@ -31,6 +31,7 @@ def test_user_errors_are_one_line(tmp_path, capsys):
     a_file = tmp_path / "file"
     a_file.write_text("x")
     user_error(capsys, ["evaluate", "--policies", "random", "--out", str(a_file), *SMALL], "is a file")
+    user_error(capsys, ["evaluate", "--policies", "random", "--out", str(a_file / "sub"), *SMALL], "cannot write")
     user_error(capsys, ["evaluate", "--policies", "random", "--out", out, "--episodes", "0", *SMALL], "--episodes 0")
     user_error(capsys, ["sweep-mpc", "--episodes", "0", "--out", out], "--episodes 0")
     user_error(capsys, ["sweep-mpc", "--workers", "0", "--out", out], "--workers 0")

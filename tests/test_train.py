@@ -62,8 +62,9 @@ def test_resume_drops_the_killed_segment_and_skips_a_torn_checkpoint(tmp_path, c
     assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "2048"]) == 0
     last = int(_ckpts(run)[-1].stem.split("_")[1])
     # a run killed after its last checkpoint: rows logged past it, and a checkpoint torn while it was written
+    header = (run / "eval.csv").read_text().splitlines()[0].split(",")
     with (run / "eval.csv").open("a") as f:
-        f.write(f"{last + 512},1.0,0.5,2,1.0,0.5,0.5,0,0\n")
+        f.write(",".join([str(last + 512)] + ["0.5"] * (len(header) - 1)) + "\n")
     (run / "checkpoints" / f"model_{last + 1024}_steps.zip").write_bytes(b"PK\x03\x04torn")
     (run / "checkpoints" / f"vecnormalize_{last + 1024}_steps.pkl").write_bytes(b"torn")
     assert main(["--resume", str(run), "--total-steps", str(last + 512)]) == 0

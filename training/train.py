@@ -58,7 +58,7 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int])
     import densesumo  # noqa: F401
 
     env = gym.make("densesumo/DenseMerge-v0", **env_kwargs)
-    outcomes, merge = [], []
+    outcomes, merge, strict = [], [], []
     try:
         for s in seeds:
             obs, _ = env.reset(seed=s)
@@ -68,6 +68,7 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int])
                 obs, _, term, trunc, info = env.step(action)
                 done = term or trunc
             outcomes.append(info["outcome"])
+            strict.append(bool(info["strict_success"]))
             if info["outcome"] == "success":
                 merge.append(info["time_to_merge"])
     finally:
@@ -77,7 +78,28 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int])
            "time_to_merge": float(np.mean(merge)) if merge else float("nan")}
     for o in ("collision", "deadend", "offroad", "timeout"):
         res[o] = outcomes.count(o) / n
+    res["strict_success_rate"] = sum(strict) / n
     return res
+
+
+def _append_row(path: Path, row: dict[str, Any]) -> None:
+    """Append ``row`` to a CSV log, widening an older file's header (empty cells) if it lacks a column."""
+    rows: list[dict[str, str]] = []
+    header = list(row)
+    if path.exists():
+        with path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            old = list(reader.fieldnames or [])
+            if old != header:
+                rows = list(reader)
+                header = old + [k for k in row if k not in old]
+    if rows or not path.exists():
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, header, restval="")
+            w.writeheader()
+            w.writerows(rows)
+    with path.open("a", newline="") as f:
+        csv.DictWriter(f, header, restval="").writerow(row)
 
 
 def _checkpoints(run_dir: Path) -> list[tuple[Path, Path, int]]:
@@ -173,7 +195,7 @@ def _appending_csv(path: Path):
 def make_callback(cfg: TrainConfig, run_dir: Path):
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from densesumo.seeds import eval_seeds
+    from densesumo.seeds import validation_seeds
 
     class RunCallback(BaseCallback):
         """Checkpoints (model + normaliser) every K steps; success rate on fixed seeds every M steps."""
@@ -195,17 +217,12 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
                 # the paper's evaluation rule: no alignment requirement for success
                 env_kwargs = {k: v for k, v in cfg.env.items() if not k.startswith("success_")}
                 env_kwargs["drivers"] = cfg.eval_drivers
-                res = evaluate_policy_success(self.model, env_kwargs, eval_seeds(cfg.eval_episodes))
+                # validation seeds: disjoint from the evaluation seeds of the tables (model selection)
+                res = evaluate_policy_success(self.model, env_kwargs, validation_seeds(cfg.eval_episodes))
                 for k, v in res.items():
                     self.logger.record(f"eval/{k}", v)
-                path = run_dir / "eval.csv"
-                new = not path.exists()
-                with path.open("a", newline="") as f:
-                    w = csv.writer(f)
-                    if new:
-                        w.writerow(["timesteps", "wall_s", *res])
-                    w.writerow([n, round(time.time() - self.t0, 1), *res.values()])
-                print(f"[eval] {n} steps: success {res['success_rate']:.0%} "
+                _append_row(run_dir / "eval.csv", {"timesteps": n, "wall_s": round(time.time() - self.t0, 1), **res})
+                print(f"[eval] {n} steps: success {res['success_rate']:.0%} (strict {res['strict_success_rate']:.0%}) "
                       f"(collision {res['collision']:.0%}, deadend {res['deadend']:.0%}, "
                       f"offroad {res['offroad']:.0%}, timeout {res['timeout']:.0%})", flush=True)
             if n >= self.next_ckpt:

@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         lock = FolderLock(args.out).acquire()
-    except PermissionError as exc:
+    except OSError as exc:  # read-only, a file on the way, no space
         raise UserError(f"--out {args.out}: cannot write there ({exc.strerror}); choose a writable folder") from None
     try:
         return _run(args, cells, lock)
