@@ -19,6 +19,37 @@ from densesumo.net import REPO_ROOT
 SHIPPED_E1 = REPO_ROOT / "models" / "paper-e1" / "model.zip"
 
 
+def merging_seed(rows_csv: Path, policy: str, tries: int = 30) -> int:
+    """A seed on which ``policy`` merges (strict success) in E1 with mixed drivers: from the demo's own rows,
+    else the first of the next evaluation seeds it succeeds on (the first one if none)."""
+    import csv
+
+    from densesumo.seeds import eval_seeds
+
+    with rows_csv.open(newline="") as f:
+        for r in csv.DictReader(f):
+            if r["policy"] == policy and r["cell"].startswith("E1/mixed/") and r["strict_success"] == "True":
+                return int(r["seed"])
+    from densesumo.env import DenseMergeEnv
+    from densesumo.evaluation.policy import make_policy
+
+    pol = make_policy(policy)
+    env = DenseMergeEnv(control=pol.control)
+    try:
+        for seed in eval_seeds(tries):
+            pol.reset(seed)
+            obs, _ = env.reset(seed=seed)
+            while True:
+                obs, _, term, trunc, info = env.step(pol.act(obs, env))
+                if term or trunc:
+                    break
+            if info["strict_success"]:
+                return seed
+    finally:
+        env.close()
+    return eval_seeds(1)[0]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo demo", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -41,14 +72,13 @@ def main(argv: list[str] | None = None) -> int:
                    "--episodes", str(args.episodes), "--workers", str(args.workers), "--out", str(out)])
     if rc:
         return rc
-    from densesumo.seeds import eval_seeds
-
     gif = out / "ppo_merge.gif"
     if not gif.exists():
         from densesumo.render import render_episode
 
-        info = render_episode(ppo, eval_seeds(1)[0] + 1, gif, aligned=True)
-        print(f"rendered one episode of {ppo}: {info['outcome']} after {info['steps'] * 0.2:.1f} s")
+        seed = merging_seed(out / "episodes.csv", ppo)
+        info = render_episode(ppo, seed, gif, aligned=True)
+        print(f"rendered episode {seed} of {ppo} (E1, mixed): {info['outcome']} after {info['steps'] * 0.2:.1f} s")
     print(f"\ndemo done in {time.time() - t0:.0f}s: tables in {out / 'report.md'}, a merge in {gif}")
     return 0
 
