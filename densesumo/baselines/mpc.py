@@ -240,8 +240,13 @@ class MPCController:
         n = self.n_check
         blocked = self.collides(frame, plan.x[1:n + 1], plan.y[1:n + 1], plan.psi[1:n + 1])
         self.last_blocked = blocked
-        if blocked:
-            return self.brake
+        return self.brake_control(e) if blocked else self.first_control(plan, e)
+
+    def brake_control(self, ego) -> tuple[float, float]:
+        return self.brake
+
+    def first_control(self, plan: PlanResult, ego) -> tuple[float, float]:
+        """The plan's first (acceleration, steering): what the ego executes."""
         return float(plan.knots[0]), float(plan.knots[4])
 
 
@@ -297,15 +302,10 @@ class PaperMPCController(MPCController):
     check_road = False
     """The authors checked the other vehicles only: no deadend, no road edge."""
 
-    def act(self, frame) -> tuple[float, float]:
-        e = frame.ego
-        plan = self.planner.plan((e.x, e.y, e.psi, e.v), self.goal(e))
-        self.last_plan = plan
-        n = self.n_check
-        blocked = self.collides(frame, plan.x[1:n + 1], plan.y[1:n + 1], plan.psi[1:n + 1])
-        self.last_blocked = blocked
-        if blocked:
-            return (max(self.planner.ego.accel_mps2[0], -e.v / self.planner.dt), 0.0)
+    def brake_control(self, e) -> tuple[float, float]:
+        return (max(self.planner.ego.accel_mps2[0], -e.v / self.planner.dt), 0.0)  # authors: a = max(−4, −v/dt)
+
+    def first_control(self, plan: PlanResult, e) -> tuple[float, float]:
         accel = float(plan.knots[0])
         ego = self.planner.ego
         # steering that turns the bicycle by the point mass's heading change over one step
