@@ -266,7 +266,7 @@ class World:
         self._lateral(dt)
         self._cooperate(dt)
         self._stop_and_go(t_s, dt)
-        if cfg.lanes > 2:
+        if cfg.lanes > 2 or cfg.escape_past_deadend:  # a 2-lane road has only the escape beyond the deadend
             self._random_lane_changes(dt)
         if cfg.refill and self.step_count % _REFILL_EVERY == 0:
             self._refill()
