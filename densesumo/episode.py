@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 from densesumo.config import ScenarioConfig
+from densesumo.fault import at_fault
 
 FAILURES = ("collision", "deadend", "offroad", "timeout")
 OUTCOMES = ("success", *FAILURES)
@@ -54,16 +55,19 @@ class EpisodeTracker:
     max_abs_jerk: float = 0.0
     max_abs_accel: float = 0.0
     strict_success: bool = False
+    collision_class: str | None = None
+    """Who was at fault, for a collision (``densesumo.fault``)."""
 
     def reset(self, min_distance_m: float) -> None:
         self.step, self.lane_steps, self.merge_step, self.outcome = 0, 0, None, None
         self.strict_success = False
+        self.collision_class = None
         self.min_distance_m = min_distance_m
         self.max_abs_jerk = self.max_abs_accel = 0.0
 
     def update(self, *, in_target: bool, min_distance_m: float, collision: bool, deadend: bool,
                offroad: bool, jerk: float, accel: float, aligned: bool | None = None,
-               strict_ok: bool = False) -> str | None:
+               strict_ok: bool = False, collision_class: str | None = None) -> str | None:
         """Advance one step; return the outcome if the episode ends now.
 
         ``strict_ok``: this step's pose passes the strict rule (:func:`strictly_inside`)."""
@@ -75,6 +79,7 @@ class EpisodeTracker:
         self.max_abs_accel = max(self.max_abs_accel, abs(accel))
         if collision:
             self.outcome = "collision"
+            self.collision_class = collision_class
         elif deadend:
             self.outcome = "deadend"
         elif offroad:
@@ -111,6 +116,8 @@ class EpisodeTracker:
             "paper_success": self.outcome == "success",
             "strict_success": self.outcome == "success" and self.strict_success,
             "relaxed_success": self.merge_step is not None,
+            "collision_class": self.collision_class,
+            "ego_at_fault": None if self.collision_class is None else at_fault(self.collision_class),
             "merged": self.merge_step is not None,
             "time_to_merge": None if self.merge_step is None else self.merge_step * dt,
             "time_to_success": self.step * dt if self.outcome == "success" else None,

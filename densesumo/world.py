@@ -26,6 +26,7 @@ from densesumo import geometry
 from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
 from densesumo.ego import EgoState, step_direct, step_jerk
 from densesumo.episode import HARD_BRAKE_MPS2, EpisodeTracker, strictly_inside
+from densesumo.fault import collision_class
 from densesumo.net import APPROACH, EXIT, RoadGeometry, load_geometry
 from densesumo.scenario import Drivers, Episode, delta_grid, sample_drivers, sample_episode
 from densesumo.sim import SumoSim
@@ -299,7 +300,7 @@ class World:
         frame.outcome = self.tracker.update(
             in_target=in_target, aligned=aligned, min_distance_m=frame.min_distance_m, collision=frame.collision,
             deadend=frame.deadend, offroad=frame.offroad, jerk=self.ego.jerk, accel=self.ego.a,
-            strict_ok=strict_ok,
+            strict_ok=strict_ok, collision_class=self._collision_class(frame) if frame.collision else None,
         )
         return frame
 
@@ -499,6 +500,15 @@ class World:
             outcome=None,
         )
         return self.frame
+
+    def _collision_class(self, f: Frame) -> str:
+        """Fault class of this step's collision, against the vehicle the ego touches (the nearest)."""
+        e, cfg = self.ego, self.cfg
+        d = geometry.circle_distance(e.x, e.y, e.psi, f.x, f.y, f.psi, cfg.vehicle_length_m, cfg.vehicle_width_m)
+        j = int(np.argmin(d))
+        return collision_class(e.x, e.y, e.psi, e.v, float(f.x[j]), float(f.y[j]), float(f.psi[j]), float(f.v[j]),
+                               self.road.lane_center_y, self.road.lane_width_m, cfg.vehicle_length_m,
+                               cfg.vehicle_width_m)
 
     def _lane_index(self, y: float) -> int:
         """Road lane holding lateral position ``y`` (scalar version of RoadGeometry.lane_of_y)."""

@@ -13,6 +13,7 @@ from densesumo.baselines.scripted import GapSeeker
 from densesumo.config import EgoConfig, RewardConfig, ScenarioConfig
 from densesumo.ego import EgoState
 from densesumo.env import DenseMergeEnv
+from densesumo.fault import COLLISION_CLASSES
 from densesumo.net import load_geometry
 from densesumo.observation import ObservationBuilder
 from densesumo.reward import potential, step_reward
@@ -233,7 +234,7 @@ def open_lane_seed(e) -> int:
 def test_every_outcome_is_reached_and_reported():
     keys = {"outcome", "is_success", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
             "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "episode_seed",
-            "max_yield_decel", "hard_brake", "n_yielders"}
+            "max_yield_decel", "hard_brake", "n_yielders", "collision_class", "ego_at_fault"}
     e = DenseMergeEnv(control="direct", drivers="cooperative")
     try:
         seed = open_lane_seed(e)
@@ -251,6 +252,16 @@ def test_every_outcome_is_reached_and_reported():
 
         info, *_ = play(e, 0, lambda u: (0.0, 0.0), onto_a_car)
         assert info["outcome"] == "collision" and info["min_distance"] == 0.0
+        assert info["collision_class"] in COLLISION_CLASSES and isinstance(info["ego_at_fault"], bool)
+
+        def behind_a_car(world):  # the ego at 5 m/s 0.2 m behind a lane-0 car: it drives into it
+            f = world.frame
+            j = int(np.argmin(np.where(f.lane == 0, np.abs(f.x - world.ego.x), np.inf)))
+            world.ego = dataclasses.replace(world.ego, x=float(f.x[j]) - 4.2, y=float(f.y[j]), psi=0.0, v=5.0)
+
+        info, *_ = play(e, 0, lambda u: (3.5, 0.0), behind_a_car)
+        assert info["outcome"] == "collision"
+        assert info["collision_class"] in ("ego_front", "stopped_vehicle") and info["ego_at_fault"]
         g = GapSeeker(e.road)
         for seed in range(10):
             g.reset()

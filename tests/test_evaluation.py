@@ -119,6 +119,8 @@ def test_summary_and_torn_rows(tmp_path):
     for k, outcome in enumerate(["success", "success", "collision", "timeout"]):
         r = dict(base, seed=str(k), outcome=outcome, paper_success=str(outcome == "success"),
                  strict_success=str(outcome == "success" and k == 0), hard_brake=str(k == 2),
+                 collision_class="ego_front" if outcome == "collision" else "",
+                 ego_at_fault=str(outcome == "collision") if outcome == "collision" else "",
                  max_yield_decel="5.0" if k == 2 else "1.0", n_yielders=str(k),
                  relaxed_success=str(outcome != "timeout"), min_distance="0.5",
                  time_to_merge="10.0" if outcome == "success" else "",
@@ -134,5 +136,27 @@ def test_summary_and_torn_rows(tmp_path):
     s = summarize(got)["p"]["E1/mixed/N60/gap0.5/L3"]
     assert s["n"] == 4 and s["success_rate"] == 0.25 and s["paper_success_rate"] == 0.5
     assert s["relaxed_success_rate"] == 0.75 and s["hard_brake_rate"] == 0.25 and s["yielders"]["mean"] == 1.5
+    assert s["at_fault_collision_rate"] == 0.25 and s["collision_classes"]["ego_front"] == 0.25
     assert s["failures"]["collision"] == 0.25 and s["time_to_merge_s"]["mean"] == 10.0
     json.dumps(s)
+
+
+def test_an_older_file_is_widened_and_a_foreign_one_refused(tmp_path):
+    from densesumo.evaluation.runner import ADDED_COLUMNS, IncompatibleResults
+
+    old = [c for c in COLUMNS if c not in ADDED_COLUMNS]
+    path = tmp_path / "episodes.csv"
+    row = {k: "1" for k in old}
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, old)
+        w.writeheader()
+        w.writerow(row)
+    got = read_rows(path, repair=False)
+    assert got == [{**row, **{k: "" for k in ADDED_COLUMNS}}]
+    assert path.read_text().splitlines()[0] == ",".join(old)  # a reader does not rewrite
+    assert read_rows(path) == got and path.read_text().splitlines()[0] == ",".join(COLUMNS)  # widened, row kept
+    foreign = tmp_path / "foreign.csv"
+    foreign.write_text("a,b\n1,2\n")
+    with pytest.raises(IncompatibleResults):
+        read_rows(foreign)
+    assert foreign.read_text() == "a,b\n1,2\n"

@@ -12,6 +12,7 @@ import numpy as np
 
 from densesumo.episode import FAILURES, HARD_BRAKE_MPS2, RELAXED_MIN_STEPS
 from densesumo.evaluation.experiments import DRIVERS, HEATMAP_GAPS, HEATMAP_N
+from densesumo.fault import COLLISION_CLASSES
 
 # The paper's Tables II and III (3 lanes, N = 60): success %, M1 mean ± std (s), M2 mean ± std (m).
 PAPER = {
@@ -92,6 +93,9 @@ def summarize(rows: list[dict[str, str]]) -> dict[str, Any]:
             "time_to_merge_s": {"mean": m1_merge[0], "std": m1_merge[1]},
             "min_distance_m": {"mean": m2[0], "std": m2[1]},
             "hard_brake_rate": sum(_true(r["hard_brake"]) for r in rs) / n,
+            "at_fault_collision_rate": sum(_true(r["ego_at_fault"]) for r in rs) / n,
+            "collision_classes": {c: sum(r["collision_class"] == c for r in rs) / n for c in COLLISION_CLASSES},
+            "collisions_unclassified": sum(r["outcome"] == "collision" and not r["collision_class"] for r in rs),
             "max_yield_decel_mps2": {"mean": decel[0], "std": decel[1]},
             "yielders": {"mean": yielders[0], "std": yielders[1]},
             "failures": {o: sum(r["outcome"] == o for r in rs) / n for o in FAILURES},
@@ -163,16 +167,25 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
 
 def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
     lines = ["| policy | cell | n | strict | paper | relaxed | hard brake | yielders | "
-             + " | ".join(FAILURES) + " |",
-             "|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES)]
+             + " | ".join(FAILURES) + " | ego at fault |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|"]
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
             y = s["yielders"]["mean"]
             lines.append(f"| {_short(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
                          f"{100 * s['paper_success_rate']:.1f}% | {100 * s['relaxed_success_rate']:.1f}% | "
-                         f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} |")
+                         f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
+                         f"{fault_cell(s)} |")
     return "\n".join(lines)
+
+
+def fault_cell(s: dict[str, Any]) -> str:
+    """At-fault collisions and the classes seen, or '?' for collisions recorded before fault attribution."""
+    if s["collisions_unclassified"]:
+        return "?"
+    classes = ", ".join(f"{c} {100 * v:.0f}%" for c, v in s["collision_classes"].items() if v)
+    return f"{100 * s['at_fault_collision_rate']:.0f}%" + (f" ({classes})" if classes else "")
 
 
 def _short(policy: str) -> str:
@@ -266,7 +279,9 @@ def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str],
           "the ego's centre is in the target lane, as the authors' code measured it; `summary.json` also has "
           "the time to success), M2 = minimum 3-circle distance, both over strictly successful "
           "episodes, mean ± std. Brackets: Wilson 95% interval. Hard-brake episodes: a driver yielding to "
-          f"the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². "
+          f"the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². Ego at fault (SPEC §12, nuPlan's classes): "
+          "front collisions, collisions with a stopped vehicle, side collisions while the ego spans two lanes; "
+          "not at fault: rear-ended, the ego stopped, a side collision within its own lane. "
           "The paper's numbers (its Tables II and III) are in the columns marked (paper), on the row of the "
           "rule they used: paper for PPO and MPC, relaxed for SGAN+MPC.", "",
           *([f"{beyond} further rows on disk are for seeds beyond the requested episode count and are not "

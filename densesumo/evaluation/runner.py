@@ -29,8 +29,10 @@ from densesumo.evaluation.experiments import Cell
 INFO_COLUMNS = ["outcome", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
                 "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "max_yield_decel",
                 "hard_brake", "n_yielders"]
+ADDED_COLUMNS = ["collision_class", "ego_at_fault"]
+"""Columns added after the calibration release; a file without them is widened (empty cells), not refused."""
 COLUMNS = ["policy", "experiment", "cell", "lanes", "n_vehicles", "drivers", "stop_and_go", "gap_min_m",
-           "seed", *INFO_COLUMNS, "wall_s"]
+           "seed", *INFO_COLUMNS, "wall_s", *ADDED_COLUMNS]
 KEY = ("policy", "cell", "seed")
 
 
@@ -80,7 +82,7 @@ class EpisodeRunner:
                 break
         row = {"policy": task.policy, **{k: v for k, v in task.cell.to_dict().items() if k in COLUMNS},
                "seed": task.seed}
-        for k in INFO_COLUMNS:
+        for k in (*INFO_COLUMNS, *ADDED_COLUMNS):
             row[k] = info[k]
         row["wall_s"] = round(time.perf_counter() - t0, 4)
         return row
@@ -108,15 +110,19 @@ def read_rows(path: Path, repair: bool = True) -> list[dict[str, str]]:
         return []
     text = path.read_text()
     lines = text.splitlines(keepends=True)
-    if lines and lines[0].rstrip("\r\n").split(",") != COLUMNS:
+    header = lines[0].rstrip("\r\n").split(",") if lines else COLUMNS
+    older = len(COLUMNS) - len(ADDED_COLUMNS) <= len(header) < len(COLUMNS) and header == COLUMNS[:len(header)]
+    if header != COLUMNS and not older:
         raise IncompatibleResults(
             f"{path} was written by another densesumo version (columns {lines[0].strip()!r}); it is left "
             f"untouched — evaluate into a new --out folder"
         )
     good = [ln for ln in lines if ln.endswith("\n")]
     rows = list(csv.DictReader(good))
-    complete = [r for r in rows if None not in r.values() and len(r) == len(COLUMNS)]
-    if repair and (len(good) != len(lines) or len(complete) != len(rows)):
+    complete = [r for r in rows if None not in r.values() and len(r) == len(header)]
+    if older:  # the columns added since: empty for these rows, which are kept as they are
+        complete = [{**r, **{k: "" for k in COLUMNS if k not in r}} for r in complete]
+    if repair and (older or len(good) != len(lines) or len(complete) != len(rows)):
         with path.open("w", newline="") as f:
             w = csv.DictWriter(f, COLUMNS)
             w.writeheader()
