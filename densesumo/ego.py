@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from densesumo.config import EgoConfig
 
 
@@ -87,3 +89,24 @@ def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: Ego
     out = propagate(state, a, delta, dt, cfg)
     return EgoState(out.x, out.y, out.psi, out.v, out.a, out.delta, (a - state.a) / dt,
                     (delta - state.delta) / dt, out.stalled)
+
+
+def propagate_batch(x: np.ndarray, y: np.ndarray, psi: np.ndarray, v: np.ndarray, a: np.ndarray,
+                    delta: np.ndarray, dt: float, cfg: EgoConfig) -> tuple[np.ndarray, ...]:
+    """:func:`propagate` over arrays of states (same exact arcs, same stop within the step)."""
+    v_end = v + a * dt
+    stops = v_end < 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(stops, np.where(a < 0.0, v * v / (-2.0 * a), 0.0), v * dt + 0.5 * a * dt * dt)
+    v_end = np.maximum(v_end, 0.0)
+    beta = np.arctan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * np.tan(delta))
+    course = psi + beta
+    sin_b = np.sin(beta)
+    straight = np.abs(sin_b) < 1e-9
+    radius = cfg.l_rear_m / np.where(straight, 1.0, sin_b)
+    dpsi = np.where(straight, 0.0, s / radius)
+    x_arc = x + radius * (np.sin(course + dpsi) - np.sin(course))
+    y_arc = y + radius * (np.cos(course) - np.cos(course + dpsi))
+    x_new = np.where(straight, x + s * np.cos(course), x_arc)
+    y_new = np.where(straight, y + s * np.sin(course), y_arc)
+    return x_new, y_new, psi + dpsi, v_end

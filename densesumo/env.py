@@ -223,6 +223,13 @@ class DenseMergeEnv(gym.Env):
         return (float(self._act_mid[0] + self._act_half[0] * u0),
                 float(self._act_mid[1] + self._act_half[1] * u1))
 
+    def controls_to_action(self, controls) -> np.ndarray:
+        """The action that :meth:`action_to_controls` maps onto these physical controls (its inverse)."""
+        c = np.asarray(controls, dtype=np.float64)
+        if self.control == "direct":
+            return c.astype(np.float32)
+        return np.clip((c - self._act_mid) / self._act_half, -1.0, 1.0).astype(np.float32)
+
     def _curriculum_scenario(self) -> ScenarioConfig:
         """Authors' curriculum, resampled each reset: N ~ U{10..N}, sparser gaps (gap_min ~ U[2, 6.4] m)."""
         rng = self.np_random

@@ -13,7 +13,8 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 - ``rule:sumo`` — SUMO drives the ego (IDM + LC2013; its lane change is instantaneous, so the drivers'
   cooperation never sees it: kept for comparison with the first version);
 - ``random`` — uniform random actions (seeded);
-- ``scripted`` — the scripted gap seeker.
+- ``scripted`` — the scripted gap seeker;
+- ``shield:SPEC`` — any of these (jerk or direct control) behind the safety shield (``densesumo.safety``).
 """
 
 from __future__ import annotations
@@ -146,8 +147,52 @@ class ScriptedPolicy:
         return np.array(self._g.act(env.state), dtype=np.float32)
 
 
+class ShieldPolicy:
+    """Any policy behind the safety shield: its proposal, or the nearest admissible action instead."""
+
+    def __init__(self, inner: Policy) -> None:
+        if inner.control == "sumo":
+            raise UserError(f"shield:{inner.name}: the shield needs an ego it controls (jerk or direct), "
+                            f"not one SUMO drives")
+        self.inner = inner
+        self.control = inner.control
+        self.name = f"shield:{inner.name}"
+        self._shield = None
+        self._since: dict[int, float] = {}
+        self.steps = self.interventions = 0
+
+    def reset(self, seed: int) -> None:
+        self.inner.reset(seed)
+        self._since.clear()
+        self.steps = self.interventions = 0
+
+    def act(self, obs, env) -> np.ndarray:
+        from densesumo.safety import Neighbours, Shield, followers_behind
+
+        if self._shield is None or self._shield.road is not env.road:
+            self._shield = Shield(env.road, env.ego_cfg, dt=env.scenario.dt_s, length_m=env.scenario.vehicle_length_m,
+                                  width_m=env.scenario.vehicle_width_m)
+        f, sh = env.state, self._shield
+        behind = followers_behind(sh, f.ego, f.x, f.lane)
+        now = f.time_s
+        since = {int(i): self._since.get(int(i), now) for i in f.idx[behind]}
+        self._since = since
+        behind_for = np.array([now - since.get(int(i), now) for i in f.idx])
+        nb = Neighbours(f.x, f.y, f.psi, f.v, f.lane, behind_for)
+        proposal = env.action_to_controls(np.asarray(self.inner.act(obs, env), dtype=np.float32))
+        control, changed = sh.filter(f.ego, np.array(proposal), self.control, nb)
+        self.steps += 1
+        self.interventions += bool(changed)
+        return env.controls_to_action(control)
+
+    def episode_stats(self) -> dict[str, float]:
+        return {"shield_intervention_rate": self.interventions / max(self.steps, 1)}
+
+
 def make_policy(spec: str) -> Policy:
     """A policy from its spec string (see the module docstring)."""
+    if spec.startswith("shield:"):
+        return ShieldPolicy(make_policy(spec[len("shield:"):]))
     if spec.startswith("ppo:"):
         return PPOPolicy(spec[4:])
     if spec.startswith(("mpc:", "mpc-paper:")):
@@ -156,4 +201,4 @@ def make_policy(spec: str) -> Policy:
     if spec in simple:
         return simple[spec]()
     raise UserError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, "
-                     "random or scripted")
+                     "random, scripted or shield:SPEC")

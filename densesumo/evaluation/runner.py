@@ -29,7 +29,7 @@ from densesumo.evaluation.experiments import Cell
 INFO_COLUMNS = ["outcome", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
                 "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "max_yield_decel",
                 "hard_brake", "n_yielders"]
-ADDED_COLUMNS = ["collision_class", "ego_at_fault"]
+ADDED_COLUMNS = ["collision_class", "ego_at_fault", "shield_intervention_rate"]
 """Columns added after the calibration release; a file without them is widened (empty cells), not refused."""
 COLUMNS = ["policy", "experiment", "cell", "lanes", "n_vehicles", "drivers", "stop_and_go", "gap_min_m",
            "seed", *INFO_COLUMNS, "wall_s", *ADDED_COLUMNS]
@@ -82,8 +82,9 @@ class EpisodeRunner:
                 break
         row = {"policy": task.policy, **{k: v for k, v in task.cell.to_dict().items() if k in COLUMNS},
                "seed": task.seed}
+        stats = policy.episode_stats() if hasattr(policy, "episode_stats") else {}
         for k in (*INFO_COLUMNS, *ADDED_COLUMNS):
-            row[k] = info[k]
+            row[k] = stats[k] if k in stats else info.get(k)
         row["wall_s"] = round(time.perf_counter() - t0, 4)
         return row
 

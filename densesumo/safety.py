@@ -1,0 +1,216 @@
+"""A safety shield for any policy (SPEC §12): admit an action only if the ego can still stop safely after it.
+
+An action is *admissible* when, after taking it for one step, a **fallback** — jerk-limited braking to a
+stop (jerk −4 m/s³ down to −4 m/s²) while steering back towards the centre of the lane that holds the
+ego's centre — stays collision-free for the whole horizon against **worst-case neighbours**:
+
+- a leader (ahead of the ego's centre) in any lane the ego's body overlaps brakes at 2.5 m/s² from now;
+- a follower (behind it) in such a lane reacts 0.2 s after it first found itself behind the overlapping
+  ego, then brakes at 2.5 m/s² (the reaction time is counted from that moment, so the model stays the
+  same from one step to the next, which is what makes an admitted action keep the fallback admissible);
+- everyone else keeps its velocity;
+
+and the ego does not pass the end of lane 0 with its centre in it. If the policy's proposal is not
+admissible, the admissible action nearest to it on a small grid is taken; if none is, the fallback's own
+first control. Probing into the target lane stays allowed as long as the follower there could still stop
+behind the ego: that is how a yielding follower lets the ego in. Everything is numpy over the candidate
+actions at once; no SUMO here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from densesumo.config import EgoConfig
+from densesumo.ego import EgoState, propagate_batch
+from densesumo.geometry import circle_layout, half_extent_y
+from densesumo.net import RoadGeometry
+
+
+@dataclass
+class Neighbours:
+    """The vehicles around the ego (centres, headings, speeds, road lanes) and, for each, how long it has
+    been a follower behind the overlapping ego (s; 0 if it is not one)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    psi: np.ndarray
+    v: np.ndarray
+    lane: np.ndarray
+    behind_for_s: np.ndarray
+
+
+@dataclass
+class ShieldConfig:
+    horizon_steps: int = 25
+    """Fallback steps checked after the action (5 s: enough to stop from 8 m/s with the jerk limit)."""
+    leader_decel_mps2: float = 2.5
+    follower_decel_mps2: float = 2.5
+    reaction_s: float = 0.2
+    margin_m: float = 0.05
+    """Smallest 3-circle distance that counts as safe."""
+    jerks: tuple[float, ...] = (-4.0, -2.0, 0.0, 1.0, 2.0)
+    steer_rates: tuple[float, ...] = (-0.4, -0.2, 0.0, 0.2, 0.4)
+    accels: tuple[float, ...] = (-4.0, -2.0, 0.0, 1.0, 2.0)
+    steers: tuple[float, ...] = (-0.3, -0.1, 0.0, 0.1, 0.3)
+    """The grid of alternatives: (jerk, steering rate) for jerk control, (acceleration, steering) for direct."""
+    heading_gain: float = 0.3
+    steer_gain: float = 1.0
+
+
+@dataclass
+class Shield:
+    road: RoadGeometry
+    ego: EgoConfig = field(default_factory=EgoConfig)
+    cfg: ShieldConfig = field(default_factory=ShieldConfig)
+    dt: float = 0.2
+    length_m: float = 4.0
+    width_m: float = 1.8
+
+    def __post_init__(self) -> None:
+        self.radius, self.offset = circle_layout(self.length_m, self.width_m)
+
+    # --- the ego's side -------------------------------------------------------------------------
+    def first_step(self, ego: EgoState, controls: np.ndarray, mode: str) -> tuple[np.ndarray, ...]:
+        """States (x, y, psi, v, a, delta) after one step of each control row ((jerk, rate) or (a, δ))."""
+        e = self.ego
+        if mode == "jerk":
+            a = np.clip(ego.a + np.clip(controls[:, 0], *e.jerk_mps3) * self.dt, *e.accel_mps2)
+            d = np.clip(ego.delta + np.clip(controls[:, 1], *e.steer_rate_radps) * self.dt, *e.steer_rad)
+        elif mode == "direct":
+            a, d = np.clip(controls[:, 0], *e.accel_mps2), np.clip(controls[:, 1], *e.steer_rad)
+        else:
+            raise ValueError(f"mode={mode!r}: the shield takes 'jerk' or 'direct' controls")
+        n = len(controls)
+        x, y, psi, v = propagate_batch(np.full(n, ego.x), np.full(n, ego.y), np.full(n, ego.psi), np.full(n, ego.v),
+                                       a, d, self.dt, e)
+        return x, y, psi, v, a, d
+
+    def fallback_controls(self, y: np.ndarray, psi: np.ndarray, a: np.ndarray, d: np.ndarray,
+                          y_centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One step of the fallback: (acceleration, steering) after jerk −4 and a rate-limited turn home."""
+        e = self.ego
+        a = np.maximum(a + e.jerk_mps3[0] * self.dt, e.accel_mps2[0])
+        heading_ref = np.clip(self.cfg.heading_gain * (y_centre - y), -0.3, 0.3)
+        d_ref = np.clip(self.cfg.steer_gain * (heading_ref - psi), *e.steer_rad)
+        step = np.clip(d_ref - d, e.steer_rate_radps[0] * self.dt, e.steer_rate_radps[1] * self.dt)
+        return a, np.clip(d + step, *e.steer_rad)
+
+    def ego_paths(self, ego: EgoState, controls: np.ndarray, mode: str) -> tuple[np.ndarray, ...]:
+        """(C, H+1) x, y, psi of each control followed by the fallback (step 1 = after the control)."""
+        x, y, psi, v, a, d = self.first_step(ego, controls, mode)
+        lane_y = np.asarray(self.road.lane_center_y)
+        lane = np.clip(self.road.lane_of_y(y), 0, len(lane_y) - 1)
+        home = lane_y[lane]
+        xs, ys, ps = [x], [y], [psi]
+        for _ in range(self.cfg.horizon_steps):
+            a, d = self.fallback_controls(y, psi, a, d, home)
+            x, y, psi, v = propagate_batch(x, y, psi, v, a, d, self.dt, self.ego)
+            xs.append(x)
+            ys.append(y)
+            ps.append(psi)
+        return np.stack(xs, 1), np.stack(ys, 1), np.stack(ps, 1)
+
+    # --- the others' side -----------------------------------------------------------------------
+    def overlapped_lanes(self, y: float, psi: float) -> tuple[int, int]:
+        hy = half_extent_y(psi, self.length_m, self.width_m)
+        lo, hi = self.road.lane_of_y(np.array([y - hy, y + hy]))
+        return int(lo), int(hi)
+
+    def neighbour_paths(self, ego_x: float, ego_y: float, ego_psi: float, nb: Neighbours) -> tuple[np.ndarray, ...]:
+        """(M, H+1) worst-case x, y of the neighbours at steps 1 … H+1."""
+        cfg = self.cfg
+        t = np.arange(1, cfg.horizon_steps + 2) * self.dt  # (H+1,)
+        lo, hi = self.overlapped_lanes(ego_y, ego_psi)
+        in_lanes = (nb.lane >= lo) & (nb.lane <= hi)
+        leader = in_lanes & (nb.x > ego_x)
+        follower = in_lanes & ~leader
+        decel = np.where(leader, cfg.leader_decel_mps2, np.where(follower, cfg.follower_decel_mps2, 0.0))
+        delay = np.where(follower, np.maximum(cfg.reaction_s - nb.behind_for_s, 0.0), 0.0)
+        tb = np.maximum(t[None, :] - delay[:, None], 0.0)  # braking time
+        v, b = nb.v[:, None], decel[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_stop = np.where(b > 0, v / b, np.inf)
+        tb_eff = np.minimum(tb, t_stop)
+        s = v * (t[None, :] - tb) + v * tb_eff - 0.5 * b * tb_eff * tb_eff
+        return nb.x[:, None] + s * np.cos(nb.psi)[:, None], nb.y[:, None] + s * np.sin(nb.psi)[:, None]
+
+    # --- the check ------------------------------------------------------------------------------
+    def admissible(self, ego: EgoState, controls: np.ndarray, mode: str, nb: Neighbours) -> np.ndarray:
+        """Which control rows leave the fallback collision-free against the worst case (bool per row)."""
+        controls = np.atleast_2d(np.asarray(controls, dtype=np.float64))
+        ex, ey, ep = self.ego_paths(ego, controls, mode)  # (C, K)
+        ok = np.ones(len(controls), dtype=bool)
+        # the deadend: no front bumper past the end of lane 0 while the centre is in it
+        front = ex + 0.5 * self.length_m * np.cos(ep)
+        ok &= ~np.any((self.road.lane_of_y(ey) <= 0) & (front > self.road.deadend_x), axis=1)
+        # the road's edges, as the env's offroad rule has them (past the deadend lane 1 is the lowest)
+        lane_y = self.road.lane_center_y
+        low = np.where(ex <= self.road.deadend_x, lane_y[0], lane_y[1])
+        ok &= ~np.any((ey < low - 1.5) | (ey > lane_y[-1] + 1.5), axis=1)
+        if len(nb.x):
+            near = (np.abs(nb.x - ego.x) < 60.0) & (np.abs(nb.y - ego.y) < 8.0)
+            if near.any():
+                sub = Neighbours(*(getattr(nb, f)[near] for f in ("x", "y", "psi", "v", "lane", "behind_for_s")))
+                ok &= self._clear(ego, ex, ey, ep, sub)
+        return ok
+
+    def _clear(self, ego: EgoState, ex, ey, ep, nb: Neighbours) -> np.ndarray:
+        # the worst case is set by the lanes the ego's body overlaps after each control: group by them
+        x1, y1, p1 = ex[:, 0], ey[:, 0], ep[:, 0]
+        keys = [self.overlapped_lanes(float(y), float(p)) for y, p in zip(y1, p1, strict=True)]
+        ok = np.ones(len(ex), dtype=bool)
+        k = np.array([-self.offset, 0.0, self.offset])
+        for key in set(keys):
+            rows = np.array([i for i, kk in enumerate(keys) if kk == key])
+            r = rows[0]
+            ox, oy = self.neighbour_paths(float(x1[r]), float(y1[r]), float(p1[r]), nb)  # (M, K)
+            cx = ox[:, :, None] + k * np.cos(nb.psi)[:, None, None]  # (M, K, 3)
+            cy = oy[:, :, None] + k * np.sin(nb.psi)[:, None, None]
+            gx = ex[rows][:, :, None] + k * np.cos(ep[rows])[:, :, None]  # (R, K, 3)
+            gy = ey[rows][:, :, None] + k * np.sin(ep[rows])[:, :, None]
+            dx = gx[:, None, :, :, None] - cx[None, :, :, None, :]  # (R, M, K, 3, 3)
+            dy = gy[:, None, :, :, None] - cy[None, :, :, None, :]
+            reach = (2.0 * self.radius + self.cfg.margin_m) ** 2
+            ok[rows] = ~np.any(dx * dx + dy * dy <= reach, axis=(1, 2, 3, 4))
+        return ok
+
+    def grid(self, mode: str) -> np.ndarray:
+        a, b = (self.cfg.jerks, self.cfg.steer_rates) if mode == "jerk" else (self.cfg.accels, self.cfg.steers)
+        return np.array([(u, w) for u in a for w in b], dtype=np.float64)
+
+    def scale(self, mode: str) -> np.ndarray:
+        e = self.ego
+        lim = (e.jerk_mps3, e.steer_rate_radps) if mode == "jerk" else (e.accel_mps2, e.steer_rad)
+        return np.array([lim[0][1] - lim[0][0], lim[1][1] - lim[1][0]])
+
+    def fallback_control(self, ego: EgoState, mode: str) -> np.ndarray:
+        """The fallback's own first control from the current state."""
+        e = self.ego
+        lane_y = np.asarray(self.road.lane_center_y)
+        home = lane_y[min(max(int(self.road.lane_of_y(ego.y)), 0), len(lane_y) - 1)]
+        a, d = self.fallback_controls(np.array([ego.y]), np.array([ego.psi]), np.array([ego.a]),
+                                      np.array([ego.delta]), np.array([home]))
+        if mode == "direct":
+            return np.array([a[0], d[0]])
+        return np.array([(a[0] - ego.a) / self.dt, np.clip((d[0] - ego.delta) / self.dt, *e.steer_rate_radps)])
+
+    def filter(self, ego: EgoState, proposal: np.ndarray, mode: str, nb: Neighbours) -> tuple[np.ndarray, bool]:
+        """The control to apply, and whether the shield changed the proposal."""
+        proposal = np.asarray(proposal, dtype=np.float64)
+        if self.admissible(ego, proposal[None], mode, nb)[0]:
+            return proposal, False
+        cands = self.grid(mode)
+        ok = self.admissible(ego, cands, mode, nb)
+        if ok.any():
+            dist = np.linalg.norm((cands[ok] - proposal) / self.scale(mode), axis=1)
+            return cands[ok][int(np.argmin(dist))], True
+        return self.fallback_control(ego, mode), True
+
+
+def followers_behind(shield: Shield, ego: EgoState, x: np.ndarray, lane: np.ndarray) -> np.ndarray:
+    """Which of these vehicles are followers behind the ego in a lane its body overlaps."""
+    lo, hi = shield.overlapped_lanes(ego.y, ego.psi)
+    return (lane >= lo) & (lane <= hi) & (x <= ego.x)

@@ -1,0 +1,130 @@
+"""The safety shield (SPEC §12) on crafted scenes, its invariant, and against SUMO traffic."""
+
+import numpy as np
+import pytest
+
+from densesumo.ego import EgoState, propagate_batch
+from densesumo.geometry import circle_distance
+from densesumo.net import load_geometry
+from densesumo.safety import Neighbours, Shield
+
+ROAD = load_geometry(3)
+Y0, Y1 = ROAD.lane_center_y[0], ROAD.lane_center_y[1]
+SHIELD = Shield(ROAD)
+
+
+def nb(*cars, behind_for=None):
+    """Neighbours from (x, y, v) triples, heading along the road."""
+    a = np.array(cars, dtype=float).reshape(-1, 3)
+    return Neighbours(a[:, 0], a[:, 1], np.zeros(len(a)), a[:, 2], ROAD.lane_of_y(a[:, 1]),
+                      np.zeros(len(a)) if behind_for is None else np.asarray(behind_for, float))
+
+
+def test_a_stopped_leader_ahead_is_never_hit():
+    ego = EgoState(500.0, Y0, 0.0, 5.0, 0.0, 0.0)
+    cars = nb((512.0, Y0, 0.0))
+    assert not SHIELD.admissible(ego, np.array([[3.5, 0.0]]), "direct", cars)[0]
+    # the shielded "full throttle" policy never touches the car and stays on the road
+    for _ in range(60):
+        u, _ = SHIELD.filter(ego, np.array([3.5, 0.0]), "direct", cars)
+        x, y, psi, v = propagate_batch(*(np.array([q]) for q in (ego.x, ego.y, ego.psi, ego.v, u[0], u[1])), 0.2,
+                                       SHIELD.ego)
+        ego = EgoState(float(x[0]), float(y[0]), float(psi[0]), float(v[0]), float(u[0]), float(u[1]))
+        assert circle_distance(ego.x, ego.y, ego.psi, cars.x, cars.y, cars.psi)[0] > 0.0
+        assert Y0 - 1.5 <= ego.y <= ROAD.lane_center_y[-1] + 1.5
+
+
+def test_a_cut_in_just_ahead_of_a_fast_car_is_blocked():
+    # the ego at 2 m/s turning in (0.3 rad), its body at the line; a target-lane car at 5 m/s 1 m behind
+    ego = EgoState(500.0, Y0 + 0.6, 0.3, 2.0, 0.0, 0.3)
+    cars = nb((500.0 - 2.0 * np.cos(0.3) - 1.0 - 2.0, Y1, 5.0))
+    assert not SHIELD.admissible(ego, np.array([[0.0, 0.4]]), "jerk", cars)[0]
+    u, changed = SHIELD.filter(ego, np.array([0.0, 0.4]), "jerk", cars)
+    assert changed and u[1] < 0.0 and u[0] < 0.0  # it brakes and steers back out
+    # the same turn with the target lane free is left alone
+    assert SHIELD.filter(ego, np.array([0.0, 0.4]), "jerk", nb((440.0, Y1, 5.0))) == (pytest.approx([0.0, 0.4]),
+                                                                                        False)
+
+
+def test_probing_into_the_target_lane_is_allowed_while_the_follower_yields():
+    # nose 0.3 m over the line, nearly still, whatever the follower does: the bodies cannot touch
+    probe = EgoState(500.0, Y1 - 1.5 + 0.3 - 0.9, 0.0, 0.3, 0.0, 0.0)
+    for follower in ((490.0, Y1, 1.0), (493.0, Y1, 6.0)):
+        for control in ([0.0, 0.0], [-1.0, 0.1]):
+            assert SHIELD.admissible(probe, np.array([control]), "jerk", nb(follower, (506.0, Y1, 1.0)))[0]
+    # 0.8 m in: allowed while the follower is slow (it yields), not in front of a fast one
+    deep = EgoState(500.0, Y1 - 1.5 + 0.8 - 0.9, 0.0, 0.3, 0.0, 0.0)
+    assert SHIELD.admissible(deep, np.array([[0.0, 0.0]]), "jerk", nb((490.0, Y1, 1.0)))[0]
+    assert not SHIELD.admissible(deep, np.array([[0.0, 0.0]]), "jerk", nb((493.0, Y1, 6.0)))[0]
+
+
+def test_the_deadend_is_an_obstacle():
+    ego = EgoState(ROAD.deadend_x - 8.0, Y0, 0.0, 4.0, 0.0, 0.0)
+    assert not SHIELD.admissible(ego, np.array([[2.0, 0.0]]), "direct", nb())[0]
+    assert SHIELD.admissible(ego, np.array([[-4.0, 0.0]]), "direct", nb())[0]
+
+
+def advance(cars: Neighbours, ego: EgoState, shield: Shield) -> Neighbours:
+    """One step of the worst case itself: the neighbours move as the shield assumed."""
+    ox, oy = shield.neighbour_paths(ego.x, ego.y, ego.psi, cars)
+    lo, hi = shield.overlapped_lanes(ego.y, ego.psi)
+    behind = (cars.lane >= lo) & (cars.lane <= hi) & (cars.x <= ego.x)
+    t1 = shield.dt
+    v1 = np.where((cars.lane >= lo) & (cars.lane <= hi) & (cars.x > ego.x),
+                  np.maximum(cars.v - shield.cfg.leader_decel_mps2 * t1, 0.0),
+                  np.where(behind, np.where(cars.behind_for_s >= shield.cfg.reaction_s,
+                                            np.maximum(cars.v - shield.cfg.follower_decel_mps2 * t1, 0.0), cars.v),
+                           cars.v))
+    return Neighbours(ox[:, 0], oy[:, 0], cars.psi, v1, cars.lane,
+                      np.where(behind, cars.behind_for_s + t1, 0.0))
+
+
+def test_an_admitted_action_keeps_the_fallback_admissible():
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(400):
+        ego = EgoState(500.0, rng.uniform(Y0 - 0.5, Y1 + 0.5), rng.uniform(-0.3, 0.3), rng.uniform(0, 6),
+                       rng.uniform(-2, 2), rng.uniform(-0.3, 0.3))
+        m = rng.integers(1, 7)
+        cars = Neighbours(500.0 + rng.uniform(-25, 25, m), rng.choice([Y0, Y1, ROAD.lane_center_y[2]], m),
+                          np.zeros(m), rng.uniform(0, 6, m), np.zeros(m, dtype=int), np.zeros(m))
+        cars.lane = ROAD.lane_of_y(cars.y)
+        if not SHIELD.admissible(ego, SHIELD.fallback_control(ego, "jerk")[None], "jerk", cars)[0]:
+            continue  # not an admissible state
+        action = rng.uniform([-4, -0.4], [2, 0.4])
+        if not SHIELD.admissible(ego, action[None], "jerk", cars)[0]:
+            continue
+        x, y, psi, v, a, d = (q[0] for q in SHIELD.first_step(ego, action[None], "jerk"))
+        nxt = EgoState(float(x), float(y), float(psi), float(v), float(a), float(d))
+        cars2 = advance(cars, nxt, SHIELD)
+        assert SHIELD.admissible(nxt, SHIELD.fallback_control(nxt, "jerk")[None], "jerk", cars2)[0]
+        checked += 1
+    assert checked >= 100
+
+
+@pytest.mark.slow
+def test_the_shield_never_turns_a_success_into_a_collision():
+    from densesumo.env import DenseMergeEnv
+    from densesumo.evaluation.policy import make_policy
+
+    def outcomes(spec):
+        env, pol, out = DenseMergeEnv(drivers="mixed"), make_policy(spec), []
+        try:
+            for seed in range(2_000_000_000, 2_000_000_020):
+                obs, _ = env.reset(seed=seed)
+                pol.reset(seed)
+                while True:
+                    obs, _, term, trunc, info = env.step(pol.act(obs, env))
+                    if term or trunc:
+                        out.append(info)
+                        break
+        finally:
+            env.close()
+        return out
+
+    plain = outcomes("ppo:models/paper-e1/model.zip")
+    shielded = outcomes("shield:ppo:models/paper-e1/model.zip")
+    for a, b in zip(plain, shielded, strict=True):
+        if a["outcome"] == "success":
+            assert b["outcome"] != "collision", a["episode_seed"]
+    assert sum(b["ego_at_fault"] is True for b in shielded) <= sum(a["ego_at_fault"] is True for a in plain)
