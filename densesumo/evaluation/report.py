@@ -96,6 +96,7 @@ def summarize(rows: list[dict[str, str]]) -> dict[str, Any]:
             "at_fault_collision_rate": sum(_true(r["ego_at_fault"]) for r in rs) / n,
             "collision_classes": {c: sum(r["collision_class"] == c for r in rs) / n for c in COLLISION_CLASSES},
             "collisions_unclassified": sum(r["outcome"] == "collision" and not r["collision_class"] for r in rs),
+            "shield_intervention_rate": _mean_std([_f(r["shield_intervention_rate"]) for r in rs])[0],
             "max_yield_decel_mps2": {"mean": decel[0], "std": decel[1]},
             "yielders": {"mean": yielders[0], "std": yielders[1]},
             "failures": {o: sum(r["outcome"] == o for r in rs) / n for o in FAILURES},
@@ -167,8 +168,8 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
 
 def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
     lines = ["| policy | cell | n | strict | paper | relaxed | hard brake | yielders | "
-             + " | ".join(FAILURES) + " | ego at fault |",
-             "|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|"]
+             + " | ".join(FAILURES) + " | ego at fault | shield interventions |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|"]
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
@@ -176,8 +177,12 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
             lines.append(f"| {_short(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
                          f"{100 * s['paper_success_rate']:.1f}% | {100 * s['relaxed_success_rate']:.1f}% | "
                          f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
-                         f"{fault_cell(s)} |")
+                         f"{fault_cell(s)} | {_pct(s['shield_intervention_rate'])} |")
     return "\n".join(lines)
+
+
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{100 * v:.0f}%"
 
 
 def fault_cell(s: dict[str, Any]) -> str:
