@@ -110,7 +110,8 @@ class DenseMergeEnv(gym.Env):
     steps); ``time_to_merge`` (s), ``time_to_success`` (s), ``min_distance`` (m), ``max_abs_jerk``,
     ``max_abs_accel``, ``steps``, ``episode_seed``; and the courtesy figures ``max_yield_decel`` (m/s², the
     hardest braking of a driver yielding to the ego), ``hard_brake`` (it exceeded 4.5 m/s²) and
-    ``n_yielders`` (drivers that yielded to the ego).
+    ``n_yielders`` (drivers that yielded to the ego); for a collision ``collision_class`` and ``ego_at_fault``
+    (SPEC §12, ``densesumo.fault``), None otherwise.
 
     ## Snapshot
     ``env.unwrapped.snapshot()`` returns a read-only :class:`~densesumo.snapshot.Snapshot` of every vehicle:
