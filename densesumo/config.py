@@ -259,6 +259,12 @@ class RewardConfig:
     steer_rate_cost: float = 0.01
     stall_penalty: float = 2.0
     terminal_reward: float = 100.0
+    shield_penalty: float = 0.1
+    """With the env's ``shield=True`` (training with the shield in the loop): cost of each step on which
+    the shield replaced the policy's action, so that the policy does not lean on it."""
+    courtesy_cost: float = 0.0
+    """Cost per m/s² by which a driver yielding to the ego brakes harder than its comfortable deceleration
+    (its IDM b), each step; 0 (off) in the paper presets."""
 
     def __post_init__(self) -> None:
         _normalise(self)

@@ -144,7 +144,8 @@ class DenseMergeEnv(gym.Env):
                  render_mode: str | None = None, reward_form: str = "potential", *,
                  scenario: ScenarioConfig | None = None, ego: EgoConfig | None = None,
                  reward: RewardConfig | None = None, observation: ObservationConfig | None = None,
-                 sumo: SumoConfig | None = None, curriculum: bool = False,
+                 sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
+                 shield_penalty: float | None = None, courtesy_cost: float | None = None,
                  **scenario_kwargs: Any) -> None:
         if control not in CONTROLS:
             raise ValueError(f"control={control!r}: must be one of {', '.join(CONTROLS)}")
@@ -158,6 +159,14 @@ class DenseMergeEnv(gym.Env):
         self.scenario = scenario
         self.ego_cfg = ego or EgoConfig()
         self.reward_cfg = reward or RewardConfig(form=reward_form)
+        extra = {k: v for k, v in (("shield_penalty", shield_penalty), ("courtesy_cost", courtesy_cost))
+                 if v is not None}
+        if extra:
+            self.reward_cfg = dataclasses.replace(self.reward_cfg, **extra)
+        if shield and control == "sumo":
+            raise ValueError("shield=True needs an ego the env controls (control='jerk' or 'direct')")
+        self.shield = bool(shield)
+        self._shield_filter = None
         self.obs_cfg = observation or ObservationConfig()
         self.sumo_cfg = sumo or SumoConfig()
         self.control = control
@@ -224,6 +233,17 @@ class DenseMergeEnv(gym.Env):
         return (float(self._act_mid[0] + self._act_half[0] * u0),
                 float(self._act_mid[1] + self._act_half[1] * u1))
 
+    def _shielded(self, controls: tuple[float, float]) -> tuple[tuple[float, float], bool]:
+        """The env's own shield (``shield=True``, for training with the shield in the loop)."""
+        from densesumo.safety import Shield, ShieldFilter
+
+        if self._shield_filter is None:
+            self._shield_filter = ShieldFilter(Shield(self.road, self.ego_cfg, dt=self.scenario.dt_s,
+                                                      length_m=self.scenario.vehicle_length_m,
+                                                      width_m=self.scenario.vehicle_width_m))
+        out, changed = self._shield_filter(self._frame, np.array(controls), self.control)
+        return (float(out[0]), float(out[1])), changed
+
     def controls_to_action(self, controls) -> np.ndarray:
         """The action that :meth:`action_to_controls` maps onto these physical controls (its inverse)."""
         c = np.asarray(controls, dtype=np.float64)
@@ -259,6 +279,8 @@ class DenseMergeEnv(gym.Env):
             episode_scenario = self._curriculum_scenario()
         # every reset names its scenario, so a one-off options['scenario'] does not stick
         frame = self.world.reset(self.episode_seed, episode_scenario or self.scenario)
+        if self._shield_filter is not None:
+            self._shield_filter.reset()
         self._frame = frame
         self._phi = self._potential(frame)
         info = {"episode_seed": self.episode_seed, "outcome": None,
@@ -268,18 +290,25 @@ class DenseMergeEnv(gym.Env):
     def step(self, action):
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
+        intervened = False
         if self.control == "sumo":
             frame = self.world.step(mode="none")
         else:
-            frame = self.world.step(self.action_to_controls(action), self.control)
+            controls = self.action_to_controls(action)
+            if self.shield:
+                controls, intervened = self._shielded(controls)
+            frame = self.world.step(controls, self.control)
         self._frame = frame
         phi = self._potential(frame)
         ego = frame.ego
         reward, terms = step_reward(phi, self._phi, ego.jerk, ego.steer_rate, ego.stalled, frame.outcome,
-                                    self.reward_cfg)
+                                    self.reward_cfg, shield_intervened=intervened,
+                                    excess_yield_decel=self.world.courtesy.step_excess_mps2)
         self._phi = phi
         tracker = self.world.tracker
         info: dict[str, Any] = {"reward_terms": terms, "outcome": frame.outcome}
+        if self.shield:
+            info["shield_intervened"] = intervened
         if frame.outcome is not None:
             info.update(tracker.summary())
             info.update(self.world.courtesy.summary())

@@ -23,8 +23,10 @@ def potential(v: float, t_m: float, phi_rad: float, in_lane: bool, d: float, cfg
 
 
 def step_reward(phi_now: float, phi_prev: float, jerk: float, steer_rate: float, stalled: bool,
-                outcome: str | None, cfg: RewardConfig) -> tuple[float, dict[str, float]]:
-    """(reward, its terms). ``phi_*`` are potentials Φ."""
+                outcome: str | None, cfg: RewardConfig, *, shield_intervened: bool = False,
+                excess_yield_decel: float = 0.0) -> tuple[float, dict[str, float]]:
+    """(reward, its terms). ``phi_*`` are potentials Φ; the shield and courtesy terms are 0 unless asked
+    for (an intervention of the env's shield; yielders braking beyond their comfortable deceleration)."""
     shaping = phi_now - phi_prev if cfg.form == "potential" else phi_now
     terms = {
         "potential": phi_now,
@@ -32,12 +34,15 @@ def step_reward(phi_now: float, phi_prev: float, jerk: float, steer_rate: float,
         "jerk_cost": -cfg.jerk_cost * abs(jerk),
         "steer_rate_cost": -cfg.steer_rate_cost * abs(steer_rate),
         "stall_penalty": -cfg.stall_penalty * float(stalled),
+        "shield_penalty": -cfg.shield_penalty * float(shield_intervened),
+        "courtesy_cost": -cfg.courtesy_cost * excess_yield_decel,
         "terminal": 0.0,
     }
     if outcome is not None:
         terms["terminal"] = cfg.terminal_reward if outcome == "success" else -cfg.terminal_reward
         return terms["terminal"], terms
-    r = shaping + terms["jerk_cost"] + terms["steer_rate_cost"] + terms["stall_penalty"]
+    r = (shaping + terms["jerk_cost"] + terms["steer_rate_cost"] + terms["stall_penalty"] + terms["shield_penalty"]
+         + terms["courtesy_cost"])
     if not math.isfinite(r):
         raise FloatingPointError(f"non-finite reward {r} from terms {terms}")
     return r, terms

@@ -214,3 +214,32 @@ def followers_behind(shield: Shield, ego: EgoState, x: np.ndarray, lane: np.ndar
     """Which of these vehicles are followers behind the ego in a lane its body overlaps."""
     lo, hi = shield.overlapped_lanes(ego.y, ego.psi)
     return (lane >= lo) & (lane <= hi) & (x <= ego.x)
+
+
+class ShieldFilter:
+    """The shield over an episode: it remembers since when each follower has been behind the
+    overlapping ego (its reaction time counts from then) and counts its interventions."""
+
+    def __init__(self, shield: Shield) -> None:
+        self.shield = shield
+        self.reset()
+
+    def reset(self) -> None:
+        self._since: dict[int, float] = {}
+        self.steps = self.interventions = 0
+
+    def __call__(self, frame, controls: np.ndarray, mode: str) -> tuple[np.ndarray, bool]:
+        """Filter the physical ``controls`` the ego would take in ``frame`` (a ``world.Frame``)."""
+        behind = followers_behind(self.shield, frame.ego, frame.x, frame.lane)
+        now = frame.time_s
+        self._since = {int(i): self._since.get(int(i), now) for i in frame.idx[behind]}
+        behind_for = np.array([now - self._since.get(int(i), now) for i in frame.idx])
+        nb = Neighbours(frame.x, frame.y, frame.psi, frame.v, frame.lane, behind_for)
+        out, changed = self.shield.filter(frame.ego, np.asarray(controls, dtype=np.float64), mode, nb)
+        self.steps += 1
+        self.interventions += bool(changed)
+        return out, changed
+
+    @property
+    def intervention_rate(self) -> float:
+        return self.interventions / max(self.steps, 1)

@@ -106,20 +106,24 @@ class Courtesy:
 
     def __init__(self) -> None:
         self.max_decel_mps2 = 0.0
+        self.step_excess_mps2 = 0.0
+        """How much harder than its comfortable deceleration a yielder braked in the last step (m/s²)."""
         self.yielded: set[int] = set()
         self._idx = np.zeros(0, dtype=np.int64)
         self._v = np.zeros(0)
 
-    def before(self, idx: np.ndarray, v: np.ndarray) -> None:
-        """The drivers ``idx`` yield in this step, at speeds ``v``."""
-        self._idx, self._v = idx, v
+    def before(self, idx: np.ndarray, v: np.ndarray, comfortable: np.ndarray) -> None:
+        """The drivers ``idx`` yield in this step, at speeds ``v``, with these comfortable decelerations."""
+        self._idx, self._v, self._comfort = idx, v, comfortable
         self.yielded.update(idx.tolist())
 
     def after(self, speed_by_index: np.ndarray, dt: float) -> None:
         """The step is done: ``speed_by_index`` holds every registry vehicle's last read speed."""
+        self.step_excess_mps2 = 0.0
         if len(self._idx):
             decel = (self._v - speed_by_index[self._idx]) / dt
             self.max_decel_mps2 = max(self.max_decel_mps2, float(decel.max()))
+            self.step_excess_mps2 = float(np.maximum(decel - self._comfort, 0.0).max())
             self._idx = np.zeros(0, dtype=np.int64)
 
     @property
@@ -355,7 +359,7 @@ class World:
                 ctrl[yi] = True
                 now[idx[to_ego]] = True
                 if to_ego.any():
-                    self.courtesy.before(idx[to_ego], f.v[to_ego])
+                    self.courtesy.before(idx[to_ego], f.v[to_ego], d.decel[idx[to_ego]])
         released = np.flatnonzero(self._ctrl & ~ctrl & self._alive)
         if len(released):
             self.sim.release_speeds([self._ids[i] for i in released])

@@ -202,7 +202,9 @@ def test_reward_terms_in_info_sum_to_reward(env):
         _, r, term, trunc, info = env.step(env.action_space.sample())
         t = info["reward_terms"]
         if info["outcome"] is None:
-            assert r == pytest.approx(t["shaping"] + t["jerk_cost"] + t["steer_rate_cost"] + t["stall_penalty"])
+            assert r == pytest.approx(t["shaping"] + t["jerk_cost"] + t["steer_rate_cost"] + t["stall_penalty"]
+                                      + t["shield_penalty"] + t["courtesy_cost"])
+            assert t["shield_penalty"] == 0.0 and t["courtesy_cost"] == 0.0  # off unless asked for
         if term or trunc:
             break
 
@@ -396,3 +398,23 @@ def test_no_temporary_files_are_left_behind(tmp_path, monkeypatch):
         assert list(tmp_path.iterdir()) == []  # SUMO's vTypes file lives only while SUMO loads it
         e.close()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_shield_in_the_loop_and_the_courtesy_term_cost_what_they_say():
+    e = DenseMergeEnv(shield=True, shield_penalty=0.5, courtesy_cost=2.0, drivers="cooperative")
+    try:
+        e.reset(seed=2_000_000_001)
+        seen_shield = 0
+        for _ in range(60):  # full throttle and steer left: the shield must step in
+            _, r, term, trunc, info = e.step(np.array([1.0, 1.0], dtype=np.float32))
+            t = info["reward_terms"]
+            if term or trunc:
+                break
+            assert t["shield_penalty"] == (-0.5 if info["shield_intervened"] else 0.0)
+            assert t["courtesy_cost"] == pytest.approx(-2.0 * e.unwrapped.world.courtesy.step_excess_mps2)
+            seen_shield += info["shield_intervened"]
+        assert seen_shield > 0
+    finally:
+        e.close()
+    with pytest.raises(ValueError, match="shield"):
+        DenseMergeEnv(shield=True, control="sumo")

@@ -97,3 +97,13 @@ def test_user_errors_of_train_leave_nothing_behind(tmp_path):
     assert not run.exists()
     with pytest.raises(UserError, match="total-steps"):
         main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "0"])
+
+
+@pytest.mark.slow
+def test_training_with_the_shield_and_the_courtesy_term(tmp_path):
+    run = tmp_path / "shielded"
+    assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "512", "--shield",
+                 "--courtesy-cost", "0.5"]) == 0
+    env = json.loads((run / "config.json").read_text())["config"]["env"]
+    assert env["shield"] is True and env["courtesy_cost"] == 0.5
+    assert (run / "model.zip").is_file()

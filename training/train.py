@@ -345,6 +345,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-every", type=int)
     p.add_argument("--eval-episodes", type=int)
     p.add_argument("--init-from", type=str, help="model .zip to initialise the policy from")
+    p.add_argument("--shield", action="store_true",
+                   help="train with the safety shield in the loop (a small penalty per intervention; off in the "
+                        "paper presets)")
+    p.add_argument("--courtesy-cost", type=float,
+                   help="penalise a yielding driver's braking beyond its comfortable deceleration (per m/s²; "
+                        "0 = off, the paper presets)")
     p.add_argument("--fresh-normalizer", action="store_true",
                    help="with --resume: start a new reward normaliser if the checkpoint has none")
     args = p.parse_args(argv)
@@ -367,6 +373,14 @@ def main(argv: list[str] | None = None) -> int:
                  if v is not None}
     if args.curriculum:
         overrides["curriculum"] = True
+    env = dict(cfg.env)
+    if args.shield:
+        env["shield"] = True
+    if args.courtesy_cost is not None:
+        if not args.courtesy_cost >= 0:
+            raise UserError(f"--courtesy-cost {args.courtesy_cost}: must be >= 0")
+        env["courtesy_cost"] = args.courtesy_cost
+    overrides["env"] = env
     cfg = cfg.replace(**overrides)
     for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes"):
         if getattr(cfg, name) < 1:

@@ -157,36 +157,26 @@ class ShieldPolicy:
         self.inner = inner
         self.control = inner.control
         self.name = f"shield:{inner.name}"
-        self._shield = None
-        self._since: dict[int, float] = {}
-        self.steps = self.interventions = 0
+        self._filter = None
 
     def reset(self, seed: int) -> None:
         self.inner.reset(seed)
-        self._since.clear()
-        self.steps = self.interventions = 0
+        if self._filter is not None:
+            self._filter.reset()
 
     def act(self, obs, env) -> np.ndarray:
-        from densesumo.safety import Neighbours, Shield, followers_behind
+        from densesumo.safety import Shield, ShieldFilter
 
-        if self._shield is None or self._shield.road is not env.road:
-            self._shield = Shield(env.road, env.ego_cfg, dt=env.scenario.dt_s, length_m=env.scenario.vehicle_length_m,
-                                  width_m=env.scenario.vehicle_width_m)
-        f, sh = env.state, self._shield
-        behind = followers_behind(sh, f.ego, f.x, f.lane)
-        now = f.time_s
-        since = {int(i): self._since.get(int(i), now) for i in f.idx[behind]}
-        self._since = since
-        behind_for = np.array([now - since.get(int(i), now) for i in f.idx])
-        nb = Neighbours(f.x, f.y, f.psi, f.v, f.lane, behind_for)
+        if self._filter is None or self._filter.shield.road is not env.road:
+            self._filter = ShieldFilter(Shield(env.road, env.ego_cfg, dt=env.scenario.dt_s,
+                                               length_m=env.scenario.vehicle_length_m,
+                                               width_m=env.scenario.vehicle_width_m))
         proposal = env.action_to_controls(np.asarray(self.inner.act(obs, env), dtype=np.float32))
-        control, changed = sh.filter(f.ego, np.array(proposal), self.control, nb)
-        self.steps += 1
-        self.interventions += bool(changed)
+        control, _ = self._filter(env.state, np.array(proposal), self.control)
         return env.controls_to_action(control)
 
     def episode_stats(self) -> dict[str, float]:
-        return {"shield_intervention_rate": self.interventions / max(self.steps, 1)}
+        return {"shield_intervention_rate": 0.0 if self._filter is None else self._filter.intervention_rate}
 
 
 def make_policy(spec: str) -> Policy:
