@@ -235,12 +235,10 @@ class DenseMergeEnv(gym.Env):
 
     def _shielded(self, controls: tuple[float, float]) -> tuple[tuple[float, float], bool]:
         """The env's own shield (``shield=True``, for training with the shield in the loop)."""
-        from densesumo.safety import Shield, ShieldFilter
+        from densesumo.safety import ShieldFilter
 
         if self._shield_filter is None:
-            self._shield_filter = ShieldFilter(Shield(self.road, self.ego_cfg, dt=self.scenario.dt_s,
-                                                      length_m=self.scenario.vehicle_length_m,
-                                                      width_m=self.scenario.vehicle_width_m))
+            self._shield_filter = ShieldFilter.for_env(self)
         out, changed = self._shield_filter(self._frame, np.array(controls), self.control)
         return (float(out[0]), float(out[1])), changed
 

@@ -114,8 +114,7 @@ def run_episode(env, seed: int) -> EpisodeFingerprint:
     keeper = LaneKeeper()
     env.reset(seed=seed)
     snap = env.unwrapped.snapshot()
-    t0 = snap
-    ahead = int(np.sum((t0.vehicles.lane == t0.road.target_lane) & (t0.vehicles.x > t0.ego.x)))
+    ahead = int(np.sum((snap.vehicles.lane == snap.road.target_lane) & (snap.vehicles.x > snap.ego.x)))
     free, gaps, outcome, steps = 0, [], None, 0
     for step in range(1, STEPS + 1):
         _, _, term, trunc, info = env.step(keeper.act(snap))

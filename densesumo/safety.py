@@ -224,6 +224,13 @@ class ShieldFilter:
         self.shield = shield
         self.reset()
 
+    @classmethod
+    def for_env(cls, env) -> ShieldFilter:
+        """A shield with the road, ego limits, step and car size of a ``DenseMergeEnv``."""
+        scn = env.scenario
+        return cls(Shield(env.road, env.ego_cfg, dt=scn.dt_s, length_m=scn.vehicle_length_m,
+                          width_m=scn.vehicle_width_m))
+
     def reset(self) -> None:
         self._since: dict[int, float] = {}
         self.steps = self.interventions = 0

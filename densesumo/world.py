@@ -150,7 +150,6 @@ class World:
         self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
         self.tracker = EpisodeTracker(self.cfg)
         self._half_len = self.cfg.vehicle_length_m / 2.0
-        self._half_wid = self.cfg.vehicle_width_m / 2.0
         self._lane_y = np.asarray(self.road.lane_center_y)
         self._delta_values = delta_grid(self.cfg)
         self.timings: dict[str, float] | None = None

@@ -165,12 +165,10 @@ class ShieldPolicy:
             self._filter.reset()
 
     def act(self, obs, env) -> np.ndarray:
-        from densesumo.safety import Shield, ShieldFilter
+        from densesumo.safety import ShieldFilter
 
         if self._filter is None or self._filter.shield.road is not env.road:
-            self._filter = ShieldFilter(Shield(env.road, env.ego_cfg, dt=env.scenario.dt_s,
-                                               length_m=env.scenario.vehicle_length_m,
-                                               width_m=env.scenario.vehicle_width_m))
+            self._filter = ShieldFilter.for_env(env)
         proposal = env.action_to_controls(np.asarray(self.inner.act(obs, env), dtype=np.float32))
         control, _ = self._filter(env.state, np.array(proposal), self.control)
         return env.controls_to_action(control)
