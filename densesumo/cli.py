@@ -1,4 +1,5 @@
-"""The ``densesumo`` command: ``train``, ``evaluate``, ``fingerprint``, ``demo``, ``plot-training``, ``sweep-mpc``.
+"""The ``densesumo`` command: ``train``, ``evaluate``, ``fingerprint``, ``demo``, ``plot-training``,
+``sweep-mpc``, ``record``, ``train-predictor``.
 
 A user error (a bad argument, a missing or unreadable file) prints one line and exits 2; ``--debug``
 anywhere on the command line shows its traceback instead.
@@ -20,6 +21,8 @@ def main(argv: list[str] | None = None) -> int:
         "plot-training": "training.plot",
         "sweep-mpc": "densesumo.evaluation.sweep",
         "fingerprint": "densesumo.fingerprint",
+        "record": "densesumo.prediction.dataset",
+        "train-predictor": "densesumo.prediction.train",
     }
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         print("usage: densesumo [--debug] {" + ",".join(commands) + "} [options]   (densesumo COMMAND --help)")

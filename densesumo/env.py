@@ -214,6 +214,12 @@ class DenseMergeEnv(gym.Env):
             raise RuntimeError("call reset() before snapshot()")
         return self.world.snapshot()
 
+    def driver_models(self, idx: np.ndarray) -> dict[str, np.ndarray]:
+        """The true IDM parameters, current desired speed, p_c and λ_p of the vehicles with registry
+        indices ``idx`` (``state.idx``). Privileged, like the snapshot's ``p_coop``: for bounds
+        (``sgan-mpc:perfect``), tools and tests — not an input a benchmarked policy may use."""
+        return self.world.driver_models(np.asarray(idx, dtype=np.int64))
+
     def action_to_controls(self, action: np.ndarray) -> tuple[float, float]:
         """Physical controls of an action: (jerk, steering rate) or (accel, steering angle).
 

@@ -2,6 +2,7 @@
 
 - training: the env draws episode seeds in [0, TRAIN_SEED_LIMIT) from its own generator;
 - tuning (the MPC sweep): TUNING_SEED_BASE + k;
+- trajectory recordings (``densesumo record``, the predictor's data): RECORD_SEED_BASE + k;
 - the difficulty fingerprint: 1_700_000_000 + k (``densesumo.fingerprint``);
 - validation (the training eval callback, model selection): VALIDATION_SEED_BASE + k;
 - evaluation (tables, heatmaps): EVAL_SEED_BASE + k, the same k for every policy and every cell, so
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 TRAIN_SEED_LIMIT = 1_000_000_000
 TUNING_SEED_BASE = 1_500_000_000
+RECORD_SEED_BASE = 1_600_000_000
 VALIDATION_SEED_BASE = 1_800_000_000
 EVAL_SEED_BASE = 2_000_000_000
 

@@ -564,6 +564,14 @@ class World:
             p_coop=self.drivers.p_coop[idx].copy(),
         )
 
+    def driver_models(self, idx: np.ndarray) -> dict[str, np.ndarray]:
+        """The true driver models of registry vehicles ``idx`` (privileged: for bounds such as
+        ``sgan-mpc:perfect`` and for tests, never for a policy under evaluation)."""
+        d = self.drivers
+        return {"p_coop": d.p_coop[idx], "percept_m": d.percept_m[idx], "v0": self._vmax_cmd[idx],
+                "accel": d.accel[idx], "decel": d.decel[idx], "headway_s": d.headway_s[idx],
+                "min_gap_m": d.min_gap_m[idx], "delta": self._delta_values[d.delta_idx[idx]]}
+
     # --- diagnostics (slow paths, for tests and tools) ---------------------------------------
     def vehicle_ids(self, idx: np.ndarray) -> list[str]:
         return [self._ids[i] for i in idx]

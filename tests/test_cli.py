@@ -37,6 +37,11 @@ def test_user_errors_are_one_line(tmp_path, capsys):
     user_error(capsys, ["sweep-mpc", "--workers", "0", "--out", out], "--workers 0")
     user_error(capsys, ["train", "--resume", str(tmp_path)], "no config.json")
     user_error(capsys, ["fingerprint", "--episodes", "1", "--json", str(a_file)], "exists already")
+    user_error(capsys, ["evaluate", "--policies", "sgan-mpc:nope.pt", "--out", out, *SMALL], "nope.pt not found")
+    user_error(capsys, ["record", "--out", out, "--episodes", "0"], "--episodes 0")
+    user_error(capsys, ["record", "--out", out, "--policies", "nonsense"], "unknown policy")
+    user_error(capsys, ["record", "--out", out, "--cells", "E1/mixed"], "cell 'E1/mixed'")
+    user_error(capsys, ["train-predictor", "--data", str(tmp_path), "--run-dir", out], "no manifest.json")
     assert not (tmp_path / "out" / "episodes.csv").exists()
 
 

@@ -119,3 +119,32 @@ class RuleEgo:
         if fol is not None and (fol[0] < 0.5 or self.idm.accel_behind(fol[1], fol[0], v) < -decel):
             return False
         return True
+
+
+@dataclass
+class ProbingEgo(RuleEgo):
+    """The rule ego with random probing, for recording trajectory datasets (``densesumo record``).
+
+    Every 1–3 s it draws how far its body reaches into the target lane while it waits (0–1.2 m, so some
+    probes overlap a follower's footprint and make even an aggressive driver yield), and once per episode
+    how much braking it accepts to impose on the new follower (1.5–6 m/s²): the data then holds yielding
+    and non-yielding drivers, accepted and refused gaps, and merges of every kind.
+    """
+
+    rng: np.random.Generator | None = None
+
+    def reset(self, seed: int = 0) -> None:
+        super().reset()
+        self.rng = np.random.default_rng(seed)
+        self.safe_decel = float(self.rng.uniform(1.5, 6.0))
+        self.abort_decel = self.safe_decel + 3.0
+        self._redraw_in = 0
+
+    def act(self, snap: Snapshot) -> np.ndarray:
+        if self.rng is None:
+            self.reset()
+        if self._redraw_in <= 0:
+            self.nose_m = float(self.rng.uniform(0.0, 1.2))
+            self._redraw_in = int(self.rng.integers(5, 16))
+        self._redraw_in -= 1
+        return super().act(snap)

@@ -12,8 +12,12 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 - ``rule`` — IDM + MOBIL-like gap acceptance and a gradual lane change (``densesumo.baselines.rule``);
 - ``rule:sumo`` — SUMO drives the ego (IDM + LC2013; its lane change is instantaneous, so the drivers'
   cooperation never sees it: kept for comparison with the first version);
+- ``probe`` — the rule ego with random probing into the target lane (seeded; for recording datasets);
 - ``random`` — uniform random actions (seeded);
 - ``scripted`` — the scripted gap seeker;
+- ``sgan-mpc`` — the Monte-Carlo MPC over the learned, cooperation-aware predictor (the shipped
+  ``models/predictor/predictor.pt``; ``sgan-mpc:PATH`` for another), and its bounds ``sgan-mpc:cv``
+  (constant-velocity predictions) and ``sgan-mpc:perfect`` (the drivers' true models, privileged);
 - ``shield:SPEC`` — any of these (jerk or direct control) behind the safety shield (``densesumo.safety``).
 """
 
@@ -25,6 +29,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from densesumo.errors import UserError
+from densesumo.net import REPO_ROOT
+
+DEFAULT_PREDICTOR = REPO_ROOT / "models" / "predictor" / "predictor.pt"
 
 
 class Policy(Protocol):
@@ -101,6 +108,24 @@ class RulePolicy:
         return self._ego.act(env.snapshot())
 
 
+class ProbePolicy:
+    """The rule ego probing at random depths into the target lane (``densesumo.baselines.rule.ProbingEgo``)."""
+
+    control = "direct"
+    name = "probe"
+
+    def __init__(self) -> None:
+        from densesumo.baselines.rule import IDM, ProbingEgo
+
+        self._ego = ProbingEgo(IDM())
+
+    def reset(self, seed: int) -> None:
+        self._ego.reset(seed)
+
+    def act(self, obs, env) -> np.ndarray:
+        return self._ego.act(env.snapshot())
+
+
 class SumoRulePolicy:
     """IDM + LC2013 for the ego, i.e. SUMO drives it (the env ignores the action)."""
 
@@ -147,6 +172,47 @@ class ScriptedPolicy:
         return np.array(self._g.act(env.state), dtype=np.float32)
 
 
+class SganMPCPolicy:
+    """SGAN+MPC (``densesumo.baselines.sgan_mpc``) with the learned predictor, or a bound."""
+
+    control = "jerk"
+
+    def __init__(self, spec: str) -> None:
+        arg = spec.split(":", 1)[1] if ":" in spec else ""
+        self._arg = arg
+        self.name = spec
+        self._learned = None
+        if arg not in ("cv", "perfect"):
+            from densesumo.prediction.model import load
+
+            self._learned = load(Path(arg) if arg else DEFAULT_PREDICTOR)
+        self._ctrl = None
+
+    def _controller(self, env):
+        from densesumo.baselines import sgan_mpc as sg
+
+        if self._arg == "cv":
+            pred = sg.ConstantVelocity()
+        elif self._arg == "perfect":
+            pred = sg.Perfect(env)
+        else:
+            pred = sg.Learned(self._learned)
+        return sg.SganMPC(env.road, pred, env.ego_cfg, env.scenario.vehicle_length_m, env.scenario.vehicle_width_m,
+                          env.scenario.dt_s)
+
+    def reset(self, seed: int) -> None:
+        self._seed = seed
+        if self._ctrl is not None:
+            self._ctrl.reset(seed)
+
+    def act(self, obs, env) -> np.ndarray:
+        if self._ctrl is None or self._ctrl.road is not env.road or \
+                (self._arg == "perfect" and self._ctrl.prediction.env is not env):
+            self._ctrl = self._controller(env)
+            self._ctrl.reset(getattr(self, "_seed", 0))
+        return env.controls_to_action(self._ctrl.act(env.state))
+
+
 class ShieldPolicy:
     """Any policy behind the safety shield: its proposal, or the nearest admissible action instead."""
 
@@ -185,8 +251,11 @@ def make_policy(spec: str) -> Policy:
         return PPOPolicy(spec[4:])
     if spec.startswith(("mpc:", "mpc-paper:")):
         return MPCPolicy(spec)
-    simple = {"rule": RulePolicy, "rule:sumo": SumoRulePolicy, "random": RandomPolicy, "scripted": ScriptedPolicy}
+    if spec == "sgan-mpc" or spec.startswith("sgan-mpc:"):
+        return SganMPCPolicy(spec)
+    simple = {"rule": RulePolicy, "probe": ProbePolicy, "rule:sumo": SumoRulePolicy, "random": RandomPolicy,
+              "scripted": ScriptedPolicy}
     if spec in simple:
         return simple[spec]()
-    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, "
-                     "random, scripted or shield:SPEC")
+    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, sgan-mpc[:cv|:perfect|"
+                    ":PATH], rule, rule:sumo, probe, random, scripted or shield:SPEC")

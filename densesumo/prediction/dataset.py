@@ -1,0 +1,411 @@
+"""``densesumo record``: trajectory datasets of densesumo traffic, as NPZ shards with a manifest.
+
+Episode ``k`` of a recording has seed ``RECORD_SEED_BASE + k`` (disjoint from training, tuning, validation
+and evaluation seeds: ``densesumo.seeds``), ego policy ``policies[k % P]`` and scenario cell
+``cells[(k // shard_size) % C]``, so every shard is a pure function of the recording's configuration and
+its index: a resumed recording writes the same bytes as an uninterrupted one. Shards are written to a
+temporary name and renamed, and the manifest lists only finished ones (with their SHA-256), so a killed
+recording loses at most the shards in flight.
+
+Everything is read from the env's public :meth:`~densesumo.env.DenseMergeEnv.snapshot` at every step
+(step 0 is the state after reset). A shard ``shard_00012.npz`` holds three tables, each a set of
+equal-length columns named ``<table>/<column>``:
+
+- ``vehicles``: one row per vehicle and step — the ego has ``vid = -1`` (:data:`VEHICLE_COLUMNS`);
+- ``actions``: the ego's physical controls applied after each step (``u0, u1`` = jerk, steering rate for
+  ``control = jerk``; acceleration, steering angle for ``direct``; nothing for ``sumo``);
+- ``episodes``: one row per episode (seed, policy, cell, outcome, the road's lane geometry).
+
+:func:`load` reads a recording back (every shard verified against the manifest's hash and schema).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from densesumo.errors import UserError
+from densesumo.seeds import RECORD_SEED_BASE
+
+SCHEMA = "densesumo-trajectories/1"
+VEHICLE_COLUMNS: dict[str, str] = {
+    "episode": "int32", "step": "int16", "vid": "int32", "x": "float32", "y": "float32", "heading": "float32",
+    "speed": "float32", "lane": "int8", "yielding": "bool", "p_coop": "float32",
+}
+"""Per vehicle and step: centre x, y (m), heading (rad), speed (m/s), road lane, yielded to the ego in
+that step, the driver's p_c (privileged; NaN for the ego)."""
+ACTION_COLUMNS: dict[str, str] = {"episode": "int32", "step": "int16", "u0": "float32", "u1": "float32"}
+EPISODE_COLUMNS: dict[str, str] = {
+    "episode": "int32", "seed": "int64", "policy": "str", "cell": "str", "control": "str", "outcome": "str",
+    "steps": "int16", "strict_success": "bool", "relaxed_success": "bool", "lane_width": "float32",
+    "lane0_y": "float32", "lane_end_x": "float32", "target_lane": "int8",
+}
+TABLES = {"vehicles": VEHICLE_COLUMNS, "actions": ACTION_COLUMNS, "episodes": EPISODE_COLUMNS}
+DEFAULT_POLICIES = ("probe", "mpc:3,0.25,2", "ppo:models/paper-e1/model.zip", "ppo:models/paper-e2/model.zip")
+EGO_ID = -1
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    episodes: int
+    policies: tuple[str, ...]
+    cells: tuple[str, ...]
+    """Cell ids (``E1/mixed/N60/gap0.5/L3``, as ``densesumo evaluate`` names them)."""
+    shard_size: int = 20
+    seed_base: int = RECORD_SEED_BASE
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise UserError(f"--episodes {self.episodes}: record at least one episode")
+        if self.shard_size < 1:
+            raise UserError(f"--shard-size {self.shard_size}: at least one episode per shard")
+        if not self.policies:
+            raise UserError("--policies: give at least one ego policy")
+        if not self.cells:
+            raise UserError("--cells: give at least one scenario cell")
+        for c in self.cells:
+            parse_cell(c)
+
+    @property
+    def n_shards(self) -> int:
+        return -(-self.episodes // self.shard_size)
+
+    def episode_plan(self, k: int) -> tuple[int, str, str]:
+        """(seed, policy, cell id) of episode ``k``."""
+        return (self.seed_base + k, self.policies[k % len(self.policies)],
+                self.cells[(k // self.shard_size) % len(self.cells)])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"episodes": self.episodes, "policies": list(self.policies), "cells": list(self.cells),
+                "shard_size": self.shard_size, "seed_base": self.seed_base}
+
+
+def parse_cell(cell_id: str):
+    """A :class:`~densesumo.evaluation.experiments.Cell` from its id, e.g. ``E2/mixed/N60/gap0.5/L3``."""
+    from densesumo.evaluation.experiments import DRIVERS, Cell
+
+    parts = cell_id.split("/")
+    try:
+        e, d, n, g, lanes = parts
+        if e not in ("E1", "E2") or d not in DRIVERS or not n.startswith("N") or not g.startswith("gap") \
+                or not lanes.startswith("L"):
+            raise ValueError
+        return Cell(e, d, int(n[1:]), float(g[3:]), int(lanes[1:]))
+    except ValueError:
+        raise UserError(f"cell {cell_id!r}: expected EXPERIMENT/DRIVERS/N<n>/gap<m>/L<lanes>, "
+                        f"e.g. E2/mixed/N60/gap0.5/L3 (drivers: {', '.join(DRIVERS)})") from None
+
+
+def default_cells() -> tuple[str, ...]:
+    from densesumo.evaluation.experiments import paper_tables
+
+    return tuple(c.id for c in paper_tables())
+
+
+# --- shard files ----------------------------------------------------------------------------------
+def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> str:
+    """Write ``arrays`` as a deflated .npz with fixed timestamps (same arrays → same bytes), atomically.
+
+    Returns the file's SHA-256.
+    """
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+            info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            zf.writestr(info, buf.getvalue())
+    digest = sha256(tmp)
+    os.replace(tmp, path)
+    return digest
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _columns(table: str, rows: dict[str, list]) -> dict[str, np.ndarray]:
+    out = {}
+    for col, dtype in TABLES[table].items():
+        values = rows[col]
+        if dtype == "str":
+            out[f"{table}/{col}"] = np.array(values, dtype=str) if values else np.zeros(0, dtype="<U1")
+        elif values and isinstance(values[0], np.ndarray):
+            out[f"{table}/{col}"] = np.concatenate(values).astype(dtype)
+        else:
+            out[f"{table}/{col}"] = np.array(values, dtype=dtype)
+    return out
+
+
+class _Recorder:
+    """Runs a shard's episodes in this process: one env per (control, cell), one object per policy."""
+
+    def __init__(self, cfg: RecordConfig) -> None:
+        self.cfg = cfg
+        self._env = None
+        self._key = None
+        self._policies: dict[str, Any] = {}
+
+    def _env_for(self, control: str, cell_id: str):
+        if (control, cell_id) != self._key:
+            from densesumo.env import DenseMergeEnv
+
+            if self._env is not None:
+                self._env.close()
+            self._env = DenseMergeEnv(control=control, **parse_cell(cell_id).env_kwargs())
+            self._key = (control, cell_id)
+        return self._env
+
+    def shard(self, index: int) -> dict[str, np.ndarray]:
+        from densesumo.evaluation.policy import make_policy
+
+        veh: dict[str, list] = {c: [] for c in VEHICLE_COLUMNS}
+        act: dict[str, list] = {c: [] for c in ACTION_COLUMNS}
+        eps: dict[str, list] = {c: [] for c in EPISODE_COLUMNS}
+        cfg = self.cfg
+        for k in range(index * cfg.shard_size, min((index + 1) * cfg.shard_size, cfg.episodes)):
+            seed, spec, cell = cfg.episode_plan(k)
+            policy = self._policies.get(spec) or self._policies.setdefault(spec, make_policy(spec))
+            env = self._env_for(policy.control, cell)
+            policy.reset(seed)
+            obs, info = env.reset(seed=seed)
+            codes: dict[str, int] = {}
+            step = 0
+            while True:
+                snap = env.unwrapped.snapshot()
+                self._add_vehicles(veh, k, step, snap, codes)
+                action = policy.act(obs, env)
+                if policy.control != "sumo":
+                    u0, u1 = env.unwrapped.action_to_controls(np.asarray(action, dtype=np.float32))
+                    for c, v in zip(ACTION_COLUMNS, (k, step, u0, u1), strict=True):
+                        act[c].append(v)
+                obs, _, term, trunc, info = env.step(action)
+                step += 1
+                if term or trunc:
+                    break
+            self._add_vehicles(veh, k, step, env.unwrapped.snapshot(), codes)
+            road = snap.road
+            row = (k, seed, spec, cell, policy.control, str(info.get("outcome")), step,
+                   bool(info.get("strict_success")), bool(info.get("relaxed_success")), road.lane_width,
+                   road.lane_centers[0], road.lane_end_x, road.target_lane)
+            for c, v in zip(EPISODE_COLUMNS, row, strict=True):
+                eps[c].append(v)
+        return {**_columns("vehicles", veh), **_columns("actions", act), **_columns("episodes", eps)}
+
+    @staticmethod
+    def _add_vehicles(veh: dict[str, list], episode: int, step: int, snap, codes: dict[str, int]) -> None:
+        v, e = snap.vehicles, snap.ego
+        n = len(v)
+        vid = np.fromiter((codes.setdefault(i, len(codes)) for i in v.id.tolist()), dtype=np.int32, count=n)
+        cols = {
+            "episode": np.full(n + 1, episode), "step": np.full(n + 1, step),
+            "vid": np.append(np.int32(EGO_ID), vid), "x": np.append(e.x, v.x), "y": np.append(e.y, v.y),
+            "heading": np.append(e.heading, v.heading), "speed": np.append(e.speed, v.speed),
+            "lane": np.append(e.lane, v.lane), "yielding": np.append(False, v.yielding),
+            "p_coop": np.append(np.nan, v.p_coop),
+        }
+        for c, a in cols.items():
+            veh[c].append(a)
+
+    def close(self) -> None:
+        if self._env is not None:
+            self._env.close()
+
+
+_WORKER: _Recorder | None = None
+
+
+def _work(args: tuple[dict, int, str], recorder: _Recorder | None = None) -> tuple[int, str, int, int, float]:
+    """Record one shard (in a pool worker, with the worker's own recorder, or with ``recorder``)."""
+    global _WORKER
+    cfg_dict, index, out = args
+    if recorder is None:
+        cfg = RecordConfig(**{**cfg_dict, "policies": tuple(cfg_dict["policies"]),
+                              "cells": tuple(cfg_dict["cells"])})
+        if _WORKER is None or _WORKER.cfg != cfg:
+            _WORKER = _Recorder(cfg)
+        recorder = _WORKER
+    t0 = time.perf_counter()
+    arrays = recorder.shard(index)
+    path = Path(out) / shard_name(index)
+    digest = write_npz(path, arrays)
+    return index, digest, len(arrays["vehicles/x"]), len(arrays["episodes/seed"]), time.perf_counter() - t0
+
+
+def shard_name(index: int) -> str:
+    return f"shard_{index:05d}.npz"
+
+
+# --- the recording as a whole -----------------------------------------------------------------------
+def _read_manifest(out: Path) -> dict | None:
+    path = out / "manifest.json"
+    if not path.exists():
+        return None
+    try:
+        m = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path} is not valid JSON ({exc}); it is left as it is — record into a new --out") from None
+    if m.get("schema") != SCHEMA:
+        raise UserError(f"{path}: schema {m.get('schema')!r}, this densesumo reads {SCHEMA!r}")
+    return m
+
+
+def _write_manifest(out: Path, manifest: dict) -> None:
+    tmp = out / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1) + "\n")
+    os.replace(tmp, out / "manifest.json")
+
+
+def record(cfg: RecordConfig, out: Path, workers: int = 1, log=print) -> dict:
+    """Record (or finish recording) ``cfg`` into ``out``; returns the manifest."""
+    from densesumo.provenance import git_commit, package_versions
+
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = _read_manifest(out)
+    if manifest is None:
+        if any(out.iterdir()):
+            raise UserError(f"{out} exists and holds files but no manifest.json: record into a new --out folder")
+        manifest = {"schema": SCHEMA, "config": cfg.to_dict(), "commit": git_commit(),
+                    "versions": package_versions(), "columns": {t: c for t, c in TABLES.items()},
+                    "shards": {}}
+    elif manifest["config"] != cfg.to_dict():
+        diff = sorted(k for k in cfg.to_dict() if manifest["config"].get(k) != cfg.to_dict()[k])
+        raise UserError(f"{out} holds a recording with other settings ({', '.join(diff)} differ): resume it with "
+                        f"the same options or record into a new --out folder")
+    done = manifest["shards"]
+    for name, meta in list(done.items()):  # a shard whose file is missing or changed is recorded again
+        path = out / name
+        if not path.exists() or sha256(path) != meta["sha256"]:
+            log(f"{name}: missing or changed since it was recorded; recording it again")
+            del done[name]
+    todo = [i for i in range(cfg.n_shards) if shard_name(i) not in done]
+    if not todo:
+        log(f"{out}: all {cfg.n_shards} shards recorded ({cfg.episodes} episodes)")
+        return manifest
+    log(f"recording {len(todo)} of {cfg.n_shards} shards ({cfg.shard_size} episodes each) into {out} "
+        f"with {workers} worker(s)")
+    t0 = time.perf_counter()
+    args = [(cfg.to_dict(), i, str(out)) for i in todo]
+    local = pool = None
+    if workers <= 1:  # in this process, closing its env at the end (libsumo: one simulation per process)
+        local = _Recorder(cfg)
+        results = (_work(a, local) for a in args)
+    else:
+        pool = mp.get_context("spawn").Pool(workers)
+        results = pool.imap_unordered(_work, args)
+    try:
+        for n_done, (index, digest, rows, n_eps, wall) in enumerate(results, start=1):
+            done[shard_name(index)] = {"sha256": digest, "rows": rows, "episodes": n_eps,
+                                       "first_episode": index * cfg.shard_size, "wall_s": round(wall, 2)}
+            manifest["shards"] = dict(sorted(done.items()))
+            _write_manifest(out, manifest)
+            elapsed = time.perf_counter() - t0
+            eta = elapsed / n_done * (len(todo) - n_done)
+            log(f"[{n_done}/{len(todo)}] {shard_name(index)}: {n_eps} episodes, {rows} rows, {wall:.0f} s "
+                f"(elapsed {elapsed / 60:.1f} min, about {eta / 60:.1f} min left)")
+    finally:
+        if pool is not None:
+            pool.terminate()
+        if local is not None:
+            local.close()
+    return manifest
+
+
+@dataclass(frozen=True)
+class Recording:
+    manifest: dict
+    vehicles: dict[str, np.ndarray]
+    actions: dict[str, np.ndarray]
+    episodes: dict[str, np.ndarray]
+
+
+def load_shard(path: Path) -> dict[str, dict[str, np.ndarray]]:
+    """The three tables of one shard, checked against the schema."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise UserError(f"{path} is not a readable densesumo shard ({type(exc).__name__}: {exc})") from None
+    tables: dict[str, dict[str, np.ndarray]] = {}
+    for table, cols in TABLES.items():
+        tables[table] = {}
+        for col, dtype in cols.items():
+            key = f"{table}/{col}"
+            if key not in arrays:
+                raise UserError(f"{path} has no column {key!r}: not a {SCHEMA} shard")
+            a = arrays[key]
+            if (dtype == "str" and a.dtype.kind != "U") or (dtype != "str" and a.dtype != np.dtype(dtype)):
+                raise UserError(f"{path}: column {key!r} is {a.dtype}, the schema says {dtype}")
+            tables[table][col] = a
+        lengths = {len(a) for a in tables[table].values()}
+        if len(lengths) > 1:
+            raise UserError(f"{path}: the columns of {table!r} have different lengths {sorted(lengths)}")
+    return tables
+
+
+def load(out: Path, verify: bool = True) -> Recording:
+    """A whole recording (the shards listed in its manifest), each shard's hash checked (``verify``)."""
+    out = Path(out)
+    manifest = _read_manifest(out)
+    if manifest is None:
+        raise UserError(f"{out} has no manifest.json: not a densesumo recording (make one with densesumo record)")
+    parts: dict[str, list] = {t: [] for t in TABLES}
+    for name, meta in manifest["shards"].items():
+        path = out / name
+        if not path.exists():
+            raise UserError(f"{path} is listed in the manifest but missing: run densesumo record again to restore it")
+        if verify and sha256(path) != meta["sha256"]:
+            raise UserError(f"{path} differs from the file that was recorded (SHA-256 mismatch)")
+        for t, cols in load_shard(path).items():
+            parts[t].append(cols)
+    tables = {t: {c: np.concatenate([p[c] for p in ps]) if ps else np.zeros(0, dtype=_np_dtype(d))
+                  for c, d in TABLES[t].items()} for t, ps in parts.items()}
+    return Recording(manifest, tables["vehicles"], tables["actions"], tables["episodes"])
+
+
+def _np_dtype(d: str):
+    return "<U1" if d == "str" else d
+
+
+# --- the command ----------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="densesumo record", description=(
+        "Record seeded episodes of densesumo traffic (every vehicle's state per step and the ego's actions) "
+        "as NPZ shards with a manifest. Resumable: run the same command again to finish a recording."))
+    p.add_argument("--out", type=Path, required=True, help="recording folder (created; resumed if it exists)")
+    p.add_argument("--episodes", type=int, default=400)
+    p.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES),
+                   help="ego policies, cycled over episodes (densesumo evaluate's specs; default: %(default)s)")
+    p.add_argument("--cells", nargs="+", default=None,
+                   help="scenario cells, cycled over shards (default: the six paper-tables cells)")
+    p.add_argument("--shard-size", type=int, default=20, help="episodes per shard")
+    p.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    args = p.parse_args(argv)
+    cfg = RecordConfig(args.episodes, tuple(args.policies), tuple(args.cells or default_cells()), args.shard_size)
+    for spec in cfg.policies:  # fail here, not in a worker: a missing model, a typo
+        from densesumo.evaluation.policy import make_policy
+
+        make_policy(spec)
+    t0 = time.perf_counter()
+    manifest = record(cfg, args.out, args.workers, log=lambda s: print(s, file=sys.stderr, flush=True))
+    rows = sum(m["rows"] for m in manifest["shards"].values())
+    print(f"{args.out}: {cfg.episodes} episodes, {len(manifest['shards'])} shards, {rows} vehicle rows "
+          f"({(time.perf_counter() - t0) / 60:.1f} min)")
+    return 0
