@@ -172,14 +172,12 @@ class Perfect(Prediction):
         c, h = ego_future.shape[:2]
         # each target's same-lane leader now, held at constant velocity
         lane = frame.lane[target_rows]
-        lead_gap = np.full(len(targets), np.inf)
-        lead_v = np.zeros(len(targets))
-        for j, (xj, lj) in enumerate(zip(ref[:, 0], lane, strict=True)):
-            ahead = (frame.lane == lj) & (frame.x > xj + 0.1)
-            if ahead.any():
-                k = np.flatnonzero(ahead)[np.argmin(frame.x[ahead])]
-                lead_gap[j] = frame.x[k] - xj - cfg.vehicle_length_m
-                lead_v[j] = frame.v[k]
+        ahead = (frame.lane[None, :] == lane[:, None]) & (frame.x[None, :] > ref[:, :1] + 0.1)  # (T, N)
+        lead_x = np.where(ahead, frame.x[None, :], np.inf)
+        k = lead_x.argmin(axis=1)
+        lead_gap = lead_x[np.arange(len(k)), k] - ref[:, 0] - cfg.vehicle_length_m if len(frame.x) \
+            else np.full(len(targets), np.inf)
+        lead_v = np.where(np.isfinite(lead_gap), frame.v[k] if len(frame.x) else 0.0, 0.0)
         half_w = cfg.vehicle_width_m / 2
         lane_y = np.asarray(road.lane_center_y)[np.clip(lane, 0, len(road.lane_center_y) - 1)]
         x = np.broadcast_to(ref[:, 0], (c, len(targets))).copy()

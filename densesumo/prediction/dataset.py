@@ -282,7 +282,8 @@ def record(cfg: RecordConfig, out: Path, workers: int = 1, log=print) -> dict:
     if manifest is None:
         if any(out.iterdir()):
             raise UserError(f"{out} exists and holds files but no manifest.json: record into a new --out folder")
-        manifest = {"schema": SCHEMA, "config": cfg.to_dict(), "commit": git_commit(),
+        manifest = {"schema": SCHEMA, "config": cfg.to_dict(),
+                    "seeds": f"{cfg.seed_base} + k for episode k < {cfg.episodes}", "commit": git_commit(),
                     "versions": package_versions(), "columns": {t: c for t, c in TABLES.items()},
                     "shards": {}}
     elif manifest["config"] != cfg.to_dict():
