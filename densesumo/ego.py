@@ -9,34 +9,13 @@ distance travelled is v·dt + ½·a·dt², or v² / (2|a|) if the ego stops with
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from densesumo.config import EgoConfig
+from densesumo.state import EgoState
 
-
-@dataclass(frozen=True)
-class EgoState:
-    x: float
-    """Centre of the body (m)."""
-    y: float
-    psi: float
-    """Heading (rad), 0 = +x, counter-clockwise positive."""
-    v: float
-    a: float
-    delta: float
-    """Front-wheel steering angle (rad)."""
-    jerk: float = 0.0
-    """Last commanded jerk (m/s³)."""
-    steer_rate: float = 0.0
-    """Last commanded steering rate (rad/s)."""
-    stalled: bool = False
-    """The last step braked the ego to a standstill (v would have gone negative while braking)."""
-
-    def front(self, half_length_m: float) -> tuple[float, float]:
-        """Centre of the front bumper."""
-        return (self.x + half_length_m * math.cos(self.psi), self.y + half_length_m * math.sin(self.psi))
+__all__ = ["EgoState", "propagate", "propagate_batch", "step_direct", "step_jerk"]
 
 
 def _clip(value: float, bounds: tuple[float, float]) -> float:

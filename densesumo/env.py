@@ -14,9 +14,10 @@ from densesumo.config import EgoConfig, ObservationConfig, RewardConfig, Scenari
 from densesumo.observation import EGO_HIGH, EGO_LOW, ObservationBuilder
 from densesumo.reward import potential, step_reward
 from densesumo.seeds import TRAIN_SEED_LIMIT
+from densesumo.state import Control
 from densesumo.world import World
 
-CONTROLS = ("jerk", "direct", "sumo")
+CONTROLS = tuple(c.value for c in Control)
 _SCENARIO_FIELDS = {f.name for f in dataclasses.fields(ScenarioConfig)}
 _ALIASES = {"gap_min": "gap_min_m"}
 
@@ -147,8 +148,7 @@ class DenseMergeEnv(gym.Env):
                  sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
                  shield_penalty: float | None = None, courtesy_cost: float | None = None,
                  **scenario_kwargs: Any) -> None:
-        if control not in CONTROLS:
-            raise ValueError(f"control={control!r}: must be one of {', '.join(CONTROLS)}")
+        control = Control.parse(control)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: must be None or 'rgb_array'")
         if scenario is None:
@@ -163,7 +163,7 @@ class DenseMergeEnv(gym.Env):
                  if v is not None}
         if extra:
             self.reward_cfg = dataclasses.replace(self.reward_cfg, **extra)
-        if shield and control == "sumo":
+        if shield and control == Control.SUMO:
             raise ValueError("shield=True needs an ego the env controls (control='jerk' or 'direct')")
         self.shield = bool(shield)
         self._shield_filter = None
@@ -181,7 +181,7 @@ class DenseMergeEnv(gym.Env):
             "grid": spaces.Box(-2.0, 2.0, self._obs.grid_shape, dtype=np.float32),
             "ego": spaces.Box(EGO_LOW, EGO_HIGH, dtype=np.float32),
         })
-        if control == "direct":
+        if control == Control.DIRECT:
             e = self.ego_cfg
             self.action_space = spaces.Box(np.array([e.accel_mps2[0], e.steer_rad[0]], dtype=np.float32),
                                            np.array([e.accel_mps2[1], e.steer_rad[1]], dtype=np.float32))
@@ -199,7 +199,7 @@ class DenseMergeEnv(gym.Env):
     def world(self) -> World:
         if self._world is None:
             self._world = World(self.scenario, self.ego_cfg, self.sumo_cfg,
-                                ego_mode="sumo" if self.control == "sumo" else "external")
+                                ego_mode="sumo" if self.control == Control.SUMO else "external")
         return self._world
 
     @property
@@ -233,7 +233,7 @@ class DenseMergeEnv(gym.Env):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action {action!r} is not finite")
         u0, u1 = float(a[0]), float(a[1])
-        if self.control == "direct":
+        if self.control == Control.DIRECT:
             return u0, u1
         u0, u1 = min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0)
         return (float(self._act_mid[0] + self._act_half[0] * u0),
@@ -251,7 +251,7 @@ class DenseMergeEnv(gym.Env):
     def controls_to_action(self, controls) -> np.ndarray:
         """The action that :meth:`action_to_controls` maps onto these physical controls (its inverse)."""
         c = np.asarray(controls, dtype=np.float64)
-        if self.control == "direct":
+        if self.control == Control.DIRECT:
             return c.astype(np.float32)
         return np.clip((c - self._act_mid) / self._act_half, -1.0, 1.0).astype(np.float32)
 
@@ -267,7 +267,7 @@ class DenseMergeEnv(gym.Env):
         in_lane = frame.ego_lane == road.target_lane
         x_front = ego.x + 0.5 * self.scenario.vehicle_length_m * math.cos(ego.psi)
         d = min(max((road.deadend_x - x_front) / self.obs_cfg.deadend_scale_m, 0.0), 1.0)
-        t = ego.y - road.lane_center_y[road.target_lane]
+        t = ego.y - road.target_y
         phi = float((ego.psi + math.pi) % (2 * math.pi) - math.pi)
         return potential(ego.v, t, phi, in_lane, d, self.reward_cfg)
 
@@ -295,8 +295,8 @@ class DenseMergeEnv(gym.Env):
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
         intervened = False
-        if self.control == "sumo":
-            frame = self.world.step(mode="none")
+        if self.control == Control.SUMO:
+            frame = self.world.step(mode=Control.SUMO)
         else:
             controls = self.action_to_controls(action)
             if self.shield:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from densesumo import geometry
 from densesumo.config import ScenarioConfig
 from densesumo.fault import at_fault
 
@@ -33,6 +34,33 @@ def strictly_inside(offset_m: float, heading_rad: float, half_extent_y_m: float,
     """Aligned with the target lane and the whole body inside it (the strict rule's success step)."""
     return (abs(offset_m) <= STRICT_OFFSET_M and abs(heading_rad) <= STRICT_HEADING_RAD
             and abs(offset_m) + half_extent_y_m <= lane_width_m / 2.0)
+
+
+def success_flags(cfg: ScenarioConfig, y: float, psi: float, lane: int, road) -> tuple[bool, bool, bool]:
+    """(in the target lane, aligned by the training rule, strictly inside) for the ego's centre ``y``,
+    heading ``psi`` and lane ``lane`` on ``road`` (a :class:`~densesumo.net.RoadGeometry`)."""
+    in_target = lane == road.target_lane
+    target_y = road.target_y
+    aligned = in_target
+    if cfg.success_offset_m is not None:
+        aligned = aligned and abs(y - target_y) <= cfg.success_offset_m
+    if cfg.success_heading_rad is not None:
+        aligned = aligned and abs(geometry.wrap_angle(psi)) <= cfg.success_heading_rad
+    wrapped = float(geometry.wrap_angle(psi))
+    strict_ok = in_target and strictly_inside(
+        y - target_y, wrapped, geometry.half_extent_y(wrapped, cfg.vehicle_length_m, cfg.vehicle_width_m),
+        road.lane_width_m)
+    return in_target, aligned, strict_ok
+
+
+def road_failures(x: float, y: float, psi: float, lane: int, road, half_length_m: float) -> tuple[bool, bool]:
+    """(deadend, offroad) for the ego at centre (x, y), heading ``psi``, in ``lane`` (SPEC §7): the front
+    bumper past the lane end while the centre is still in lane 0; the centre more than 1.5 m beyond the
+    outer lane centres (lane 1 is the outer lane past the lane end)."""
+    deadend = lane == 0 and x + half_length_m * math.cos(psi) > road.deadend_x
+    low = road.lane_center_y[0 if x <= road.deadend_x else 1]
+    offroad = (y < low - 1.5) or (y > road.lane_center_y[-1] + 1.5)
+    return deadend, bool(offroad)
 
 
 @dataclass

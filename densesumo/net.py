@@ -51,6 +51,12 @@ class RoadGeometry:
     def target_lane(self) -> int:
         return 1
 
+    @property
+    def target_y(self) -> float:
+        """Centre-line y of the target lane: the lateral offset t of the reward and the success rules is
+        measured from it."""
+        return self.lane_center_y[self.target_lane]
+
     def lane_of_y(self, y: np.ndarray | float) -> np.ndarray:
         """Road lane holding lateral position ``y`` (unclipped: −1 or L mean off the road's side)."""
         return np.floor((np.asarray(y) - self.lane_center_y[0]) / self.lane_width_m + 0.5).astype(np.int64)

@@ -24,7 +24,7 @@ import numpy as np
 from densesumo import geometry
 from densesumo.config import EgoConfig, ObservationConfig, ScenarioConfig
 from densesumo.net import RoadGeometry
-from densesumo.world import Frame
+from densesumo.state import Frame
 
 EGO_VECTOR_NAMES = ("deadend_distance", "in_target_lane", "lateral_offset", "heading", "speed", "accel",
                     "steer", "jerk", "steer_rate")
@@ -33,7 +33,7 @@ EGO_HIGH = np.array([1, 1, 3, 1, 3, 1, 1, 1, 1], dtype=np.float32)
 
 
 class ObservationBuilder:
-    """Builds the grid and ego vector from a :class:`~densesumo.world.Frame`, vectorised."""
+    """Builds the grid and ego vector from a :class:`~densesumo.state.Frame`, vectorised."""
 
     def __init__(self, road: RoadGeometry, scenario: ScenarioConfig, ego: EgoConfig,
                  cfg: ObservationConfig | None = None) -> None:
@@ -106,7 +106,7 @@ class ObservationBuilder:
         e, road = frame.ego, self.road
         x_front = e.x + 0.5 * self._len * math.cos(e.psi)
         d = (road.deadend_x - x_front) / self.cfg.deadend_scale_m
-        t = (e.y - road.lane_center_y[road.target_lane]) / road.lane_width_m
+        t = (e.y - road.target_y) / road.lane_width_m
         vec = np.array([
             d,
             float(frame.ego_lane == road.target_lane),

@@ -27,6 +27,7 @@ from densesumo.config import EgoConfig
 from densesumo.ego import EgoState, propagate_batch
 from densesumo.geometry import circle_layout, half_extent_y
 from densesumo.net import RoadGeometry
+from densesumo.state import Control
 
 
 @dataclass
@@ -76,10 +77,10 @@ class Shield:
     def first_step(self, ego: EgoState, controls: np.ndarray, mode: str) -> tuple[np.ndarray, ...]:
         """States (x, y, psi, v, a, delta) after one step of each control row ((jerk, rate) or (a, δ))."""
         e = self.ego
-        if mode == "jerk":
+        if mode == Control.JERK:
             a = np.clip(ego.a + np.clip(controls[:, 0], *e.jerk_mps3) * self.dt, *e.accel_mps2)
             d = np.clip(ego.delta + np.clip(controls[:, 1], *e.steer_rate_radps) * self.dt, *e.steer_rad)
-        elif mode == "direct":
+        elif mode == Control.DIRECT:
             a, d = np.clip(controls[:, 0], *e.accel_mps2), np.clip(controls[:, 1], *e.steer_rad)
         else:
             raise ValueError(f"mode={mode!r}: the shield takes 'jerk' or 'direct' controls")
@@ -178,12 +179,12 @@ class Shield:
         return ok
 
     def grid(self, mode: str) -> np.ndarray:
-        a, b = (self.cfg.jerks, self.cfg.steer_rates) if mode == "jerk" else (self.cfg.accels, self.cfg.steers)
+        a, b = (self.cfg.jerks, self.cfg.steer_rates) if mode == Control.JERK else (self.cfg.accels, self.cfg.steers)
         return np.array([(u, w) for u in a for w in b], dtype=np.float64)
 
     def scale(self, mode: str) -> np.ndarray:
         e = self.ego
-        lim = (e.jerk_mps3, e.steer_rate_radps) if mode == "jerk" else (e.accel_mps2, e.steer_rad)
+        lim = (e.jerk_mps3, e.steer_rate_radps) if mode == Control.JERK else (e.accel_mps2, e.steer_rad)
         return np.array([lim[0][1] - lim[0][0], lim[1][1] - lim[1][0]])
 
     def fallback_control(self, ego: EgoState, mode: str) -> np.ndarray:
@@ -193,7 +194,7 @@ class Shield:
         home = lane_y[min(max(int(self.road.lane_of_y(ego.y)), 0), len(lane_y) - 1)]
         a, d = self.fallback_controls(np.array([ego.y]), np.array([ego.psi]), np.array([ego.a]),
                                       np.array([ego.delta]), np.array([home]))
-        if mode == "direct":
+        if mode == Control.DIRECT:
             return np.array([a[0], d[0]])
         return np.array([(a[0] - ego.a) / self.dt, np.clip((d[0] - ego.delta) / self.dt, *e.steer_rate_radps)])
 

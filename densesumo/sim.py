@@ -15,6 +15,9 @@ from collections.abc import Iterable, Sequence
 import libsumo as traci
 import numpy as np
 
+from densesumo.config import EgoConfig, ScenarioConfig
+from densesumo.scenario import delta_grid
+
 TraCIException = traci.TraCIException
 EGO_ID = "ego"
 _VARS = (traci.VAR_POSITION, traci.VAR_SPEED, traci.VAR_ANGLE)
@@ -223,3 +226,36 @@ class SumoSim:
 
     def lane_of(self, vid: str) -> str:
         return traci.vehicle.getLaneID(vid)
+
+
+def vtypes_xml(cfg: ScenarioConfig, ego: EgoConfig, sumo_ego: bool = False) -> str:
+    """vTypes: one IDM type per δ grid value (SUMO sets δ per type only), the ego types.
+
+    With a SUMO-driven ego (``sumo_ego``) the background drivers' own LC2013 cooperative speed
+    adjustment is switched off (``lcCooperativeSpeed=0``): otherwise they would slow down for the
+    ego's strategic lane-change wish whatever their p_c, a cooperation channel the bicycle ego never
+    gets. (With the bicycle ego nobody has such a wish, so the setting changes nothing there.)
+    """
+    l, w = cfg.vehicle_length_m, cfg.vehicle_width_m
+    extra = ' lcCooperativeSpeed="0"' if sumo_ego else ""
+    lines = ["<additional>"]
+    for k, delta in enumerate(delta_grid(cfg)):
+        lines.append(
+            f'  <vType id="bg{k}" carFollowModel="IDM" delta="{delta:.4f}" length="{l}" width="{w}" '
+            f'emergencyDecel="{cfg.emergency_decel_mps2}" speedDev="0" speedFactor="1" '
+            f'maxSpeed="50" laneChangeModel="LC2013"{extra} color="0,200,0"/>'
+        )
+    brake = -ego.accel_mps2[0]
+    # followers keep gaps from the leader's decel: give the ego its real braking ability (SMARTS does)
+    lines.append(
+        f'  <vType id="ego" length="{l}" width="{w}" accel="{ego.accel_mps2[1]}" decel="{brake}" '
+        f'emergencyDecel="{brake}" speedDev="0" speedFactor="1" maxSpeed="50" minGap="0.5" '
+        f'color="255,0,0"/>'
+    )
+    lines.append(
+        f'  <vType id="ego_idm" carFollowModel="IDM" length="{l}" width="{w}" accel="2.5" decel="2.5" '
+        f'emergencyDecel="{brake}" tau="1.0" minGap="1.0" delta="4" speedDev="0" speedFactor="1" '
+        f'maxSpeed="5" laneChangeModel="LC2013" color="255,0,0"/>'
+    )
+    lines.append("</additional>\n")
+    return "\n".join(lines)

@@ -318,3 +318,14 @@ def test_rule_based_ego_does_better_with_cooperative_drivers():
     coop, aggr = outcomes("cooperative"), outcomes("aggressive")
     assert coop.count("success") >= aggr.count("success") + 3
     assert aggr.count("collision") > coop.count("collision")
+
+
+def test_the_pure_modules_import_without_libsumo():
+    """State, ego, geometry, drivers, reward, episode, observation, scenario and config are SUMO-free."""
+    code = ("import sys; import densesumo.state, densesumo.ego, densesumo.geometry, densesumo.drivers, "
+            "densesumo.reward, densesumo.episode, densesumo.observation, densesumo.scenario, densesumo.config, "
+            "densesumo.snapshot, densesumo.fault; "
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('libsumo', 'traci') "
+            "or m in ('densesumo.sim', 'densesumo.world')); print(bad); sys.exit(1 if bad else 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr

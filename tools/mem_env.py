@@ -65,7 +65,7 @@ def bare(args) -> int:
 
     from densesumo.config import EgoConfig, ScenarioConfig
     from densesumo.net import load_geometry
-    from densesumo.world import vtypes_xml
+    from densesumo.sim import vtypes_xml
 
     road = load_geometry(3)
     types = os.path.join(tempfile.mkdtemp(prefix="densesumo_mem_"), "types.add.xml")

@@ -192,7 +192,7 @@ class MPCController:
         return f"mpc:{self.s_lengths},{self.cf:g},{self.cm}"
 
     def goal(self, ego) -> tuple[float, float, float, float]:
-        return (ego.x + self.s_lengths * self.length, self.road.lane_center_y[self.road.target_lane], 0.0, 0.0)
+        return (ego.x + self.s_lengths * self.length, self.road.target_y, 0.0, 0.0)
 
     def predict_others(self, frame, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Others' centres and headings at states 1..n: (n, m) arrays."""

@@ -2,7 +2,7 @@
 
 It noses the ego ``nose_m`` into the target lane and waits there, creeping towards the deadend. Once the
 target-lane follower has stopped closing in (it yields) and there is room in front, it steers to the
-target-lane centre. It reads only a :class:`~densesumo.world.Frame` and returns direct controls
+target-lane centre. It reads only a :class:`~densesumo.state.Frame` and returns direct controls
 (acceleration, steering angle).
 """
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from densesumo.net import RoadGeometry
-from densesumo.world import Frame
+from densesumo.state import Frame
 
 
 @dataclass

@@ -248,7 +248,7 @@ class SganMPC:
 
     def cost(self, ego, y, v, a, d, psi=None) -> np.ndarray:
         wv, wdiv, wd, wa, wdd, wda = self.cfg.weights
-        y_t = self.road.lane_center_y[self.road.target_lane]
+        y_t = self.road.target_y
         da = np.diff(np.concatenate([np.full((len(a), 1), ego.a), a], axis=1), axis=1)
         dd = np.diff(np.concatenate([np.full((len(d), 1), ego.delta), d], axis=1), axis=1)
         cost = (wv * (v - self.cfg.v_des) ** 2 + wdiv * (np.abs(y - y_t) + 1.0) ** 2 + wd * d ** 2 + wa * a ** 2

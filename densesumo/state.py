@@ -1,0 +1,86 @@
+"""The state every part of densesumo passes around, with no SUMO in it: the ego, one step's frame, the control.
+
+- :class:`EgoState` — the bicycle ego (SPEC §4);
+- :class:`Frame` — what the co-simulation hands on after a step: the ego and the vehicles near it, as numpy
+  arrays (``densesumo.world`` fills it; observation, reward, baselines and the shield read it);
+- :class:`Control` — how an action drives the ego: ``jerk`` (the paper's jerk and steering rate),
+  ``direct`` (acceleration and steering angle, for the baselines) or ``sumo`` (SUMO drives the ego);
+- :func:`lane_index` — the lane holding a lateral position, the one rule every caller uses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+
+class Control(StrEnum):
+    """How the env's action drives the ego. A ``str``: ``Control.JERK == "jerk"``."""
+
+    JERK = "jerk"
+    DIRECT = "direct"
+    SUMO = "sumo"
+
+    @classmethod
+    def parse(cls, value: str) -> Control:
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(f"control={value!r}: must be one of {', '.join(c.value for c in cls)}") from None
+
+
+def lane_index(y: float, lane0_y: float, lane_width_m: float) -> int:
+    """Road lane holding lateral position ``y`` (0 = the lane that ends; −1 or L: off the road's side)."""
+    return math.floor((y - lane0_y) / lane_width_m + 0.5)
+
+
+@dataclass(frozen=True)
+class EgoState:
+    x: float
+    """Centre of the body (m)."""
+    y: float
+    psi: float
+    """Heading (rad), 0 = +x, counter-clockwise positive."""
+    v: float
+    a: float
+    delta: float
+    """Front-wheel steering angle (rad)."""
+    jerk: float = 0.0
+    """Last commanded jerk (m/s³)."""
+    steer_rate: float = 0.0
+    """Last commanded steering rate (rad/s)."""
+    stalled: bool = False
+    """The last step braked the ego to a standstill (v would have gone negative while braking)."""
+
+    def front(self, half_length_m: float) -> tuple[float, float]:
+        """Centre of the front bumper."""
+        return (self.x + half_length_m * math.cos(self.psi), self.y + half_length_m * math.sin(self.psi))
+
+
+@dataclass
+class Frame:
+    """State after a step. ``others`` arrays hold the vehicles near the ego (context radius)."""
+
+    step: int
+    time_s: float
+    ego: EgoState
+    ego_lane: int
+    """Road lane holding the ego's centre (−1 / L: off the road's side)."""
+    idx: np.ndarray
+    """Registry index of each nearby vehicle (into :attr:`World.drivers`)."""
+    x: np.ndarray
+    """Centre x."""
+    y: np.ndarray
+    psi: np.ndarray
+    v: np.ndarray
+    lane: np.ndarray
+    yielding: np.ndarray
+    """Which nearby vehicles yielded to the ego in this step (decided before it)."""
+    min_distance_m: float
+    collision: bool
+    deadend: bool
+    offroad: bool
+    outcome: str | None
