@@ -199,22 +199,28 @@ def _short(policy: str) -> str:
     return policy
 
 
+HEATMAP_RULES = (("success_rate", "strict", ""), ("paper_success_rate", "paper", "_paper"),
+                 ("relaxed_success_rate", "relaxed", "_relaxed"))
+"""(summary key, rule, file suffix) of the Fig. 4 figures: ``heatmap_E1.png`` is the strict rule."""
+
+
 def heatmaps(summary: dict[str, Any], policies: list[str], out_dir: Path) -> list[Path]:
-    """Fig. 4: success % over N × gap_min, a panel per policy, one figure each for E1 and E2."""
+    """Fig. 4: success % over N × gap_min, a panel per policy, one figure each for E1 and E2 and for each
+    success rule (``HEATMAP_RULES``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     paths = []
-    for exp in ("E1", "E2"):
+    for (key, rule, suffix), exp in ((r, e) for r in HEATMAP_RULES for e in ("E1", "E2")):
         grids = {}
         for p in policies:
             g = np.full((len(HEATMAP_N), len(HEATMAP_GAPS)), np.nan)
             for s in summary.get(p, {}).values():
                 if s["experiment"] == exp and s["drivers"] == "mixed" and s["n_vehicles"] in HEATMAP_N \
                         and s["gap_min_m"] in HEATMAP_GAPS:
-                    g[HEATMAP_N.index(s["n_vehicles"]), HEATMAP_GAPS.index(s["gap_min_m"])] = 100 * s["success_rate"]
+                    g[HEATMAP_N.index(s["n_vehicles"]), HEATMAP_GAPS.index(s["gap_min_m"])] = 100 * s[key]
             if np.isfinite(g).sum() >= 2:
                 grids[p] = g
         if not grids:
@@ -234,8 +240,9 @@ def heatmaps(summary: dict[str, Any], policies: list[str], out_dir: Path) -> lis
             ax.set_ylabel("number of cars")
             ax.set_title(_short(p), fontsize=9)
         fig.colorbar(im, ax=axes[0].tolist(), label="success %")
-        fig.suptitle(f"{exp}: success rate, mixed drivers ({'stop-and-go' if exp == 'E2' else 'no stop-and-go'})")
-        path = out_dir / f"heatmap_{exp}.png"
+        fig.suptitle(f"{exp}: success rate ({rule} rule), mixed drivers "
+                     f"({'stop-and-go' if exp == 'E2' else 'no stop-and-go'})")
+        path = out_dir / f"heatmap_{exp}{suffix}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)

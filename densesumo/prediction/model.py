@@ -96,8 +96,10 @@ class Predictor(nn.Module):
         cv = t(sm.constant_velocity(batch.ref, batch.plan.shape[2], self.cfg.dt), dtype=torch.float32)[mask]
         return cv[:, :, None, :] + res, logits, mask
 
-    def loss(self, batch: sm.Batch) -> tuple[torch.Tensor, dict[str, float]]:
-        """Best-of-K displacement loss plus the mode classifier's cross-entropy."""
+    def loss(self, batch: sm.Batch, mode_weight: float = 0.1, yield_weight: float = 1.0
+             ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Best-of-K displacement loss plus ``mode_weight`` × the mode classifier's cross-entropy; targets that
+        yield to the ego (5 % of them, the ones the MPC most needs right) count ``yield_weight`` times."""
         pred, logits, mask = self.predict_batch(batch)
         fut = torch.as_tensor(batch.future)[mask]  # (N, H, 2)
         ok = ~torch.isnan(fut[..., 0])
@@ -105,9 +107,12 @@ class Predictor(nn.Module):
         err = torch.linalg.norm(pred - gt[:, :, None, :], dim=-1)  # (N, H, K)
         per_mode = (err * ok[..., None]).sum(1) / ok.sum(1).clamp(min=1)[:, None]  # (N, K)
         best = per_mode.argmin(dim=1)
-        reg = per_mode.gather(1, best[:, None]).mean()
-        ce = nn.functional.cross_entropy(logits, best)
-        return reg + 0.1 * ce, {"min_ade": float(reg.detach()), "mode_ce": float(ce.detach())}
+        w = 1.0 + (yield_weight - 1.0) * torch.as_tensor(batch.yielding)[mask].to(pred.dtype)
+        w = w / w.sum()
+        min_ade = per_mode.gather(1, best[:, None])[:, 0]
+        reg = (w * min_ade).sum()
+        ce = (w * nn.functional.cross_entropy(logits, best, reduction="none")).sum()
+        return reg + mode_weight * ce, {"min_ade": float(min_ade.detach().mean()), "mode_ce": float(ce.detach())}
 
 
 # --- files ----------------------------------------------------------------------------------------

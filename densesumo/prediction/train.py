@@ -130,7 +130,7 @@ def _progress(done: int, total: int, t0: float, extra: str) -> None:
 
 def train(data: Path, run_dir: Path, epochs: int = 30, batch_scenes: int = 64, lr: float = 1e-3, seed: int = 0,
           holdout_every: int = 10, resume: bool = False, threads: int = 1, max_scenes: int | None = None,
-          log=print) -> dict:
+          mode_weight: float = 0.1, yield_weight: float = 1.0, log=print) -> dict:
     torch.set_num_threads(threads)
     rec = dataset.load(data)
     train_eps, held_eps = split(rec, holdout_every)
@@ -165,7 +165,8 @@ def train(data: Path, run_dir: Path, epochs: int = 30, batch_scenes: int = 64, l
         start, best = blob["epoch"], blob["best"]
         log(f"resumed {run_dir} after epoch {start} (best held-out minADE {best:.4f} m)")
     meta = {"data": str(data), "recording": rec.manifest["config"], "epochs": epochs, "batch_scenes": batch_scenes,
-            "lr": lr, "seed": seed, "holdout_every": holdout_every, "model": cfg.__dict__,
+            "lr": lr, "seed": seed, "holdout_every": holdout_every, "mode_weight": mode_weight,
+            "yield_weight": yield_weight, "model": cfg.__dict__,
             "parameters": model.n_parameters}
     (run_dir / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
     from torch.utils.tensorboard import SummaryWriter
@@ -185,7 +186,7 @@ def train(data: Path, run_dir: Path, epochs: int = 30, batch_scenes: int = 64, l
         n_batches = math.ceil(n / batch_scenes)
         for bi in range(n_batches):
             b = sm.make_batch(train_s, order[bi * batch_scenes:(bi + 1) * batch_scenes], cfg.horizon)
-            loss, info = model.loss(b)
+            loss, info = model.loss(b, mode_weight, yield_weight)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -243,11 +244,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--holdout-every", type=int, default=10)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1: leave a core to other work)")
     p.add_argument("--max-scenes", type=int, default=None, help="scenes per epoch (default: all)")
+    p.add_argument("--mode-weight", type=float, default=0.1, help="weight of the mode classifier's loss")
+    p.add_argument("--yield-weight", type=float, default=1.0,
+                   help="how many times a target that yields to the ego counts in the loss")
     p.add_argument("--resume", action="store_true")
     a = p.parse_args(argv)
     for name in ("epochs", "batch_scenes", "holdout_every", "threads"):
         if getattr(a, name) < 1:
             raise UserError(f"--{name.replace('_', '-')} {getattr(a, name)}: must be at least 1")
     train(a.data, a.run_dir, a.epochs, a.batch_scenes, a.lr, a.seed, a.holdout_every, a.resume, a.threads,
-          a.max_scenes, log=lambda s: print(s, file=sys.stderr, flush=True))
+          a.max_scenes, a.mode_weight, a.yield_weight, log=lambda s: print(s, file=sys.stderr, flush=True))
     return 0
