@@ -48,6 +48,7 @@ def test_record_load_round_trip_is_exact(recording):
             rows[sel] = steps == step
             ego = rows & (rec.vehicles["vid"] == ds.EGO_ID)
             assert rec.vehicles["x"][ego][0] == np.float32(snap.ego.x)
+            assert rec.vehicles["t"][ego][0] == np.float32(0.2 * step)
             assert rec.vehicles["heading"][ego][0] == np.float32(snap.ego.heading)
             bg = rows & (rec.vehicles["vid"] != ds.EGO_ID)
             np.testing.assert_array_equal(rec.vehicles["y"][bg], snap.vehicles.y.astype(np.float32))
@@ -187,3 +188,33 @@ def test_a_missing_or_corrupt_predictor_is_a_clear_error(tmp_path):
         load(tmp_path / "foreign.pt")
     with pytest.raises(UserError, match="bad.pt could not be read"):
         make_policy(f"sgan-mpc:{tmp_path / 'bad.pt'}")
+
+
+def test_train_predictor_resumes_to_the_same_weights(recording, tmp_path):
+    from densesumo.prediction.train import train
+
+    quiet = {"log": lambda s: None, "holdout_every": 3, "max_scenes": 24, "batch_scenes": 8}
+    train(recording, tmp_path / "whole", epochs=2, **quiet)
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_first_epoch(line):
+        if line.startswith("epoch 1/2"):
+            raise Killed
+
+    with pytest.raises(Killed):
+        train(recording, tmp_path / "cut", epochs=2, **{**quiet, "log": kill_after_first_epoch})
+    with (tmp_path / "cut" / "progress.csv").open("a") as f:
+        f.write("2,1.0,0.1,0.1,0.1,0.1,0.001\n")  # a row logged just before the kill, past the checkpoint
+    with pytest.raises(UserError, match="not empty"):
+        train(recording, tmp_path / "cut", epochs=2, **quiet)  # never overwritten
+    train(recording, tmp_path / "cut", epochs=2, resume=True, **quiet)
+    a = torch.load(tmp_path / "whole" / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    rows = (tmp_path / "cut" / "progress.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows] == ["epoch", "1", "2"]
+    rep = json.loads((tmp_path / "cut" / "report.json").read_text())
+    assert rep["targets"] > 0 and rep["all"]["cv_ade_2.0"] > 0
+    assert (tmp_path / "cut" / "predictor.pt").exists()

@@ -108,6 +108,8 @@ class Prediction:
     """Future positions of the target vehicles for every candidate: ``(C, T, H, 2)`` absolute x, y."""
 
     name = "base"
+    dt = 0.2
+    """Step length (s); :class:`SganMPC` sets it to its own."""
 
     def __call__(self, hist, targets, road, ego_future, frame, target_rows):  # pragma: no cover - interface
         raise NotImplementedError
@@ -118,7 +120,7 @@ class ConstantVelocity(Prediction):
 
     def __call__(self, hist, targets, road, ego_future, frame, target_rows):
         ref = hist[targets, -1]  # (T, 4)
-        disp = sm.constant_velocity(ref, ego_future.shape[1], 0.2)
+        disp = sm.constant_velocity(ref, ego_future.shape[1], self.dt)
         return np.broadcast_to(ref[None, :, None, :2] + disp[None], (ego_future.shape[0], *disp.shape))
 
 
@@ -145,14 +147,14 @@ class Learned(Prediction):
                               np.array([road.lane_width_m]))
         ref = hist[targets, -1]  # (T, 4)
         c, h = ego_future.shape[:2]
-        plan = sm.plan_features(ego_future[:, None], ref[None], 0.2)  # (C, T, H, 4)
+        plan = sm.plan_features(ego_future[:, None], ref[None], self.dt)  # (C, T, H, 4)
         with torch.inference_mode():
             state = self.model.encode(torch.from_numpy(feats[None]), torch.ones(1, a), torch.from_numpy(targets[None]),
                                       torch.from_numpy(cells))[0]  # (T, D)
             n_t = len(targets)
             res, logits = self.model.decode(state.repeat(c, 1), torch.from_numpy(plan.reshape(c * n_t, h, 4)))
             disp = most_likely(res, logits).numpy().reshape(c, n_t, h, 2)
-        cv = sm.constant_velocity(ref, h, self.model.cfg.dt)
+        cv = sm.constant_velocity(ref, h, self.dt)
         return ref[None, :, None, :2] + cv[None] + disp
 
 
@@ -200,9 +202,10 @@ class Perfect(Prediction):
                             p["accel"], p["decel"])
             acc = np.clip(np.where(np.isfinite(gap), acc, p["accel"] * (1 - (v / np.maximum(p["v0"], 0.05)) ** 4)),
                           -cfg.emergency_decel_mps2, p["accel"])
-            x = x + np.maximum(v * 0.2 + 0.5 * acc * 0.04, 0.0)
-            v = np.maximum(v + acc * 0.2, 0.0)
-            lx = lx + lead_v * 0.2
+            dt = self.dt
+            x = x + np.maximum(v * dt + 0.5 * acc * dt * dt, 0.0)
+            v = np.maximum(v + acc * dt, 0.0)
+            lx = lx + lead_v * dt
             out[:, :, k, 0] = x
             out[:, :, k, 1] = ref[:, 1]
         return out
@@ -214,6 +217,7 @@ class SganMPC:
     def __init__(self, road: RoadGeometry, prediction: Prediction, ego: EgoConfig | None = None,
                  length_m: float = 4.0, width_m: float = 1.8, dt: float = 0.2, cfg: MCConfig | None = None) -> None:
         self.road, self.prediction = road, prediction
+        prediction.dt = dt
         self.ego_cfg = ego or EgoConfig()
         self.cfg = cfg or MCConfig()
         self.length, self.width, self.dt = length_m, width_m, dt

@@ -108,10 +108,9 @@ class RulePolicy:
         return self._ego.act(env.snapshot())
 
 
-class ProbePolicy:
+class ProbePolicy(RulePolicy):
     """The rule ego probing at random depths into the target lane (``densesumo.baselines.rule.ProbingEgo``)."""
 
-    control = "direct"
     name = "probe"
 
     def __init__(self) -> None:
@@ -121,9 +120,6 @@ class ProbePolicy:
 
     def reset(self, seed: int) -> None:
         self._ego.reset(seed)
-
-    def act(self, obs, env) -> np.ndarray:
-        return self._ego.act(env.snapshot())
 
 
 class SumoRulePolicy:

@@ -11,7 +11,8 @@ Everything is read from the env's public :meth:`~densesumo.env.DenseMergeEnv.sna
 (step 0 is the state after reset). A shard ``shard_00012.npz`` holds three tables, each a set of
 equal-length columns named ``<table>/<column>``:
 
-- ``vehicles``: one row per vehicle and step — the ego has ``vid = -1`` (:data:`VEHICLE_COLUMNS`);
+- ``vehicles``: one row per vehicle and step — the ego has ``vid = -1`` (:data:`VEHICLE_COLUMNS`; :func:`load`
+  adds ``t`` = step × the manifest's ``dt_s``, the time in the episode);
 - ``actions``: the ego's physical controls applied after each step (``u0, u1`` = jerk, steering rate for
   ``control = jerk``; acceleration, steering angle for ``direct``; nothing for ``sumo``);
 - ``episodes``: one row per episode (seed, policy, cell, outcome, the road's lane geometry).
@@ -55,6 +56,8 @@ EPISODE_COLUMNS: dict[str, str] = {
 TABLES = {"vehicles": VEHICLE_COLUMNS, "actions": ACTION_COLUMNS, "episodes": EPISODE_COLUMNS}
 DEFAULT_POLICIES = ("probe", "mpc:3,0.25,2", "ppo:models/paper-e1/model.zip", "ppo:models/paper-e2/model.zip")
 EGO_ID = -1
+DT_S = 0.2
+"""The step of every recorded episode (the cells keep the scenario default)."""
 
 
 @dataclass(frozen=True)
@@ -282,7 +285,7 @@ def record(cfg: RecordConfig, out: Path, workers: int = 1, log=print) -> dict:
     if manifest is None:
         if any(out.iterdir()):
             raise UserError(f"{out} exists and holds files but no manifest.json: record into a new --out folder")
-        manifest = {"schema": SCHEMA, "config": cfg.to_dict(),
+        manifest = {"schema": SCHEMA, "config": cfg.to_dict(), "dt_s": DT_S,
                     "seeds": f"{cfg.seed_base} + k for episode k < {cfg.episodes}", "commit": git_commit(),
                     "versions": package_versions(), "columns": {t: c for t, c in TABLES.items()},
                     "shards": {}}
@@ -378,6 +381,7 @@ def load(out: Path, verify: bool = True) -> Recording:
             parts[t].append(cols)
     tables = {t: {c: np.concatenate([p[c] for p in ps]) if ps else np.zeros(0, dtype=_np_dtype(d))
                   for c, d in TABLES[t].items()} for t, ps in parts.items()}
+    tables["vehicles"]["t"] = (tables["vehicles"]["step"] * manifest.get("dt_s", DT_S)).astype(np.float32)
     return Recording(manifest, tables["vehicles"], tables["actions"], tables["episodes"])
 
 

@@ -140,6 +140,9 @@ def train(data: Path, run_dir: Path, epochs: int = 30, batch_scenes: int = 64, l
     cfg = PredictorConfig()
     train_s = sm.build_scenes(rec, train_eps, cfg.horizon)
     held_s = sm.build_scenes(rec, held_eps, cfg.horizon)
+    if not len(train_s) or not len(held_s):
+        raise UserError(f"{data}: {len(train_s)} training and {len(held_s)} held-out scenes (a scene needs 8 frames "
+                        f"of history and a vehicle within 15 m of the ego): record more or longer episodes")
     log(f"{data}: {len(train_s)} training scenes ({train_s.n_targets} targets) from {len(train_eps)} episodes, "
         f"{len(held_s)} held-out scenes ({held_s.n_targets} targets) from {len(held_eps)} episodes")
     ckpt = run_dir / "checkpoint.pt"
@@ -163,6 +166,11 @@ def train(data: Path, run_dir: Path, epochs: int = 30, batch_scenes: int = 64, l
         rng.bit_generator.state = blob["rng"]
         torch.set_rng_state(blob["torch_rng"])
         start, best = blob["epoch"], blob["best"]
+        prog = run_dir / "progress.csv"
+        if prog.exists():  # rows logged past the checkpoint (killed between the two writes) are redone
+            lines = prog.read_text().splitlines(keepends=True)
+            keep = lines[:1] + [ln for ln in lines[1:] if ln.endswith("\n") and int(ln.split(",")[0]) <= start]
+            prog.write_text("".join(keep))
         log(f"resumed {run_dir} after epoch {start} (best held-out minADE {best:.4f} m)")
     meta = {"data": str(data), "recording": rec.manifest["config"], "epochs": epochs, "batch_scenes": batch_scenes,
             "lr": lr, "seed": seed, "holdout_every": holdout_every, "mode_weight": mode_weight,
