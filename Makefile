@@ -30,6 +30,8 @@ lint: setup
 nets: setup
 	$(BIN)/python tools/make_net.py --lanes 2 --out sumo_nets
 	$(BIN)/python tools/make_net.py --lanes 3 --out sumo_nets
+	$(BIN)/python tools/make_net.py --lanes 2 --copies 16 --out sumo_nets
+	$(BIN)/python tools/make_net.py --lanes 3 --copies 16 --out sumo_nets
 
 bench: setup
 	$(BIN)/python tools/bench_env.py

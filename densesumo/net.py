@@ -17,15 +17,66 @@ DEFAULT_NET_DIR = REPO_ROOT / "sumo_nets"
 APPROACH, EXIT = "approach", "exit"
 
 
-def net_path(lanes: int, net_dir: str | Path = "") -> Path:
+def net_path(lanes: int, net_dir: str | Path = "", copies: int = 1) -> Path:
     folder = Path(net_dir) if net_dir else DEFAULT_NET_DIR
-    path = folder / f"merge_{lanes}lane.net.xml"
+    name = f"merge_{lanes}lane.net.xml" if copies == 1 else f"merge_{lanes}lane_x{copies}.net.xml"
+    path = folder / name
     if not path.is_file():
+        more = "" if copies == 1 else f" --copies {copies}"
         raise FileNotFoundError(
-            f"road net {path} not found: build it with `python tools/make_net.py --lanes {lanes} "
+            f"road net {path} not found: build it with `python tools/make_net.py --lanes {lanes}{more} "
             f"--out {folder}`"
         )
     return path
+
+
+@dataclass(frozen=True)
+class RoadCopy:
+    """One of the K copies of the road in a ``--copies K`` net: its SUMO ids and where it lies."""
+
+    index: int
+    approach: str
+    exit: str
+    junction: str
+    y_offset_m: float
+    """SUMO y of this copy minus the road's own y (copy 0: 0; copy k: −k·spacing)."""
+
+
+def copy_ids(index: int) -> tuple[str, str, str]:
+    """(approach, exit, junction) ids of road copy ``index`` (``tools/make_net.py --copies``)."""
+    suffix = "" if index == 0 else f".{index}"
+    return APPROACH + suffix, EXIT + suffix, "drop" + suffix
+
+
+@lru_cache(maxsize=8)
+def load_copies(lanes: int, copies: int, net_dir: str = "") -> tuple[RoadCopy, ...]:
+    """The copies of a ``--copies K`` net, each checked to be copy 0 shifted across the road exactly (same
+    lanes, widths and x extents) and connected to no other copy."""
+    import sumolib
+
+    path = net_path(lanes, net_dir, copies)
+    net = sumolib.net.readNet(str(path), withInternal=True)
+    base = None
+    out = []
+    for k in range(copies):
+        a_id, e_id, j_id = copy_ids(k)
+        if not (net.hasEdge(a_id) and net.hasEdge(e_id)):
+            raise ValueError(f"{path}: road copy {k} ({a_id}, {e_id}) is missing")
+        a, e = net.getEdge(a_id), net.getEdge(e_id)
+        shapes = [ln.getShape() for ln in a.getLanes()] + [ln.getShape() for ln in e.getLanes()]
+        if base is None:
+            base = shapes
+        dy = shapes[0][0][1] - base[0][0][1]
+        if len(shapes) != len(base) or any(
+                len(s1) != len(s0) or any(p1[0] != p0[0] or p1[1] - dy != p0[1] for p1, p0 in zip(s1, s0, strict=True))
+                for s1, s0 in zip(shapes, base, strict=True)):
+            raise ValueError(f"{path}: road copy {k} is not copy 0 shifted across the road")
+        for edge in (a, e):
+            for nxt in edge.getOutgoing():
+                if nxt.getID() not in (a_id, e_id):
+                    raise ValueError(f"{path}: road copy {k} connects to {nxt.getID()}")
+        out.append(RoadCopy(k, a_id, e_id, j_id, float(dy)))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
