@@ -42,9 +42,55 @@ class RoadCopy:
     """SUMO y of this copy minus the road's own y (copy 0: 0; copy k: −k·spacing)."""
 
 
+@dataclass(frozen=True)
+class SumoNames:
+    """The SUMO ids one scenario uses, and where its road copy lies (the single env: copy 0, no prefix).
+
+    ``prefix`` goes before every vehicle id of the episode (``s3e12.v7``, ``s3e12.ego``): in a simulation
+    shared by K scenarios, ids never collide, and the vehicles of one scenario sort among themselves as the
+    single env's do.
+    """
+
+    copy: RoadCopy
+    prefix: str = ""
+
+    def vehicle(self, i: int) -> str:
+        return f"{self.prefix}v{i}"
+
+    @property
+    def ego(self) -> str:
+        return f"{self.prefix}ego"
+
+    @property
+    def route_through(self) -> str:
+        return "r_through" + _suffix(self.copy.index)
+
+    @property
+    def route_approach(self) -> str:
+        return "r_approach" + _suffix(self.copy.index)
+
+    def approach_lane(self, k: int) -> str:
+        return f"{self.copy.approach}_{k}"
+
+    def exit_lane(self, k: int) -> str:
+        return f"{self.copy.exit}_{k}"
+
+    def junction_lane(self, k: int) -> str:
+        """The short internal lane through the lane-drop junction that continues exit lane ``k``."""
+        return f":{self.copy.junction}_0_{k}"
+
+    def edge(self, edge: str) -> str:
+        """This copy's id of the single road's edge ``approach`` or ``exit``."""
+        return self.copy.approach if edge == APPROACH else self.copy.exit
+
+
+def _suffix(index: int) -> str:
+    return "" if index == 0 else f".{index}"
+
+
 def copy_ids(index: int) -> tuple[str, str, str]:
     """(approach, exit, junction) ids of road copy ``index`` (``tools/make_net.py --copies``)."""
-    suffix = "" if index == 0 else f".{index}"
+    suffix = _suffix(index)
     return APPROACH + suffix, EXIT + suffix, "drop" + suffix
 
 
@@ -158,3 +204,7 @@ def load_geometry(lanes: int, net_dir: str = "") -> RoadGeometry:
         exit_start_x=float(e_shape[0][0]),
         exit_end_x=float(e_shape[-1][0]),
     )
+
+
+SINGLE = SumoNames(RoadCopy(0, APPROACH, EXIT, "drop", 0.0))
+"""The names of the single env: the plain road, ids ``v0``, ``v1``, …, ``ego``."""

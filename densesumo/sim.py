@@ -90,6 +90,11 @@ class SumoSim:
         traci.route.add("r_through", ["approach", "exit"])
         traci.route.add("r_approach", ["approach"])
 
+    def add_routes(self, names) -> None:
+        """The two routes of a road copy other than copy 0 (``densesumo.net.SumoNames``)."""
+        traci.route.add(names.route_through, [names.copy.approach, names.copy.exit])
+        traci.route.add(names.route_approach, [names.copy.approach])
+
     def close(self) -> None:
         global _running
         if self._started:
@@ -128,29 +133,32 @@ class SumoSim:
         traci.vehicle.setStop(vid, edge, pos=pos_m, laneIndex=lane_index, duration=1e6)
 
     def add_ego(self, type_id: str, route: str, lane_id: str, pos_m: float, speed: float,
-                *, external: bool) -> None:
+                *, external: bool, vid: str = EGO_ID) -> None:
         """Insert the ego; ``external`` = driven by our bicycle model (speed and lane-change mode 0)."""
-        traci.vehicle.add(EGO_ID, route, typeID=type_id, departSpeed=f"{speed:.6f}")
-        traci.vehicle.moveTo(EGO_ID, lane_id, pos_m)
+        traci.vehicle.add(vid, route, typeID=type_id, departSpeed=f"{speed:.6f}")
+        traci.vehicle.moveTo(vid, lane_id, pos_m)
         if external:
             # mode 31 would apply SUMO's accel limits to the reported speed (notes §1)
-            traci.vehicle.setSpeedMode(EGO_ID, 0)
-            traci.vehicle.setLaneChangeMode(EGO_ID, 0)
+            traci.vehicle.setSpeedMode(vid, 0)
+            traci.vehicle.setLaneChangeMode(vid, 0)
 
-    def subscribe_context(self, radius_m: float) -> None:
-        traci.vehicle.subscribeContext(EGO_ID, traci.CMD_GET_VEHICLE_VARIABLE, radius_m, list(_VARS))
+    def subscribe_context(self, radius_m: float, vid: str = EGO_ID) -> None:
+        traci.vehicle.subscribeContext(vid, traci.CMD_GET_VEHICLE_VARIABLE, radius_m, list(_VARS))
+
+    def unsubscribe_context(self, radius_m: float, vid: str = EGO_ID) -> None:
+        """Drop a vehicle's context subscription (before removing it: SUMO would look it up at the next step)."""
+        traci.vehicle.unsubscribeContext(vid, traci.CMD_GET_VEHICLE_VARIABLE, radius_m)
 
     def move_ego(self, edge: str, lane_index: int, x_front: float, y_front: float, angle_deg: float,
-                 speed: float) -> None:
+                 speed: float, vid: str = EGO_ID) -> None:
         """Place the ego's front bumper; the edge/lane hint decides which SUMO lane holds it."""
-        traci.vehicle.moveToXY(EGO_ID, edge, lane_index, x_front, y_front, angle_deg, keepRoute=2)
-        traci.vehicle.setSpeed(EGO_ID, speed)
+        traci.vehicle.moveToXY(vid, edge, lane_index, x_front, y_front, angle_deg, keepRoute=2)
+        traci.vehicle.setSpeed(vid, speed)
 
-    def ego_sumo_state(self) -> tuple[float, float, float, float, float]:
+    def ego_sumo_state(self, vid: str = EGO_ID) -> tuple[float, float, float, float, float]:
         """(x_front, y_front, angle_deg, speed, accel) of a SUMO-driven ego."""
-        x, y = traci.vehicle.getPosition(EGO_ID)
-        return (x, y, traci.vehicle.getAngle(EGO_ID), traci.vehicle.getSpeed(EGO_ID),
-                traci.vehicle.getAcceleration(EGO_ID))
+        x, y = traci.vehicle.getPosition(vid)
+        return (x, y, traci.vehicle.getAngle(vid), traci.vehicle.getSpeed(vid), traci.vehicle.getAcceleration(vid))
 
     def set_speeds(self, ids: Iterable[str], speeds: Iterable[float]) -> None:
         for vid, s in zip(ids, speeds, strict=True):
@@ -184,13 +192,13 @@ class SumoSim:
     def step(self) -> None:
         traci.simulationStep()
 
-    def read_context(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    def read_context(self, vid: str = EGO_ID) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
         """Vehicles near the ego (its context subscription), without the ego.
 
         Returns ids, front-bumper positions (n, 2), speeds (n,), SUMO angles in degrees (n,).
         """
-        res = traci.vehicle.getContextSubscriptionResults(EGO_ID)
-        res.pop(EGO_ID, None)
+        res = traci.vehicle.getContextSubscriptionResults(vid)
+        res.pop(vid, None)
         ids = list(res)
         n = len(ids)
         if n == 0:
@@ -201,9 +209,10 @@ class SumoSim:
         angle = np.fromiter((r[_ANGLE] for r in vals), dtype=np.float64, count=n)
         return ids, pos, speed, angle
 
-    def read_all(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
-        """Every vehicle but the ego, with getters (slow; for tests and diagnostics)."""
-        ids = [v for v in traci.vehicle.getIDList() if v != EGO_ID]
+    def read_all(self, prefix: str = "", ego: str = EGO_ID) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+        """Every vehicle whose id starts with ``prefix``, but the ego, with getters (slow; for the snapshot,
+        tests and diagnostics)."""
+        ids = [v for v in traci.vehicle.getIDList() if v != ego and v.startswith(prefix)]
         pos = np.array([traci.vehicle.getPosition(v) for v in ids], dtype=np.float64).reshape(-1, 2)
         speed = np.array([traci.vehicle.getSpeed(v) for v in ids], dtype=np.float64)
         angle = np.array([traci.vehicle.getAngle(v) for v in ids], dtype=np.float64)

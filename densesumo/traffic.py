@@ -23,7 +23,7 @@ from densesumo import drivers as drv
 from densesumo import geometry
 from densesumo.config import ScenarioConfig, SumoConfig
 from densesumo.episode import HARD_BRAKE_MPS2
-from densesumo.net import APPROACH, EXIT, RoadGeometry
+from densesumo.net import SINGLE, RoadGeometry, SumoNames
 from densesumo.scenario import Drivers, Episode, delta_grid, sample_drivers
 from densesumo.sim import SumoSim
 from densesumo.state import EgoState, Frame, lane_index
@@ -74,18 +74,24 @@ class Courtesy:
 class Traffic:
     """The background vehicles of one episode at a time, in ``sim``."""
 
-    def __init__(self, sim: SumoSim, cfg: ScenarioConfig, road: RoadGeometry, sumo_cfg: SumoConfig) -> None:
+    def __init__(self, sim: SumoSim, cfg: ScenarioConfig, road: RoadGeometry, sumo_cfg: SumoConfig,
+                 names: SumoNames = SINGLE) -> None:
         self.sim, self.cfg, self.road, self.sumo_cfg = sim, cfg, road, sumo_cfg
+        self.names = names
+        """SUMO ids and road copy of this scenario (``road`` holds its geometry in the copy's own frame)."""
         self._half_len = cfg.vehicle_length_m / 2.0
         self._lane_y = np.asarray(road.lane_center_y)
         self._delta_values = delta_grid(cfg)
         self.frame: Frame | None = None
         self.ego: EgoState | None = None
 
-    def reset(self, episode: Episode, cfg: ScenarioConfig | None = None) -> None:
-        """Register and insert the episode's vehicles (SUMO has just been started)."""
+    def reset(self, episode: Episode, cfg: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
+        """Register and insert the episode's vehicles (SUMO has just been started, or, in a simulation shared
+        with other scenarios, the previous episode's vehicles removed; ``names``: this episode's ids)."""
         if cfg is not None:
             self.cfg = cfg
+        if names is not None:
+            self.names = names
         self.episode = ep = episode
         self._n = 0
         self._ids: list[str] = []
@@ -127,6 +133,7 @@ class Traffic:
         (positions of their front bumpers, SUMO angles), with the drivers layer's lateral state added."""
         index = self._index
         idx = np.fromiter((index[i] for i in ids), dtype=np.int64, count=len(ids))
+        pos[:, 1] -= self.names.copy.y_offset_m  # into the road's own frame (exact: offsets are whole metres)
         if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
             x = pos[:, 0] - self._half_len
             y_lane = pos[:, 1]
@@ -154,7 +161,7 @@ class Traffic:
         n_new = len(new)
         self._n = start + n_new
         idx = np.arange(start, start + n_new)
-        self._ids.extend(f"v{i}" for i in idx)
+        self._ids.extend(self.names.vehicle(i) for i in idx)
         self._alive = np.concatenate([self._alive, np.ones(n_new, dtype=bool)])
         self._yield = np.concatenate([self._yield, np.zeros(n_new, dtype=bool)])
         self._ctrl = np.concatenate([self._ctrl, np.zeros(n_new, dtype=bool)])
@@ -165,27 +172,27 @@ class Traffic:
         return idx
 
     def _insert(self, idx: np.ndarray, x_center: np.ndarray, lane: np.ndarray, speed: np.ndarray) -> None:
-        d, road = self.drivers, self.road
+        d, road, names = self.drivers, self.road, self.names
         for i, xc, k, v in zip(idx, x_center, lane, speed, strict=True):
             vid = self._ids[i]
             self._index[vid] = int(i)
             front = xc + self._half_len
             if front <= road.approach_end_x or k == 0:
-                lane_id, pos = f"{APPROACH}_{k}", min(front, road.approach_end_x)
+                lane_id, pos = names.approach_lane(k), min(front, road.approach_end_x)
             elif front >= road.exit_start_x:
-                lane_id, pos = f"{EXIT}_{k - 1}", front - road.exit_start_x
+                lane_id, pos = names.exit_lane(k - 1), front - road.exit_start_x
             else:  # on the short internal lane through the junction
-                lane_id, pos = f":drop_0_{k - 1}", front - road.approach_end_x
+                lane_id, pos = names.junction_lane(k - 1), front - road.approach_end_x
             through = k > 0
             self.sim.add_vehicle(
-                vid, f"bg{d.delta_idx[i]}", "r_through" if through else "r_approach", lane_id, pos,
+                vid, f"bg{d.delta_idx[i]}", names.route_through if through else names.route_approach, lane_id, pos,
                 float(v), max_speed=float(d.v_des[i]), accel=float(d.accel[i]), decel=float(d.decel[i]),
                 emergency_decel=self.cfg.emergency_decel_mps2, min_gap=float(d.min_gap_m[i]),
                 tau=float(d.headway_s[i]), lc_mode=_LC_THROUGH if through else _LC_NONE,
                 speed_mode=_SPEED_MODE_BG,
             )
             if not through:  # wait at the deadend rather than leave the network there
-                self.sim.stop_at_lane_end(vid, APPROACH, 0, road.approach_end_x - 0.1)
+                self.sim.stop_at_lane_end(vid, names.copy.approach, 0, road.approach_end_x - 0.1)
 
     # --- the drivers layer -------------------------------------------------------------------
     def _cooperate(self, dt: float) -> None:
@@ -314,7 +321,7 @@ class Traffic:
         """Keep the through lanes dense: add a vehicle behind each lane's last one at its spawn line."""
         ep, cfg = self.episode, self.cfg
         for k in range(1, cfg.lanes):
-            rear = self.sim.rear_vehicle(f"{APPROACH}_{k}")
+            rear = self.sim.rear_vehicle(self.names.approach_lane(k))
             spawn_x = ep.spawn_x[k]
             if rear is None:
                 x_new, v_new = spawn_x, float(np.mean(cfg.initial_speed_mps))

@@ -28,7 +28,7 @@ from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
 from densesumo.ego import step_direct, step_jerk
 from densesumo.episode import EpisodeTracker, road_failures, success_flags
 from densesumo.fault import collision_class
-from densesumo.net import APPROACH, RoadGeometry, load_geometry
+from densesumo.net import SINGLE, RoadGeometry, SumoNames, load_geometry
 from densesumo.scenario import Episode, sample_episode
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
@@ -43,7 +43,12 @@ class World:
     """One SUMO-backed episode at a time. Not thread-safe; one per process (libsumo)."""
 
     def __init__(self, scenario: ScenarioConfig | None = None, ego: EgoConfig | None = None,
-                 sumo: SumoConfig | None = None, ego_mode: str = "external") -> None:
+                 sumo: SumoConfig | None = None, ego_mode: str = "external", *, shared_sim: SumoSim | None = None,
+                 names: SumoNames = SINGLE) -> None:
+        """``shared_sim``/``names``: one scenario slot of a simulation that runs several
+        (:class:`~densesumo.batch.BatchWorld`) — the simulation is started once by its owner, episodes
+        are begun and stepped in phases around its one ``simulationStep``; otherwise this world owns its
+        simulation and reloads it every episode."""
         if ego_mode not in EGO_MODES:
             raise ValueError(f"ego_mode={ego_mode!r}: must be one of {', '.join(EGO_MODES)}")
         self.cfg = scenario or ScenarioConfig()
@@ -51,8 +56,10 @@ class World:
         self.sumo_cfg = sumo or SumoConfig()
         self.ego_mode = ego_mode
         self.road: RoadGeometry = load_geometry(self.cfg.lanes, self.sumo_cfg.net_dir)
-        self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
-        self.traffic = Traffic(self.sim, self.cfg, self.road, self.sumo_cfg)
+        self.shared = shared_sim is not None
+        self.sim = shared_sim or SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
+        self.names = names
+        self.traffic = Traffic(self.sim, self.cfg, self.road, self.sumo_cfg, names)
         self.tracker = EpisodeTracker(self.cfg)
         self._half_len = self.cfg.vehicle_length_m / 2.0
         self._lane_y = np.asarray(self.road.lane_center_y)
@@ -67,34 +74,69 @@ class World:
 
         ``scenario`` replaces the configuration from this episode on (same lanes and IDM δ range).
         """
+        if self.shared:
+            raise RuntimeError("a scenario slot of a shared simulation is reset by its BatchWorld")
+        self.begin_reset(seed, scenario)
+        self.sim.step()
+        return self.finish_reset()
+
+    def step(self, control: tuple[float, float] = (0.0, 0.0), mode: Control | str = Control.JERK) -> Frame:
+        """Advance 0.2 s. ``mode``: ``jerk`` (j, δ̇), ``direct`` (a, δ) or ``sumo`` (a SUMO-driven ego: the
+        control is ignored)."""
+        if self.shared:
+            raise RuntimeError("a scenario slot of a shared simulation is stepped by its BatchWorld")
+        self.begin_step(control, mode)
+        timings = self.timings
+        t1 = perf_counter() if timings is not None else 0.0
+        self.sim.step()
+        if timings is not None:
+            timings["sumo_step"] = timings.get("sumo_step", 0.0) + perf_counter() - t1
+        return self.finish_step()
+
+    # --- the phases around SUMO's step (a shared simulation steps once for all its slots) ---------
+    def begin_reset(self, seed: int, scenario: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
+        """Everything of :meth:`reset` before SUMO's step. In a shared simulation the previous episode's
+        vehicles are removed first and ``names`` (fresh ids) are used from now on."""
         if scenario is not None and scenario != self.cfg:
             if scenario.lanes != self.cfg.lanes or scenario.idm_delta != self.cfg.idm_delta:
                 raise ValueError("a per-episode scenario must keep lanes and idm_delta")
             self.cfg = scenario
             self.tracker = EpisodeTracker(scenario)
         ep = sample_episode(seed, self.cfg, self.road)
+        if self.shared:
+            if self.episode is not None:  # leave nothing of the last episode in the simulation
+                t = self.traffic
+                gone = [t._ids[i] for i in np.flatnonzero(t._alive)]
+                self.sim.unsubscribe_context(self.sumo_cfg.context_radius_m, vid=self.names.ego)
+                self.sim.remove_vehicles([*gone, self.names.ego])
+            if names is not None:
+                self.names = names
+        else:
+            self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
         self.episode = ep
-        self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
-        self.traffic.reset(ep, self.cfg)
+        self.traffic.reset(ep, self.cfg, self.names)
         self.ego = ep.ego
         front = ep.ego.front(self._half_len)
+        names = self.names
         if self.ego_mode == "external":
-            self.sim.add_ego("ego", "r_approach", f"{APPROACH}_0", front[0], ep.ego.v, external=True)
+            self.sim.add_ego("ego", names.route_approach, names.approach_lane(0), front[0], ep.ego.v, external=True,
+                             vid=names.ego)
             self._sync_ego()
         else:
-            self.sim.add_ego("ego_idm", "r_through", f"{APPROACH}_0", front[0], ep.ego.v, external=False)
-        self.sim.subscribe_context(self.sumo_cfg.context_radius_m)
+            self.sim.add_ego("ego_idm", names.route_through, names.approach_lane(0), front[0], ep.ego.v,
+                             external=False, vid=names.ego)
+        self.sim.subscribe_context(self.sumo_cfg.context_radius_m, vid=names.ego)
         self.step_count = 0
-        self.sim.step()
+
+    def finish_reset(self) -> Frame:
         if self.ego_mode == "sumo":
             self._read_sumo_ego(jerk=0.0)
         frame = self._observe()
         self.tracker.reset(frame.min_distance_m)
         return frame
 
-    def step(self, control: tuple[float, float] = (0.0, 0.0), mode: Control | str = Control.JERK) -> Frame:
-        """Advance 0.2 s. ``mode``: ``jerk`` (j, δ̇), ``direct`` (a, δ) or ``sumo`` (a SUMO-driven ego: the
-        control is ignored)."""
+    def begin_step(self, control: tuple[float, float] = (0.0, 0.0), mode: Control | str = Control.JERK) -> None:
+        """Everything of :meth:`step` before SUMO's step: the ego moves, the drivers decide, the ego is synced."""
         if self.frame is None or self.episode is None:
             raise RuntimeError("call reset(seed) before step()")
         if self.tracker.outcome is not None:
@@ -115,12 +157,13 @@ class World:
         if self.ego_mode == "external":
             self._sync_ego()
         if timings is not None:
-            t1 = perf_counter()
-            timings["drivers"] = timings.get("drivers", 0.0) + t1 - t0
-        self.sim.step()
-        if timings is not None:
-            t2 = perf_counter()
-            timings["sumo_step"] = timings.get("sumo_step", 0.0) + t2 - t1
+            timings["drivers"] = timings.get("drivers", 0.0) + perf_counter() - t0
+
+    def finish_step(self) -> Frame:
+        """Everything of :meth:`step` after SUMO's step: read, observe, decide the outcome."""
+        timings = self.timings
+        t2 = perf_counter() if timings is not None else 0.0
+        dt = self.cfg.dt_s
         if self.ego_mode == "sumo":
             self._read_sumo_ego(jerk=None)
         frame = self._observe()
@@ -149,10 +192,12 @@ class World:
             xf_hint = xf
         edge, k = self.road.sumo_lane(lane, xf_hint)
         angle = (90.0 - math.degrees(ego.psi)) % 360.0
-        self.sim.move_ego(edge, k, xf, yf, angle, ego.v)
+        names = self.names
+        self.sim.move_ego(names.edge(edge), k, xf, yf + names.copy.y_offset_m, angle, ego.v, vid=names.ego)
 
     def _read_sumo_ego(self, jerk: float | None) -> None:
-        xf, yf, angle, v, a = self.sim.ego_sumo_state()
+        xf, yf, angle, v, a = self.sim.ego_sumo_state(self.names.ego)
+        yf -= self.names.copy.y_offset_m
         psi = math.radians(90.0 - angle)
         prev = self.ego
         j = (a - prev.a) / self.cfg.dt_s if jerk is None else jerk
@@ -160,7 +205,7 @@ class World:
                            psi=psi, v=v, a=a, jerk=j, stalled=False)
 
     def _observe(self) -> Frame:
-        idx, x, y, psi, v, lane, yielding = self.traffic.observe(*self.sim.read_context())
+        idx, x, y, psi, v, lane, yielding = self.traffic.observe(*self.sim.read_context(self.names.ego))
         ego = self.ego
         ego_lane = self._lane_index(ego.y)
         min_d = self._min_distance(ego, x, y, psi)
@@ -210,7 +255,8 @@ class World:
         """Every vehicle now, as :class:`~densesumo.snapshot.Snapshot` (read-only, SUMO-free)."""
         if self.frame is None:
             raise RuntimeError("call reset(seed) before snapshot()")
-        ids, pos, v, angle = self.sim.read_all()
+        ids, pos, v, angle = self.sim.read_all(self.names.prefix, self.names.ego)
+        pos[:, 1] -= self.names.copy.y_offset_m
         t = self.traffic
         idx = np.fromiter((t._index[i] for i in ids), dtype=np.int64, count=len(ids))
         psi_sumo = np.radians(90.0 - angle)
@@ -260,7 +306,8 @@ class World:
 
     def read_all(self) -> dict[str, np.ndarray]:
         """Every background vehicle (centre x, y, speed, registry index), with per-vehicle getters."""
-        ids, pos, v, angle = self.sim.read_all()
+        ids, pos, v, angle = self.sim.read_all(self.names.prefix, self.names.ego)
+        pos[:, 1] -= self.names.copy.y_offset_m
         psi = np.radians(90.0 - angle)
         idx = np.array([self.traffic._index[i] for i in ids], dtype=np.int64)
         return {

@@ -1,0 +1,87 @@
+"""K merge scenarios in one SUMO simulation (issue 10): the first step of the batch-first core.
+
+:class:`BatchWorld` runs K independent scenario slots on the copies of a ``--copies`` net
+(``tools/make_net.py``; copy k lies 200 m beside copy k − 1, connected to none), one
+:class:`~densesumo.world.World` per slot sharing one :class:`~densesumo.sim.SumoSim`, and a single
+``simulationStep`` per step for all of them. A slot that ends is reset in the same step as the others
+advance; its episode is the single env's episode of the same seed, bit for bit, whatever the other slots
+do and whenever they reset (``tests/test_batch.py``): SUMO draws no random numbers with these vTypes
+(``notes/perf.md``), every Python draw comes from the slot's own episode streams, the copies cannot see
+each other, and every position is moved into the copy's own frame exactly (offsets are whole metres).
+
+What is still per slot here: the drivers layer and the reads run once per slot, in Python (numpy over that
+slot's vehicles), so this is not faster yet — measured (CPU time per scenario-step, random seeds, a parked
+ego, beside a training run): the single World 744–851 µs, BatchWorld K = 1 884–983, K = 4 907–991, K = 16
+960–1050 µs (0.7–0.9×). SUMO's shared step saves less than the slot bookkeeping costs; the gain the
+prototype measured (249 µs at K = 16, ``notes/perf.md``) needs the drivers layer, the reads and the grid
+batched over (K, N) — the next step — and the vector env and SB3 adapter are built on that.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
+from densesumo.net import SumoNames, load_copies, net_path
+from densesumo.sim import SumoSim, vtypes_xml
+from densesumo.state import Control, Frame
+from densesumo.world import World
+
+NET_COPIES = 16
+"""Copies in the committed ``merge_<L>lane_x16.net.xml`` nets: the most slots one BatchWorld runs."""
+
+
+class BatchWorld:
+    """K scenario slots in one SUMO. Not thread-safe; one per process (libsumo)."""
+
+    def __init__(self, k: int, scenario: ScenarioConfig | None = None, ego: EgoConfig | None = None,
+                 sumo: SumoConfig | None = None, ego_mode: str = "external") -> None:
+        if not (isinstance(k, int | np.integer) and 1 <= k <= NET_COPIES):
+            raise ValueError(f"k={k!r}: from 1 to {NET_COPIES} scenarios per SUMO (the copies of the net)")
+        self.cfg = scenario or ScenarioConfig()
+        self.ego_cfg = ego or EgoConfig()
+        self.sumo_cfg = sumo or SumoConfig()
+        copies = load_copies(self.cfg.lanes, NET_COPIES, self.sumo_cfg.net_dir)[:k]
+        self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
+        self.sim.start(str(net_path(self.cfg.lanes, self.sumo_cfg.net_dir, NET_COPIES)), 0, self.cfg.dt_s,
+                       self.sumo_cfg.extra_args)
+        self._copies = copies
+        self._episodes = [0] * k
+        self.slots: list[World] = []
+        for c in copies:
+            names = SumoNames(c, prefix=f"s{c.index}e0.")
+            if c.index:
+                self.sim.add_routes(names)
+            self.slots.append(World(self.cfg, self.ego_cfg, self.sumo_cfg, ego_mode, shared_sim=self.sim,
+                                    names=names))
+        self.frames: list[Frame | None] = [None] * k
+
+    @property
+    def k(self) -> int:
+        return len(self.slots)
+
+    def step(self, controls: np.ndarray | Sequence | None = None, mode: Control | str = Control.JERK,
+             resets: Mapping[int, int] | None = None, scenarios: Mapping[int, ScenarioConfig] | None = None
+             ) -> list[Frame]:
+        """One SUMO step for every slot: slot i starts episode ``resets[i]`` (optionally with
+        ``scenarios[i]``) if it is in ``resets``, else advances with ``controls[i]``. Returns every slot's
+        frame (a reset slot's first frame)."""
+        resets = resets or {}
+        scenarios = scenarios or {}
+        for i, w in enumerate(self.slots):
+            if i in resets:
+                self._episodes[i] += 1
+                names = SumoNames(self._copies[i], prefix=f"s{i}e{self._episodes[i]}.")
+                w.begin_reset(int(resets[i]), scenarios.get(i), names)
+            else:
+                if controls is None:
+                    raise ValueError(f"slot {i} is not reset and needs a control")
+                w.begin_step(controls[i], mode)
+        self.sim.step()
+        self.frames = [w.finish_reset() if i in resets else w.finish_step() for i, w in enumerate(self.slots)]
+        return self.frames
+
+    def close(self) -> None:
+        self.sim.close()

@@ -1,0 +1,96 @@
+"""K scenarios in one SUMO (issue 10): each slot's episode is the single env's, bit for bit."""
+
+import numpy as np
+import pytest
+
+from densesumo.batch import BatchWorld
+from densesumo.config import ScenarioConfig
+from densesumo.net import load_geometry
+from densesumo.world import World
+
+
+def frames_equal(a, b) -> bool:
+    return (a.ego == b.ego and a.step == b.step and a.outcome == b.outcome and a.min_distance_m == b.min_distance_m
+            and all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("idx", "x", "y", "psi", "v", "lane",
+                                                                         "yielding")))
+
+
+ROAD = load_geometry(3)
+
+
+def drive(f) -> tuple[float, float]:
+    """A closed-loop ego (jerk, steering rate): 1 m/s, turning into the target lane after 3 s — a merge
+    attempt that makes the drivers react, so the traffic around it depends on every detail of the past."""
+    e = f.ego
+    jerk = float(np.clip((np.clip(0.8 * (1.0 - e.v), -3.0, 2.0) - e.a) / 0.2, -4.0, 2.0))
+    y_ref = ROAD.lane_center_y[1] if f.step > 15 else ROAD.lane_center_y[0]
+    steer = np.clip(2.0 * (np.clip(0.5 * (y_ref - e.y), -0.3, 0.3) - e.psi), -0.6, 0.6)
+    return jerk, float(np.clip((steer - e.delta) / 0.2, -0.4, 0.4))
+
+
+def single_episode(cfg, seed, n):
+    w = World(cfg)
+    try:
+        frames = [w.reset(seed)]
+        while not frames[-1].outcome and len(frames) <= n:
+            frames.append(w.step(drive(frames[-1])))
+        return frames
+    finally:
+        w.close()
+
+
+@pytest.mark.parametrize("stop_and_go", [0.0, 0.5])
+def test_a_slot_plays_the_single_envs_episode_whatever_the_others_do(stop_and_go):
+    cfg = ScenarioConfig(stop_and_go=stop_and_go)
+    seeds, n = (33, 36), 110  # merges with drivers yielding (E1: two successes; E2: a success, a collision)
+    expected = [single_episode(cfg, s, n) for s in seeds]
+    b = BatchWorld(4, cfg)
+    try:
+        target = 2  # copy 2 of the net: 400 m beside copy 0
+        other = np.random.default_rng(1)
+        frames = b.step(resets={0: 11, 1: 12, 2: seeds[0], 3: 13})
+        got, episode, next_seed, other_resets = [[frames[target]]], 0, 100, 0
+        while True:
+            ctrl = other.uniform([-4.0, -0.25], [2.0, 0.3], (4, 2))
+            resets = {}
+            for i, f in enumerate(frames):
+                if i != target and (f.outcome or other.random() < 0.06):
+                    resets[i], next_seed = next_seed, next_seed + 1
+            other_resets += len(resets)
+            if len(got[episode]) == len(expected[episode]):  # the target's episode is over: its next one
+                episode += 1
+                if episode == len(seeds):
+                    break
+                resets[target] = seeds[episode]
+            else:
+                ctrl[target] = drive(frames[target])
+            frames = b.step(ctrl, resets=resets)
+            if target in resets:
+                got.append([])
+            got[episode].append(frames[target])
+    finally:
+        b.close()
+    assert other_resets > 10  # the other slots did reset, at all sorts of times
+    assert sum(len(e) for e in expected) > 120  # long episodes: the traffic had time to interact …
+    assert sum(f.yielding.any() for e in expected for f in e) > 40  # … and drivers yielded to the ego
+    for exp, g in zip(expected, got, strict=True):
+        assert len(exp) == len(g)
+        assert all(frames_equal(a, c) for a, c in zip(exp, g, strict=True))
+
+
+def test_bad_slot_counts_and_misuse_are_refused():
+    with pytest.raises(ValueError, match="from 1 to 16"):
+        BatchWorld(17)
+    b = BatchWorld(2)
+    try:
+        with pytest.raises(RuntimeError, match="reset by its BatchWorld"):
+            b.slots[0].reset(1)
+        with pytest.raises(RuntimeError, match="reset"):
+            b.step(np.zeros((2, 2)))  # nothing started yet
+        frames = b.step(resets={0: 1, 1: 2})
+        assert frames[0].ego.x != frames[1].ego.x or frames[0].ego.y != frames[1].ego.y  # two scenes
+        snap = b.slots[1].snapshot()
+        assert all(i.startswith("s1e1.") for i in snap.vehicles.id)  # its own vehicles, in its own frame
+        assert snap.vehicles.y.min() > -10.0
+    finally:
+        b.close()
