@@ -47,8 +47,6 @@ class BatchWorld:
         self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
         self.sim.start(str(net_path(self.cfg.lanes, self.sumo_cfg.net_dir, NET_COPIES)), 0, self.cfg.dt_s,
                        self.sumo_cfg.extra_args)
-        self._copies = copies
-        self._episodes = [0] * k
         self.slots: list[World] = []
         for c in copies:
             names = SumoNames(c, prefix=f"s{c.index}e0.")
@@ -72,9 +70,7 @@ class BatchWorld:
         scenarios = scenarios or {}
         for i, w in enumerate(self.slots):
             if i in resets:
-                self._episodes[i] += 1
-                names = SumoNames(self._copies[i], prefix=f"s{i}e{self._episodes[i]}.")
-                w.begin_reset(int(resets[i]), scenarios.get(i), names)
+                w.begin_reset(int(resets[i]), scenarios.get(i))
             else:
                 if controls is None:
                     raise ValueError(f"slot {i} is not reset and needs a control")

@@ -147,7 +147,7 @@ class DenseMergeEnv(gym.Env):
                  reward: RewardConfig | None = None, observation: ObservationConfig | None = None,
                  sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
                  shield_penalty: float | None = None, courtesy_cost: float | None = None,
-                 **scenario_kwargs: Any) -> None:
+                 world: World | None = None, **scenario_kwargs: Any) -> None:
         control = Control.parse(control)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: must be None or 'rgb_array'")
@@ -172,7 +172,9 @@ class DenseMergeEnv(gym.Env):
         self.control = control
         self.curriculum = bool(curriculum)
         self.render_mode = render_mode
-        self._world: World | None = None
+        self._world: World | None = world
+        """Made lazily in the process that steps it; given: a scenario slot of a ``DenseMergeVecEnv``."""
+        self._intervened = False
         from densesumo.net import load_geometry
 
         self.road = load_geometry(scenario.lanes, self.sumo_cfg.net_dir)
@@ -272,6 +274,23 @@ class DenseMergeEnv(gym.Env):
         return potential(ego.v, t, phi, in_lane, d, self.reward_cfg)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._check_own_world()
+        self.begin_reset(seed=seed, options=options)
+        self.world.sim.step()
+        return self.finish_reset()
+
+    def step(self, action):
+        self._check_own_world()
+        self.begin_step(action)
+        self.world.sim_step()
+        return self.finish_step()
+
+    def _check_own_world(self) -> None:
+        if self._world is not None and self._world.shared:
+            raise RuntimeError("this env is a slot of a DenseMergeVecEnv: the vector env resets and steps it")
+
+    # --- the phases around SUMO's step (``DenseMergeVecEnv`` steps one SUMO for all its slots) -----
+    def begin_reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
         super().reset(seed=seed)
         if seed is None:
             seed = int(self.np_random.integers(0, TRAIN_SEED_LIMIT))
@@ -282,7 +301,10 @@ class DenseMergeEnv(gym.Env):
         elif self.curriculum:
             episode_scenario = self._curriculum_scenario()
         # every reset names its scenario, so a one-off options['scenario'] does not stick
-        frame = self.world.reset(self.episode_seed, episode_scenario or self.scenario)
+        self.world.begin_reset(self.episode_seed, episode_scenario or self.scenario)
+
+    def finish_reset(self):
+        frame = self.world.finish_reset()
         if self._shield_filter is not None:
             self._shield_filter.reset()
         self._frame = frame
@@ -291,17 +313,21 @@ class DenseMergeEnv(gym.Env):
                 "n_vehicles": self.world.cfg.n_vehicles, "gap_min_m": self.world.cfg.gap_min_m}
         return self._obs(frame), info
 
-    def step(self, action):
+    def begin_step(self, action) -> None:
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
-        intervened = False
+        self._intervened = False
         if self.control == Control.SUMO:
-            frame = self.world.step(mode=Control.SUMO)
+            self.world.begin_step(mode=Control.SUMO)
         else:
             controls = self.action_to_controls(action)
             if self.shield:
-                controls, intervened = self._shielded(controls)
-            frame = self.world.step(controls, self.control)
+                controls, self._intervened = self._shielded(controls)
+            self.world.begin_step(controls, self.control)
+
+    def finish_step(self):
+        frame = self.world.finish_step()
+        intervened = self._intervened
         self._frame = frame
         phi = self._potential(frame)
         ego = frame.ego

@@ -86,17 +86,21 @@ class World:
         if self.shared:
             raise RuntimeError("a scenario slot of a shared simulation is stepped by its BatchWorld")
         self.begin_step(control, mode)
+        self.sim_step()
+        return self.finish_step()
+
+    def sim_step(self) -> None:
+        """SUMO's step between :meth:`begin_step` and :meth:`finish_step` (timed into ``timings``)."""
         timings = self.timings
         t1 = perf_counter() if timings is not None else 0.0
         self.sim.step()
         if timings is not None:
             timings["sumo_step"] = timings.get("sumo_step", 0.0) + perf_counter() - t1
-        return self.finish_step()
 
     # --- the phases around SUMO's step (a shared simulation steps once for all its slots) ---------
-    def begin_reset(self, seed: int, scenario: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
+    def begin_reset(self, seed: int, scenario: ScenarioConfig | None = None) -> None:
         """Everything of :meth:`reset` before SUMO's step. In a shared simulation the previous episode's
-        vehicles are removed first and ``names`` (fresh ids) are used from now on."""
+        vehicles are removed first and the new episode's ids get a fresh prefix (``s<copy>e<n>.``)."""
         if scenario is not None and scenario != self.cfg:
             if scenario.lanes != self.cfg.lanes or scenario.idm_delta != self.cfg.idm_delta:
                 raise ValueError("a per-episode scenario must keep lanes and idm_delta")
@@ -109,8 +113,8 @@ class World:
                 gone = [t._ids[i] for i in np.flatnonzero(t._alive)]
                 self.sim.unsubscribe_context(self.sumo_cfg.context_radius_m, vid=self.names.ego)
                 self.sim.remove_vehicles([*gone, self.names.ego])
-            if names is not None:
-                self.names = names
+            self._episodes = getattr(self, "_episodes", 0) + 1
+            self.names = SumoNames(self.names.copy, prefix=f"s{self.names.copy.index}e{self._episodes}.")
         else:
             self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
         self.episode = ep

@@ -94,3 +94,48 @@ def test_bad_slot_counts_and_misuse_are_refused():
         assert snap.vehicles.y.min() > -10.0
     finally:
         b.close()
+
+
+def test_the_vector_env_slots_play_the_single_envs_episodes():
+    """DenseMergeVec-v0 slot i seeded s + i is DenseMergeEnv seeded s + i: observations, rewards, ends,
+    and the episodes after autoreset (gymnasium's next-step mode: the step after an end resets)."""
+    import gymnasium as gym
+
+    import densesumo
+    from densesumo.env import DenseMergeEnv
+
+    k, n, seed = 3, 120, 500
+    kwargs = {"stop_and_go": 0.5, "n_vehicles": 40}
+    acts = np.random.default_rng(3).uniform(-1, 1, (n, k, 2)).astype(np.float32)
+    acts[..., 0] = np.abs(acts[..., 0])  # mostly accelerating: episodes end soon, slots reset often
+    v = gym.make_vec(densesumo.VEC_ENV_ID, num_envs=k, **kwargs)
+    try:
+        obs, _ = v.reset(seed=seed)
+        log = [[("reset", obs["grid"][i].copy(), obs["ego"][i].copy())] for i in range(k)]
+        ended = np.zeros(k, dtype=bool)
+        for t in range(n):
+            obs, r, te, tr, _ = v.step(acts[t])
+            for i in range(k):
+                if ended[i]:
+                    assert r[i] == 0.0 and not te[i] and not tr[i]
+                    log[i].append(("reset", obs["grid"][i].copy(), obs["ego"][i].copy()))
+                else:
+                    log[i].append(("step", obs["grid"][i].copy(), obs["ego"][i].copy(), r[i], te[i], tr[i], acts[t, i]))
+            ended = te | tr
+    finally:
+        v.close()
+    for i in range(k):
+        assert sum(e[0] == "reset" for e in log[i]) >= 3  # several episodes per slot
+        env = DenseMergeEnv(**kwargs)
+        try:
+            for j, entry in enumerate(log[i]):
+                if entry[0] == "reset":
+                    o, _ = env.reset(seed=seed + i) if j == 0 else env.reset()
+                    got = (o["grid"], o["ego"])
+                else:
+                    o, r, te, tr, _ = env.step(entry[6])
+                    got = (o["grid"], o["ego"], r, te, tr)
+                    assert (r, te, tr) == entry[3:6]
+                assert np.array_equal(got[0], entry[1]) and np.array_equal(got[1], entry[2])
+        finally:
+            env.close()
