@@ -131,8 +131,7 @@ class Traffic:
     def observe(self, ids: list[str], pos: np.ndarray, v: np.ndarray, angle: np.ndarray):
         """Registry index, centre x, y, heading, speed, road lane and yielding flag of the vehicles SUMO read back
         (positions of their front bumpers, SUMO angles), with the drivers layer's lateral state added."""
-        index = self._index
-        idx = np.fromiter((index[i] for i in ids), dtype=np.int64, count=len(ids))
+        idx = self.indices(ids)
         pos[:, 1] -= self.names.copy.y_offset_m  # into the road's own frame (exact: offsets are whole metres)
         if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
             x = pos[:, 0] - self._half_len
@@ -147,6 +146,22 @@ class Traffic:
         y = y_lane + self._lat_t[idx]
         self._v_last[idx] = v
         return idx, x, y, psi, v, lane, self._yield[idx]
+
+    def indices(self, ids: list[str]) -> np.ndarray:
+        """Registry indices of SUMO vehicle ids."""
+        return np.fromiter((self._index[i] for i in ids), dtype=np.int64, count=len(ids))
+
+    def ids(self, idx: np.ndarray) -> list[str]:
+        return [self._ids[i] for i in idx]
+
+    def alive_ids(self) -> list[str]:
+        """SUMO ids of the vehicles still in the simulation."""
+        return self.ids(np.flatnonzero(self._alive))
+
+    def lateral(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lateral offset, heading offset, yielding) of registry vehicles ``idx``: what the drivers layer
+        adds to SUMO's picture."""
+        return self._lat_t[idx], self._lat_psi[idx], self._yield[idx].copy()
 
     def after_step(self, dt: float) -> None:
         self.courtesy.after(self._v_last, dt)

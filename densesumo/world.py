@@ -59,6 +59,8 @@ class World:
         self.shared = shared_sim is not None
         self.sim = shared_sim or SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
         self.names = names
+        self._episodes = 0
+        """Episodes begun in a shared simulation (their vehicle ids get a fresh prefix each)."""
         self.traffic = Traffic(self.sim, self.cfg, self.road, self.sumo_cfg, names)
         self.tracker = EpisodeTracker(self.cfg)
         self._half_len = self.cfg.vehicle_length_m / 2.0
@@ -109,11 +111,10 @@ class World:
         ep = sample_episode(seed, self.cfg, self.road)
         if self.shared:
             if self.episode is not None:  # leave nothing of the last episode in the simulation
-                t = self.traffic
-                gone = [t._ids[i] for i in np.flatnonzero(t._alive)]
+                gone = self.traffic.alive_ids()
                 self.sim.unsubscribe_context(self.sumo_cfg.context_radius_m, vid=self.names.ego)
                 self.sim.remove_vehicles([*gone, self.names.ego])
-            self._episodes = getattr(self, "_episodes", 0) + 1
+            self._episodes += 1
             self.names = SumoNames(self.names.copy, prefix=f"s{self.names.copy.index}e{self._episodes}.")
         else:
             self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
@@ -262,7 +263,8 @@ class World:
         ids, pos, v, angle = self.sim.read_all(self.names.prefix, self.names.ego)
         pos[:, 1] -= self.names.copy.y_offset_m
         t = self.traffic
-        idx = np.fromiter((t._index[i] for i in ids), dtype=np.int64, count=len(ids))
+        idx = t.indices(ids)
+        lat_t, lat_psi, yielding = t.lateral(idx)
         psi_sumo = np.radians(90.0 - angle)
         y_lane = pos[:, 1] - self._half_len * np.sin(psi_sumo)
         n = len(ids)
@@ -277,9 +279,9 @@ class World:
                          start_x=road.approach_start_x, end_x=road.exit_end_x),
             outcome=self.tracker.outcome,
             id=np.array(ids, dtype=str), x=pos[:, 0] - self._half_len * np.cos(psi_sumo),
-            y=y_lane + t._lat_t[idx], heading=psi_sumo + t._lat_psi[idx], speed=v,
+            y=y_lane + lat_t, heading=psi_sumo + lat_psi, speed=v,
             lane=road.lane_of_y(y_lane), length=np.full(n, cfg.vehicle_length_m),
-            width=np.full(n, cfg.vehicle_width_m), yielding=t._yield[idx].copy(),
+            width=np.full(n, cfg.vehicle_width_m), yielding=yielding,
             p_coop=t.drivers.p_coop[idx].copy(),
         )
 
@@ -306,14 +308,14 @@ class World:
 
     # --- diagnostics (slow paths, for tests and tools) ---------------------------------------
     def vehicle_ids(self, idx: np.ndarray) -> list[str]:
-        return [self.traffic._ids[i] for i in idx]
+        return self.traffic.ids(idx)
 
     def read_all(self) -> dict[str, np.ndarray]:
         """Every background vehicle (centre x, y, speed, registry index), with per-vehicle getters."""
         ids, pos, v, angle = self.sim.read_all(self.names.prefix, self.names.ego)
         pos[:, 1] -= self.names.copy.y_offset_m
         psi = np.radians(90.0 - angle)
-        idx = np.array([self.traffic._index[i] for i in ids], dtype=np.int64)
+        idx = self.traffic.indices(ids)
         return {
             "idx": idx,
             "x": pos[:, 0] - self._half_len * np.cos(psi),
