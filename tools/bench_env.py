@@ -10,6 +10,9 @@ For each N, in one process and one run (this VM is noisy: compare the ratio, not
 - ``core``: World.step (drivers layer + ego sync + SUMO + reads), no observation;
 - ``env``: DenseMergeEnv.step with random actions (core + observation + reward + info);
 and a per-step breakdown of the env step. Episodes are reset as they end (resets are not timed).
+
+``--vector 1 4 16`` then times ``DenseMergeVec-v0`` (K scenarios in one SUMO, issue 10) at N = 60: µs per
+scenario-step with random actions, autoresets included, beside the single env's step in the same run.
 """
 
 from __future__ import annotations
@@ -91,10 +94,32 @@ def bench(n: int, steps: int, seed: int = 0) -> dict[str, float]:
     return out
 
 
+def bench_vector(ks: list[int], steps: int, seed: int = 0) -> None:
+    import gymnasium as gym
+
+    import densesumo
+
+    rng = np.random.default_rng(seed)
+    single = bench(60, steps, seed)["env_ms"]
+    print(f"\n| K | µs per scenario-step (vector env, N = 60) | vs the single env ({1e3 * single:.0f} µs) |")
+    print("|---|---|---|")
+    for k in ks:
+        v = gym.make_vec(densesumo.VEC_ENV_ID, num_envs=k)
+        v.reset(seed=seed)
+        n = max(1, steps // k)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            v.step(rng.uniform(-1, 1, (k, 2)).astype(np.float32))
+        per = (time.perf_counter() - t0) / (n * k)
+        v.close()
+        print(f"| {k} | {1e6 * per:.0f} | {single / (1e3 * per):.2f}× |", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n", type=int, nargs="+", default=[15, 60, 100], help="vehicles (N)")
     p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--vector", type=int, nargs="*", default=None, help="also time DenseMergeVec-v0 at these K")
     args = p.parse_args(argv)
     print("| N | bare SUMO sync+step+read (ms) | core step (ms) | env step (ms) | env steps/s | env / bare | "
           "breakdown of the env step (ms): SUMO step · reads · drivers · observation · reward · rest |")
@@ -106,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['env_ms'] / r['sumo_ms']:.2f} | {r['sumo_step_ms']:.3f} · {r['read_ms']:.3f} · "
               f"{r['drivers_ms']:.3f} · {r['observation_ms']:.3f} · {r['reward_ms']:.3f} · {rest:.3f} |",
               flush=True)
+    if args.vector:
+        bench_vector(args.vector, args.steps)
     return 0
 
 
