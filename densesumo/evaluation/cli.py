@@ -25,7 +25,7 @@ from densesumo.env import scenario_from_kwargs
 from densesumo.errors import UserError
 from densesumo.evaluation import experiments as ex
 from densesumo.evaluation.lock import FolderLock
-from densesumo.evaluation.report import write_report
+from densesumo.evaluation.report import policy_label, write_report
 from densesumo.evaluation.runner import IncompatibleResults, RowWriter, plan_tasks, read_rows, run_local, run_ray
 from densesumo.seeds import EVAL_SEED_BASE, eval_seeds
 
@@ -127,7 +127,7 @@ def _run(args, cells, lock) -> int:
         w = wins[row["policy"]]
         w[0] += bool(row["strict_success"])
         w[1] += 1
-        rates = "  ".join(f"{_name(k)} {v[0] / v[1]:.0%}" for k, v in wins.items())
+        rates = "  ".join(f"{policy_label(k)} {v[0] / v[1]:.0%}" for k, v in wins.items())
         if bar is not None:
             bar.set_postfix_str(rates)
             bar.update(1)
@@ -166,13 +166,6 @@ def _run(args, cells, lock) -> int:
     return 0
 
 
-def _name(policy: str) -> str:
-    if policy.startswith("ppo:"):
-        path = Path(policy[4:])
-        return f"ppo({path.parent.name or path.stem})"
-    return policy
-
-
 def print_table(summary: dict, policies: list[str]) -> None:
     print(f"\n{'policy':<24} {'cell':<34} {'n':>4} {'strict':>8} {'M1 merge (s)':>14} {'M2 (m)':>12}")
     for p in policies:
@@ -180,7 +173,8 @@ def print_table(summary: dict, policies: list[str]) -> None:
             m1, m2 = s["time_to_merge_s"], s["min_distance_m"]
             m1s = f"{m1['mean']:.2f}±{m1['std']:.2f}" if m1["mean"] is not None else "–"
             m2s = f"{m2['mean']:.2f}±{m2['std']:.2f}" if m2["mean"] is not None else "–"
-            print(f"{_name(p)[:24]:<24} {cell:<34} {s['n']:>4} {100 * s['success_rate']:>7.1f}% {m1s:>14} {m2s:>12}")
+            label = policy_label(p)[:24]
+            print(f"{label:<24} {cell:<34} {s['n']:>4} {100 * s['success_rate']:>7.1f}% {m1s:>14} {m2s:>12}")
 
 
 if __name__ == "__main__":

@@ -122,7 +122,7 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
         if not cells:
             continue
         papers = [k[1] for k in PAPER if k[0] == exp]
-        head = [*(_short(p) for p in policies), *papers]
+        head = [*(policy_label(p) for p in policies), *papers]
         lines += [f"### {title} (3 lanes, N = 60, gap_min 0.5 m)", "",
                   "| metric | drivers | " + " | ".join(head) + " |",
                   "|---|---|" + "---|" * len(head)]
@@ -174,7 +174,7 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
             y = s["yielders"]["mean"]
-            lines.append(f"| {_short(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
+            lines.append(f"| {policy_label(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
                          f"{100 * s['paper_success_rate']:.1f}% | {100 * s['relaxed_success_rate']:.1f}% | "
                          f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
                          f"{fault_cell(s)} | {_pct(s['shield_intervention_rate'])} |")
@@ -193,9 +193,15 @@ def fault_cell(s: dict[str, Any]) -> str:
     return f"{100 * s['at_fault_collision_rate']:.0f}%" + (f" ({classes})" if classes else "")
 
 
-def _short(policy: str) -> str:
+def policy_label(policy: str) -> str:
+    """A column label: ``PPO (paper-e1)`` for ``models/paper-e1/model.zip``, ``PPO (calibrated-e1-s1 @ 1600000)``
+    for a run's checkpoint ``runs/calibrated-e1-s1/checkpoints/model_1600000_steps.zip``."""
     if policy.startswith("ppo:"):
-        return f"PPO ({Path(policy[4:]).parent.name or Path(policy[4:]).stem})"
+        path = Path(policy[4:])
+        if path.parent.name == "checkpoints":
+            steps = path.stem.removeprefix("model_").removesuffix("_steps")
+            return f"PPO ({path.parent.parent.name} @ {steps})"
+        return f"PPO ({path.parent.name or path.stem})"
     return policy
 
 
@@ -238,7 +244,7 @@ def heatmaps(summary: dict[str, Any], policies: list[str], out_dir: Path) -> lis
             ax.set_yticks(range(len(HEATMAP_N)), [str(v) for v in HEATMAP_N])
             ax.set_xlabel("min. gap between cars (m)")
             ax.set_ylabel("number of cars")
-            ax.set_title(_short(p), fontsize=9)
+            ax.set_title(policy_label(p), fontsize=9)
         fig.colorbar(im, ax=axes[0].tolist(), label="success %")
         fig.suptitle(f"{exp}: success rate ({rule} rule), mixed drivers "
                      f"({'stop-and-go' if exp == 'E2' else 'no stop-and-go'})")
