@@ -10,10 +10,10 @@ do and whenever they reset (``tests/test_batch.py``): SUMO draws no random numbe
 each other, and every position is moved into the copy's own frame exactly (offsets are whole metres).
 
 What is still per slot here: the drivers layer and the reads run once per slot, in Python (numpy over that
-slot's vehicles), so this is not faster yet — measured (CPU time per scenario-step, random seeds, a parked
-ego, beside a training run): the single World 744–851 µs, BatchWorld K = 1 884–983, K = 4 907–991, K = 16
-960–1050 µs (0.7–0.9×). SUMO's shared step saves less than the slot bookkeeping costs; the gain the
-prototype measured (249 µs at K = 16, ``notes/perf.md``) needs the drivers layer, the reads and the grid
+slot's vehicles), so this is not faster yet — ``python tools/bench_env.py --n 60 --vector 1 4 16`` measured
+the vector env on it at 1.05–1.24× the single env per scenario-step (one run, beside a training run, within
+the VM's noise); SUMO's shared step saves little next to the per-slot work, and the gain the prototype
+measured (249 µs at K = 16, ``notes/perf.md``) needs the drivers layer, the reads and the grid
 batched over (K, N) — the next step — and the vector env and SB3 adapter are built on that.
 """
 
