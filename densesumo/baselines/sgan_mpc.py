@@ -30,6 +30,7 @@ knowable, so a perceived ego is yielded to when p_c ≥ 0.5).
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections import deque
 from dataclasses import dataclass
 
@@ -104,15 +105,18 @@ class History:
         return hist, targets, order_now[slot[targets - 1]]
 
 
-class Prediction:
+class Prediction(ABC):
     """Future positions of the target vehicles for every candidate: ``(C, T, H, 2)`` absolute x, y."""
 
     name = "base"
     dt = 0.2
     """Step length (s); :class:`SganMPC` sets it to its own."""
 
-    def __call__(self, hist, targets, road, ego_future, frame, target_rows):  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def __call__(self, hist, targets, road, ego_future, frame, target_rows) -> np.ndarray:
+        """``hist`` (A, 8, 4) the scene's histories (ego first), ``targets`` (T,) their slots, ``ego_future``
+        (C, H, 4) the candidates' ego states, ``frame`` the current frame, ``target_rows`` (T,) the targets'
+        rows in it."""
 
 
 class ConstantVelocity(Prediction):
