@@ -134,7 +134,7 @@ class Learned(Prediction):
     def __init__(self, model) -> None:
         import torch
 
-        torch.set_num_threads(1)  # one decision is small: more threads only contend (2-core machines: 10×)
+        torch.set_num_threads(1)  # one decision is small: more threads only contend (7× slower beside other work)
         self.model = model
         self.torch = torch
 
