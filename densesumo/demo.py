@@ -31,19 +31,13 @@ def merging_seed(rows_csv: Path, policy: str, tries: int = 30) -> int:
             if r["policy"] == policy and r["cell"].startswith("E1/mixed/") and r["strict_success"] == "True":
                 return int(r["seed"])
     from densesumo.env import DenseMergeEnv
-    from densesumo.evaluation.policy import make_policy
+    from densesumo.evaluation.policy import make_policy, run_episode
 
     pol = make_policy(policy)
     env = DenseMergeEnv(control=pol.control)
     try:
         for seed in eval_seeds(tries):
-            pol.reset(seed)
-            obs, _ = env.reset(seed=seed)
-            while True:
-                obs, _, term, trunc, info = env.step(pol.act(obs, env))
-                if term or trunc:
-                    break
-            if info["strict_success"]:
+            if run_episode(pol, env, seed)["strict_success"]:
                 return seed
     finally:
         env.close()

@@ -22,7 +22,7 @@ def main() -> None:
     a = p.parse_args()
     from densesumo.env import DenseMergeEnv
     from densesumo.episode import STRICT_HEADING_RAD, STRICT_OFFSET_M
-    from densesumo.evaluation.policy import make_policy
+    from densesumo.evaluation.policy import make_policy, run_episode
     from densesumo.geometry import half_extent_y
     from densesumo.seeds import eval_seeds
 
@@ -31,12 +31,7 @@ def main() -> None:
     rows = []
     try:
         for seed in eval_seeds(a.episodes):
-            pol.reset(seed)
-            obs, info = env.reset(seed=seed)
-            while True:
-                obs, _, term, trunc, info = env.step(pol.act(obs, env))
-                if term or trunc:
-                    break
+            info = run_episode(pol, env, seed)
             if info["outcome"] == "success":
                 snap = env.snapshot()
                 e = snap.ego

@@ -164,6 +164,16 @@ def parse_variant(name: str) -> tuple[int, float, int]:
     return s, cf, cm
 
 
+def leaves_road(road: RoadGeometry, x: np.ndarray, y: np.ndarray, psi: np.ndarray, length_m: float) -> np.ndarray:
+    """Elementwise: the ego's front past the deadend while its centre is in lane 0, or its centre beyond the
+    road's outer lane edges (lane 1 is the outer lane past the deadend) — what a planner must not do."""
+    lane = road.lane_of_y(y)
+    front = x + 0.5 * length_m * np.cos(psi)
+    low = np.where(x <= road.deadend_x, road.lane_center_y[0], road.lane_center_y[1])
+    return ((lane == 0) & (front > road.deadend_x)) | (y < low - road.lane_width_m / 2) \
+        | (y > road.lane_center_y[-1] + road.lane_width_m / 2)
+
+
 class MPCController:
     """MPC(s, c_f, c_m) acting on the env's state; returns (acceleration, steering angle)."""
 
@@ -206,15 +216,8 @@ class MPCController:
 
     def collides(self, frame, xs: np.ndarray, ys: np.ndarray, psis: np.ndarray) -> bool:
         """Whether the ego states (n,) hit a predicted vehicle, pass the deadend in lane 0, or leave the road."""
-        road = self.road
-        if self.check_road:
-            lane = road.lane_of_y(ys)
-            front = xs + 0.5 * self.length * np.cos(psis)
-            if np.any((lane == 0) & (front > road.deadend_x)):
-                return True
-            low = np.where(xs <= road.deadend_x, road.lane_center_y[0], road.lane_center_y[1])
-            if np.any((ys < low - road.lane_width_m / 2) | (ys > road.lane_center_y[-1] + road.lane_width_m / 2)):
-                return True
+        if self.check_road and np.any(leaves_road(self.road, xs, ys, psis, self.length)):
+            return True
         m = len(frame.x)
         if m == 0:
             return False

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from densesumo.baselines.mpc import leaves_road
 from densesumo.config import EgoConfig
 from densesumo.drivers import idm_accel
 from densesumo.ego import propagate_batch
@@ -270,13 +271,8 @@ class SganMPC:
         return cost
 
     def off_road(self, x, y, psi) -> np.ndarray:
-        road = self.road
-        lane = road.lane_of_y(y)
-        front = x + 0.5 * self.length * np.cos(psi)
-        low = np.where(x <= road.deadend_x, road.lane_center_y[0], road.lane_center_y[1])
-        bad = ((lane == 0) & (front > road.deadend_x)) | (y < low - road.lane_width_m / 2) \
-            | (y > road.lane_center_y[-1] + road.lane_width_m / 2)
-        return bad.any(axis=1)
+        """(C,) whether a candidate passes the deadend or leaves the road (as our MPC checks it)."""
+        return leaves_road(self.road, x, y, psi, self.length).any(axis=1)
 
     def clear(self, x, y, psi, ox, oy, opsi) -> np.ndarray:
         """(C,) whether candidate states (C, H) keep > clearance from vehicles at (C or 1, M, H) (psi: (M,)).

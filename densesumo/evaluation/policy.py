@@ -239,6 +239,16 @@ class ShieldPolicy:
         return {"shield_intervention_rate": 0.0 if self._filter is None else self._filter.intervention_rate}
 
 
+def run_episode(policy: Policy, env: Any, seed: int) -> dict[str, Any]:
+    """Play episode ``seed`` of ``env`` (made with ``policy.control``) with ``policy``; the last step's info."""
+    policy.reset(seed)
+    obs, info = env.reset(seed=seed)
+    while True:
+        obs, _, term, trunc, info = env.step(policy.act(obs, env))
+        if term or trunc:
+            return info
+
+
 def make_policy(spec: str) -> Policy:
     """A policy from its spec string (see the module docstring)."""
     if spec.startswith("shield:"):

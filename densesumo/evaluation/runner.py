@@ -55,7 +55,8 @@ class EpisodeRunner:
         self._env_key: tuple | None = None
         self._policies: dict[str, Any] = {}
 
-    def _env_for(self, control: str, cell: Cell):
+    def env_for(self, control: str, cell: Cell):
+        """The env for ``control`` and ``cell`` (the last one made is reused; libsumo: one at a time)."""
         key = (control, cell)
         if key != self._env_key:
             from densesumo.env import DenseMergeEnv
@@ -66,20 +67,21 @@ class EpisodeRunner:
             self._env_key = key
         return self._env
 
-    def run(self, task: Task) -> dict[str, Any]:
+    def policy(self, spec: str):
+        """The policy of ``spec``, made once."""
         from densesumo.evaluation.policy import make_policy
 
-        policy = self._policies.get(task.policy)
-        if policy is None:
-            policy = self._policies[task.policy] = make_policy(task.policy)
-        env = self._env_for(policy.control, task.cell)
+        if spec not in self._policies:
+            self._policies[spec] = make_policy(spec)
+        return self._policies[spec]
+
+    def run(self, task: Task) -> dict[str, Any]:
+        from densesumo.evaluation.policy import run_episode
+
+        policy = self.policy(task.policy)
+        env = self.env_for(policy.control, task.cell)
         t0 = time.perf_counter()
-        policy.reset(task.seed)
-        obs, info = env.reset(seed=task.seed)
-        while True:
-            obs, _, term, trunc, info = env.step(policy.act(obs, env))
-            if term or trunc:
-                break
+        info = run_episode(policy, env, task.seed)
         row = {"policy": task.policy, **{k: v for k, v in task.cell.to_dict().items() if k in COLUMNS},
                "seed": task.seed}
         stats = policy.episode_stats() if hasattr(policy, "episode_stats") else {}

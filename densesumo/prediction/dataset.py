@@ -158,35 +158,23 @@ def _columns(table: str, rows: dict[str, list]) -> dict[str, np.ndarray]:
 
 
 class _Recorder:
-    """Runs a shard's episodes in this process: one env per (control, cell), one object per policy."""
+    """Runs a shard's episodes in this process, with the evaluation runner's env and policy caches."""
 
     def __init__(self, cfg: RecordConfig) -> None:
+        from densesumo.evaluation.runner import EpisodeRunner
+
         self.cfg = cfg
-        self._env = None
-        self._key = None
-        self._policies: dict[str, Any] = {}
-
-    def _env_for(self, control: str, cell_id: str):
-        if (control, cell_id) != self._key:
-            from densesumo.env import DenseMergeEnv
-
-            if self._env is not None:
-                self._env.close()
-            self._env = DenseMergeEnv(control=control, **parse_cell(cell_id).env_kwargs())
-            self._key = (control, cell_id)
-        return self._env
+        self._runner = EpisodeRunner()
 
     def shard(self, index: int) -> dict[str, np.ndarray]:
-        from densesumo.evaluation.policy import make_policy
-
         veh: dict[str, list] = {c: [] for c in VEHICLE_COLUMNS}
         act: dict[str, list] = {c: [] for c in ACTION_COLUMNS}
         eps: dict[str, list] = {c: [] for c in EPISODE_COLUMNS}
         cfg = self.cfg
         for k in range(index * cfg.shard_size, min((index + 1) * cfg.shard_size, cfg.episodes)):
             seed, spec, cell = cfg.episode_plan(k)
-            policy = self._policies.get(spec) or self._policies.setdefault(spec, make_policy(spec))
-            env = self._env_for(policy.control, cell)
+            policy = self._runner.policy(spec)
+            env = self._runner.env_for(policy.control, parse_cell(cell))
             policy.reset(seed)
             obs, info = env.reset(seed=seed)
             codes: dict[str, int] = {}
@@ -228,8 +216,7 @@ class _Recorder:
             veh[c].append(a)
 
     def close(self) -> None:
-        if self._env is not None:
-            self._env.close()
+        self._runner.close()
 
 
 _WORKER: _Recorder | None = None
