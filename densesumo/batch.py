@@ -3,8 +3,8 @@
 :class:`BatchWorld` runs K independent scenario slots on the copies of a ``--copies`` net
 (``tools/make_net.py``; copy k lies 200 m beside copy k − 1, connected to none), one
 :class:`~densesumo.world.World` per slot sharing one :class:`~densesumo.sim.SumoSim`, and a single
-``simulationStep`` per step for all of them. A slot that ends is reset in the same step as the others
-advance; its episode is the single env's episode of the same seed, bit for bit, whatever the other slots
+``simulationStep`` per step for all of them. A slot that ends is reset between two steps (a reset places
+the scene and needs no SUMO step); its episode is the single env's episode of the same seed, bit for bit, whatever the other slots
 do and whenever they reset (``tests/test_batch.py``): SUMO draws no random numbers with these vTypes
 (``notes/perf.md``), every Python draw comes from the slot's own episode streams, the copies cannot see
 each other, and every position is moved into the copy's own frame exactly (offsets are whole metres).
@@ -19,7 +19,7 @@ batched over (K, N) — the next step — and the vector env and SB3 adapter are
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -60,23 +60,19 @@ class BatchWorld:
     def k(self) -> int:
         return len(self.slots)
 
-    def step(self, controls: np.ndarray | Sequence | None = None, mode: Control | str = Control.JERK,
-             resets: Mapping[int, int] | None = None, scenarios: Mapping[int, ScenarioConfig] | None = None
-             ) -> list[Frame]:
-        """One SUMO step for every slot: slot i starts episode ``resets[i]`` (optionally with
-        ``scenarios[i]``) if it is in ``resets``, else advances with ``controls[i]``. Returns every slot's
-        frame (a reset slot's first frame)."""
-        resets = resets or {}
-        scenarios = scenarios or {}
-        for i, w in enumerate(self.slots):
-            if i in resets:
-                w.begin_reset(int(resets[i]), scenarios.get(i))
-            else:
-                if controls is None:
-                    raise ValueError(f"slot {i} is not reset and needs a control")
-                w.begin_step(controls[i], mode)
+    def reset(self, i: int, seed: int, scenario: ScenarioConfig | None = None) -> Frame:
+        """Start episode ``seed`` in slot ``i`` (no SUMO step: the others are not disturbed)."""
+        self.frames[i] = f = self.slots[i].reset(int(seed), scenario)
+        return f
+
+    def step(self, controls: np.ndarray | Sequence, mode: Control | str = Control.JERK) -> list[Frame]:
+        """One SUMO step for every slot, each with its ``controls[i]``; returns every slot's frame."""
+        if len(controls) != self.k:
+            raise ValueError(f"controls: {len(controls)} rows for {self.k} slots")
+        for w, c in zip(self.slots, controls, strict=True):
+            w.begin_step(c, mode)
         self.sim.step()
-        self.frames = [w.finish_reset() if i in resets else w.finish_step() for i, w in enumerate(self.slots)]
+        self.frames = [w.finish_step() for w in self.slots]
         return self.frames
 
     def close(self) -> None:

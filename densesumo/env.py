@@ -273,12 +273,6 @@ class DenseMergeEnv(gym.Env):
         phi = float((ego.psi + math.pi) % (2 * math.pi) - math.pi)
         return potential(ego.v, t, phi, in_lane, d, self.reward_cfg)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self._check_own_world()
-        self.begin_reset(seed=seed, options=options)
-        self.world.sim.step()
-        return self.finish_reset()
-
     def step(self, action):
         self._check_own_world()
         self.begin_step(action)
@@ -287,10 +281,12 @@ class DenseMergeEnv(gym.Env):
 
     def _check_own_world(self) -> None:
         if self._world is not None and self._world.shared:
-            raise RuntimeError("this env is a slot of a DenseMergeVecEnv: the vector env resets and steps it")
+            raise RuntimeError("this env is a slot of a DenseMergeVecEnv: the vector env steps it")
 
-    # --- the phases around SUMO's step (``DenseMergeVecEnv`` steps one SUMO for all its slots) -----
-    def begin_reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode (``seed``: the episode's seed; none: drawn from the env's own generator). The
+        first observation is the scene as placed, at t = 0 (no SUMO step: ``World.reset``), so a slot of a
+        ``DenseMergeVecEnv`` is reset between two of its steps."""
         super().reset(seed=seed)
         if seed is None:
             seed = int(self.np_random.integers(0, TRAIN_SEED_LIMIT))
@@ -301,10 +297,7 @@ class DenseMergeEnv(gym.Env):
         elif self.curriculum:
             episode_scenario = self._curriculum_scenario()
         # every reset names its scenario, so a one-off options['scenario'] does not stick
-        self.world.begin_reset(self.episode_seed, episode_scenario or self.scenario)
-
-    def finish_reset(self):
-        frame = self.world.finish_reset()
+        frame = self.world.reset(self.episode_seed, episode_scenario or self.scenario)
         if self._shield_filter is not None:
             self._shield_filter.reset()
         self._frame = frame
@@ -313,6 +306,7 @@ class DenseMergeEnv(gym.Env):
                 "n_vehicles": self.world.cfg.n_vehicles, "gap_min_m": self.world.cfg.gap_min_m}
         return self._obs(frame), info
 
+    # --- the phases around SUMO's step (``DenseMergeVecEnv`` steps one SUMO for all its slots) -----
     def begin_step(self, action) -> None:
         if self._frame is None:
             raise RuntimeError("call reset() before step()")

@@ -20,8 +20,6 @@ from densesumo.scenario import delta_grid
 
 TraCIException = traci.TraCIException
 EGO_ID = "ego"
-_VARS = (traci.VAR_POSITION, traci.VAR_SPEED, traci.VAR_ANGLE)
-_POS, _SPEED, _ANGLE = _VARS
 
 _running: SumoSim | None = None
 
@@ -142,13 +140,6 @@ class SumoSim:
             traci.vehicle.setSpeedMode(vid, 0)
             traci.vehicle.setLaneChangeMode(vid, 0)
 
-    def subscribe_context(self, radius_m: float, vid: str = EGO_ID) -> None:
-        traci.vehicle.subscribeContext(vid, traci.CMD_GET_VEHICLE_VARIABLE, radius_m, list(_VARS))
-
-    def unsubscribe_context(self, radius_m: float, vid: str = EGO_ID) -> None:
-        """Drop a vehicle's context subscription (before removing it: SUMO would look it up at the next step)."""
-        traci.vehicle.unsubscribeContext(vid, traci.CMD_GET_VEHICLE_VARIABLE, radius_m)
-
     def move_ego(self, edge: str, lane_index: int, x_front: float, y_front: float, angle_deg: float,
                  speed: float, vid: str = EGO_ID) -> None:
         """Place the ego's front bumper; the edge/lane hint decides which SUMO lane holds it."""
@@ -192,22 +183,22 @@ class SumoSim:
     def step(self) -> None:
         traci.simulationStep()
 
-    def read_context(self, vid: str = EGO_ID) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
-        """Vehicles near the ego (its context subscription), without the ego.
+    def read_vehicles(self, ids: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Front-bumper positions (n, 2), speeds (n,) and SUMO angles in degrees (n,) of ``ids``, in that order.
 
-        Returns ids, front-bumper positions (n, 2), speeds (n,), SUMO angles in degrees (n,).
+        Per-vehicle getters in a fixed order: the cheapest full read measured (``notes/perf.md``), cheaper
+        than a context subscription, which SUMO pays twice — inside ``simulationStep`` (1.2–1.3× slower
+        with it on) and again converting its result dicts.
         """
-        res = traci.vehicle.getContextSubscriptionResults(vid)
-        res.pop(vid, None)
-        ids = list(res)
         n = len(ids)
         if n == 0:
-            return ids, np.empty((0, 2)), np.empty(0), np.empty(0)
-        vals = list(res.values())
-        pos = np.array([r[_POS] for r in vals], dtype=np.float64)
-        speed = np.fromiter((r[_SPEED] for r in vals), dtype=np.float64, count=n)
-        angle = np.fromiter((r[_ANGLE] for r in vals), dtype=np.float64, count=n)
-        return ids, pos, speed, angle
+            return np.empty((0, 2)), np.empty(0), np.empty(0)
+        v = traci.vehicle
+        get_pos, get_speed, get_angle = v.getPosition, v.getSpeed, v.getAngle
+        pos = np.array([get_pos(i) for i in ids], dtype=np.float64)
+        speed = np.fromiter(map(get_speed, ids), dtype=np.float64, count=n)
+        angle = np.fromiter(map(get_angle, ids), dtype=np.float64, count=n)
+        return pos, speed, angle
 
     def read_all(self, prefix: str = "", ego: str = EGO_ID) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
         """Every vehicle whose id starts with ``prefix``, but the ego, with getters (slow; for the snapshot,

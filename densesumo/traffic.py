@@ -114,12 +114,6 @@ class Traffic:
         """The drivers layer's commands for the coming SUMO step (``frame``: the last one's read)."""
         self.frame, self.ego = frame, ego
         cfg = self.cfg
-        for vid in self.sim.arrived():
-            i = self._index.get(vid)
-            if i is not None:
-                self._alive[i] = False
-                self._yield[i] = False
-                self._ctrl[i] = False
         self._lateral(dt)
         self._cooperate(dt)
         self._stop_and_go(t_s, dt)
@@ -128,11 +122,22 @@ class Traffic:
         if cfg.refill and step_count % _REFILL_EVERY == 0:
             self._refill()
 
-    def observe(self, ids: list[str], pos: np.ndarray, v: np.ndarray, angle: np.ndarray):
-        """Registry index, centre x, y, heading, speed, road lane and yielding flag of the vehicles SUMO read back
-        (positions of their front bumpers, SUMO angles), with the drivers layer's lateral state added."""
-        idx = self.indices(ids)
+    def observe(self, ego: EgoState):
+        """Registry index, centre x, y, heading, speed, road lane and yielding flag of the vehicles near the
+        ego (front bumper within ``context_radius_m`` of the ego's), read from SUMO with getters in registry
+        order, with the drivers layer's lateral state added. Vehicles that left the network in the last
+        SUMO step are dropped from the registry first."""
+        for vid in self.sim.arrived():
+            i = self._index.get(vid)
+            if i is not None:
+                self._alive[i] = self._yield[i] = self._ctrl[i] = False
+        alive = np.flatnonzero(self._alive)
+        pos, v, angle = self.sim.read_vehicles([self._ids[i] for i in alive])
         pos[:, 1] -= self.names.copy.y_offset_m  # into the road's own frame (exact: offsets are whole metres)
+        xf, yf = ego.front(self._half_len)
+        r = self.sumo_cfg.context_radius_m
+        near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
+        idx, pos, v, angle = alive[near], pos[near], v[near], angle[near]
         if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
             x = pos[:, 0] - self._half_len
             y_lane = pos[:, 1]

@@ -5,13 +5,10 @@ Each of the K slots is a :class:`~densesumo.env.DenseMergeEnv` on one road copy 
 single env, and slot i seeded ``seed + i`` plays exactly the episodes ``DenseMergeEnv`` seeded
 ``seed + i`` plays (``tests/test_batch.py``). One ``simulationStep`` advances all slots.
 
-Autoreset is gymnasium's ``NEXT_STEP`` mode: the step after a slot's episode ended starts its next
-episode (the action given for that slot is ignored, its reward is 0, ``terminated`` and ``truncated``
-false) — a reset needs a SUMO step of its own, which the next step provides for every slot at once.
-
-Not yet: the drivers layer and the observation run per slot (not batched over K), so this is not faster
-than K single envs (``densesumo.batch``); stable-baselines3's vector env resets in the same step, which a
-reset that needs a SUMO step cannot do without a stray transition — the SB3 adapter is issue 10's next step.
+Autoreset is gymnasium's ``SAME_STEP`` mode: a slot whose episode ends in a step is reset in that step
+(a reset places the scene and needs no SUMO step); its last observation and info are in
+``infos["final_obs"]`` / ``infos["final_info"]``, and the observation returned is the next episode's first.
+``densesumo.sb3`` wraps it for stable-baselines3.
 """
 
 from __future__ import annotations
@@ -28,7 +25,7 @@ from densesumo.state import Control
 
 
 class DenseMergeVecEnv(VectorEnv):
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int = 8, **env_kwargs: Any) -> None:
         probe = DenseMergeEnv(**env_kwargs)  # validates the arguments; never starts SUMO
@@ -40,47 +37,52 @@ class DenseMergeVecEnv(VectorEnv):
         self.single_action_space = probe.action_space
         self.observation_space = batch_space(probe.observation_space, num_envs)
         self.action_space = batch_space(probe.action_space, num_envs)
-        self._needs_reset = np.ones(num_envs, dtype=bool)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         seeds = [None if seed is None else seed + i for i in range(self.num_envs)] if not isinstance(seed, list) \
             else seed
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} envs")
-        for env, s in zip(self.envs, seeds, strict=True):
-            env.begin_reset(seed=s, options=options)
-        self.batch.sim.step()
         infos: dict[str, Any] = {}
         obs = []
-        for i, env in enumerate(self.envs):
-            o, info = env.finish_reset()
+        for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
+            o, info = env.reset(seed=s, options=options)
             obs.append(o)
             infos = self._add_info(infos, info, i)
-        self._needs_reset[:] = False
         return self._stack(obs), infos
 
     def step(self, actions):
-        actions = np.asarray(actions, dtype=np.float32)
-        resetting = self._needs_reset.copy()
-        for i, env in enumerate(self.envs):
-            if resetting[i]:
-                env.begin_reset()
-            else:
-                env.begin_step(actions[i])
-        self.batch.sim.step()
         obs, infos = [], {}
         rewards = np.zeros(self.num_envs)
         terms = np.zeros(self.num_envs, dtype=bool)
         truncs = np.zeros(self.num_envs, dtype=bool)
-        for i, env in enumerate(self.envs):
-            if resetting[i]:
-                o, info = env.finish_reset()
-            else:
-                o, rewards[i], terms[i], truncs[i], info = env.finish_step()
+        for i, (o, rewards[i], terms[i], truncs[i], info, final) in enumerate(self.step_slots(actions)):
+            if final is not None:
+                infos = self._add_info(infos, {"final_obs": final[0], "final_info": final[1]}, i)
             obs.append(o)
             infos = self._add_info(infos, info, i)
-        self._needs_reset = terms | truncs
         return self._stack(obs), rewards, terms, truncs, infos
+
+    def step_slots(self, actions) -> list[tuple[Any, float, bool, bool, dict, tuple[Any, dict] | None]]:
+        """One step of every slot, as a list of (observation, reward, terminated, truncated, info, final)
+        per slot; a slot whose episode ended is reset at once: its observation and info are then the next
+        episode's first and ``final`` holds the ended episode's last (observation, info), else None."""
+        actions = np.asarray(actions)
+        if actions.shape != self.action_space.shape:
+            raise ValueError(f"actions: expected shape {self.action_space.shape} (num_envs={self.num_envs}, "
+                             f"action dims), got {actions.shape}")
+        for env, a in zip(self.envs, actions.astype(np.float32, copy=False), strict=True):
+            env.begin_step(a)
+        self.batch.sim.step()
+        out = []
+        for env in self.envs:
+            o, r, te, tr, info = env.finish_step()
+            final = None
+            if te or tr:
+                final = (o, info)
+                o, info = env.reset()
+            out.append((o, r, te, tr, info, final))
+        return out
 
     def _stack(self, obs: list) -> Any:
         out = create_empty_array(self.single_observation_space, self.num_envs)

@@ -12,7 +12,13 @@ Per step (0.2 s):
 3. stop-and-go desired speeds are ramped and applied with ``setMaxSpeed``; random lane changes are
    requested with ``changeLane``; the through lanes are refilled at their upstream end;
 4. the ego is synced with ``moveToXY(keepRoute=2)`` (lane hint = the lane holding its centre) and
-   ``setSpeed``; SUMO steps; nearby vehicles are read from the ego's context subscription.
+   ``setSpeed``; SUMO steps; the vehicles are read back with per-vehicle getters and those within
+   ``context_radius_m`` of the ego form the frame.
+
+A reset places the episode's scene (forced insertions: SUMO holds every car where it was put at once) and
+its first frame is that scene at t = 0: the traffic's first move is the step with the ego's first action,
+as in the authors' simulator. (Until issue 10 the first frame came after a SUMO step in which the
+traffic moved with the ego held in place.)
 """
 
 from __future__ import annotations
@@ -74,13 +80,43 @@ class World:
     def reset(self, seed: int, scenario: ScenarioConfig | None = None) -> Frame:
         """Start the episode of ``seed``: everything about it follows from that integer.
 
-        ``scenario`` replaces the configuration from this episode on (same lanes and IDM δ range).
+        ``scenario`` replaces the configuration from this episode on (same lanes and IDM δ range). The
+        first frame is the scene as placed, at t = 0, before anyone has moved (SUMO places forced
+        insertions at once): a reset needs no SUMO step of its own, so a scenario slot of a shared
+        simulation can start its next episode between two steps of the others. In a shared simulation
+        the previous episode's vehicles are removed first and the new episode's ids get a fresh prefix
+        (``s<copy>e<n>.``).
         """
+        if scenario is not None and scenario != self.cfg:
+            if scenario.lanes != self.cfg.lanes or scenario.idm_delta != self.cfg.idm_delta:
+                raise ValueError("a per-episode scenario must keep lanes and idm_delta")
+            self.cfg = scenario
+            self.tracker = EpisodeTracker(scenario)
+        ep = sample_episode(seed, self.cfg, self.road)
         if self.shared:
-            raise RuntimeError("a scenario slot of a shared simulation is reset by its BatchWorld")
-        self.begin_reset(seed, scenario)
-        self.sim.step()
-        return self.finish_reset()
+            if self.episode is not None:  # leave nothing of the last episode in the simulation
+                self.sim.remove_vehicles([*self.traffic.alive_ids(), self.names.ego])
+            self._episodes += 1
+            self.names = SumoNames(self.names.copy, prefix=f"s{self.names.copy.index}e{self._episodes}.")
+        else:
+            self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
+        self.episode = ep
+        self.traffic.reset(ep, self.cfg, self.names)
+        self.ego = ep.ego
+        front = ep.ego.front(self._half_len)
+        names = self.names
+        if self.ego_mode == "external":
+            self.sim.add_ego("ego", names.route_approach, names.approach_lane(0), front[0], ep.ego.v, external=True,
+                             vid=names.ego)
+            self._sync_ego()
+        else:
+            self.sim.add_ego("ego_idm", names.route_through, names.approach_lane(0), front[0], ep.ego.v,
+                             external=False, vid=names.ego)
+            self._read_sumo_ego(jerk=0.0)
+        self.step_count = 0
+        frame = self._observe()
+        self.tracker.reset(frame.min_distance_m)
+        return frame
 
     def step(self, control: tuple[float, float] = (0.0, 0.0), mode: Control | str = Control.JERK) -> Frame:
         """Advance 0.2 s. ``mode``: ``jerk`` (j, δ̇), ``direct`` (a, δ) or ``sumo`` (a SUMO-driven ego: the
@@ -100,46 +136,6 @@ class World:
             timings["sumo_step"] = timings.get("sumo_step", 0.0) + perf_counter() - t1
 
     # --- the phases around SUMO's step (a shared simulation steps once for all its slots) ---------
-    def begin_reset(self, seed: int, scenario: ScenarioConfig | None = None) -> None:
-        """Everything of :meth:`reset` before SUMO's step. In a shared simulation the previous episode's
-        vehicles are removed first and the new episode's ids get a fresh prefix (``s<copy>e<n>.``)."""
-        if scenario is not None and scenario != self.cfg:
-            if scenario.lanes != self.cfg.lanes or scenario.idm_delta != self.cfg.idm_delta:
-                raise ValueError("a per-episode scenario must keep lanes and idm_delta")
-            self.cfg = scenario
-            self.tracker = EpisodeTracker(scenario)
-        ep = sample_episode(seed, self.cfg, self.road)
-        if self.shared:
-            if self.episode is not None:  # leave nothing of the last episode in the simulation
-                gone = self.traffic.alive_ids()
-                self.sim.unsubscribe_context(self.sumo_cfg.context_radius_m, vid=self.names.ego)
-                self.sim.remove_vehicles([*gone, self.names.ego])
-            self._episodes += 1
-            self.names = SumoNames(self.names.copy, prefix=f"s{self.names.copy.index}e{self._episodes}.")
-        else:
-            self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
-        self.episode = ep
-        self.traffic.reset(ep, self.cfg, self.names)
-        self.ego = ep.ego
-        front = ep.ego.front(self._half_len)
-        names = self.names
-        if self.ego_mode == "external":
-            self.sim.add_ego("ego", names.route_approach, names.approach_lane(0), front[0], ep.ego.v, external=True,
-                             vid=names.ego)
-            self._sync_ego()
-        else:
-            self.sim.add_ego("ego_idm", names.route_through, names.approach_lane(0), front[0], ep.ego.v,
-                             external=False, vid=names.ego)
-        self.sim.subscribe_context(self.sumo_cfg.context_radius_m, vid=names.ego)
-        self.step_count = 0
-
-    def finish_reset(self) -> Frame:
-        if self.ego_mode == "sumo":
-            self._read_sumo_ego(jerk=0.0)
-        frame = self._observe()
-        self.tracker.reset(frame.min_distance_m)
-        return frame
-
     def begin_step(self, control: tuple[float, float] = (0.0, 0.0), mode: Control | str = Control.JERK) -> None:
         """Everything of :meth:`step` before SUMO's step: the ego moves, the drivers decide, the ego is synced."""
         if self.frame is None or self.episode is None:
@@ -210,7 +206,7 @@ class World:
                            psi=psi, v=v, a=a, jerk=j, stalled=False)
 
     def _observe(self) -> Frame:
-        idx, x, y, psi, v, lane, yielding = self.traffic.observe(*self.sim.read_context(self.names.ego))
+        idx, x, y, psi, v, lane, yielding = self.traffic.observe(self.ego)
         ego = self.ego
         ego_lane = self._lane_index(ego.y)
         min_d = self._min_distance(ego, x, y, psi)

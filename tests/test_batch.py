@@ -48,26 +48,23 @@ def test_a_slot_plays_the_single_envs_episode_whatever_the_others_do(stop_and_go
     try:
         target = 2  # copy 2 of the net: 400 m beside copy 0
         other = np.random.default_rng(1)
-        frames = b.step(resets={0: 11, 1: 12, 2: seeds[0], 3: 13})
+        frames = [b.reset(i, s) for i, s in enumerate((11, 12, seeds[0], 13))]
         got, episode, next_seed, other_resets = [[frames[target]]], 0, 100, 0
         while True:
             ctrl = other.uniform([-4.0, -0.25], [2.0, 0.3], (4, 2))
-            resets = {}
-            for i, f in enumerate(frames):
+            ctrl[target] = drive(frames[target])
+            frames = b.step(ctrl)
+            got[episode].append(frames[target])
+            for i, f in enumerate(frames):  # the others reset at all sorts of times, between two steps
                 if i != target and (f.outcome or other.random() < 0.06):
-                    resets[i], next_seed = next_seed, next_seed + 1
-            other_resets += len(resets)
+                    frames[i], next_seed = b.reset(i, next_seed), next_seed + 1
+                    other_resets += 1
             if len(got[episode]) == len(expected[episode]):  # the target's episode is over: its next one
                 episode += 1
                 if episode == len(seeds):
                     break
-                resets[target] = seeds[episode]
-            else:
-                ctrl[target] = drive(frames[target])
-            frames = b.step(ctrl, resets=resets)
-            if target in resets:
-                got.append([])
-            got[episode].append(frames[target])
+                frames[target] = b.reset(target, seeds[episode])
+                got.append([frames[target]])
     finally:
         b.close()
     assert other_resets > 10  # the other slots did reset, at all sorts of times
@@ -81,13 +78,17 @@ def test_a_slot_plays_the_single_envs_episode_whatever_the_others_do(stop_and_go
 def test_bad_slot_counts_and_misuse_are_refused():
     with pytest.raises(ValueError, match="from 1 to 16"):
         BatchWorld(17)
+    with pytest.raises(ValueError, match="k=0"):
+        BatchWorld(0)
     b = BatchWorld(2)
     try:
-        with pytest.raises(RuntimeError, match="reset by its BatchWorld"):
-            b.slots[0].reset(1)
+        with pytest.raises(RuntimeError, match="stepped by its BatchWorld"):
+            b.slots[0].step((0.0, 0.0))
         with pytest.raises(RuntimeError, match="reset"):
             b.step(np.zeros((2, 2)))  # nothing started yet
-        frames = b.step(resets={0: 1, 1: 2})
+        frames = [b.reset(0, 1), b.reset(1, 2)]
+        with pytest.raises(ValueError, match="3 rows for 2 slots"):
+            b.step(np.zeros((3, 2)))
         assert frames[0].ego.x != frames[1].ego.x or frames[0].ego.y != frames[1].ego.y  # two scenes
         snap = b.slots[1].snapshot()
         assert all(i.startswith("s1e1.") for i in snap.vehicles.id)  # its own vehicles, in its own frame
@@ -98,7 +99,7 @@ def test_bad_slot_counts_and_misuse_are_refused():
 
 def test_the_vector_env_slots_play_the_single_envs_episodes():
     """DenseMergeVec-v0 slot i seeded s + i is DenseMergeEnv seeded s + i: observations, rewards, ends,
-    and the episodes after autoreset (gymnasium's next-step mode: the step after an end resets)."""
+    final observations, and the episodes after autoreset (gymnasium's same-step mode)."""
     import gymnasium as gym
 
     import densesumo
@@ -112,16 +113,18 @@ def test_the_vector_env_slots_play_the_single_envs_episodes():
     try:
         obs, _ = v.reset(seed=seed)
         log = [[("reset", obs["grid"][i].copy(), obs["ego"][i].copy())] for i in range(k)]
-        ended = np.zeros(k, dtype=bool)
         for t in range(n):
-            obs, r, te, tr, _ = v.step(acts[t])
+            obs, r, te, tr, info = v.step(acts[t])
             for i in range(k):
-                if ended[i]:
-                    assert r[i] == 0.0 and not te[i] and not tr[i]
+                if te[i] or tr[i]:
+                    assert info["_final_obs"][i]
+                    last = info["final_obs"][i]
+                    log[i].append(("step", last["grid"].copy(), last["ego"].copy(), r[i], te[i], tr[i], acts[t, i]))
                     log[i].append(("reset", obs["grid"][i].copy(), obs["ego"][i].copy()))
                 else:
                     log[i].append(("step", obs["grid"][i].copy(), obs["ego"][i].copy(), r[i], te[i], tr[i], acts[t, i]))
-            ended = te | tr
+        with pytest.raises(ValueError, match=r"expected shape \(3, 2\)"):
+            v.step(acts[0, :2])
     finally:
         v.close()
     for i in range(k):

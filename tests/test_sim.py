@@ -179,12 +179,14 @@ def record_speeds(w: World, seed: int, steps: int = 200):
     w.reset(seed)
     w.ego = dataclasses.replace(w.ego, y=w.road.lane_center_y[0], psi=0.0, v=0.0)
     speeds, min_accel = {}, 0.0
-    for _ in range(steps):
+    for t in range(steps):
         w.step((0.0, 0.0), "direct")
         a = w.read_all()
         for i, v in zip(a["idx"], a["v"], strict=True):
             speeds.setdefault(int(i), []).append(v)
-        min_accel = min(min_accel, float(a["accel"].min()))
+        if t:  # the first step follows the forced dense placement: SUMO stops a car placed inside its safe
+            # gap at once, which can be a little beyond the emergency decel (from ≤ 2 m/s to 0 in one step)
+            min_accel = min(min_accel, float(a["accel"].min()))
     return {i: np.array(v) for i, v in speeds.items() if len(v) == steps}, min_accel
 
 

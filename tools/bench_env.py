@@ -1,18 +1,21 @@
 #!/usr/bin/env python3
-"""Env speed: full env steps/s vs the bare SUMO step + read of the same scenario (issue 3 §7).
+"""Env speed: the env step against the bare SUMO floor, K scenarios per SUMO, and PPO's fps (issues 3, 10).
 
-    python tools/bench_env.py                 # N = 15, 60, 100; 2000 steps each
-    python tools/bench_env.py --n 60 --steps 5000
+    python tools/bench_env.py                          # N = 15, 60, 100; 2000 steps each
+    python tools/bench_env.py --n 60 --vector 1 4 16 --floor 1 16 --ppo 16384
 
 For each N, in one process and one run (this VM is noisy: compare the ratio, not absolute numbers):
-- ``sumo``: the ego's moveToXY + setSpeed sync, simulationStep and reading its context subscription into
-  numpy (what SUMO itself must do for this scenario), with the ego parked;
+- ``sumo``: the ego's moveToXY + setSpeed sync, simulationStep and the getters of every vehicle of the
+  scenario into numpy (what SUMO itself must do for this scenario), with the ego parked;
 - ``core``: World.step (drivers layer + ego sync + SUMO + reads), no observation;
 - ``env``: DenseMergeEnv.step with random actions (core + observation + reward + info);
 and a per-step breakdown of the env step. Episodes are reset as they end (resets are not timed).
 
-``--vector 1 4 16`` then times ``DenseMergeVec-v0`` (K scenarios in one SUMO, issue 10) at N = 60: µs per
-scenario-step with random actions, autoresets included, beside the single env's step in the same run.
+``--floor 1 16``: the bare floor with K scenarios in one SUMO (N = 60, egos parked): µs per scenario-step
+for the step alone, + the K ego syncs, + the getters of all vehicles. ``--vector 1 4 16``: ``DenseMergeVec-v0``
+at N = 60, µs per scenario-step with random actions, autoresets included, beside the single env and the
+floor. ``--ppo STEPS``: SB3 PPO with the paper-e1 preset for STEPS steps with ``--backend subproc`` and
+``batched``, side by side (SB3's own ``time/fps``, the update included).
 """
 
 from __future__ import annotations
@@ -36,11 +39,15 @@ def bench(n: int, steps: int, seed: int = 0) -> dict[str, float]:
     while done < steps:
         w.reset(seed + ep)
         ep += 1
+        ids = w.traffic.alive_ids()
         for _ in range(200):
             t0 = time.perf_counter()
             w._sync_ego()
             w.sim.step()
-            w.sim.read_context()
+            gone = w.sim.arrived()
+            if gone:
+                ids = [i for i in ids if i not in set(gone)]
+            w.sim.read_vehicles(ids)
             elapsed += time.perf_counter() - t0
             done += 1
     out["sumo_ms"] = 1e3 * elapsed / done
@@ -94,15 +101,47 @@ def bench(n: int, steps: int, seed: int = 0) -> dict[str, float]:
     return out
 
 
-def bench_vector(ks: list[int], steps: int, seed: int = 0) -> None:
+def bench_floor(k: int, steps: int, seed: int = 0) -> dict[str, float]:
+    """Bare SUMO with K scenarios (N = 60) in one simulation, egos parked: µs per scenario-step."""
+    from densesumo.batch import BatchWorld
+
+    b = BatchWorld(k)
+    out = {"step": 0.0, "sync": 0.0, "read": 0.0}
+    done = 0
+    try:
+        while done < steps:
+            for i in range(k):
+                b.reset(i, seed + done + i)
+            ids = [w.traffic.alive_ids() for w in b.slots]
+            for _ in range(100):
+                t0 = time.perf_counter()
+                for w in b.slots:
+                    w._sync_ego()
+                t1 = time.perf_counter()
+                b.sim.step()
+                t2 = time.perf_counter()
+                gone = set(b.sim.arrived())
+                for j, w in enumerate(b.slots):
+                    if gone:
+                        ids[j] = [i for i in ids[j] if i not in gone]
+                    w.sim.read_vehicles(ids[j])
+                t3 = time.perf_counter()
+                out["sync"] += t1 - t0
+                out["step"] += t2 - t1
+                out["read"] += t3 - t2
+                done += k
+    finally:
+        b.close()
+    return {key: 1e6 * v / done for key, v in out.items()}
+
+
+def bench_vector(ks: list[int], steps: int, seed: int = 0) -> dict[int, float]:
     import gymnasium as gym
 
     import densesumo
 
     rng = np.random.default_rng(seed)
-    single = bench(60, steps, seed)["env_ms"]
-    print(f"\n| K | µs per scenario-step (vector env, N = 60) | vs the single env ({1e3 * single:.0f} µs) |")
-    print("|---|---|---|")
+    res = {}
     for k in ks:
         v = gym.make_vec(densesumo.VEC_ENV_ID, num_envs=k)
         v.reset(seed=seed)
@@ -110,9 +149,29 @@ def bench_vector(ks: list[int], steps: int, seed: int = 0) -> None:
         t0 = time.perf_counter()
         for _ in range(n):
             v.step(rng.uniform(-1, 1, (k, 2)).astype(np.float32))
-        per = (time.perf_counter() - t0) / (n * k)
+        res[k] = 1e6 * (time.perf_counter() - t0) / (n * k)
         v.close()
-        print(f"| {k} | {1e6 * per:.0f} | {single / (1e3 * per):.2f}× |", flush=True)
+    return res
+
+
+def bench_ppo(steps: int) -> dict[str, float]:
+    """SB3 PPO fps with the paper-e1 preset for each backend (SB3's time/fps over the whole run)."""
+    import csv
+    import tempfile
+    from pathlib import Path
+
+    from training.presets import PRESETS
+    from training.train import train
+
+    fps = {}
+    for backend in ("subproc", "batched"):
+        with tempfile.TemporaryDirectory(prefix="bench_ppo_") as tmp:
+            cfg = PRESETS["paper-e1"].replace(total_steps=steps, backend=backend, checkpoint_every=10 ** 9,
+                                              eval_every=10 ** 9)
+            train(cfg, Path(tmp) / "run", progress=False)
+            rows = list(csv.DictReader((Path(tmp) / "run" / "progress.csv").open()))
+            fps[backend] = float(rows[-1]["time/fps"])
+    return fps
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, nargs="+", default=[15, 60, 100], help="vehicles (N)")
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--vector", type=int, nargs="*", default=None, help="also time DenseMergeVec-v0 at these K")
+    p.add_argument("--floor", type=int, nargs="*", default=None, help="also time the bare floor at these K")
+    p.add_argument("--ppo", type=int, default=0, metavar="STEPS", help="also time PPO training, both backends")
     args = p.parse_args(argv)
     print("| N | bare SUMO sync+step+read (ms) | core step (ms) | env step (ms) | env steps/s | env / bare | "
           "breakdown of the env step (ms): SUMO step · reads · drivers · observation · reward · rest |")
@@ -131,8 +192,29 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['env_ms'] / r['sumo_ms']:.2f} | {r['sumo_step_ms']:.3f} · {r['read_ms']:.3f} · "
               f"{r['drivers_ms']:.3f} · {r['observation_ms']:.3f} · {r['reward_ms']:.3f} · {rest:.3f} |",
               flush=True)
+    floor = {k: bench_floor(k, args.steps) for k in args.floor or []}
+    if floor:
+        print("\n| K scenarios in one SUMO (N = 60) | step only | + K ego syncs | + getters of all vehicles (the floor) |")
+        print("|---|---|---|---|")
+        for k, f in floor.items():
+            print(f"| {k} | {f['step']:.0f} µs | {f['step'] + f['sync']:.0f} µs | "
+                  f"{f['step'] + f['sync'] + f['read']:.0f} µs |", flush=True)
     if args.vector:
-        bench_vector(args.vector, args.steps)
+        single = 1e3 * bench(60, args.steps)["env_ms"]
+        best_floor = min((f["step"] + f["sync"] + f["read"] for f in floor.values()), default=None)
+        vec = bench_vector(args.vector, args.steps)
+        print(f"\n| K | vector env µs per scenario-step (N = 60) | scenario-steps/s | vs the single env ({single:.0f} µs)"
+              + (f" | vs the best floor ({best_floor:.0f} µs)" if best_floor else "") + " |")
+        print("|---|---|---|---|" + ("---|" if best_floor else ""))
+        for k, us in vec.items():
+            print(f"| {k} | {us:.0f} | {1e6 / us:.0f} | {single / us:.2f}× faster"
+                  + (f" | {us / best_floor:.2f}×" if best_floor else "") + " |", flush=True)
+    if args.ppo:
+        fps = bench_ppo(args.ppo)
+        print(f"\n| PPO, paper-e1 preset, {args.ppo} steps | fps |\n|---|---|")
+        for backend, f in fps.items():
+            print(f"| --backend {backend} | {f:.0f} |")
+        print(f"| batched / subproc | {fps['batched'] / fps['subproc']:.2f}× |")
     return 0
 
 

@@ -19,6 +19,11 @@ class TrainConfig:
     total_steps: int = 10_000_000
     seed: int = 0
     n_envs: int = 8
+    backend: str = "batched"
+    """``batched``: ``processes`` SUMO processes × ``n_envs / processes`` scenarios each (``densesumo.sb3``);
+    ``subproc``: one process per env (SB3's ``SubprocVecEnv``, the backend before issue 10)."""
+    processes: int = 0
+    """Worker processes of the batched backend; 0 = one per core (``densesumo.sb3.split_envs``)."""
     n_steps: int = 128
     n_minibatches: int = 4
     n_epochs: int = 4

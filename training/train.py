@@ -40,7 +40,16 @@ def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool, rank: int, seed: i
     return _make
 
 
+BACKENDS = ("batched", "subproc")
+
+
 def build_vec_env(cfg: TrainConfig, seed: int):
+    if cfg.backend == "batched":
+        from densesumo.sb3 import BatchedVecEnv
+
+        return BatchedVecEnv(cfg.n_envs, dict(cfg.env, curriculum=cfg.curriculum), processes=cfg.processes)
+    if cfg.backend != "subproc":
+        raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)}")
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from densesumo.vec import RestartingSubprocVecEnv
@@ -331,6 +340,17 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     return run_dir / "model.zip"
 
 
+def _check_split(cfg: TrainConfig) -> None:
+    """Refuse a batched split that cannot be made (before the run folder exists)."""
+    if cfg.backend == "batched":
+        from densesumo.sb3 import split_envs
+
+        try:
+            split_envs(cfg.n_envs, cfg.processes)
+        except ValueError as exc:
+            raise UserError(f"--processes/--n-envs: {exc}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -338,7 +358,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", type=Path, help="run folder (default runs/<preset>-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue this run from its last checkpoint")
     p.add_argument("--total-steps", type=int)
-    p.add_argument("--n-envs", type=int)
+    p.add_argument("--n-envs", type=int, help="scenarios stepped in parallel (default 8)")
+    p.add_argument("--backend", choices=BACKENDS,
+                   help="batched (default): a few SUMO processes, each stepping several scenarios in one "
+                        "simulation; subproc: one process per scenario (SB3 SubprocVecEnv)")
+    p.add_argument("--processes", type=int,
+                   help="worker processes of the batched backend (default: one per core; must divide --n-envs)")
     p.add_argument("--seed", type=int)
     p.add_argument("--curriculum", action="store_true", help="resample N and sparser gaps each reset")
     p.add_argument("--checkpoint-every", type=int)
@@ -364,12 +389,17 @@ def main(argv: list[str] | None = None) -> int:
             raise UserError(f"--resume {args.resume}: config.json is not a densesumo run config ({exc})") from None
         if args.total_steps:
             cfg = cfg.replace(total_steps=args.total_steps)
+        if args.backend or args.processes is not None:
+            cfg = cfg.replace(backend=args.backend or cfg.backend,
+                              processes=cfg.processes if args.processes is None else args.processes)
+        _check_split(cfg)
         train(cfg, args.resume, resume=True, fresh_normalizer=args.fresh_normalizer)
         return 0
     cfg = PRESETS[args.preset]
     overrides = {k: v for k, v in dict(total_steps=args.total_steps, n_envs=args.n_envs, seed=args.seed,
                                        checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
-                                       eval_episodes=args.eval_episodes, init_from=args.init_from).items()
+                                       eval_episodes=args.eval_episodes, init_from=args.init_from,
+                                       backend=args.backend, processes=args.processes).items()
                  if v is not None}
     if args.curriculum:
         overrides["curriculum"] = True
@@ -385,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes"):
         if getattr(cfg, name) < 1:
             raise UserError(f"--{name.replace('_', '-')} {getattr(cfg, name)}: must be at least 1")
+    _check_split(cfg)
     run_dir = args.run_dir or REPO / "runs" / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         path = train(cfg, run_dir)
