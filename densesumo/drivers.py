@@ -263,25 +263,3 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
         go = (attempt[cand] & room) | slow_ok
         target[cand[go]] = s_lane[go]
     return target
-    dxm = x[None, :] - x[:, None]  # (i, j): j's centre ahead of i's
-    inf = np.inf
-    own = lane[None, :] == lane[:, None]
-    np.fill_diagonal(own, False)
-    ahead_own = np.where(own & (dxm > 0), dxm, inf)
-    lead = ahead_own.argmin(axis=1)
-    lead_gap = ahead_own.min(axis=1) - length_m
-    slow = (lead_gap < leader_range_m) & (v[lead] <= np.minimum(v_des, v))
-    lead_v = np.where(np.isfinite(lead_gap), v[lead], inf)
-    for side in (-1, 1):  # right first, so that left overrides it
-        s_lane = lane + side
-        ok_lane = movable & (s_lane >= lane_lo) & (s_lane <= lane_hi) & (lane >= lane_lo) & (lane <= lane_hi)
-        in_side = lane[None, :] == s_lane[:, None]
-        fore = np.where(in_side & (dxm >= 0), dxm, inf)
-        rear = np.where(in_side & (dxm < 0), -dxm, inf)
-        fore_gap, rear_gap = fore.min(axis=1), rear.min(axis=1)
-        room = ok_lane & (fore_gap > gap_m) & (rear_gap > gap_m)
-        fore_v = np.where(np.isfinite(fore_gap), v[fore.argmin(axis=1)], inf)
-        rear_v = np.where(np.isfinite(rear_gap), v[rear.argmin(axis=1)], -inf)
-        slow_ok = room & slow & (rear_v <= v + 1.0) & (fore_v > lead_v)
-        target[(attempt & room) | slow_ok] = s_lane[(attempt & room) | slow_ok]
-    return target

@@ -14,6 +14,7 @@ from collections.abc import Iterable, Sequence
 
 import libsumo as traci
 import numpy as np
+from libsumo import _libsumo as _lib
 
 from densesumo.config import EgoConfig, ScenarioConfig
 from densesumo.scenario import delta_grid
@@ -143,8 +144,8 @@ class SumoSim:
     def move_ego(self, edge: str, lane_index: int, x_front: float, y_front: float, angle_deg: float,
                  speed: float, vid: str = EGO_ID) -> None:
         """Place the ego's front bumper; the edge/lane hint decides which SUMO lane holds it."""
-        traci.vehicle.moveToXY(vid, edge, lane_index, x_front, y_front, angle_deg, keepRoute=2)
-        traci.vehicle.setSpeed(vid, speed)
+        _lib.vehicle_moveToXY(vid, edge, lane_index, x_front, y_front, angle_deg, keepRoute=2)
+        _lib.vehicle_setSpeed(vid, speed)
 
     def ego_sumo_state(self, vid: str = EGO_ID) -> tuple[float, float, float, float, float]:
         """(x_front, y_front, angle_deg, speed, accel) of a SUMO-driven ego."""
@@ -152,20 +153,24 @@ class SumoSim:
         return (x, y, traci.vehicle.getAngle(vid), traci.vehicle.getSpeed(vid), traci.vehicle.getAcceleration(vid))
 
     def set_speeds(self, ids: Iterable[str], speeds: Iterable[float]) -> None:
+        set_speed = _lib.vehicle_setSpeed
         for vid, s in zip(ids, speeds, strict=True):
-            traci.vehicle.setSpeed(vid, s)
+            set_speed(vid, s)
 
     def release_speeds(self, ids: Iterable[str]) -> None:
+        set_speed = _lib.vehicle_setSpeed
         for vid in ids:
-            traci.vehicle.setSpeed(vid, -1.0)
+            set_speed(vid, -1.0)
 
     def set_max_speeds(self, ids: Iterable[str], speeds: Iterable[float]) -> None:
+        set_max = _lib.vehicle_setMaxSpeed
         for vid, s in zip(ids, speeds, strict=True):
-            traci.vehicle.setMaxSpeed(vid, s)
+            set_max(vid, s)
 
     def change_lanes(self, ids: Iterable[str], lane_indices: Iterable[int], duration_s: float) -> None:
+        change = _lib.vehicle_changeLane
         for vid, k in zip(ids, lane_indices, strict=True):
-            traci.vehicle.changeLane(vid, int(k), duration_s)
+            change(vid, int(k), duration_s)
 
     def remove_vehicles(self, ids: Iterable[str]) -> None:
         for vid in ids:
@@ -193,9 +198,9 @@ class SumoSim:
         n = len(ids)
         if n == 0:
             return np.empty((0, 2)), np.empty(0), np.empty(0)
-        v = traci.vehicle
-        get_pos, get_speed, get_angle = v.getPosition, v.getSpeed, v.getAngle
-        pos = np.array([get_pos(i) for i in ids], dtype=np.float64)
+        # the SWIG functions themselves: libsumo's Python wrappers around them cost as much again
+        get_pos, get_speed, get_angle = _lib.vehicle_getPosition, _lib.vehicle_getSpeed, _lib.vehicle_getAngle
+        pos = np.array([get_pos(i, False) for i in ids], dtype=np.float64)
         speed = np.fromiter(map(get_speed, ids), dtype=np.float64, count=n)
         angle = np.fromiter(map(get_angle, ids), dtype=np.float64, count=n)
         return pos, speed, angle
