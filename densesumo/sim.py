@@ -188,8 +188,12 @@ class SumoSim:
     def step(self) -> None:
         traci.simulationStep()
 
-    def read_vehicles(self, ids: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def read_vehicles(self, ids: Sequence[str], angles: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Front-bumper positions (n, 2), speeds (n,) and SUMO angles in degrees (n,) of ``ids``, in that order.
+
+        ``angles=False``: the angles are not read and come back as 90° (heading along +x): what SUMO
+        reports on these straight roads whenever lane changes are instantaneous (no
+        ``--lanechange.duration``, no sublane model; measured: 236,490 of 236,490 reads).
 
         Per-vehicle getters in a fixed order: the cheapest full read measured (``notes/perf.md``), cheaper
         than a context subscription, which SUMO pays twice — inside ``simulationStep`` (1.2–1.3× slower
@@ -202,6 +206,8 @@ class SumoSim:
         get_pos, get_speed, get_angle = _lib.vehicle_getPosition, _lib.vehicle_getSpeed, _lib.vehicle_getAngle
         pos = np.array([get_pos(i, False) for i in ids], dtype=np.float64)
         speed = np.fromiter(map(get_speed, ids), dtype=np.float64, count=n)
+        if not angles:
+            return pos, speed, np.full(n, 90.0)
         angle = np.fromiter(map(get_angle, ids), dtype=np.float64, count=n)
         return pos, speed, angle
 

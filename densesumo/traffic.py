@@ -82,6 +82,9 @@ class Traffic:
         self._half_len = cfg.vehicle_length_m / 2.0
         self._lane_y = np.asarray(road.lane_center_y)
         self._delta_values = delta_grid(cfg)
+        self._read_angles = any(a.startswith(("--lanechange.duration", "--lateral-resolution"))
+                                for a in sumo_cfg.extra_args)
+        """Headings other than +x exist only with continuous lane changes or the sublane model."""
         self.frame: Frame | None = None
         self.ego: EgoState | None = None
 
@@ -132,7 +135,7 @@ class Traffic:
             if i is not None:
                 self._alive[i] = self._yield[i] = self._ctrl[i] = False
         alive = np.flatnonzero(self._alive)
-        pos, v, angle = self.sim.read_vehicles([self._ids[i] for i in alive])
+        pos, v, angle = self.sim.read_vehicles([self._ids[i] for i in alive], angles=self._read_angles)
         pos[:, 1] -= self.names.copy.y_offset_m  # into the road's own frame (exact: offsets are whole metres)
         xf, yf = ego.front(self._half_len)
         r = self.sumo_cfg.context_radius_m

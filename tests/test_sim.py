@@ -331,3 +331,25 @@ def test_the_pure_modules_import_without_libsumo():
             "or m in ('densesumo.sim', 'densesumo.world')); print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_sumo_angles_are_read_only_where_sumo_can_turn_a_car(make_world):
+    # lane changes are instantaneous by default: SUMO reports 90° for every car, so angles are not read
+    with make_world() as w:
+        w.reset(3)
+        assert not w.traffic._read_angles
+        assert np.all(w.sim.read_vehicles(w.traffic.alive_ids())[2] == 90.0)
+    # continuous lane changes: a car changing lanes turns, and the frame's heading shows it
+    with make_world(sumo=SumoConfig(extra_args=("--lanechange.duration", "3")), n_vehicles=20, gap_min_m=10.0) as w:
+        f = w.reset(3)
+        assert w.traffic._read_angles
+        movers = f.idx[(f.lane == 1) & (f.x - 2.0 > w.road.approach_end_x)][:3]  # on the exit edge
+        assert len(movers)
+        w.sim.change_lanes(w.vehicle_ids(movers), [1] * len(movers), 5.0)  # its SUMO lane 1 = road lane 2
+        turned = 0.0
+        for _ in range(10):
+            f = w.step((0.0, 0.0), "direct")
+            sel = np.isin(f.idx, movers)
+            lat_psi = w.traffic.lateral(f.idx[sel])[1]
+            turned = max(turned, float(np.abs(f.psi[sel] - lat_psi).max(initial=0.0)))
+        assert turned > 0.01

@@ -1,0 +1,82 @@
+#!/usr/bin/env python3
+"""How many evaluation episodes no jerk-limited ego can win: full braking from the first step still collides.
+
+    python tools/dense_start_bound.py --episodes 100 --json results/dense-start-bound.json
+
+For every paper-tables cell (E1/E2 × driver mix) and the evaluation seeds of ``densesumo evaluate``
+(2·10⁹ + k), the ego brakes as hard as its limits allow from step 0 (jerk −4 m/s³, no steering) and we
+record whether it is hit or hits something before it stands still (within 8 s). In such a seed the
+lane-0 car ahead, or the follower, closes the gap faster than any action can open it — the dense start
+(gaps 0.5–3.2 m, IDM braking up to 9 m/s², an ego at a = 0 whose braking builds at 4 m/s³) — so every
+policy that acts with jerk and steering rate has at most ``1 − share`` success there. (A policy could
+sometimes steer clear; braking is the strongest evasive action the first second allows, heading changes
+being limited to 0.4 rad/s.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+EXPERIMENTS = {"E1": 0.0, "E2": 0.5}
+DRIVERS = ("cooperative", "mixed", "aggressive")
+
+
+def bound(stop_and_go: float, drivers: str, seeds: list[int]) -> dict:
+    from densesumo.env import DenseMergeEnv
+
+    env = DenseMergeEnv(stop_and_go=stop_and_go, drivers=drivers)
+    brake = env.controls_to_action((env.ego_cfg.jerk_mps3[0], 0.0))
+    hit, classes, steps = [], Counter(), []
+    try:
+        for s in seeds:
+            env.reset(seed=s)
+            for t in range(40):
+                _, _, term, trunc, info = env.step(brake)
+                if term or trunc:
+                    break
+                if env.state.ego.v <= 0.0:
+                    break
+            if info.get("outcome") == "collision":
+                hit.append(s)
+                classes[info.get("collision_class")] += 1
+                steps.append(t + 1)
+    finally:
+        env.close()
+    return {"episodes": len(seeds), "collide": len(hit), "share": len(hit) / len(seeds), "seeds": hit,
+            "classes": dict(classes), "median_step": float(np.median(steps)) if steps else None}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from densesumo.seeds import eval_seeds
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--json", type=Path, help="write the figures here (refused if the file exists)")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes {args.episodes}: must be at least 1")
+    if args.json and args.json.exists():
+        p.error(f"--json {args.json}: exists already; choose a new file")
+    seeds = eval_seeds(args.episodes)
+    out = {}
+    print("| cell | episodes | full braking from step 0 still collides | classes |\n|---|---|---|---|")
+    for exp, sg in EXPERIMENTS.items():
+        for d in DRIVERS:
+            r = bound(sg, d, seeds)
+            out[f"{exp} {d}"] = r
+            print(f"| {exp} {d} | {r['episodes']} | {r['collide']} ({100 * r['share']:.0f} %) | {r['classes']} |",
+                  flush=True)
+    if args.json:
+        args.json.write_text(json.dumps({"command": " ".join(["python", "tools/dense_start_bound.py", *sys.argv[1:]]),
+                                         "cells": out}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
