@@ -1,20 +1,21 @@
-"""K merge scenarios in one SUMO simulation (issue 10): the first step of the batch-first core.
+"""K merge scenarios in one SUMO simulation (issue 10): the batch-first core.
 
 :class:`BatchWorld` runs K independent scenario slots on the copies of a ``--copies`` net
 (``tools/make_net.py``; copy k lies 200 m beside copy k − 1, connected to none), one
 :class:`~densesumo.world.World` per slot sharing one :class:`~densesumo.sim.SumoSim`, and a single
 ``simulationStep`` per step for all of them. A slot that ends is reset between two steps (a reset places
-the scene and needs no SUMO step); its episode is the single env's episode of the same seed, bit for bit, whatever the other slots
-do and whenever they reset (``tests/test_batch.py``): SUMO draws no random numbers with these vTypes
-(``notes/perf.md``), every Python draw comes from the slot's own episode streams, the copies cannot see
-each other, and every position is moved into the copy's own frame exactly (offsets are whole metres).
+the scene and needs no SUMO step); its episode is the single env's episode of the same seed, bit for bit,
+whatever the other slots do and whenever they reset (``tests/test_batch.py``): SUMO draws no random
+numbers with these vTypes (``notes/perf.md``), every Python draw comes from the slot's own episode
+streams, the copies cannot see each other, and every position is moved into the copy's own frame exactly
+(offsets are whole metres).
 
-What is still per slot here: the drivers layer and the reads run once per slot, in Python (numpy over that
-slot's vehicles), so this is not faster yet — ``python tools/bench_env.py --n 60 --vector 1 4 16`` measured
-the vector env on it at 1.05–1.24× the single env per scenario-step (one run, beside a training run, within
-the VM's noise); SUMO's shared step saves little next to the per-slot work, and the gain the prototype
-measured (249 µs at K = 16, ``notes/perf.md``) needs the drivers layer, the reads and the grid
-batched over (K, N) — the next step — and the vector env and SB3 adapter are built on that.
+What is still per slot: the drivers layer, the reads and the observation run once per slot, in Python
+(numpy over that slot's vehicles), so a scenario-step costs about what a single env step does
+(``python tools/bench_env.py --n 60 --floor 1 16 --vector 1 4 16``; README, Measured) and SUMO's own step
+does not amortise over K either (its cost per scenario grows with K). What it buys today is training: one
+process per core steps several scenarios (``densesumo.sb3``, 1.6× SB3's fps with eight subprocess envs).
+Batching the drivers layer over (K, N) in one numpy pass is the open part of issue 10.
 """
 
 from __future__ import annotations

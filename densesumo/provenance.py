@@ -33,3 +33,16 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
+
+
+def check_benchmark_version(found: int | None, where: str, advice: str) -> None:
+    """Refuse to add episodes of this benchmark version to ``where``, which holds those of version ``found``
+    (None: made before versions were written, i.e. version 1): the same seeds give other episodes there."""
+    from densesumo import BENCHMARK_VERSION
+    from densesumo.errors import UserError
+
+    found = 1 if found is None else int(found)
+    if found != BENCHMARK_VERSION:
+        raise UserError(f"{where}: its episodes come from benchmark version {found}, this densesumo runs version "
+                        f"{BENCHMARK_VERSION}, whose episodes differ (densesumo.BENCHMARK_VERSION): {advice} "
+                        f"(nothing was changed)")

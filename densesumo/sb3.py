@@ -56,8 +56,8 @@ def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
                 obs, rews, dones, infos = [], [], [], []
                 for o, r, te, tr, info, final in venv.step_slots(data):
                     if final is not None:
-                        info = {**final[1], "terminal_observation": final[0], "TimeLimit.truncated": bool(tr and not te),
-                                "reset_info": info}
+                        info = {**final[1], "terminal_observation": final[0],
+                                "TimeLimit.truncated": bool(tr and not te), "reset_info": info}
                     obs.append(o)
                     rews.append(r)
                     dones.append(te or tr)

@@ -160,3 +160,24 @@ def test_an_older_file_is_widened_and_a_foreign_one_refused(tmp_path):
     with pytest.raises(IncompatibleResults):
         read_rows(foreign)
     assert foreign.read_text() == "a,b\n1,2\n"
+
+
+def test_a_folder_of_another_benchmark_version_is_refused_untouched(tmp_path):
+    from densesumo.errors import UserError
+    from densesumo.evaluation.cli import main
+
+    out = tmp_path / "old"
+    out.mkdir()
+    meta = {"runs": [{"command": ["densesumo", "evaluate"], "git_commit": "ad252b1"}]}  # no version: version 1
+    (out / "meta.json").write_text(json.dumps(meta))
+    (out / "episodes.csv").write_text(",".join(COLUMNS) + "\n")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    args = ["--policies", "random", "--experiment", "custom", "--experiments", "E1", "--drivers", "mixed",
+            "--n-vehicles", "20", "--gaps", "0.5", "--episodes", "1", "--workers", "1", "--no-renders", "--quiet",
+            "--out", str(out)]
+    with pytest.raises(UserError, match="benchmark version 1, this densesumo runs version 2"):
+        main(args)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"} == before  # the lock: see lock.py
+    assert main([*args[:-1], str(tmp_path / "new")]) == 0  # a new folder is fine, and records its version
+    runs = json.loads((tmp_path / "new" / "meta.json").read_text())["runs"]
+    assert runs[-1]["benchmark_version"] == 2

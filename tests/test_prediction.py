@@ -97,6 +97,16 @@ def test_a_recording_with_other_settings_is_refused_not_mixed(recording, tmp_pat
     with pytest.raises(UserError, match="no manifest"):
         ds.record(small(1), tmp_path / "other", log=lambda s: None)
     assert (tmp_path / "other" / "results.csv").read_text() == "mine"
+    # a recording of another benchmark version (other episodes for the same seeds) is not continued
+    old = tmp_path / "v1"
+    shutil.copytree(recording, old)
+    manifest = json.loads((old / "manifest.json").read_text())
+    del manifest["benchmark_version"]  # folders from before the versions are version 1
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    before = sorted(p.name for p in old.iterdir())
+    with pytest.raises(UserError, match="benchmark version 1"):
+        ds.record(small(1), old, log=lambda s: None)
+    assert sorted(p.name for p in old.iterdir()) == before
 
 
 def test_wrong_schema_and_corrupt_shards_name_the_file(recording, tmp_path):

@@ -194,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
     floor = {k: bench_floor(k, args.steps) for k in args.floor or []}
     if floor:
-        print("\n| K scenarios in one SUMO (N = 60) | step only | + K ego syncs | + getters of all vehicles (the floor) |")
+        print("\n| K scenarios in one SUMO (N = 60) | step only | + K ego syncs "
+              "| + getters of all vehicles (the floor) |")
         print("|---|---|---|---|")
         for k, f in floor.items():
             print(f"| {k} | {f['step']:.0f} µs | {f['step'] + f['sync']:.0f} µs | "
@@ -203,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         single = 1e3 * bench(60, args.steps)["env_ms"]
         best_floor = min((f["step"] + f["sync"] + f["read"] for f in floor.values()), default=None)
         vec = bench_vector(args.vector, args.steps)
-        print(f"\n| K | vector env µs per scenario-step (N = 60) | scenario-steps/s | vs the single env ({single:.0f} µs)"
+        print(f"\n| K | vector env µs per scenario-step (N = 60) | scenario-steps/s "
+              f"| vs the single env ({single:.0f} µs)"
               + (f" | vs the best floor ({best_floor:.0f} µs)" if best_floor else "") + " |")
         print("|---|---|---|---|" + ("---|" if best_floor else ""))
         for k, us in vec.items():

@@ -36,7 +36,9 @@ def bound(stop_and_go: float, drivers: str, seeds: list[int]) -> dict:
     try:
         for s in seeds:
             env.reset(seed=s)
-            for t in range(40):
+            n = 0
+            while n < 40:  # 8 s
+                n += 1
                 _, _, term, trunc, info = env.step(brake)
                 if term or trunc:
                     break
@@ -45,7 +47,7 @@ def bound(stop_and_go: float, drivers: str, seeds: list[int]) -> dict:
             if info.get("outcome") == "collision":
                 hit.append(s)
                 classes[info.get("collision_class")] += 1
-                steps.append(t + 1)
+                steps.append(n)
     finally:
         env.close()
     return {"episodes": len(seeds), "collide": len(hit), "share": len(hit) / len(seeds), "seeds": hit,

@@ -21,19 +21,22 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from densesumo import BENCHMARK_VERSION
 from densesumo.env import scenario_from_kwargs
 from densesumo.errors import UserError
 from densesumo.evaluation import experiments as ex
 from densesumo.evaluation.lock import FolderLock
 from densesumo.evaluation.report import policy_label, write_report
 from densesumo.evaluation.runner import IncompatibleResults, RowWriter, plan_tasks, read_rows, run_local, run_ray
+from densesumo.provenance import check_benchmark_version
 from densesumo.seeds import EVAL_SEED_BASE, eval_seeds
 
 
 def _meta(args, policies, cells) -> dict:
     from densesumo.provenance import git_commit, package_versions
 
-    return {"command": sys.argv, "git_commit": git_commit(), "packages": package_versions(),
+    return {"command": sys.argv, "benchmark_version": BENCHMARK_VERSION, "git_commit": git_commit(),
+            "packages": package_versions(),
             "policies": policies, "episodes_per_cell": args.episodes,
             # every scenario parameter of every cell, defaults included
             "cells": [{**c.to_dict(), "scenario": scenario_from_kwargs(**c.env_kwargs()).to_dict()} for c in cells],
@@ -101,6 +104,8 @@ def _run(args, cells, lock) -> int:
     tasks = [t for t in plan_tasks(args.policies, cells, eval_seeds(args.episodes)) if t.key not in done]
     meta_path = args.out / "meta.json"
     runs = json.loads(meta_path.read_text())["runs"] if meta_path.exists() else []
+    for r in runs:
+        check_benchmark_version(r.get("benchmark_version"), f"--out {args.out}", "evaluate into a new --out folder")
     runs.append(_meta(args, args.policies, cells))
     meta_path.write_text(json.dumps({"runs": runs}, indent=2))
     total = len(tasks) + sum(1 for r in done_rows if r["policy"] in args.policies)

@@ -11,14 +11,17 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 from pathlib import Path
 
+from densesumo import BENCHMARK_VERSION
 from densesumo.baselines.mpc import ALL_VARIANTS, parse_variant
 from densesumo.errors import UserError
 from densesumo.evaluation.experiments import DRIVERS, Cell
 from densesumo.evaluation.report import summarize
 from densesumo.evaluation.runner import RowWriter, plan_tasks, read_rows, run_local
+from densesumo.provenance import check_benchmark_version
 from densesumo.seeds import tuning_seeds
 
 
@@ -42,7 +45,13 @@ def main(argv: list[str] | None = None) -> int:
     cells = [Cell("E1", args.drivers, 60, 0.5), Cell("E2", args.drivers, 60, 0.5)]
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "episodes.csv"
-    done = {(r["policy"], r["cell"], r["seed"]) for r in read_rows(path)}
+    version = args.out / "benchmark.json"
+    done_rows = read_rows(path)
+    if done_rows:
+        check_benchmark_version(json.loads(version.read_text())["benchmark_version"] if version.exists() else None,
+                                f"--out {args.out}", "sweep into a new --out folder")
+    version.write_text(json.dumps({"benchmark_version": BENCHMARK_VERSION}) + "\n")
+    done = {(r["policy"], r["cell"], r["seed"]) for r in done_rows}
     tasks = [t for t in plan_tasks(args.variants, cells, tuning_seeds(args.episodes)) if t.key not in done]
     print(f"{len(args.variants)} variants × 2 experiments × {args.episodes} tuning episodes: "
           f"{len(tasks)} to run", flush=True)

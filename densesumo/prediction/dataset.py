@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from densesumo import BENCHMARK_VERSION
 from densesumo.errors import UserError
 from densesumo.seeds import RECORD_SEED_BASE
 
@@ -265,18 +266,20 @@ def _write_manifest(out: Path, manifest: dict) -> None:
 
 def record(cfg: RecordConfig, out: Path, workers: int = 1, log=print) -> dict:
     """Record (or finish recording) ``cfg`` into ``out``; returns the manifest."""
-    from densesumo.provenance import git_commit, package_versions
+    from densesumo.provenance import check_benchmark_version, git_commit, package_versions
 
     out.mkdir(parents=True, exist_ok=True)
     manifest = _read_manifest(out)
     if manifest is None:
         if any(out.iterdir()):
             raise UserError(f"{out} exists and holds files but no manifest.json: record into a new --out folder")
-        manifest = {"schema": SCHEMA, "config": cfg.to_dict(), "dt_s": DT_S,
+        manifest = {"schema": SCHEMA, "benchmark_version": BENCHMARK_VERSION, "config": cfg.to_dict(), "dt_s": DT_S,
                     "seeds": f"{cfg.seed_base} + k for episode k < {cfg.episodes}", "commit": git_commit(),
                     "versions": package_versions(), "columns": {t: c for t, c in TABLES.items()},
                     "shards": {}}
-    elif manifest["config"] != cfg.to_dict():
+    else:
+        check_benchmark_version(manifest.get("benchmark_version"), str(out), "record into a new --out folder")
+    if manifest["config"] != cfg.to_dict():
         diff = sorted(k for k in cfg.to_dict() if manifest["config"].get(k) != cfg.to_dict()[k])
         raise UserError(f"{out} holds a recording with other settings ({', '.join(diff)} differ): resume it with "
                         f"the same options or record into a new --out folder")
