@@ -97,6 +97,31 @@ def test_user_errors_of_train_leave_nothing_behind(tmp_path):
     assert not run.exists()
     with pytest.raises(UserError, match="total-steps"):
         main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "0"])
+    with pytest.raises(UserError, match="processes=3: must divide n_envs=2"):
+        main(["--preset", "smoke", "--run-dir", str(run), "--processes", "3"])
+    with pytest.raises(UserError, match="34 scenarios per process, at most 16"):
+        main(["--preset", "smoke", "--run-dir", str(run), "--n-envs", "34", "--processes", "1"])
+    assert not run.exists()
+
+
+@pytest.mark.slow
+def test_both_backends_train_and_the_batched_policy_evaluates(tmp_path):
+    """The subprocess backend still trains; a policy trained on the batched one (the default) is evaluated by
+    ``densesumo evaluate`` like any other."""
+    from densesumo.evaluation.cli import main as evaluate
+
+    sub, bat = tmp_path / "subproc", tmp_path / "batched"
+    assert main(["--preset", "smoke", "--run-dir", str(sub), "--total-steps", "512", "--backend", "subproc"]) == 0
+    assert main(["--preset", "smoke", "--run-dir", str(bat), "--total-steps", "512", "--processes", "1"]) == 0
+    assert json.loads((sub / "config.json").read_text())["config"]["backend"] == "subproc"
+    cfg = json.loads((bat / "config.json").read_text())["config"]
+    assert (cfg["backend"], cfg["processes"]) == ("batched", 1)
+    out = tmp_path / "eval"
+    assert evaluate(["--policies", f"ppo:{bat / 'model.zip'}", "--experiment", "custom", "--experiments", "E1",
+                     "--drivers", "cooperative", "--n-vehicles", "15", "--gaps", "0.5", "--episodes", "2",
+                     "--workers", "1", "--no-renders", "--quiet", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    assert len(rows) == 2 and all(r["outcome"] for r in rows)
 
 
 @pytest.mark.slow
