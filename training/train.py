@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from densesumo import BENCHMARK_VERSION
 from densesumo.errors import UserError
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
@@ -272,7 +273,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
             raise FileExistsError(f"run folder {run_dir} exists and is not empty: choose another --run-dir "
                                   f"or --resume it")
         run_dir.mkdir(parents=True, exist_ok=True)
-        meta = {"config": dataclasses.asdict(cfg), "git_commit": git_commit(), "packages": package_versions(),
+        meta = {"config": dataclasses.asdict(cfg), "benchmark_version": BENCHMARK_VERSION, "git_commit": git_commit(),
+                "packages": package_versions(),
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": sys.argv}
         (run_dir / "config.json").write_text(json.dumps(meta, indent=2))
 
@@ -292,7 +294,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
                          custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
         print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
         (run_dir / f"resume{segment}.json").write_text(json.dumps(
-            {"from_steps": steps, "checkpoint": model_path.name, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
+            {"from_steps": steps, "checkpoint": model_path.name, "benchmark_version": BENCHMARK_VERSION,
+             "backend": cfg.backend, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
     else:
         venv = VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward,
                             gamma=cfg.gamma, clip_reward=10.0)
