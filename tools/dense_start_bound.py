@@ -2,6 +2,7 @@
 """How many evaluation episodes no jerk-limited ego can win: full braking from the first step still collides.
 
     python tools/dense_start_bound.py --episodes 100 --json results/dense-start-bound.json
+    python tools/dense_start_bound.py --bound results/dense-start-bound.json --against results/v2-check/episodes.csv
 
 For every paper-tables cell (E1/E2 × driver mix) and the evaluation seeds of ``densesumo evaluate``
 (2·10⁹ + k), the ego brakes as hard as its limits allow from step 0 (jerk −4 m/s³, no steering) and we
@@ -11,6 +12,9 @@ lane-0 car ahead, or the follower, closes the gap faster than any action can ope
 policy that acts with jerk and steering rate has at most ``1 − share`` success there. (A policy could
 sometimes steer clear; braking is the strongest evasive action the first second allows, heading changes
 being limited to 0.4 rad/s.)
+
+``--against EPISODES.csv`` (with ``--bound`` the JSON written before) splits each policy's ego-at-fault
+collisions in a ``densesumo evaluate`` folder into those on such seeds and the rest.
 """
 
 from __future__ import annotations
@@ -54,13 +58,35 @@ def bound(stop_and_go: float, drivers: str, seeds: list[int]) -> dict:
             "classes": dict(classes), "median_step": float(np.median(steps)) if steps else None}
 
 
+def split_at_fault(bound_json: Path, episodes_csv: Path) -> None:
+    import csv
+
+    cells = json.loads(bound_json.read_text())["cells"]
+    rows = list(csv.DictReader(episodes_csv.open()))
+    print("| policy | episodes | ego-at-fault collisions | on seeds full braking cannot save | in the first 8 steps |")
+    print("|---|---|---|---|---|")
+    for pol in dict.fromkeys(r["policy"] for r in rows):
+        mine = [r for r in rows if r["policy"] == pol]
+        fault = [r for r in mine if r["ego_at_fault"] == "True"]
+        lost = [r for r in fault if int(r["seed"]) in set(cells[" ".join(r["cell"].split("/")[:2])]["seeds"])]
+        early = [r for r in fault if int(r["steps"]) <= 8]
+        print(f"| {pol} | {len(mine)} | {len(fault)} | {len(lost)} | {len(early)} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     from densesumo.seeds import eval_seeds
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--json", type=Path, help="write the figures here (refused if the file exists)")
+    p.add_argument("--bound", type=Path, help="with --against: the JSON this tool wrote")
+    p.add_argument("--against", type=Path, help="a densesumo evaluate episodes.csv to split by the bound")
     args = p.parse_args(argv)
+    if args.against:
+        if not args.bound or not args.bound.is_file() or not args.against.is_file():
+            p.error("--against needs an existing episodes.csv and --bound with an existing JSON of this tool")
+        split_at_fault(args.bound, args.against)
+        return 0
     if args.episodes < 1:
         p.error(f"--episodes {args.episodes}: must be at least 1")
     if args.json and args.json.exists():
