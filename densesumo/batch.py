@@ -14,7 +14,8 @@ What is still per slot: the drivers layer, the reads and the observation run onc
 (numpy over that slot's vehicles), so a scenario-step costs about what a single env step does
 (``python tools/bench_env.py --n 60 --floor 1 16 --vector 1 4 16``; README, Measured) and SUMO's own step
 does not amortise over K either (its cost per scenario grows with K). What it buys today is training: one
-process per core steps several scenarios (``densesumo.sb3``, 1.6× SB3's fps with eight subprocess envs).
+process per core steps several scenarios (``densesumo.sb3``: 1.07–1.59× the fps of eight subprocess envs,
+median 1.32×).
 Batching the drivers layer over (K, N) in one numpy pass is the open part of issue 10.
 """
 

@@ -154,8 +154,9 @@ def bench_vector(ks: list[int], steps: int, seed: int = 0) -> dict[int, float]:
     return res
 
 
-def bench_ppo(steps: int) -> dict[str, float]:
-    """SB3 PPO fps with the paper-e1 preset for each backend (SB3's time/fps over the whole run)."""
+def bench_ppo(steps: int, repeats: int = 1) -> dict[str, list[float]]:
+    """SB3 PPO fps with the paper-e1 preset for each backend (SB3's time/fps over the whole run), ``repeats``
+    times, alternating the order (the VM's speed drifts)."""
     import csv
     import tempfile
     from pathlib import Path
@@ -163,14 +164,15 @@ def bench_ppo(steps: int) -> dict[str, float]:
     from training.presets import PRESETS
     from training.train import train
 
-    fps = {}
-    for backend in ("subproc", "batched"):
-        with tempfile.TemporaryDirectory(prefix="bench_ppo_") as tmp:
-            cfg = PRESETS["paper-e1"].replace(total_steps=steps, backend=backend, checkpoint_every=10 ** 9,
-                                              eval_every=10 ** 9)
-            train(cfg, Path(tmp) / "run", progress=False)
-            rows = list(csv.DictReader((Path(tmp) / "run" / "progress.csv").open()))
-            fps[backend] = float(rows[-1]["time/fps"])
+    fps: dict[str, list[float]] = {"subproc": [], "batched": []}
+    for r in range(repeats):
+        for backend in ("subproc", "batched") if r % 2 == 0 else ("batched", "subproc"):
+            with tempfile.TemporaryDirectory(prefix="bench_ppo_") as tmp:
+                cfg = PRESETS["paper-e1"].replace(total_steps=steps, backend=backend, checkpoint_every=10 ** 9,
+                                                  eval_every=10 ** 9)
+                train(cfg, Path(tmp) / "run", progress=False)
+                rows = list(csv.DictReader((Path(tmp) / "run" / "progress.csv").open()))
+                fps[backend].append(float(rows[-1]["time/fps"]))
     return fps
 
 
@@ -181,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vector", type=int, nargs="*", default=None, help="also time DenseMergeVec-v0 at these K")
     p.add_argument("--floor", type=int, nargs="*", default=None, help="also time the bare floor at these K")
     p.add_argument("--ppo", type=int, default=0, metavar="STEPS", help="also time PPO training, both backends")
+    p.add_argument("--ppo-repeats", type=int, default=1, help="PPO runs per backend (alternating order)")
     args = p.parse_args(argv)
     print("| N | bare SUMO sync+step+read (ms) | core step (ms) | env step (ms) | env steps/s | env / bare | "
           "breakdown of the env step (ms): SUMO step · reads · drivers · observation · reward · rest |")
@@ -212,11 +215,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {k} | {us:.0f} | {1e6 / us:.0f} | {single / us:.2f}× faster"
                   + (f" | {us / best_floor:.2f}×" if best_floor else "") + " |", flush=True)
     if args.ppo:
-        fps = bench_ppo(args.ppo)
-        print(f"\n| PPO, paper-e1 preset, {args.ppo} steps | fps |\n|---|---|")
+        fps = bench_ppo(args.ppo, args.ppo_repeats)
+        print(f"\n| PPO, paper-e1 preset, {args.ppo} steps | fps (each run) |\n|---|---|")
         for backend, f in fps.items():
-            print(f"| --backend {backend} | {f:.0f} |")
-        print(f"| batched / subproc | {fps['batched'] / fps['subproc']:.2f}× |")
+            print(f"| --backend {backend} | {' · '.join(f'{v:.0f}' for v in f)} |")
+        ratios = [b / s for b, s in zip(fps["batched"], fps["subproc"], strict=True)]
+        print(f"| batched / subproc, each pair | {' · '.join(f'{r:.2f}×' for r in ratios)} "
+              f"(median {float(np.median(ratios)):.2f}×) |")
     return 0
 
 
