@@ -132,3 +132,28 @@ def test_training_with_the_shield_and_the_courtesy_term(tmp_path):
     env = json.loads((run / "config.json").read_text())["config"]["env"]
     assert env["shield"] is True and env["courtesy_cost"] == 0.5
     assert (run / "model.zip").is_file()
+
+
+def test_fig2_shows_the_mean_and_range_over_seeds(tmp_path, capsys):
+    from training.plot import main as plot
+    from training.plot import seed_band
+
+    x, mean, lo, hi = seed_band([(np.array([0, 100]), np.array([0.0, 1.0])),
+                                 (np.array([0, 50, 200]), np.array([0.5, 0.5, 0.5]))], points=3)
+    assert list(x) == [0, 50, 100] and np.allclose(mean, [0.25, 0.5, 0.75])  # only the steps both reached
+    assert np.allclose(lo, [0.0, 0.5, 0.5]) and np.allclose(hi, [0.5, 0.5, 1.0])
+    for k, vals in enumerate(([0.2, 0.4, 0.6], [0.4, 0.6, 0.8])):
+        run = tmp_path / f"s{k}"
+        run.mkdir()
+        rows = ["timesteps,success_rate,strict_success_rate"]
+        rows += [f"{200000 * (i + 1)},{v + 0.1},{v}" for i, v in enumerate(vals)]
+        (run / "eval.csv").write_text("\n".join(rows) + "\n")
+    out = tmp_path / "fig.png"
+    assert plot(["--metric", "strict", "--run", f"E1={tmp_path / 's0'}", "--run", f"E1={tmp_path / 's1'}",
+                 "--level", "E1=0.905:paper", "--out", str(out)]) == 0
+    assert out.stat().st_size > 1000
+    assert "2 runs over 200000–600000 steps, last strict mean 0.700 (range 0.600–0.800)" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        plot(["--run", f"E1={tmp_path / 's0'}", "--level", "E9=0.5", "--out", str(out)])  # no such curve
+    with pytest.raises(SystemExit):
+        plot(["--metric", "strict", "--run", f"E1={tmp_path}", "--out", str(out)])  # not a run folder
