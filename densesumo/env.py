@@ -33,6 +33,12 @@ def scenario_from_kwargs(base: ScenarioConfig | None = None, **kwargs: Any) -> S
     return dataclasses.replace(base or ScenarioConfig(), **fields)
 
 
+CURRICULA = (False, True, "authors", "fig4")
+FIG4_N = (15, 90)
+"""The Fig. 4 heatmap's range of N (``densesumo.evaluation.experiments.HEATMAP_N``) …"""
+FIG4_GAP_M = (0.5, 8.0)
+"""… and of gap_min (``HEATMAP_GAPS``), sampled by ``curriculum="fig4"``."""
+
 class DenseMergeEnv(gym.Env):
     """Merge from an ending lane into dense traffic (Saxena et al., ICRA 2020) with SUMO traffic.
 
@@ -124,8 +130,10 @@ class DenseMergeEnv(gym.Env):
     ## Arguments
     ``lanes`` (2/3), ``n_vehicles`` (1–100), ``drivers`` (cooperative/mixed/aggressive), ``stop_and_go``
     (fraction of stop-and-go drivers: 0.5 for E2), ``gap_min`` (m), ``control``, ``reward_form``,
-    ``render_mode`` (None / "rgb_array"), ``curriculum`` (resample N and sparser gaps each reset, the
-    authors' training curriculum), and every other :class:`~densesumo.config.ScenarioConfig` field
+    ``render_mode`` (None / "rgb_array"), ``curriculum`` (``True`` or ``"authors"``: resample N ~ U{10..N} and
+    sparser gaps gap_min ~ U[2, 6.4] m each reset, the authors' training curriculum; ``"fig4"``: N ~ U{15..90},
+    gap_min ~ U[0.5, 8] m and E1 or E2 (stop-and-go 0 or 0.5, even odds) each reset, the ranges of the Fig. 4
+    heatmap, for one policy over all its cells), and every other :class:`~densesumo.config.ScenarioConfig` field
     by name. ``scenario=``, ``ego=``, ``reward=``, ``observation=``, ``sumo=`` take whole configs.
 
     ## Seeding
@@ -170,7 +178,9 @@ class DenseMergeEnv(gym.Env):
         self.obs_cfg = observation or ObservationConfig()
         self.sumo_cfg = sumo or SumoConfig()
         self.control = control
-        self.curriculum = bool(curriculum)
+        if curriculum not in CURRICULA:
+            raise ValueError(f"curriculum={curriculum!r}: one of False, True (= 'authors'), 'authors', 'fig4'")
+        self.curriculum = "authors" if curriculum is True else (curriculum or False)
         self.render_mode = render_mode
         self._world: World | None = world
         """Made lazily in the process that steps it; given: a scenario slot of a ``DenseMergeVecEnv``."""
@@ -258,8 +268,13 @@ class DenseMergeEnv(gym.Env):
         return np.clip((c - self._act_mid) / self._act_half, -1.0, 1.0).astype(np.float32)
 
     def _curriculum_scenario(self) -> ScenarioConfig:
-        """Authors' curriculum, resampled each reset: N ~ U{10..N}, sparser gaps (gap_min ~ U[2, 6.4] m)."""
+        """This reset's scenario under the curriculum (``authors``: N ~ U{10..N}, gap_min ~ U[2, 6.4] m;
+        ``fig4``: N ~ U{15..90}, gap_min ~ U[0.5, 8] m, stop-and-go 0 or 0.5)."""
         rng = self.np_random
+        if self.curriculum == "fig4":
+            n = int(rng.integers(FIG4_N[0], FIG4_N[1] + 1))
+            gap = float(rng.uniform(*FIG4_GAP_M))
+            return self.scenario.replace(n_vehicles=n, gap_min_m=gap, stop_and_go=float(rng.integers(0, 2)) * 0.5)
         n_max = self.scenario.n_vehicles
         n = int(rng.integers(min(10, n_max), n_max + 1))
         return self.scenario.replace(n_vehicles=n, gap_min_m=float(rng.uniform(2.0, 6.4)))

@@ -342,6 +342,18 @@ def test_per_episode_scenario_options_and_curriculum():
         assert all(2.0 <= g <= 6.4 for g in gaps)
     finally:
         c.close()
+    f = DenseMergeEnv(curriculum="fig4")  # one policy for the whole heatmap: its N, gap_min, E1 and E2
+    try:
+        draws = []
+        for s in range(12):
+            _, info = f.reset(seed=s)
+            draws.append((info["n_vehicles"], info["gap_min_m"], f.world.cfg.stop_and_go))
+        assert all(15 <= n <= 90 and 0.5 <= g <= 8.0 for n, g, _ in draws)
+        assert {sg for *_, sg in draws} == {0.0, 0.5} and max(n for n, *_ in draws) > 60
+    finally:
+        f.close()
+    with pytest.raises(ValueError, match="curriculum='fig5'"):
+        DenseMergeEnv(curriculum="fig5")
 
 
 def test_snapshot_is_the_public_read_only_picture():

@@ -147,8 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             x, mean, lo, hi = seed_band(curves)
             (line,) = ax.plot(x, mean, label=f"{label} (mean of {len(curves)} seeds)", linewidth=1.2)
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-            print(f"{label}: {len(curves)} runs over {int(x[0])}–{int(x[-1])} steps, last {args.metric} mean {mean[-1]:.3f} "
-                  f"(range {lo[-1]:.3f}–{hi[-1]:.3f})")
+            print(f"{label}: {len(curves)} runs over {int(x[0])}–{int(x[-1])} steps, "
+                  f"last {args.metric} mean {mean[-1]:.3f} (range {lo[-1]:.3f}–{hi[-1]:.3f})")
         colours[label] = line.get_color()
     for label, value, text in levels:
         ax.axhline(value, color=colours[label], linestyle=":", linewidth=1.0)

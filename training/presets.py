@@ -14,8 +14,10 @@ class TrainConfig:
     env: dict[str, Any] = field(default_factory=lambda: dict(lanes=3, n_vehicles=60, drivers="mixed",
                                                              stop_and_go=0.0, gap_min=0.5))
     """Keyword arguments of ``densesumo/DenseMerge-v0``."""
-    curriculum: bool = False
-    """Resample N ~ U{10..N} and sparser gaps at each reset (authors' heatmap models)."""
+    curriculum: bool | str = False
+    """Resample the scenario at each reset: ``True``/``"authors"`` (N ~ U{10..N}, sparser gaps: the authors'
+    heatmap models) or ``"fig4"`` (the Fig. 4 ranges of N and gap_min, E1 and E2 mixed: issue 14's one
+    policy for the whole heatmap)."""
     total_steps: int = 10_000_000
     seed: int = 0
     n_envs: int = 8
@@ -63,6 +65,9 @@ PRESETS: dict[str, TrainConfig] = {
                                                          stop_and_go=0.0, gap_min=0.5, **ALIGNED)),
     "paper-e2": TrainConfig(preset="paper-e2", env=dict(lanes=3, n_vehicles=60, drivers="mixed",
                                                          stop_and_go=0.5, gap_min=0.5, **ALIGNED)),
+    "curriculum": TrainConfig(preset="curriculum", curriculum="fig4",
+                              env=dict(lanes=3, n_vehicles=60, drivers="mixed", stop_and_go=0.0, gap_min=0.5,
+                                       **ALIGNED)),
     "smoke": TrainConfig(preset="smoke", env=dict(lanes=3, n_vehicles=15, drivers="cooperative",
                                                   stop_and_go=0.0, gap_min=0.5),
                          total_steps=1024, n_envs=2, n_steps=256, checkpoint_every=512, eval_every=512,

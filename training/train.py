@@ -30,7 +30,7 @@ from training.presets import PRESETS, TrainConfig
 REPO = Path(__file__).resolve().parent.parent
 
 
-def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool, rank: int, seed: int):
+def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool | str, rank: int, seed: int):
     def _make():
         import gymnasium as gym
 
@@ -368,7 +368,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--processes", type=int,
                    help="worker processes of the batched backend (default: one per core; must divide --n-envs)")
     p.add_argument("--seed", type=int)
-    p.add_argument("--curriculum", action="store_true", help="resample N and sparser gaps each reset")
+    p.add_argument("--curriculum", nargs="?", const="authors", choices=["authors", "fig4"],
+                   help="resample the scenario each reset: 'authors' (the default of the bare flag: N ~ U{10..60}, "
+                        "gap_min ~ U[2, 6.4] m) or 'fig4' (the heatmap's ranges, E1 and E2 mixed)")
     p.add_argument("--checkpoint-every", type=int)
     p.add_argument("--eval-every", type=int)
     p.add_argument("--eval-episodes", type=int)
@@ -405,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
                                        backend=args.backend, processes=args.processes).items()
                  if v is not None}
     if args.curriculum:
-        overrides["curriculum"] = True
+        overrides["curriculum"] = args.curriculum
     env = dict(cfg.env)
     if args.shield:
         env["shield"] = True
