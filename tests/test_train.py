@@ -157,3 +157,34 @@ def test_fig2_shows_the_mean_and_range_over_seeds(tmp_path, capsys):
         plot(["--run", f"E1={tmp_path / 's0'}", "--level", "E9=0.5", "--out", str(out)])  # no such curve
     with pytest.raises(SystemExit):
         plot(["--metric", "strict", "--run", f"E1={tmp_path}", "--out", str(out)])  # not a run folder
+
+
+@pytest.mark.slow
+def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path):
+    """A session that ends (SIGTERM to the run's process group) loses at most the rollout under way."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "run"
+    code = ("import sys; from training.train import main; sys.exit(main(['--preset', 'smoke', '--run-dir', "
+            f"{str(run)!r}, '--total-steps', '1000000', '--checkpoint-every', '100000']))")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and len((run / "progress.csv").read_text().splitlines()
+                                             if (run / "progress.csv").exists() else []) < 3:
+            time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGTERM)
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert "interrupted: checkpoint at" in out, out[-2000:]
+    (ck,) = _ckpts(run)  # no periodic checkpoint before 100k steps: this one is the SIGTERM's
+    steps = int(ck.stem.split("_")[1])
+    assert steps > 0 and (run / "checkpoints" / f"vecnormalize_{steps}_steps.pkl").is_file()
+    assert main(["--resume", str(run), "--total-steps", str(steps + 512)]) == 0

@@ -15,7 +15,9 @@ import argparse
 import csv
 import dataclasses
 import json
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -248,6 +250,19 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
     return RunCallback()
 
 
+def _checkpoint_on_sigterm():
+    """Make SIGTERM (``kill``, a session ending) stop training like Ctrl-C: with a checkpoint, resumable.
+    Returns the previous handler (None off the main thread, where signals cannot be handled)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def stop(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not tear the checkpoint being written
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, stop)
+
+
 def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool | None = None,
           fresh_normalizer: bool = False) -> Path:
     """Train (or resume) into ``run_dir``; returns the final model path."""
@@ -318,11 +333,12 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     remaining = cfg.total_steps - model.num_timesteps
     t0, n0 = time.time(), model.num_timesteps
     interrupted = False
+    previous = _checkpoint_on_sigterm()
     try:
         if remaining > 0:
             model.learn(remaining, callback=make_callback(cfg, run_dir), reset_num_timesteps=False,
                         progress_bar=on_tty)
-    except KeyboardInterrupt:  # Ctrl-C: keep what was learnt as a checkpoint, resumable
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was learnt as a checkpoint, resumable
         interrupted = True
         ck = run_dir / "checkpoints"
         ck.mkdir(exist_ok=True)
@@ -331,6 +347,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
             model.get_vec_normalize_env().save(str(ck / f"vecnormalize_{model.num_timesteps}_steps.pkl"))
         print(f"interrupted: checkpoint at {model.num_timesteps} steps; continue with --resume {run_dir}")
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         rate = (model.num_timesteps - n0) / max(time.time() - t0, 1e-9)
         print(f"{model.num_timesteps} steps, {rate:.0f} env steps/s this segment")
         venv.close()
