@@ -102,7 +102,9 @@ class DenseMergeEnv(gym.Env):
     Lane-0 cars ahead of the ego stay and queue at the lane end. Stop-and-go drivers start in their go
     phase (``stop_and_go_phase="random"``: anywhere in their cycle). The through lanes are refilled at their
     upstream end, so the target lane beside the ego never runs empty. The same seed gives the same scene
-    for every driver mode: only p_c differs.
+    for every driver mode: only p_c differs. The first observation is this scene at t = 0, before anyone
+    has moved; everybody moves from the first step on (with the dense gaps, a car placed inside its IDM
+    safe gap brakes at once — up to 9 m/s², and from ≤ 2 m/s to 0 in that first step).
 
     ## Episode end
     - terminated, failure: ``collision`` (3-circle distance ≤ 0 to any vehicle), ``deadend`` (front bumper
@@ -144,6 +146,10 @@ class DenseMergeEnv(gym.Env):
     ## Version history
     - v0: initial release; calibrated to the authors' traffic (placement, leader selection, lane changer,
       lateral PD, go-phase start) and the three success rules.
+    - v0, benchmark version 2 (``densesumo.BENCHMARK_VERSION``, 2026-12-15): the first observation is the
+      scene at t = 0 (a reset needs no SUMO step); the traffic's first move is the ego's first step. Same
+      distributions, other realizations of each seed; result folders of version 1 are not resumed. (The id
+      stays v0: the vector env and the tools name it, and the version is recorded with every result.)
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
