@@ -226,10 +226,10 @@ class ShieldFilter:
         self.reset()
 
     @classmethod
-    def for_env(cls, env) -> ShieldFilter:
+    def for_env(cls, env, cfg: ShieldConfig | None = None) -> ShieldFilter:
         """A shield with the road, ego limits, step and car size of a ``DenseMergeEnv``."""
         scn = env.scenario
-        return cls(Shield(env.road, env.ego_cfg, dt=scn.dt_s, length_m=scn.vehicle_length_m,
+        return cls(Shield(env.road, env.ego_cfg, cfg or ShieldConfig(), dt=scn.dt_s, length_m=scn.vehicle_length_m,
                           width_m=scn.vehicle_width_m))
 
     def reset(self) -> None:

@@ -128,3 +128,23 @@ def test_the_shield_never_turns_a_success_into_a_collision():
         if a["outcome"] == "success":
             assert b["outcome"] != "collision", a["episode_seed"]
     assert sum(b["ego_at_fault"] is True for b in shielded) <= sum(a["ego_at_fault"] is True for a in plain)
+
+
+def test_shield_at_d_assumes_a_harder_braking_leader():
+    from densesumo.env import DenseMergeEnv
+    from densesumo.errors import UserError
+    from densesumo.evaluation.policy import make_policy
+
+    p = make_policy("shield@9:random")
+    assert p.name == "shield@9:random" and make_policy("shield:random").name == "shield:random"
+    env = DenseMergeEnv(n_vehicles=20)
+    try:
+        obs, _ = env.reset(seed=1)
+        p.reset(1)
+        p.act(obs, env)
+        assert p._filter.shield.cfg.leader_decel_mps2 == 9.0
+    finally:
+        env.close()
+    for bad in ("shield@x:random", "shield@0:random", "shield@9", "shield@25:random"):
+        with pytest.raises(UserError, match="shield@D:SPEC"):
+            make_policy(bad)

@@ -18,7 +18,9 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 - ``sgan-mpc`` — the Monte-Carlo MPC over the learned, cooperation-aware predictor (the shipped
   ``models/predictor/predictor.pt``; ``sgan-mpc:PATH`` for another), and its bounds ``sgan-mpc:cv``
   (constant-velocity predictions) and ``sgan-mpc:perfect`` (the drivers' true models, privileged);
-- ``shield:SPEC`` — any of these (jerk or direct control) behind the safety shield (``densesumo.safety``).
+- ``shield:SPEC`` — any of these (jerk or direct control) behind the safety shield (``densesumo.safety``);
+  ``shield@D:SPEC`` assumes leaders may brake at D m/s² instead of SPEC §12's 2.5 (``shield@9:…``: the IDM's
+  emergency deceleration, what a dense-start leader does).
 """
 
 from __future__ import annotations
@@ -212,13 +214,15 @@ class SganMPCPolicy:
 class ShieldPolicy:
     """Any policy behind the safety shield: its proposal, or the nearest admissible action instead."""
 
-    def __init__(self, inner: Policy) -> None:
+    def __init__(self, inner: Policy, leader_decel_mps2: float | None = None) -> None:
         if inner.control == "sumo":
             raise UserError(f"shield:{inner.name}: the shield needs an ego it controls (jerk or direct), "
                             f"not one SUMO drives")
         self.inner = inner
         self.control = inner.control
-        self.name = f"shield:{inner.name}"
+        self.leader_decel_mps2 = leader_decel_mps2
+        at = "" if leader_decel_mps2 is None else f"@{leader_decel_mps2:g}"
+        self.name = f"shield{at}:{inner.name}"
         self._filter = None
 
     def reset(self, seed: int) -> None:
@@ -230,7 +234,11 @@ class ShieldPolicy:
         from densesumo.safety import ShieldFilter
 
         if self._filter is None or self._filter.shield.road is not env.road:
-            self._filter = ShieldFilter.for_env(env)
+            from densesumo.safety import ShieldConfig
+
+            cfg = ShieldConfig() if self.leader_decel_mps2 is None else ShieldConfig(
+                leader_decel_mps2=self.leader_decel_mps2)
+            self._filter = ShieldFilter.for_env(env, cfg)
         proposal = env.action_to_controls(np.asarray(self.inner.act(obs, env), dtype=np.float32))
         control, _ = self._filter(env.state, np.array(proposal), self.control)
         return env.controls_to_action(control)
@@ -253,6 +261,15 @@ def make_policy(spec: str) -> Policy:
     """A policy from its spec string (see the module docstring)."""
     if spec.startswith("shield:"):
         return ShieldPolicy(make_policy(spec[len("shield:"):]))
+    if spec.startswith("shield@"):
+        head, sep, inner = spec[len("shield@"):].partition(":")
+        try:
+            decel = float(head)
+        except ValueError:
+            decel = float("nan")
+        if not sep or not 0.0 < decel <= 20.0:
+            raise UserError(f"policy {spec!r}: expected shield@D:SPEC with a leader deceleration D in (0, 20] m/s²")
+        return ShieldPolicy(make_policy(inner), leader_decel_mps2=decel)
     if spec.startswith("ppo:"):
         return PPOPolicy(spec[4:])
     if spec.startswith(("mpc:", "mpc-paper:")):
@@ -264,4 +281,4 @@ def make_policy(spec: str) -> Policy:
     if spec in simple:
         return simple[spec]()
     raise UserError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, sgan-mpc[:cv|:perfect|"
-                    ":PATH], rule, rule:sumo, probe, random, scripted or shield:SPEC")
+                    ":PATH], rule, rule:sumo, probe, random, scripted, shield:SPEC or shield@D:SPEC")
