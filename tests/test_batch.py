@@ -97,6 +97,21 @@ def test_bad_slot_counts_and_misuse_are_refused():
         b.close()
 
 
+ENDS = ("outcome", "strict_success", "paper_success", "relaxed_success", "time_to_merge", "min_distance",
+        "max_yield_decel", "n_yielders", "collision_class", "episode_seed", "steps")
+
+
+def _ends(info: dict, i: int | None = None) -> tuple:
+    """An episode's final figures from a single env's info, or from slot ``i`` of a vector env's batched one."""
+    if i is None:
+        return tuple(info.get(k) for k in ENDS)
+    out = []
+    for k in ENDS:
+        v = info[k][i] if k in info and info[f"_{k}"][i] else None
+        out.append(v.item() if isinstance(v, np.generic) else v)
+    return tuple(out)
+
+
 def test_the_vector_env_slots_play_the_single_envs_episodes():
     """DenseMergeVec-v0 slot i seeded s + i is DenseMergeEnv seeded s + i: observations, rewards, ends,
     final observations, and the episodes after autoreset (gymnasium's same-step mode)."""
@@ -105,7 +120,7 @@ def test_the_vector_env_slots_play_the_single_envs_episodes():
     import densesumo
     from densesumo.env import DenseMergeEnv
 
-    k, n, seed = 3, 120, 500
+    k, n, seed = 8, 100, 500
     kwargs = {"stop_and_go": 0.5, "n_vehicles": 40}
     acts = np.random.default_rng(3).uniform(-1, 1, (n, k, 2)).astype(np.float32)
     acts[..., 0] = np.abs(acts[..., 0])  # mostly accelerating: episodes end soon, slots reset often
@@ -119,11 +134,13 @@ def test_the_vector_env_slots_play_the_single_envs_episodes():
                 if te[i] or tr[i]:
                     assert info["_final_obs"][i]
                     last = info["final_obs"][i]
-                    log[i].append(("step", last["grid"].copy(), last["ego"].copy(), r[i], te[i], tr[i], acts[t, i]))
+                    log[i].append(("step", last["grid"].copy(), last["ego"].copy(), r[i], te[i], tr[i], acts[t, i],
+                                   _ends(info["final_info"], i)))
                     log[i].append(("reset", obs["grid"][i].copy(), obs["ego"][i].copy()))
                 else:
-                    log[i].append(("step", obs["grid"][i].copy(), obs["ego"][i].copy(), r[i], te[i], tr[i], acts[t, i]))
-        with pytest.raises(ValueError, match=r"expected shape \(3, 2\)"):
+                    log[i].append(("step", obs["grid"][i].copy(), obs["ego"][i].copy(), r[i], te[i], tr[i], acts[t, i],
+                                   None))
+        with pytest.raises(ValueError, match=r"expected shape \(8, 2\)"):
             v.step(acts[0, :2])
     finally:
         v.close()
@@ -136,9 +153,41 @@ def test_the_vector_env_slots_play_the_single_envs_episodes():
                     o, _ = env.reset(seed=seed + i) if j == 0 else env.reset()
                     got = (o["grid"], o["ego"])
                 else:
-                    o, r, te, tr, _ = env.step(entry[6])
+                    o, r, te, tr, info = env.step(entry[6])
                     got = (o["grid"], o["ego"], r, te, tr)
                     assert (r, te, tr) == entry[3:6]
+                    if entry[7] is not None:  # the episode's final info: outcome, success rules, metrics
+                        assert _ends(info) == entry[7]
                 assert np.array_equal(got[0], entry[1]) and np.array_equal(got[1], entry[2])
         finally:
             env.close()
+
+
+def test_the_vector_env_meets_gymnasiums_vector_api():
+    """What gymnasium's env checker asks of a single env, asked of the vector env (gymnasium has no vector
+    checker): spaces, return types, seeding determinism, fresh arrays, autoreset mode, closing."""
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    import densesumo
+
+    k = 3
+    v = gym.make_vec(densesumo.VEC_ENV_ID, num_envs=k, n_vehicles=30)
+    try:
+        assert v.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and v.num_envs == k
+        assert v.action_space.shape == (k, 2) and v.single_action_space.shape == (2,)
+        o1, info = v.reset(seed=7)
+        assert o1 in v.observation_space and isinstance(info, dict) and list(info["episode_seed"]) == [7, 8, 9]
+        o2, _ = v.reset(seed=7)  # the same seed, the same first observations
+        assert all(np.array_equal(o1[key], o2[key]) for key in o1)
+        a = v.action_space.sample()
+        obs, r, te, tr, info = v.step(a)
+        assert obs in v.observation_space and r.shape == (k,) and r.dtype == np.float64
+        assert te.dtype == np.bool_ and tr.dtype == np.bool_ and isinstance(info, dict)
+        before = {key: val.copy() for key, val in obs.items()}
+        v.step(a)
+        assert all(np.array_equal(before[key], obs[key]) for key in obs)  # returned arrays are not reused
+        with pytest.raises(ValueError, match="2 seeds for 3 envs"):
+            v.reset(seed=[1, 2])
+    finally:
+        v.close()
