@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_ylabel(ylabel)
     ax.set_title("Training (paper Fig. 2)")
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(loc="lower right" if args.metric != "reward" else "best")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=120, bbox_inches="tight")
     print(f"wrote {args.out}")
