@@ -163,8 +163,7 @@ class BatchedVecEnv(VecEnv):
 
     # --- the VecEnv interface ----------------------------------------------------------------------
     def reset(self):
-        seeds = [None if s is None else int(s) for s in self._seeds] if any(s is not None for s in self._seeds) \
-            else [None] * self.num_envs
+        seeds = [None if s is None else int(s) for s in self._seeds]  # VecEnv.seed(s) sets s + i for env i
         for remote, s, o in zip(self.remotes, self._chunks(seeds), self._chunks(self._options), strict=True):
             remote.send(("reset", (s, o)))
         results = [remote.recv() for remote in self.remotes]
