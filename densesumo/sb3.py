@@ -22,8 +22,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv, VecEnvStepReturn
 
 from densesumo.batch import NET_COPIES
-
-_DEAD = (EOFError, ConnectionResetError, BrokenPipeError)
+from densesumo.vec import _DEAD, close_workers
 
 
 def split_envs(n_envs: int, processes: int = 0) -> tuple[int, int]:
@@ -210,23 +209,7 @@ class BatchedVecEnv(VecEnv):
     def close(self) -> None:
         if self.closed:
             return
-        if self.waiting:
-            for remote in self.remotes:
-                try:
-                    remote.recv()
-                except _DEAD:
-                    pass
-        for remote in self.remotes:
-            try:
-                remote.send(("close", None))
-            except _DEAD:
-                pass
-        for proc in self.procs:
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.kill()
-        for remote in self.remotes:
-            remote.close()
+        close_workers(self.remotes, self.procs, self.waiting)
         self.closed = True
 
     def _targets(self, indices) -> list[tuple[int, list[int]]]:

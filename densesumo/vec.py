@@ -77,27 +77,32 @@ class RestartingSubprocVecEnv(SubprocVecEnv):
         return _stack_obs(obs, self.observation_space), np.stack(rews), np.stack(dones), infos
 
     def close(self) -> None:
-        """Close the live workers; dead ones are only reaped (no respawn on the way out)."""
         if self.closed:
             return
-        if self.waiting:
-            for remote in self.remotes:
-                try:
-                    remote.recv()
-                except _DEAD:
-                    pass
-        for remote in self.remotes:
+        close_workers(self.remotes, self.processes, self.waiting)
+        self.closed = True
+
+
+def close_workers(remotes, processes, waiting: bool) -> None:
+    """Close the live workers of a subprocess vector env; dead ones are only reaped (no respawn on the way
+    out). ``waiting``: a step was sent and not received yet."""
+    if waiting:
+        for remote in remotes:
             try:
-                remote.send(("close", None))
+                remote.recv()
             except _DEAD:
                 pass
-        for process in self.processes:
-            process.join(timeout=10)
-            if process.is_alive():
-                process.kill()
-        for remote in self.remotes:
-            remote.close()
-        self.closed = True
+    for remote in remotes:
+        try:
+            remote.send(("close", None))
+        except _DEAD:
+            pass
+    for process in processes:
+        process.join(timeout=10)
+        if process.is_alive():
+            process.kill()
+    for remote in remotes:
+        remote.close()
 
 
 class RestartingAsyncVectorEnv(gym.vector.AsyncVectorEnv):
