@@ -22,7 +22,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv, VecEnvStepReturn
 
 from densesumo.batch import NET_COPIES
-from densesumo.vec import _DEAD, close_workers
+from densesumo.vec import close_workers, reap_worker, receive_steps, send_steps
 
 
 def split_envs(n_envs: int, processes: int = 0) -> tuple[int, int]:
@@ -61,7 +61,7 @@ def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
                     rews.append(r)
                     dones.append(te or tr)
                     infos.append(info)
-                remote.send((_stack(obs), np.array(rews), np.array(dones), infos))
+                remote.send((venv.stack_obs(obs), np.array(rews), np.array(dones), infos))
             elif cmd == "reset":
                 seeds, options = data
                 obs, infos = [], []
@@ -69,7 +69,7 @@ def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
                     o, info = env.reset(seed=s, options=opt or None)
                     obs.append(o)
                     infos.append(info)
-                remote.send((_stack(obs), infos))
+                remote.send((venv.stack_obs(obs), infos))
             elif cmd == "get_attr":
                 remote.send([getattr(env, data) for env in venv.envs])
             elif cmd == "set_attr":
@@ -91,10 +91,6 @@ def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
     finally:
         venv.close()
         remote.close()
-
-
-def _stack(obs: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    return {k: np.stack([o[k] for o in obs]) for k in obs[0]}
 
 
 class _MakeBatch:
@@ -144,14 +140,7 @@ class BatchedVecEnv(VecEnv):
 
     def _respawn(self, w: int):
         """Replace worker ``w`` by a fresh process; return its scenarios' first observations and infos."""
-        old = self.procs[w]
-        if old.is_alive():
-            old.kill()
-        old.join(timeout=5)
-        try:
-            self.remotes[w].close()
-        except OSError:
-            pass
+        reap_worker(self.procs[w], self.remotes[w])
         self._spawn(w)
         self.remotes[w].send(("reset", ([None] * self.per_process, [None] * self.per_process)))
         return self.remotes[w].recv()
@@ -175,29 +164,19 @@ class BatchedVecEnv(VecEnv):
         actions = np.asarray(actions)
         if actions.shape[0] != self.num_envs:
             raise ValueError(f"actions: {actions.shape[0]} rows for {self.num_envs} envs")
-        self._sent = []
-        for remote, a in zip(self.remotes, self._chunks(actions), strict=True):
-            try:
-                remote.send(("step", a))
-                self._sent.append(True)
-            except _DEAD:
-                self._sent.append(False)
+        self._sent = send_steps(self.remotes, self._chunks(actions))
         self.waiting = True
 
     def step_wait(self) -> VecEnvStepReturn:
-        results = []
-        for w, remote in enumerate(self.remotes):
-            try:
-                if not self._sent[w]:
-                    raise EOFError
-                results.append(remote.recv())
-            except _DEAD:
-                self.lost_episodes += self.per_process
-                obs, reset_infos = self._respawn(w)
-                lost = [{"lost_episode": True, "TimeLimit.truncated": False,
-                         "terminal_observation": {k: v[i] for k, v in obs.items()}, "reset_info": reset_infos[i]}
-                        for i in range(self.per_process)]
-                results.append((obs, np.zeros(self.per_process), np.ones(self.per_process, dtype=bool), lost))
+        def lost(w: int):
+            self.lost_episodes += self.per_process
+            obs, reset_infos = self._respawn(w)
+            infos = [{"lost_episode": True, "TimeLimit.truncated": False,
+                      "terminal_observation": {k: v[i] for k, v in obs.items()}, "reset_info": reset_infos[i]}
+                     for i in range(self.per_process)]
+            return obs, np.zeros(self.per_process), np.ones(self.per_process, dtype=bool), infos
+
+        results = receive_steps(self.remotes, self._sent, lost)
         self.waiting = False
         obs = {k: np.concatenate([r[0][k] for r in results]) for k in results[0][0]}
         rews = np.concatenate([r[1] for r in results])

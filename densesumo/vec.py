@@ -28,14 +28,7 @@ class RestartingSubprocVecEnv(SubprocVecEnv):
 
     def _respawn(self, i: int):
         """Replace worker ``i`` with a fresh process; return its first observation."""
-        old = self.processes[i]
-        if old.is_alive():
-            old.kill()
-        old.join(timeout=5)
-        try:
-            self.remotes[i].close()
-        except OSError:
-            pass
+        reap_worker(self.processes[i], self.remotes[i])
         ctx = mp.get_context(self._start_method)
         remote, work_remote = ctx.Pipe()
         proc = ctx.Process(target=_worker, args=(work_remote, remote, CloudpickleWrapper(self._env_fns[i])),
@@ -51,27 +44,17 @@ class RestartingSubprocVecEnv(SubprocVecEnv):
         return obs, reset_info
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._sent = []
-        for remote, action in zip(self.remotes, actions, strict=True):
-            try:
-                remote.send(("step", action))
-                self._sent.append(True)
-            except _DEAD:
-                self._sent.append(False)
+        self._sent = send_steps(self.remotes, actions)
         self.waiting = True
 
     def step_wait(self) -> VecEnvStepReturn:
-        results = []
-        for i, remote in enumerate(self.remotes):
-            try:
-                if not self._sent[i]:
-                    raise EOFError
-                results.append(remote.recv())
-            except _DEAD:
-                self.lost_episodes += 1
-                obs, reset_info = self._respawn(i)
-                info = {"lost_episode": True, "terminal_observation": obs, "TimeLimit.truncated": False}
-                results.append((obs, 0.0, True, info, reset_info))
+        def lost(i: int):
+            self.lost_episodes += 1
+            obs, reset_info = self._respawn(i)
+            info = {"lost_episode": True, "terminal_observation": obs, "TimeLimit.truncated": False}
+            return obs, 0.0, True, info, reset_info
+
+        results = receive_steps(self.remotes, self._sent, lost)
         self.waiting = False
         obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
         return _stack_obs(obs, self.observation_space), np.stack(rews), np.stack(dones), infos
@@ -81,6 +64,42 @@ class RestartingSubprocVecEnv(SubprocVecEnv):
             return
         close_workers(self.remotes, self.processes, self.waiting)
         self.closed = True
+
+
+def send_steps(remotes, actions) -> list[bool]:
+    """Send each worker its ``("step", action)``; False where the worker is dead (``receive_steps`` replaces it)."""
+    sent = []
+    for remote, action in zip(remotes, actions, strict=True):
+        try:
+            remote.send(("step", action))
+            sent.append(True)
+        except _DEAD:
+            sent.append(False)
+    return sent
+
+
+def receive_steps(remotes, sent: list[bool], lost: Callable[[int], object]) -> list:
+    """Each worker's reply to ``send_steps``; for a dead worker ``i``, ``lost(i)`` (which replaces it)."""
+    results = []
+    for i, remote in enumerate(remotes):
+        try:
+            if not sent[i]:
+                raise EOFError
+            results.append(remote.recv())
+        except _DEAD:
+            results.append(lost(i))
+    return results
+
+
+def reap_worker(process, remote) -> None:
+    """Make sure a worker being replaced is gone, and close its pipe."""
+    if process.is_alive():
+        process.kill()
+    process.join(timeout=5)
+    try:
+        remote.close()
+    except OSError:
+        pass
 
 
 def close_workers(remotes, processes, waiting: bool) -> None:

@@ -49,7 +49,7 @@ class DenseMergeVecEnv(VectorEnv):
             o, info = env.reset(seed=s, options=options)
             obs.append(o)
             infos = self._add_info(infos, info, i)
-        return self._stack(obs), infos
+        return self.stack_obs(obs), infos
 
     def step(self, actions):
         obs, infos = [], {}
@@ -61,7 +61,7 @@ class DenseMergeVecEnv(VectorEnv):
                 infos = self._add_info(infos, {"final_obs": final[0], "final_info": final[1]}, i)
             obs.append(o)
             infos = self._add_info(infos, info, i)
-        return self._stack(obs), rewards, terms, truncs, infos
+        return self.stack_obs(obs), rewards, terms, truncs, infos
 
     def step_slots(self, actions) -> list[tuple[Any, float, bool, bool, dict, tuple[Any, dict] | None]]:
         """One step of every slot, as a list of (observation, reward, terminated, truncated, info, final)
@@ -84,7 +84,8 @@ class DenseMergeVecEnv(VectorEnv):
             out.append((o, r, te, tr, info, final))
         return out
 
-    def _stack(self, obs: list) -> Any:
+    def stack_obs(self, obs: list) -> Any:
+        """The slots' observations as one batched observation of ``observation_space``."""
         out = create_empty_array(self.single_observation_space, self.num_envs)
         return concatenate(self.single_observation_space, obs, out)
 
