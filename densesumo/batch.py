@@ -56,7 +56,6 @@ class BatchWorld:
                 self.sim.add_routes(names)
             self.slots.append(World(self.cfg, self.ego_cfg, self.sumo_cfg, ego_mode, shared_sim=self.sim,
                                     names=names))
-        self.frames: list[Frame | None] = [None] * k
 
     @property
     def k(self) -> int:
@@ -64,8 +63,7 @@ class BatchWorld:
 
     def reset(self, i: int, seed: int, scenario: ScenarioConfig | None = None) -> Frame:
         """Start episode ``seed`` in slot ``i`` (no SUMO step: the others are not disturbed)."""
-        self.frames[i] = f = self.slots[i].reset(int(seed), scenario)
-        return f
+        return self.slots[i].reset(int(seed), scenario)
 
     def step(self, controls: np.ndarray | Sequence, mode: Control | str = Control.JERK) -> list[Frame]:
         """One SUMO step for every slot, each with its ``controls[i]``; returns every slot's frame."""
@@ -74,8 +72,7 @@ class BatchWorld:
         for w, c in zip(self.slots, controls, strict=True):
             w.begin_step(c, mode)
         self.sim.step()
-        self.frames = [w.finish_step() for w in self.slots]
-        return self.frames
+        return [w.finish_step() for w in self.slots]
 
     def close(self) -> None:
         self.sim.close()

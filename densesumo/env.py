@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from densesumo.config import EgoConfig, ObservationConfig, RewardConfig, ScenarioConfig, SumoConfig
+from densesumo.evaluation.experiments import HEATMAP_GAPS, HEATMAP_N
 from densesumo.observation import EGO_HIGH, EGO_LOW, ObservationBuilder
 from densesumo.reward import potential, step_reward
 from densesumo.seeds import TRAIN_SEED_LIMIT
@@ -34,10 +35,9 @@ def scenario_from_kwargs(base: ScenarioConfig | None = None, **kwargs: Any) -> S
 
 
 CURRICULA = (False, True, "authors", "fig4")
-FIG4_N = (15, 90)
-"""The Fig. 4 heatmap's range of N (``densesumo.evaluation.experiments.HEATMAP_N``) …"""
-FIG4_GAP_M = (0.5, 8.0)
-"""… and of gap_min (``HEATMAP_GAPS``), sampled by ``curriculum="fig4"``."""
+FIG4_N = (min(HEATMAP_N), max(HEATMAP_N))
+FIG4_GAP_M = (min(HEATMAP_GAPS), max(HEATMAP_GAPS))
+"""The Fig. 4 heatmap's ranges of N and gap_min, sampled by ``curriculum="fig4"``."""
 
 class DenseMergeEnv(gym.Env):
     """Merge from an ending lane into dense traffic (Saxena et al., ICRA 2020) with SUMO traffic.
