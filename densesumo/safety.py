@@ -130,12 +130,11 @@ class Shield:
         follower = in_lanes & ~leader
         decel = np.where(leader, cfg.leader_decel_mps2, np.where(follower, cfg.follower_decel_mps2, 0.0))
         delay = np.where(follower, np.maximum(cfg.reaction_s - nb.behind_for_s, 0.0), 0.0)
-        tb = np.maximum(t[None, :] - delay[:, None], 0.0)  # braking time
-        v, b = nb.v[:, None], decel[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_stop = np.where(b > 0, v / b, np.inf)
-        tb_eff = np.minimum(tb, t_stop)
-        s = v * (t[None, :] - tb) + v * tb_eff - 0.5 * b * tb_eff * tb_eff
+        tb = np.maximum(t[None, :] - delay[:, None], 0.0)  # braking time up to the end of each step
+        # SUMO's default (Euler) update: a step's speed is set first, then the car moves speed · dt — a
+        # braking car covers less ground than the continuous formula says (0 m in the step it stops)
+        v_steps = np.maximum(nb.v[:, None] - decel[:, None] * tb, 0.0)
+        s = np.cumsum(v_steps, axis=1) * self.dt
         return nb.x[:, None] + s * np.cos(nb.psi)[:, None], nb.y[:, None] + s * np.sin(nb.psi)[:, None]
 
     # --- the check ------------------------------------------------------------------------------

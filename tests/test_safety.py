@@ -148,3 +148,30 @@ def test_shield_at_d_assumes_a_harder_braking_leader():
     for bad in ("shield@x:random", "shield@0:random", "shield@9", "shield@25:random"):
         with pytest.raises(UserError, match="shield@D:SPEC"):
             make_policy(bad)
+
+
+def test_neighbours_move_as_sumo_steps_them():
+    """The worst case steps the others as SUMO does (Euler: the new speed first, then speed × dt), so a
+    braking leader covers what it really covers; checked against the traffic of a real episode."""
+    from densesumo.env import DenseMergeEnv
+
+    env = DenseMergeEnv(n_vehicles=30, control="direct")
+    try:
+        env.reset(seed=3)
+        prev = env.snapshot().vehicles
+        checked = 0
+        for _ in range(15):
+            env.step(np.array([-1.0, 0.0], dtype=np.float32))
+            now = env.snapshot().vehicles
+            common, i, j = np.intersect1d(prev.id, now.id, return_indices=True)
+            # along the road (SUMO's part; the drivers layer adds only lateral motion)
+            np.testing.assert_allclose(now.x[j] - prev.x[i], now.speed[j] * 0.2, atol=1e-6)
+            checked += int(np.sum(now.speed[j] < prev.speed[i] - 0.05))  # braking cars among them
+            prev = now
+        assert checked > 0
+    finally:
+        env.close()
+    # and the shield's leader: braking at 2.5 m/s² from 1 m/s, Euler steps of 0.2 s
+    cars = nb((510.0, Y0, 1.0))
+    ox, _ = SHIELD.neighbour_paths(500.0, Y0, 0.0, cars)
+    np.testing.assert_allclose(ox[0, :4] - 510.0, np.cumsum([0.5, 0.0, 0.0, 0.0]) * 0.2)
