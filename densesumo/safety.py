@@ -19,11 +19,12 @@ actions at once; no SUMO here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from densesumo.config import EgoConfig
+from densesumo.drivers import lateral_step
 from densesumo.ego import EgoState, propagate_batch
 from densesumo.geometry import circle_layout, half_extent_y
 from densesumo.net import RoadGeometry
@@ -59,6 +60,13 @@ class ShieldConfig:
     """The grid of alternatives: (jerk, steering rate) for jerk control, (acceleration, steering) for direct."""
     heading_gain: float = 0.3
     steer_gain: float = 1.0
+    lateral_kp: float = 3.0
+    lateral_kd: float = 2.0
+    lateral_bias_m: float = 0.2
+    lateral_accel_max_mps2: float = 1.034
+    """The background cars' lateral PD (``ScenarioConfig.lateral_*``, SPEC §3c): the others' lateral motion
+    is predicted with it, over both ends of its random bias (U = 0 and U = 1), and the check allows for
+    the spread between the two."""
 
 
 @dataclass
@@ -121,7 +129,19 @@ class Shield:
         return int(lo), int(hi)
 
     def neighbour_paths(self, ego_x: float, ego_y: float, ego_psi: float, nb: Neighbours) -> tuple[np.ndarray, ...]:
-        """(M, H+1) worst-case x, y of the neighbours at steps 1 … H+1."""
+        """(M, H+1) worst-case x, y of the neighbours at steps 1 … H+1 (y: the middle of the lateral
+        spread, :meth:`neighbour_motion` has the rest)."""
+        x, y, _, _ = self.neighbour_motion(ego_x, ego_y, ego_psi, nb)
+        return x, y
+
+    def neighbour_motion(self, ego_x: float, ego_y: float, ego_psi: float, nb: Neighbours) -> tuple[np.ndarray, ...]:
+        """(M, H+1) worst-case x, y, heading and lateral half-spread (m) of the neighbours at steps 1 … H+1.
+
+        Along the road as SUMO steps them, with the worst-case speeds; across it by the drivers layer's
+        lateral PD (a stopped car too slides towards its lane centre, up to 2 cm a step), from the offset
+        and heading it has now, for both ends of the PD's random bias: y is the middle of the two, the
+        half-spread the distance from it to either.
+        """
         cfg = self.cfg
         t = np.arange(1, cfg.horizon_steps + 2) * self.dt  # (H+1,)
         lo, hi = self.overlapped_lanes(ego_y, ego_psi)
@@ -134,8 +154,31 @@ class Shield:
         # SUMO's default (Euler) update: a step's speed is set first, then the car moves speed · dt — a
         # braking car covers less ground than the continuous formula says (0 m in the step it stops)
         v_steps = np.maximum(nb.v[:, None] - decel[:, None] * tb, 0.0)
-        s = np.cumsum(v_steps, axis=1) * self.dt
-        return nb.x[:, None] + s * np.cos(nb.psi)[:, None], nb.y[:, None] + s * np.sin(nb.psi)[:, None]
+        x = nb.x[:, None] + np.cumsum(v_steps, axis=1) * self.dt
+        return (x, *self.lateral_motion(nb, v_steps))
+
+    def lateral_motion(self, nb: Neighbours, v_steps: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(M, H+1) y, heading and half-spread of the neighbours across the road, their speeds at steps
+        1 … H+1 being ``v_steps`` (see :meth:`neighbour_motion`)."""
+        cfg = self.cfg
+        # across: the PD from the lateral offset and heading each car has now (its lane: the road lane)
+        centre = np.asarray(self.road.lane_center_y)[np.clip(nb.lane, 0, len(self.road.lane_center_y) - 1)]
+        n = len(nb.x)
+        off = np.concatenate([nb.y - centre, nb.y - centre])  # bias U = 0, then U = 1
+        head = np.concatenate([nb.psi, nb.psi])
+        u = np.concatenate([np.zeros(n), np.ones(n)])
+        speed = np.concatenate([nb.v, nb.v])
+        offs, heads = [], []
+        for k in range(cfg.horizon_steps + 1):
+            off, head = lateral_step(off, head, speed, u, self.dt, cfg.lateral_kp, cfg.lateral_kd,
+                                     cfg.lateral_bias_m, cfg.lateral_accel_max_mps2)
+            offs.append(off)
+            heads.append(head)
+            speed = np.concatenate([v_steps[:, k], v_steps[:, k]])  # the drivers layer uses the last speed
+        offs, heads = np.stack(offs, 1), np.stack(heads, 1)  # (2M, H+1)
+        y = centre[:, None] + 0.5 * (offs[:n] + offs[n:])
+        spread = 0.5 * np.abs(offs[:n] - offs[n:])
+        return y, 0.5 * (heads[:n] + heads[n:]), spread
 
     # --- the check ------------------------------------------------------------------------------
     def admissible(self, ego: EgoState, controls: np.ndarray, mode: str, nb: Neighbours) -> np.ndarray:
@@ -166,13 +209,14 @@ class Shield:
         for key in set(keys):
             rows = np.array([i for i, kk in enumerate(keys) if kk == key])
             r = rows[0]
-            ox, oy = self.neighbour_paths(float(x1[r]), float(y1[r]), float(p1[r]), nb)  # (M, K)
-            cx = ox[:, :, None] + k * np.cos(nb.psi)[:, None, None]  # (M, K, 3)
-            cy = oy[:, :, None] + k * np.sin(nb.psi)[:, None, None]
+            ox, oy, opsi, spread = self.neighbour_motion(float(x1[r]), float(y1[r]), float(p1[r]), nb)  # (M, K)
+            cx = ox[:, :, None] + k * np.cos(opsi)[:, :, None]  # (M, K, 3)
+            cy = oy[:, :, None] + k * np.sin(opsi)[:, :, None]
             gx = ex[rows][:, :, None] + k * np.cos(ep[rows])[:, :, None]  # (R, K, 3)
             gy = ey[rows][:, :, None] + k * np.sin(ep[rows])[:, :, None]
             dx = gx[:, None, :, :, None] - cx[None, :, :, None, :]  # (R, M, K, 3, 3)
             dy = gy[:, None, :, :, None] - cy[None, :, :, None, :]
+            dy = np.maximum(np.abs(dy) - spread[None, :, :, None, None], 0.0)  # anywhere within the spread
             reach = (2.0 * self.radius + self.cfg.margin_m) ** 2
             ok[rows] = ~np.any(dx * dx + dy * dy <= reach, axis=(1, 2, 3, 4))
         return ok
@@ -228,7 +272,9 @@ class ShieldFilter:
     def for_env(cls, env, cfg: ShieldConfig | None = None) -> ShieldFilter:
         """A shield with the road, ego limits, step and car size of a ``DenseMergeEnv``."""
         scn = env.scenario
-        return cls(Shield(env.road, env.ego_cfg, cfg or ShieldConfig(), dt=scn.dt_s, length_m=scn.vehicle_length_m,
+        cfg = replace(cfg or ShieldConfig(), lateral_kp=scn.lateral_kp, lateral_kd=scn.lateral_kd,
+                      lateral_bias_m=scn.lateral_bias_m, lateral_accel_max_mps2=scn.lateral_accel_max_mps2)
+        return cls(Shield(env.road, env.ego_cfg, cfg, dt=scn.dt_s, length_m=scn.vehicle_length_m,
                           width_m=scn.vehicle_width_m))
 
     def reset(self) -> None:

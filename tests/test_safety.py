@@ -66,7 +66,7 @@ def test_the_deadend_is_an_obstacle():
 
 def advance(cars: Neighbours, ego: EgoState, shield: Shield) -> Neighbours:
     """One step of the worst case itself: the neighbours move as the shield assumed."""
-    ox, oy = shield.neighbour_paths(ego.x, ego.y, ego.psi, cars)
+    ox, oy, opsi, _ = shield.neighbour_motion(ego.x, ego.y, ego.psi, cars)
     lo, hi = shield.overlapped_lanes(ego.y, ego.psi)
     behind = (cars.lane >= lo) & (cars.lane <= hi) & (cars.x <= ego.x)
     t1 = shield.dt
@@ -75,7 +75,7 @@ def advance(cars: Neighbours, ego: EgoState, shield: Shield) -> Neighbours:
                   np.where(behind, np.where(cars.behind_for_s >= shield.cfg.reaction_s,
                                             np.maximum(cars.v - shield.cfg.follower_decel_mps2 * t1, 0.0), cars.v),
                            cars.v))
-    return Neighbours(ox[:, 0], oy[:, 0], cars.psi, v1, cars.lane,
+    return Neighbours(ox[:, 0], oy[:, 0], opsi[:, 0], v1, cars.lane,
                       np.where(behind, cars.behind_for_s + t1, 0.0))
 
 
@@ -152,14 +152,15 @@ def test_shield_at_d_assumes_a_harder_braking_leader():
 
 def test_neighbours_move_as_sumo_steps_them():
     """The worst case steps the others as SUMO does (Euler: the new speed first, then speed × dt), so a
-    braking leader covers what it really covers; checked against the traffic of a real episode."""
+    braking leader covers what it really covers, and moves them across the road by the drivers layer's
+    lateral PD; both checked against the traffic of a real episode."""
     from densesumo.env import DenseMergeEnv
 
     env = DenseMergeEnv(n_vehicles=30, control="direct")
     try:
         env.reset(seed=3)
         prev = env.snapshot().vehicles
-        checked = 0
+        checked, last = 0, None
         for _ in range(15):
             env.step(np.array([-1.0, 0.0], dtype=np.float32))
             now = env.snapshot().vehicles
@@ -168,6 +169,15 @@ def test_neighbours_move_as_sumo_steps_them():
             np.testing.assert_allclose(now.x[j] - prev.x[i], now.speed[j] * 0.2, atol=1e-6)
             checked += int(np.sum(now.speed[j] < prev.speed[i] - 0.05))  # braking cars among them
             prev = now
+            # across: the next lateral position lies in the spread the shield predicts for it
+            f = env.state
+            if last is not None:
+                common, i, j = np.intersect1d(last.idx, f.idx, return_indices=True)
+                cars = Neighbours(last.x[i], last.y[i], last.psi[i], last.v[i], last.lane[i], np.zeros(len(i)))
+                y, _, spread = SHIELD.lateral_motion(cars, np.repeat(f.v[j][:, None], 26, axis=1))
+                assert np.all(np.abs(f.y[j] - y[:, 0]) <= spread[:, 0] + 1e-9)
+                assert spread[:, 0].max() > 0.0
+            last = f
         assert checked > 0
     finally:
         env.close()
