@@ -29,6 +29,7 @@ from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
 from densesumo.net import SumoNames, load_copies, net_path
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.state import Control, Frame
+from densesumo.traffic import step_slots
 from densesumo.world import World
 
 NET_COPIES = 16
@@ -70,9 +71,19 @@ class BatchWorld:
         if len(controls) != self.k:
             raise ValueError(f"controls: {len(controls)} rows for {self.k} slots")
         for w, c in zip(self.slots, controls, strict=True):
-            w.begin_step(c, mode)
+            w.move_ego(c, mode)
+        self.drive_traffic()
         self.sim.step()
         return [w.finish_step() for w in self.slots]
+
+    def drive_traffic(self) -> None:
+        """Every slot's drivers layer in one batched pass (``traffic.step_slots``), then the egos' syncs:
+        what follows the egos' moves (``World.move_ego``) and precedes SUMO's step."""
+        slots = self.slots
+        step_slots([w.traffic for w in slots], [w.frame for w in slots], [w.ego for w in slots],
+                   [w.step_count for w in slots], self.cfg.dt_s)
+        for w in slots:
+            w.sync_ego()
 
     def close(self) -> None:
         self.sim.close()

@@ -63,8 +63,18 @@ def footprint_overlap(y: np.ndarray, half_width_m: float, ego_y_lo: float, ego_y
     return (ego_y_hi > y - half_width_m) & (ego_y_lo < y + half_width_m)
 
 
+GROUP_STRIDE = 64
+"""Lane keys of cars of several scenarios at once: ``group · GROUP_STRIDE + lane + 1`` (lanes −1 … 62)."""
+
+
+def group_lanes(lane: np.ndarray, group: np.ndarray | None) -> np.ndarray:
+    """Lanes as keys that no two scenarios share (``group``: each car's scenario; None: one scenario)."""
+    return lane if group is None else group * GROUP_STRIDE + lane + 1
+
+
 def same_lane_leader(x: np.ndarray, lane: np.ndarray) -> np.ndarray:
-    """Index of each car's nearest car ahead in the same lane (−1: none among these cars)."""
+    """Index of each car's nearest car ahead in the same lane (−1: none among these cars; ``lane`` may be
+    :func:`group_lanes` keys)."""
     n = len(x)
     leader = np.full(n, -1, dtype=np.int64)
     if n < 2:
@@ -108,10 +118,18 @@ def leader_distance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndar
     return LeaderDistance(x, y, psi, lane, length_m, width_m)[np.arange(len(x))]
 
 
+def intrusion_reach(y: np.ndarray, psi: np.ndarray, lane_center_y: np.ndarray, length_m: float,
+                    width_m: float) -> np.ndarray:
+    """The authors' lateral reach of each car's body from its lane centre (|t| + extent)."""
+    t = y - lane_center_y
+    extent = math.hypot(length_m / 2, width_m / 2) * np.abs(np.sin(psi + math.atan2(width_m, length_m)))
+    return np.abs(t) + extent
+
+
 def intrusion_leaders(
-    rng: np.random.Generator, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
+    rng: np.random.Generator | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lead_dist: np.ndarray | LeaderDistance,
-    lane_width_m: float, length_m: float, width_m: float, coop_range_m: float,
+    lane_width_m: float, length_m: float, width_m: float, coop_range_m: float, u: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Background cars that take an intruding background car of an adjacent lane as their leader.
 
@@ -121,17 +139,17 @@ def intrusion_leaders(
     always when it reaches over the watcher's footprint and otherwise with probability p_c (drawn per
     pair and step); the nearest candidate by body distance wins against the same-lane leader
     (``lead_dist``). Returns, per car, the intruder it follows (−1: none) and the body distance to it.
+    ``u``: the (n, n) per-pair draws, else drawn from ``rng``.
     """
     n = len(x)
     none = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
     if n < 2:
         return none
     t = y - lane_center_y
-    extent = math.hypot(length_m / 2, width_m / 2) * np.abs(np.sin(psi + math.atan2(width_m, length_m)))
-    reach = np.abs(t) + extent  # the authors' lateral reach of each car's body from its lane centre
+    reach = intrusion_reach(y, psi, lane_center_y, length_m, width_m)
     intruders = np.flatnonzero(reach > lane_width_m / 2 - percept_m.max())
     # the per-pair draws are made whether used or not, so the stream does not depend on the scene
-    draw = rng.random((n, n)) < p_coop[:, None]
+    draw = (rng.random((n, n)) if u is None else u) < p_coop[:, None]
     if not len(intruders):  # the usual case once the initial offsets have relaxed
         return none
     draw = draw[:, intruders]
@@ -164,11 +182,13 @@ def intrusion_leaders(
 
 
 def yielders(
-    rng: np.random.Generator, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
+    rng: np.random.Generator | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray,
-    ego_x: float, ego_y: float, ego_psi: float, ego_lane: int, ego_y_lo: float, ego_y_hi: float,
+    ego_x: float | np.ndarray, ego_y: float | np.ndarray, ego_psi: float | np.ndarray,
+    ego_lane: int | np.ndarray, ego_y_lo: float | np.ndarray, ego_y_hi: float | np.ndarray,
     lane_width_m: float, length_m: float, width_m: float, coop_range_m: float,
-    lead_dist: np.ndarray | LeaderDistance | None = None,
+    lead_dist: np.ndarray | LeaderDistance | None = None, u: np.ndarray | None = None,
+    ego_cos_sin: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mask of the drivers that yield to the ego this step, and their body distance to it.
 
@@ -176,10 +196,14 @@ def yielders(
     centre behind the ego's centre and within ``coop_range_m`` of it. A candidate that perceives the
     ego and takes it as a leader candidate (always on footprint overlap, else with probability p_c)
     yields only if the ego is nearer by body distance than its same-lane leader (authors' rule).
+
+    Several scenarios at once: the ego's values per car (its scenario's ego), ``u`` the p_c draws (else
+    drawn from ``rng``), ``ego_cos_sin`` the cosine and sine of each car's ego heading, and ``lead_dist``
+    over :func:`group_lanes` keys.
     """
     n = len(x)
     # one draw per vehicle every step, used or not, so the stream does not depend on who is a candidate
-    draw = rng.random(n) < p_coop
+    draw = (rng.random(n) if u is None else u) < p_coop
     dx = ego_x - x
     dist = np.hypot(dx, ego_y - y)
     candidate = (np.abs(lane - ego_lane) == 1) & (dx > 0.0) & (dist <= coop_range_m)
@@ -190,7 +214,11 @@ def yielders(
     if not wants.any():
         return wants, d_ego
     w = np.flatnonzero(wants)
-    d_ego[w] = geometry.circle_distance(ego_x, ego_y, ego_psi, x[w], y[w], psi[w], length_m, width_m)
+    if ego_cos_sin is None:
+        d_ego[w] = geometry.circle_distance(ego_x, ego_y, ego_psi, x[w], y[w], psi[w], length_m, width_m)
+    else:
+        d_ego[w] = geometry.circle_distance_each(ego_x[w], ego_y[w], ego_cos_sin[0][w], ego_cos_sin[1][w], x[w], y[w],
+                                                 psi[w], length_m, width_m)
     if lead_dist is None:
         lead_dist = LeaderDistance(x, y, psi, lane, length_m, width_m)
     mask = np.zeros(n, dtype=bool)
@@ -216,7 +244,8 @@ def lateral_step(offset_m: np.ndarray, heading_rad: np.ndarray, speed: np.ndarra
 
 def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des: np.ndarray,
                         attempt: np.ndarray, movable: np.ndarray, lane_lo: int | np.ndarray, lane_hi: int,
-                        gap_m: float, leader_range_m: float = 20.0, length_m: float = 4.0) -> np.ndarray:
+                        gap_m: float, leader_range_m: float = 20.0, length_m: float = 4.0,
+                        group: np.ndarray | None = None) -> np.ndarray:
     """Target lane of each car that changes lanes now (−1: none), by the authors' changer.
 
     ``movable`` cars may change between lanes ``lane_lo`` (per car, or one for all) … ``lane_hi``; the
@@ -225,13 +254,15 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     more than ``gap_m`` ahead (centre to centre, equal lengths: rear to rear) and its follower more
     than ``gap_m`` behind; the slow-leader change (every step) needs the same gaps, a leader within
     ``leader_range_m`` (bumper gap) no faster than min(v_des, v), a side follower no faster than v + 1
-    and a side leader faster than the current one. Left is preferred (the authors' code).
+    and a side leader faster than the current one. Left is preferred (the authors' code). ``group``: each
+    car's scenario, when the arrays hold several (no car sees another scenario's).
     """
     n = len(x)
     target = np.full(n, -1, dtype=np.int64)
     if n == 0 or not movable.any():
         return target
-    lead = same_lane_leader(x, lane)
+    lane_key = group_lanes(lane, group)
+    lead = same_lane_leader(x, lane_key)
     has_lead = lead >= 0
     lead_gap = np.where(has_lead, x[lead] - x - length_m, np.inf)
     lead_v = np.where(has_lead, v[lead], np.inf)
@@ -240,20 +271,21 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     if not len(cand):
         return target
     lane_lo = np.broadcast_to(np.asarray(lane_lo), lane.shape)[cand]
-    # every car keyed by (lane, x) in one sorted array: a side lane's leader and follower of a car are
-    # the neighbours of its (side lane, x) key
-    big = 1e6
-    keys = lane * big + x
+    # every car keyed by (lane, rank of x) in one sorted array of exact integers: a side lane's leader and
+    # follower of a car are the neighbours of its (side lane, rank of x) key (x_j ≥ x_i ⟺ rank_j ≥ rank_i,
+    # the rank being the number of cars with a smaller x)
+    rank = np.searchsorted(np.sort(x), x, side="left")
+    keys = lane_key * (n + 1) + rank
     order = np.argsort(keys, kind="stable")
-    sk, sx, sv, sl = keys[order], x[order], v[order], lane[order]
-    xc, vc, lc = x[cand], v[cand], lane[cand]
+    sk, sx, sv, sl = keys[order], x[order], v[order], lane_key[order]
+    xc, vc, lc, kc, rc = x[cand], v[cand], lane[cand], lane_key[cand], rank[cand]
     for side in (-1, 1):  # right first, so that left overrides it
-        s_lane = lc + side
+        s_lane, s_key = lc + side, kc + side
         ok = (s_lane >= lane_lo) & (s_lane <= lane_hi) & (lc >= lane_lo) & (lc <= lane_hi)
-        j = np.searchsorted(sk, s_lane * big + xc, side="left")  # sk[j] >= key: the side leader (or level)
+        j = np.searchsorted(sk, s_key * (n + 1) + rc, side="left")  # the side leader (or level), if any
         jf, jr = np.minimum(j, n - 1), np.maximum(j - 1, 0)
-        has_f = (j < n) & (sl[jf] == s_lane)
-        has_r = (j > 0) & (sl[jr] == s_lane)
+        has_f = (j < n) & (sl[jf] == s_key)
+        has_r = (j > 0) & (sl[jr] == s_key)
         fore_gap = np.where(has_f, sx[jf] - xc, np.inf)
         rear_gap = np.where(has_r, xc - sx[jr], np.inf)
         fore_v = np.where(has_f, sv[jf], np.inf)

@@ -328,17 +328,20 @@ class DenseMergeEnv(gym.Env):
         return self._obs(frame), info
 
     # --- the phases around SUMO's step (``DenseMergeVecEnv`` steps one SUMO for all its slots) -----
-    def begin_step(self, action) -> None:
+    def begin_step(self, action, traffic: bool = True) -> None:
+        """:meth:`step` up to SUMO's step. ``traffic=False``: the ego's move only; the drivers layer is then
+        driven by the vector env's BatchWorld for all its slots at once."""
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
         self._intervened = False
+        begin = self.world.begin_step if traffic else self.world.move_ego
         if self.control == Control.SUMO:
-            self.world.begin_step(mode=Control.SUMO)
+            begin(mode=Control.SUMO)
         else:
             controls = self.action_to_controls(action)
             if self.shield:
                 controls, self._intervened = self._shielded(controls)
-            self.world.begin_step(controls, self.control)
+            begin(controls, self.control)
 
     def finish_step(self):
         frame = self.world.finish_step()

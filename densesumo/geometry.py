@@ -27,16 +27,33 @@ def circle_distance(
     k = np.array([-offset, 0.0, offset])
     ex = x0 + k * math.cos(psi0)  # (3,)
     ey = y0 + k * math.sin(psi0)
+    return _to_circles(ex[None, :], ey[None, :], x, y, psi, k, radius)
+
+
+def _to_circles(ex: np.ndarray, ey: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray, k: np.ndarray,
+                radius: float) -> np.ndarray:
+    """Distance from the circles (ex, ey) — (1, 3) for one car, (n, 3) for one per car — to each car's."""
     if psi.any():
         ox = x[:, None] + k[None, :] * np.cos(psi)[:, None]  # (n, 3)
         oy = y[:, None] + k[None, :] * np.sin(psi)[:, None]
     else:  # all heading along +x (SUMO's cars without the sublane model)
         ox = x[:, None] + k[None, :]
-        oy = y[:, None]  # (n, 1): broadcasts against the ego's circles below
-    dx = ox[:, :, None] - ex[None, None, :]
-    dy = oy[:, :, None] - ey[None, None, :]
+        oy = y[:, None]  # (n, 1): broadcasts against the reference circles below
+    dx = ox[:, :, None] - ex[:, None, :]
+    dy = oy[:, :, None] - ey[:, None, :]
     d2 = (dx * dx + dy * dy).reshape(len(x), 9).min(axis=1)
     return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
+
+
+def circle_distance_each(
+    x0: np.ndarray, y0: np.ndarray, cos0: np.ndarray, sin0: np.ndarray, x: np.ndarray, y: np.ndarray,
+    psi: np.ndarray, length_m: float = 4.0, width_m: float = 1.8,
+) -> np.ndarray:
+    """:func:`circle_distance` for one reference car per car (centre x0, y0, heading cosine and sine),
+    elementwise: the value for car i is exactly what ``circle_distance`` gives for its reference alone."""
+    radius, offset = circle_layout(length_m, width_m)
+    k = np.array([-offset, 0.0, offset])
+    return _to_circles(x0[:, None] + k * cos0[:, None], y0[:, None] + k * sin0[:, None], x, y, psi, k, radius)
 
 
 def pair_circle_distance(

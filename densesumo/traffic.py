@@ -17,6 +17,9 @@ step and ``observe(...)`` on what SUMO read back.
 
 from __future__ import annotations
 
+import itertools
+import math
+
 import numpy as np
 
 from densesumo import drivers as drv
@@ -33,6 +36,7 @@ _LC_NONE = 0
 _SPEED_MODE_BG = 27  # 31 without "regard max decel": yielders may brake harder than comfortable
 _CHANGE_LANE_S = 2.0
 _REFILL_EVERY = 5
+_GENERATIONS = itertools.count()
 """Steps between refill checks: a lane admits at most one car per ~0.9 s (≥ 4.5 m spacing at ≤ 5 m/s)."""
 
 
@@ -87,6 +91,7 @@ class Traffic:
         """Headings other than +x exist only with continuous lane changes or the sublane model."""
         self.frame: Frame | None = None
         self.ego: EgoState | None = None
+        self._models_cache: tuple | None = None
 
     def reset(self, episode: Episode, cfg: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
         """Register and insert the episode's vehicles (SUMO has just been started, or, in a simulation shared
@@ -97,6 +102,9 @@ class Traffic:
             self.names = names
         self.episode = ep = episode
         self._n = 0
+        self._generation = next(_GENERATIONS)
+        """Changes with every registration (process-wide): concatenations of the registry's driver models
+        are kept until it changes."""
         self._ids: list[str] = []
         self._index: dict[str, int] = {}
         self._alive = np.zeros(0, dtype=bool)
@@ -115,15 +123,7 @@ class Traffic:
 
     def step(self, frame: Frame, ego: EgoState, step_count: int, t_s: float, dt: float) -> None:
         """The drivers layer's commands for the coming SUMO step (``frame``: the last one's read)."""
-        self.frame, self.ego = frame, ego
-        cfg = self.cfg
-        self._lateral(dt)
-        self._cooperate(dt)
-        self._stop_and_go(t_s, dt)
-        if cfg.lanes > 2 or cfg.escape_past_deadend:  # a 2-lane road has only the escape beyond the deadend
-            self._random_lane_changes(dt)
-        if cfg.refill and step_count % _REFILL_EVERY == 0:
-            self._refill()
+        step_slots([self], [frame], [ego], [step_count], dt)
 
     def observe(self, ego: EgoState):
         """Registry index, centre x, y, heading, speed, road lane and yielding flag of the vehicles near the
@@ -192,6 +192,7 @@ class Traffic:
         self._lat_t = np.concatenate([self._lat_t, new.lat_offset_m])
         self._lat_psi = np.concatenate([self._lat_psi, new.lat_heading_rad])
         self._v_last = np.concatenate([self._v_last, np.zeros(n_new)])
+        self._generation = next(_GENERATIONS)
         return idx
 
     def _insert(self, idx: np.ndarray, x_center: np.ndarray, lane: np.ndarray, speed: np.ndarray) -> None:
@@ -216,129 +217,6 @@ class Traffic:
             )
             if not through:  # wait at the deadend rather than leave the network there
                 self.sim.stop_at_lane_end(vid, names.copy.approach, 0, road.approach_end_x - 0.1)
-
-    # --- the drivers layer -------------------------------------------------------------------
-    def _cooperate(self, dt: float) -> None:
-        """Decide and command who yields this step: to the ego (``self._yield``) or to an intruding car.
-
-        A driver whose leader is the ego or an intruding car of an adjacent lane (the authors' leader
-        selection, ``drivers.yielders`` / ``drivers.intrusion_leaders``) gets ``setSpeed`` with IDM behind
-        that leader; SUMO still bounds it by its own safe speed. The others are released.
-        """
-        f, ego, d, cfg = self.frame, self.ego, self.drivers, self.cfg
-        ego_lane = self._lane_index(ego.y)
-        now = np.zeros_like(self._yield)
-        ctrl = np.zeros_like(self._yield)
-        if len(f.idx):
-            idx = f.idx
-            alive = self._alive[idx]
-            hy = geometry.half_extent_y(ego.psi, cfg.vehicle_length_m, cfg.vehicle_width_m)
-            lane_c = self._lane_y[np.minimum(np.maximum(f.lane, 0), cfg.lanes - 1)]
-            common = dict(x=f.x, y=f.y, psi=f.psi, lane=f.lane, lane_center_y=lane_c, p_coop=d.p_coop[idx],
-                          percept_m=d.percept_m[idx], lane_width_m=self.road.lane_width_m,
-                          length_m=cfg.vehicle_length_m, width_m=cfg.vehicle_width_m, coop_range_m=cfg.coop_range_m)
-            lead_dist = drv.LeaderDistance(f.x, f.y, f.psi, f.lane, cfg.vehicle_length_m, cfg.vehicle_width_m)
-            to_ego, gap = drv.yielders(
-                self.episode.rng, ego_x=ego.x, ego_y=ego.y, ego_psi=ego.psi, ego_lane=ego_lane,
-                ego_y_lo=ego.y - hy, ego_y_hi=ego.y + hy, lead_dist=lead_dist, **common)
-            v_lead = np.full(len(idx), ego.v)
-            if cfg.background_intrusion:
-                other, d_other = drv.intrusion_leaders(self.episode.rng, lead_dist=lead_dist, **common)
-                to_other = (other >= 0) & (d_other < gap)
-                to_ego &= ~to_other
-                gap = np.where(to_other, d_other, gap)
-                v_lead = np.where(to_other, f.v[np.maximum(other, 0)], v_lead)
-            else:
-                to_other = np.zeros(len(idx), dtype=bool)
-            to_ego &= alive
-            follow = (to_ego | to_other) & alive
-            if follow.any():
-                yi = idx[follow]
-                v = f.v[follow]
-                # headway = body distance to the leader, as the authors' leader selection measures it
-                acc = drv.idm_accel(
-                    v, self._vmax_cmd[yi], gap[follow], v_lead[follow], self._delta_values[d.delta_idx[yi]],
-                    d.headway_s[yi], d.min_gap_m[yi], d.accel[yi], d.decel[yi],
-                )
-                acc = np.minimum(np.maximum(acc, -cfg.emergency_decel_mps2), d.accel[yi])
-                self.sim.set_speeds([self._ids[i] for i in yi], np.maximum(v + acc * dt, 0.0).tolist())
-                ctrl[yi] = True
-                now[idx[to_ego]] = True
-                if to_ego.any():
-                    self.courtesy.before(idx[to_ego], f.v[to_ego], d.decel[idx[to_ego]])
-        released = np.flatnonzero(self._ctrl & ~ctrl & self._alive)
-        if len(released):
-            self.sim.release_speeds([self._ids[i] for i in released])
-        self._yield = now
-        self._ctrl = ctrl
-
-    def _lateral(self, dt: float) -> None:
-        """The authors' lateral PD for every background car (SUMO keeps them on the lane centres)."""
-        cfg, ep = self.cfg, self.episode
-        u = ep.lateral_rng.random(self._n)
-        self._lat_t, self._lat_psi = drv.lateral_step(
-            self._lat_t, self._lat_psi, self._v_last, u, dt, cfg.lateral_kp, cfg.lateral_kd,
-            cfg.lateral_bias_m, cfg.lateral_accel_max_mps2,
-        )
-
-    def _stop_and_go(self, t_s: float, dt: float) -> None:
-        d = self.drivers
-        sg = np.flatnonzero(d.stop_go & self._alive)
-        if not len(sg):
-            return
-        target = drv.desired_speed(t_s, d.v_des[sg], d.stop_go[sg], d.cycle_s[sg], d.stop_s[sg], d.phase_s[sg])
-        old = self._vmax_cmd[sg]
-        new = drv.ramp(old, target, self.cfg.stop_go_ramp_mps2 * dt)
-        changed = np.abs(new - old) > 1e-12
-        if changed.any():
-            ch = sg[changed]
-            self._vmax_cmd[ch] = new[changed]
-            self.sim.set_max_speeds([self._ids[i] for i in ch], new[changed].tolist())
-
-    def _random_lane_changes(self, dt: float) -> None:
-        """The authors' lane changer (SPEC §3a), carried out by SUMO.
-
-        Between the through lanes; and, for a target-lane car wholly past the lane end, to the right:
-        the authors' deadend was a parked car in a lane that went on, so the lane beyond it stayed empty
-        and their target-lane traffic could leave into it (their blocker being the rear car it must
-        clear by the acceptance gap). Our lane ends there, so such a car leaves the simulation instead
-        (``escapes``): for the traffic left in the target lane, the same thing.
-        """
-        f, cfg, road = self.frame, self.cfg, self.road
-        n = len(f.idx)
-        if not n:
-            return
-        attempt = self.episode.lane_change_rng.random(n) < cfg.lane_change_rate_per_s * dt
-        # only cars whose side-lane neighbours are surely in the frame (context radius) may change
-        inner = np.abs(f.x - self.ego.x) < self.sumo_cfg.context_radius_m - 2.0 * cfg.lane_change_gap_m
-        movable = inner & self._alive[f.idx] & ~self._ctrl[f.idx]
-        lowest = np.where(cfg.escape_past_deadend & (f.lane == road.target_lane)
-                          & (f.x - self._half_len > road.deadend_x), 0, 1)
-        # the ego and the authors' blocker (stopped, just past the lane end) are there to be seen
-        blocker_x = road.deadend_x + self._half_len
-        x = np.append(f.x, [self.ego.x, blocker_x])
-        lane = np.append(f.lane, [f.ego_lane, 0])
-        v = np.append(f.v, [self.ego.v, 0.0])
-        target = drv.lane_change_targets(
-            x=x, lane=lane, v=v, v_des=np.append(self._vmax_cmd[f.idx], [0.0, 0.0]),
-            attempt=np.append(attempt, [False, False]), movable=np.append(movable, [False, False]),
-            lane_lo=np.append(lowest, [1, 1]), lane_hi=cfg.lanes - 1, gap_m=cfg.lane_change_gap_m,
-            length_m=cfg.vehicle_length_m,
-        )[:n]
-        leave = target == 0
-        if leave.any():
-            gone = f.idx[leave]
-            self.sim.remove_vehicles([self._ids[i] for i in gone])
-            self._alive[gone] = False
-            self._yield[gone] = self._ctrl[gone] = False
-            self.escapes += int(leave.sum())
-        pick = target >= 1
-        if not pick.any():
-            return
-        on_exit = f.x[pick] + self._half_len > road.approach_end_x
-        sumo_idx = np.where(on_exit, target[pick] - 1, target[pick])
-        self.sim.change_lanes([self._ids[i] for i in f.idx[pick]], sumo_idx.tolist(), _CHANGE_LANE_S)
-        self.lane_changes += int(pick.sum())
 
     def _refill(self) -> None:
         """Keep the through lanes dense: add a vehicle behind each lane's last one at its spawn line."""
@@ -365,3 +243,308 @@ class Traffic:
         return {"p_coop": d.p_coop[idx], "percept_m": d.percept_m[idx], "v0": self._vmax_cmd[idx],
                 "accel": d.accel[idx], "decel": d.decel[idx], "headway_s": d.headway_s[idx],
                 "min_gap_m": d.min_gap_m[idx], "delta": self._delta_values[d.delta_idx[idx]]}
+
+
+# --- the drivers layer, for one scenario or several at once ---------------------------------------
+_DRIVER_FIELDS = ("p_coop", "percept_m", "delta_idx", "headway_s", "min_gap_m", "accel", "decel", "stop_go",
+                  "v_des", "cycle_s", "stop_s", "phase_s")
+
+
+class _Slots:
+    """The arrays of K scenarios laid end to end: where each one's part starts, and each element's scenario."""
+
+    def __init__(self, sizes: list[int]) -> None:
+        self.k = len(sizes)
+        if self.k == 1:  # one scenario (the single env): nothing to lay out
+            self.off, self.of = (0, sizes[0]), None
+        else:
+            self.off = np.zeros(self.k + 1, dtype=np.int64)
+            self.off[1:] = np.cumsum(sizes)
+            self.of = np.repeat(np.arange(self.k), sizes)
+
+    def cat(self, parts: list[np.ndarray]) -> np.ndarray:
+        return parts[0] if self.k == 1 else np.concatenate(parts)
+
+    def split(self, a: np.ndarray) -> list[np.ndarray]:
+        return [a] if self.k == 1 else [a[self.off[i]:self.off[i + 1]] for i in range(self.k)]
+
+    def per_element(self, values: list):
+        """One value per scenario, repeated over its elements (one scenario: the value itself)."""
+        return values[0] if self.k == 1 else np.asarray(values)[self.of]
+
+    def starts(self, base: _Slots) -> np.ndarray | int:
+        """For each element, where its scenario's part of ``base`` (a layout of the same scenarios) starts."""
+        return 0 if self.k == 1 else base.off[self.of]
+
+    def having(self, mask: np.ndarray) -> list[int]:
+        """The scenarios with an element in ``mask``."""
+        return ([0] if mask.any() else []) if self.k == 1 else np.unique(self.of[mask]).tolist()
+
+
+class _Registries:
+    """The registries of K scenarios end to end (driver models cached until one of them registers cars)."""
+
+    def __init__(self, ts: list[Traffic]) -> None:
+        self.ts = ts
+        self.slots = _Slots([t._n for t in ts])
+        key = tuple(t._generation for t in ts)
+        hit = ts[0]._models_cache  # kept by the first scenario of the group
+        if hit is None or hit[0] != key:
+            models = {f: self.slots.cat([getattr(t.drivers, f) for t in ts]) for f in _DRIVER_FIELDS}
+            models["delta"] = self.slots.cat([t._delta_values[t.drivers.delta_idx] for t in ts])
+            hit = ts[0]._models_cache = (key, models)
+        self.d = hit[1]
+        cat = self.slots.cat
+        self.alive = cat([t._alive for t in ts])
+        self.ctrl = cat([t._ctrl for t in ts])
+        self.vmax = cat([t._vmax_cmd for t in ts])
+
+    def ids(self, g: np.ndarray) -> list[str]:
+        """SUMO ids of registry positions ``g`` (of the end-to-end registries)."""
+        ts = self.ts
+        if len(ts) == 1:
+            ids = ts[0]._ids
+            return [ids[i] for i in g.tolist()]
+        slot = self.slots.of[g]
+        local = g - self.slots.off[slot]
+        return [ts[s]._ids[i] for s, i in zip(slot.tolist(), local.tolist(), strict=True)]
+
+
+def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], step_counts: list[int],
+               dt: float) -> None:
+    """The drivers layer's commands for the coming SUMO step of each scenario ``ts[i]`` (its last read
+    ``frames[i]``, its ego ``egos[i]``), in one numpy pass per phase over all their vehicles.
+
+    Every scenario's commands are exactly those it would get alone: every operation is elementwise or
+    grouped by scenario, each scenario draws from its own streams in its own order, and the ego's
+    trigonometry is done per scenario as alone. Scenarios whose settings differ are passed in groups.
+    """
+    groups: dict[tuple, list[int]] = {}
+    for i, t in enumerate(ts):
+        c = t.cfg
+        key = (c.lanes, c.vehicle_length_m, c.vehicle_width_m, c.coop_range_m, c.background_intrusion,
+               c.emergency_decel_mps2, c.lateral_kp, c.lateral_kd, c.lateral_bias_m, c.lateral_accel_max_mps2,
+               c.stop_go_ramp_mps2, c.lane_change_rate_per_s, c.lane_change_gap_m, c.escape_past_deadend,
+               t.sumo_cfg.context_radius_m, t.road.lane_width_m)
+        groups.setdefault(key, []).append(i)
+    for members in groups.values():
+        g_ts = [ts[i] for i in members]
+        for t, i in zip(g_ts, members, strict=True):
+            t.frame, t.ego = frames[i], egos[i]
+        reg = _Registries(g_ts)
+        _lateral(reg, dt)
+        _cooperate(reg, dt)
+        _stop_and_go(reg, [step_counts[i] * dt for i in members], dt)
+        cfg = g_ts[0].cfg
+        if cfg.lanes > 2 or cfg.escape_past_deadend:  # a 2-lane road has only the escape beyond the deadend
+            _random_lane_changes(reg, dt)
+        for t, i in zip(g_ts, members, strict=True):
+            if t.cfg.refill and step_counts[i] % _REFILL_EVERY == 0:
+                t._refill()
+
+
+def _lateral(reg: _Registries, dt: float) -> None:
+    """The authors' lateral PD for every background car (SUMO keeps them on the lane centres)."""
+    ts, sl = reg.ts, reg.slots
+    cfg = ts[0].cfg
+    u = sl.cat([t.episode.lateral_rng.random(t._n) for t in ts])
+    lat_t, lat_psi = drv.lateral_step(
+        sl.cat([t._lat_t for t in ts]), sl.cat([t._lat_psi for t in ts]), sl.cat([t._v_last for t in ts]), u, dt,
+        cfg.lateral_kp, cfg.lateral_kd, cfg.lateral_bias_m, cfg.lateral_accel_max_mps2,
+    )
+    for t, a, b in zip(ts, sl.split(lat_t), sl.split(lat_psi), strict=True):
+        t._lat_t, t._lat_psi = a, b
+
+
+def _cooperate(reg: _Registries, dt: float) -> None:
+    """Decide and command who yields this step: to the ego (``Traffic._yield``) or to an intruding car.
+
+    A driver whose leader is the ego or an intruding car of an adjacent lane (the authors' leader
+    selection, ``drivers.yielders`` / ``drivers.intrusion_leaders``) gets ``setSpeed`` with IDM behind
+    that leader; SUMO still bounds it by its own safe speed. The others are released.
+    """
+    ts, d = reg.ts, reg.d
+    t0 = ts[0]
+    cfg, road, sim = t0.cfg, t0.road, t0.sim
+    length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
+    frames = [t.frame for t in ts]
+    fs = _Slots([len(f.idx) for f in frames])
+    n = int(fs.off[-1])
+    now = np.zeros(len(reg.alive), dtype=bool)
+    ctrl = np.zeros(len(reg.alive), dtype=bool)
+    if n:
+        cat = fs.cat
+        x, y, psi, v = (cat([getattr(f, a) for f in frames]) for a in ("x", "y", "psi", "v"))
+        lane = cat([f.lane for f in frames])
+        g = cat([f.idx for f in frames]) + fs.starts(reg.slots)  # positions in the end-to-end registries
+        alive = reg.alive[g]
+        lane_c = t0._lane_y[np.minimum(np.maximum(lane, 0), cfg.lanes - 1)]
+        p_coop, percept = d["p_coop"][g], d["percept_m"][g]
+        # the ego, per scenario, computed as a scenario alone computes it
+        egos = [t.ego for t in ts]
+        hy = [geometry.half_extent_y(e.psi, length, width) for e in egos]
+        ego_x, ego_y, ego_v = (fs.per_element([getattr(e, a) for e in egos]) for a in ("x", "y", "v"))
+        ego_lane = fs.per_element([t._lane_index(e.y) for t, e in zip(ts, egos, strict=True)])
+        y_lo = fs.per_element([e.y - h for e, h in zip(egos, hy, strict=True)])
+        y_hi = fs.per_element([e.y + h for e, h in zip(egos, hy, strict=True)])
+        cos_sin = None if fs.k == 1 else (fs.per_element([math.cos(e.psi) for e in egos]),
+                                          fs.per_element([math.sin(e.psi) for e in egos]))
+        # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
+        draws, pair_draws = [], []
+        for t, f in zip(ts, frames, strict=True):
+            m = len(f.idx)
+            draws.append(t.episode.rng.random(m) if m else np.zeros(0))
+            # (intrusion_leaders draws only where there are two cars or more)
+            pair_draws.append(t.episode.rng.random((m, m)) if cfg.background_intrusion and m >= 2 else None)
+        common = dict(x=x, y=y, psi=psi, lane=lane, lane_center_y=lane_c, p_coop=p_coop, percept_m=percept,
+                      lane_width_m=road.lane_width_m, length_m=length, width_m=width, coop_range_m=cfg.coop_range_m)
+        lead_dist = drv.LeaderDistance(x, y, psi, drv.group_lanes(lane, fs.of), length, width)
+        to_ego, gap = drv.yielders(None, ego_x=ego_x, ego_y=ego_y, ego_psi=egos[0].psi if fs.k == 1 else None,
+                                   ego_lane=ego_lane, ego_y_lo=y_lo,
+                                   ego_y_hi=y_hi, lead_dist=lead_dist, u=cat(draws), ego_cos_sin=cos_sin, **common)
+        v_lead = np.full(n, ego_v) if fs.k == 1 else ego_v.astype(np.float64)
+        to_other = np.zeros(n, dtype=bool)
+        if cfg.background_intrusion:
+            other, d_other = _intrusions(fs, pair_draws, lead_dist, common)
+            to_other = (other >= 0) & (d_other < gap)
+            to_ego &= ~to_other
+            gap = np.where(to_other, d_other, gap)
+            v_lead = np.where(to_other, v[np.maximum(other, 0)], v_lead)
+        to_ego &= alive
+        follow = (to_ego | to_other) & alive
+        if follow.any():
+            yg = g[follow]
+            vf = v[follow]
+            # headway = body distance to the leader, as the authors' leader selection measures it
+            acc = drv.idm_accel(vf, reg.vmax[yg], gap[follow], v_lead[follow], d["delta"][yg], d["headway_s"][yg],
+                                d["min_gap_m"][yg], d["accel"][yg], d["decel"][yg])
+            acc = np.minimum(np.maximum(acc, -cfg.emergency_decel_mps2), d["accel"][yg])
+            sim.set_speeds(reg.ids(yg), np.maximum(vf + acc * dt, 0.0).tolist())
+            ctrl[yg] = True
+            now[g[to_ego]] = True
+            if to_ego.any():
+                for i in fs.having(to_ego):
+                    part = slice(fs.off[i], fs.off[i + 1])
+                    te = to_ego[part]
+                    local = frames[i].idx[te]
+                    ts[i].courtesy.before(local, v[part][te], ts[i].drivers.decel[local])
+    released = np.flatnonzero(reg.ctrl & ~ctrl & reg.alive)
+    if len(released):
+        sim.release_speeds(reg.ids(released))
+    for t, a, b in zip(ts, reg.slots.split(now), reg.slots.split(ctrl), strict=True):
+        t._yield, t._ctrl = a, b
+    reg.ctrl = ctrl
+
+
+def _intrusions(fs: _Slots, pair_draws: list, lead_dist: drv.LeaderDistance, common: dict):
+    """``drivers.intrusion_leaders`` for the scenarios that have an intruding car (rare once the initial
+    offsets have relaxed), each alone; (intruder followed, distance) per car of all of them."""
+    if fs.k == 1:
+        return drv.intrusion_leaders(None, lead_dist=lead_dist, u=pair_draws[0], **common)
+    n = int(fs.off[-1])
+    other, d_other = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
+    reach = drv.intrusion_reach(common["y"], common["psi"], common["lane_center_y"], common["length_m"],
+                                common["width_m"])
+    half = 0.5 * common["lane_width_m"]
+    for i in range(fs.k):
+        lo, hi = int(fs.off[i]), int(fs.off[i + 1])
+        if hi - lo < 2 or not np.any(reach[lo:hi] > half - common["percept_m"][lo:hi].max()):
+            continue
+        part = {k: (a[lo:hi] if isinstance(a, np.ndarray) else a) for k, a in common.items()}
+        o, dd = drv.intrusion_leaders(None, lead_dist=_Offset(lead_dist, lo), u=pair_draws[i], **part)
+        other[lo:hi] = np.where(o >= 0, o + lo, -1)
+        d_other[lo:hi] = dd
+    return other, d_other
+
+
+class _Offset:
+    """A scenario's view of a LeaderDistance over several: local car i is ``lo + i``."""
+
+    def __init__(self, inner: drv.LeaderDistance, lo: int) -> None:
+        self.inner, self.lo = inner, lo
+
+    def __getitem__(self, idx: np.ndarray) -> np.ndarray:
+        return self.inner[np.asarray(idx, dtype=np.int64) + self.lo]
+
+
+def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
+    d = reg.d
+    sg = np.flatnonzero(d["stop_go"] & reg.alive)
+    if not len(sg):
+        return
+    t = reg.slots.per_element(t_s)
+    t = t if reg.slots.k == 1 else t[sg]
+    target = drv.desired_speed(t, d["v_des"][sg], d["stop_go"][sg], d["cycle_s"][sg], d["stop_s"][sg], d["phase_s"][sg])
+    old = reg.vmax[sg]
+    new = drv.ramp(old, target, reg.ts[0].cfg.stop_go_ramp_mps2 * dt)
+    changed = np.abs(new - old) > 1e-12
+    if changed.any():
+        ch = sg[changed]
+        vmax = reg.vmax.copy()
+        vmax[ch] = new[changed]
+        reg.vmax = vmax
+        for t, part in zip(reg.ts, reg.slots.split(vmax), strict=True):
+            t._vmax_cmd = part
+        reg.ts[0].sim.set_max_speeds(reg.ids(ch), new[changed].tolist())
+
+
+def _random_lane_changes(reg: _Registries, dt: float) -> None:
+    """The authors' lane changer (SPEC §3a), carried out by SUMO.
+
+    Between the through lanes; and, for a target-lane car wholly past the lane end, to the right:
+    the authors' deadend was a parked car in a lane that went on, so the lane beyond it stayed empty
+    and their target-lane traffic could leave into it (their blocker being the rear car it must
+    clear by the acceptance gap). Our lane ends, so such a car leaves the simulation instead
+    (``escapes``): for the traffic left in the target lane, the same thing.
+    """
+    ts = reg.ts
+    t0 = ts[0]
+    cfg, road, sim = t0.cfg, t0.road, t0.sim
+    half = t0._half_len
+    frames = [t.frame for t in ts]
+    fs = _Slots([len(f.idx) for f in frames])
+    n = int(fs.off[-1])
+    if not n:
+        return
+    cat = fs.cat
+    x, lane, v = cat([f.x for f in frames]), cat([f.lane for f in frames]), cat([f.v for f in frames])
+    g = cat([f.idx for f in frames]) + fs.starts(reg.slots)
+    attempt = cat([t.episode.lane_change_rng.random(len(f.idx)) if len(f.idx) else np.zeros(0)
+                   for t, f in zip(ts, frames, strict=True)]) < cfg.lane_change_rate_per_s * dt
+    # only cars whose side-lane neighbours are surely in the frame (context radius) may change
+    ego_x = fs.per_element([t.ego.x for t in ts])
+    inner = np.abs(x - ego_x) < t0.sumo_cfg.context_radius_m - 2.0 * cfg.lane_change_gap_m
+    movable = inner & reg.alive[g] & ~reg.ctrl[g]
+    lowest = np.where(cfg.escape_past_deadend & (lane == road.target_lane) & (x - half > road.deadend_x), 0, 1)
+    # the ego and the authors' blocker (stopped, just past the lane end) of each scenario are there to be
+    # seen: appended after all the cars (within a scenario, after its cars, as alone)
+    k = fs.k
+    group = None if k == 1 else np.concatenate([fs.of, np.arange(k), np.arange(k)])
+    no = np.zeros(2 * k, dtype=bool)
+    target = drv.lane_change_targets(
+        x=np.concatenate([x, [t.ego.x for t in ts], np.full(k, road.deadend_x + half)]),
+        lane=np.concatenate([lane, [f.ego_lane for f in frames], np.zeros(k, dtype=lane.dtype)]),
+        v=np.concatenate([v, [t.ego.v for t in ts], np.zeros(k)]),
+        v_des=np.concatenate([reg.vmax[g], np.zeros(2 * k)]),
+        attempt=np.concatenate([attempt, no]), movable=np.concatenate([movable, no]),
+        lane_lo=np.concatenate([lowest, np.ones(2 * k, dtype=lowest.dtype)]), lane_hi=cfg.lanes - 1,
+        gap_m=cfg.lane_change_gap_m, length_m=cfg.vehicle_length_m, group=group,
+    )[:n]
+    leave = target == 0
+    if leave.any():
+        gone = g[leave]
+        sim.remove_vehicles(reg.ids(gone))
+        for i in fs.having(leave):
+            t = ts[i]
+            local = frames[i].idx[leave[fs.off[i]:fs.off[i + 1]]]
+            t._alive[local] = False
+            t._yield[local] = t._ctrl[local] = False
+            t.escapes += len(local)
+    pick = target >= 1
+    if not pick.any():
+        return
+    on_exit = x[pick] + half > road.approach_end_x
+    sumo_idx = np.where(on_exit, target[pick] - 1, target[pick])
+    sim.change_lanes(reg.ids(g[pick]), sumo_idx.tolist(), _CHANGE_LANE_S)
+    for i in fs.having(pick):
+        ts[i].lane_changes += int(pick[fs.off[i]:fs.off[i + 1]].sum())

@@ -72,7 +72,8 @@ class DenseMergeVecEnv(VectorEnv):
             raise ValueError(f"actions: expected shape {self.action_space.shape} (num_envs={self.num_envs}, "
                              f"action dims), got {actions.shape}")
         for env, a in zip(self.envs, actions.astype(np.float32, copy=False), strict=True):
-            env.begin_step(a)
+            env.begin_step(a, traffic=False)
+        self.batch.drive_traffic()  # every slot's drivers layer in one pass
         self.batch.sim.step()
         out = []
         for env in self.envs:

@@ -138,6 +138,12 @@ class World:
     # --- the phases around SUMO's step (a shared simulation steps once for all its slots) ---------
     def begin_step(self, control: tuple[float, float] = (0.0, 0.0), mode: Control | str = Control.JERK) -> None:
         """Everything of :meth:`step` before SUMO's step: the ego moves, the drivers decide, the ego is synced."""
+        self.move_ego(control, mode)
+        self.drive_traffic()
+
+    def move_ego(self, control: tuple[float, float] = (0.0, 0.0), mode: Control | str = Control.JERK) -> None:
+        """The first part of :meth:`begin_step`: the ego's move (a BatchWorld then drives every slot's traffic
+        at once)."""
         if self.frame is None or self.episode is None:
             raise RuntimeError("call reset(seed) before step()")
         if self.tracker.outcome is not None:
@@ -151,14 +157,20 @@ class World:
             else:
                 raise ValueError(f"mode={mode!r}: an external ego takes 'jerk' or 'direct' control")
         self.step_count += 1
-        t_s = self.step_count * dt
+
+    def drive_traffic(self) -> None:
+        """The second part of :meth:`begin_step`: the drivers layer's commands, then the ego's sync."""
         timings = self.timings
         t0 = perf_counter() if timings is not None else 0.0
-        self.traffic.step(self.frame, self.ego, self.step_count, t_s, dt)
-        if self.ego_mode == "external":
-            self._sync_ego()
+        self.traffic.step(self.frame, self.ego, self.step_count, self.step_count * self.cfg.dt_s, self.cfg.dt_s)
+        self.sync_ego()
         if timings is not None:
             timings["drivers"] = timings.get("drivers", 0.0) + perf_counter() - t0
+
+    def sync_ego(self) -> None:
+        """Move the ego's SUMO vehicle to where the bicycle model has it (an external ego only)."""
+        if self.ego_mode == "external":
+            self._sync_ego()
 
     def finish_step(self) -> Frame:
         """Everything of :meth:`step` after SUMO's step: read, observe, decide the outcome."""
