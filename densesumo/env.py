@@ -343,8 +343,11 @@ class DenseMergeEnv(gym.Env):
                 controls, self._intervened = self._shielded(controls)
             begin(controls, self.control)
 
-    def finish_step(self):
-        frame = self.world.finish_step()
+    def finish_step(self, frame=None, grid: np.ndarray | None = None):
+        """:meth:`step` after SUMO's step. The vector env passes each slot's ``frame`` (``World.finish_step``)
+        and ``grid`` (``ObservationBuilder.grids`` of all its slots at once)."""
+        if frame is None:
+            frame = self.world.finish_step()
         intervened = self._intervened
         self._frame = frame
         phi = self._potential(frame)
@@ -361,7 +364,8 @@ class DenseMergeEnv(gym.Env):
             info.update(tracker.summary())
             info.update(self.world.courtesy.summary())
             info["episode_seed"] = self.episode_seed
-        return self._obs(frame), float(reward), tracker.terminated, tracker.truncated, info
+        obs = self._obs(frame) if grid is None else {"grid": grid, "ego": self._obs.ego_vector(frame)}
+        return obs, float(reward), tracker.terminated, tracker.truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array" or self._frame is None:

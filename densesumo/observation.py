@@ -52,54 +52,79 @@ class ObservationBuilder:
         self._span = np.arange(math.ceil(2 * math.hypot(self._len, self._wid) / 2 / self.cfg.cell_m) + 1)
 
     def grid(self, frame: Frame) -> np.ndarray:
-        g = np.zeros(self.grid_shape, dtype=np.float32)
-        ego, road, cell, f = frame.ego, self.road, self.cfg.cell_m, self.cfg.fov_cells
+        return self.grids([frame])[0]
+
+    def grids(self, frames: list[Frame]) -> np.ndarray:
+        """The grids of several scenarios' frames at once, (K, 4, 3, 2F+1): each exactly its frame's grid
+        (every value is elementwise in its own scenario's ego and cars)."""
+        k = len(frames)
+        g = np.zeros((k, *self.grid_shape), dtype=np.float32)
+        road, cell, f = self.road, self.cfg.cell_m, self.cfg.fov_cells
         n = self.n_cells
-        occ = g[0]
-        # walls: cells whose column's lane is not road there (cell j is at ego.x + (j − F)·cell)
-        j_start = math.ceil(f + (road.approach_start_x - ego.x) / cell)  # first cell on the road
-        j_end = math.floor(f + (road.exit_end_x - ego.x) / cell)  # last cell on the road
-        j_dead = math.floor(f + (road.deadend_x - ego.x) / cell)  # last cell of lane 0
-        for c, lane in enumerate((frame.ego_lane + 1, frame.ego_lane, frame.ego_lane - 1)):
-            if lane < 0 or lane >= road.lanes:
-                occ[c] = 1.0
-                continue
-            last = j_dead if lane == 0 else j_end
-            if j_start > 0:
-                occ[c, : min(j_start, n)] = 1.0
-            if last < n - 1:
-                occ[c, max(last + 1, 0):] = 1.0
-        # the ego's own body in the current column
-        k = math.floor(geometry.half_extent_x(ego.psi, self._len, self._wid) / cell)
-        occ[1, max(f - k, 0): f + k + 1] = 1.0
-        # the others: each fills the cells whose centre lies within its extent along the road
-        dx = frame.x - ego.x
-        col = 1 - (frame.lane - frame.ego_lane)
+        for i, frame in enumerate(frames):
+            ego, occ = frame.ego, g[i, 0]
+            # walls: cells whose column's lane is not road there (cell j is at ego.x + (j − F)·cell)
+            j_start = math.ceil(f + (road.approach_start_x - ego.x) / cell)  # first cell on the road
+            j_end = math.floor(f + (road.exit_end_x - ego.x) / cell)  # last cell on the road
+            j_dead = math.floor(f + (road.deadend_x - ego.x) / cell)  # last cell of lane 0
+            for c, lane in enumerate((frame.ego_lane + 1, frame.ego_lane, frame.ego_lane - 1)):
+                if lane < 0 or lane >= road.lanes:
+                    occ[c] = 1.0
+                    continue
+                last = j_dead if lane == 0 else j_end
+                if j_start > 0:
+                    occ[c, : min(j_start, n)] = 1.0
+                if last < n - 1:
+                    occ[c, max(last + 1, 0):] = 1.0
+            # the ego's own body in the current column
+            h = math.floor(geometry.half_extent_x(ego.psi, self._len, self._wid) / cell)
+            occ[1, max(f - h, 0): f + h + 1] = 1.0
+        # the others, all scenarios at once: each fills the cells whose centre lies within its extent along
+        # the road, in its scenario's grid
+        sizes = [len(fr.x) for fr in frames]
+        if not sum(sizes):
+            return g
+        cat = np.concatenate if k > 1 else (lambda parts: parts[0])
+        x, lane, psi_all = cat([fr.x for fr in frames]), cat([fr.lane for fr in frames]), cat([fr.psi for fr in frames])
+        if k == 1:
+            e = frames[0].ego
+            ego_x, ego_y, ego_v, ego_psi, ego_lane, of = e.x, e.y, e.v, e.psi, frames[0].ego_lane, None
+        else:
+            of = np.repeat(np.arange(k), sizes)
+            ego_x, ego_y, ego_v, ego_psi = (np.array([getattr(fr.ego, a) for fr in frames])[of]
+                                            for a in ("x", "y", "v", "psi"))
+            ego_lane = np.array([fr.ego_lane for fr in frames])[of]
+        dx = x - ego_x
+        col = 1 - (lane - ego_lane)
         near = (col >= 0) & (col <= 2) & (np.abs(dx) <= f * cell + self._len)
-        if near.any():
-            dx, col = dx[near], col[near]
-            psi = frame.psi[near]
-            straight = not psi.any()  # the usual case: SUMO's cars all head along +x
-            ohx = self._len / 2 if straight else geometry.half_extent_x(psi, self._len, self._wid)
-            lo = np.maximum(np.ceil(f + (dx - ohx) / cell), 0).astype(np.int64)
-            hi = np.minimum(np.floor(f + (dx + ohx) / cell), n - 1).astype(np.int64)
-            cells = lo[:, None] + self._span[None, :]
-            ok = cells <= hi[:, None]
-            veh = np.broadcast_to(np.arange(len(dx))[:, None], cells.shape)[ok]
-            flat = (col[:, None] * n + cells)[ok]
-            if len(flat):
-                rel_v = (frame.v[near] - ego.v) * (1.0 / self.cfg.rel_speed_scale_mps)
-                rel_v = np.minimum(np.maximum(rel_v, -1.0), 1.0)
-                rel_y = (frame.y[near] - ego.y) * (1.0 / road.lane_width_m)
-                if straight:
-                    rel_h = np.full(len(dx), geometry.wrap_angle(-ego.psi) * (1.0 / math.pi))
-                else:
-                    rel_h = geometry.wrap_angle(psi - ego.psi) * (1.0 / math.pi)
-                gf = g.reshape(4, -1)
-                gf[0, flat] = 1.0
-                gf[1, flat] = rel_v[veh]
-                gf[2, flat] = rel_y[veh]
-                gf[3, flat] = rel_h[veh]
+        if not near.any():
+            return g
+        dx, col, psi = dx[near], col[near], psi_all[near]
+        straight = not psi.any()  # the usual case: SUMO's cars all head along +x
+        ohx = self._len / 2 if straight else geometry.half_extent_x(psi, self._len, self._wid)
+        lo = np.maximum(np.ceil(f + (dx - ohx) / cell), 0).astype(np.int64)
+        hi = np.minimum(np.floor(f + (dx + ohx) / cell), n - 1).astype(np.int64)
+        cells = lo[:, None] + self._span[None, :]
+        ok = cells <= hi[:, None]
+        veh = np.broadcast_to(np.arange(len(dx))[:, None], cells.shape)[ok]
+        flat = (col[:, None] * n + cells)[ok]
+        if not len(flat):
+            return g
+        sel = (lambda a: a) if k == 1 else (lambda a: a[near])
+        v, y = cat([fr.v for fr in frames])[near], cat([fr.y for fr in frames])[near]
+        rel_v = (v - sel(ego_v)) * (1.0 / self.cfg.rel_speed_scale_mps)
+        rel_v = np.minimum(np.maximum(rel_v, -1.0), 1.0)
+        rel_y = (y - sel(ego_y)) * (1.0 / road.lane_width_m)
+        if straight and k == 1:
+            rel_h = np.full(len(dx), geometry.wrap_angle(-ego_psi) * (1.0 / math.pi))
+        else:  # (a car heading along +x: ψ − ψ_ego is −ψ_ego exactly, as above)
+            rel_h = geometry.wrap_angle(psi - sel(ego_psi)) * (1.0 / math.pi)
+        gf = g.reshape(k, 4, -1)
+        slot = 0 if k == 1 else of[near][veh]
+        gf[slot, 0, flat] = 1.0
+        gf[slot, 1, flat] = rel_v[veh]
+        gf[slot, 2, flat] = rel_y[veh]
+        gf[slot, 3, flat] = rel_h[veh]
         return g
 
     def ego_vector(self, frame: Frame) -> np.ndarray:

@@ -75,9 +75,11 @@ class DenseMergeVecEnv(VectorEnv):
             env.begin_step(a, traffic=False)
         self.batch.drive_traffic()  # every slot's drivers layer in one pass
         self.batch.sim.step()
+        frames = [w.finish_step() for w in self.batch.slots]
+        grids = self.envs[0]._obs.grids(frames)  # every slot's grid in one pass (the slots share the road)
         out = []
-        for env in self.envs:
-            o, r, te, tr, info = env.finish_step()
+        for env, frame, grid in zip(self.envs, frames, grids, strict=True):
+            o, r, te, tr, info = env.finish_step(frame, grid)
             final = None
             if te or tr:
                 final = (o, info)
