@@ -29,7 +29,7 @@ from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
 from densesumo.net import SumoNames, load_copies, net_path
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.state import Control, Frame
-from densesumo.traffic import step_slots
+from densesumo.traffic import observe_slots, step_slots
 from densesumo.world import World
 
 NET_COPIES = 16
@@ -74,7 +74,15 @@ class BatchWorld:
             w.move_ego(c, mode)
         self.drive_traffic()
         self.sim.step()
-        return [w.finish_step() for w in self.slots]
+        return self.finish_step()
+
+    def finish_step(self) -> list[Frame]:
+        """After SUMO's step: one read of every slot's vehicles (``traffic.observe_slots``), then each slot's
+        frame and outcome."""
+        for w in self.slots:
+            w.read_ego()
+        observed = observe_slots([w.traffic for w in self.slots], [w.ego for w in self.slots])
+        return [w.finish_step(o) for w, o in zip(self.slots, observed, strict=True)]
 
     def drive_traffic(self) -> None:
         """Every slot's drivers layer in one batched pass (``traffic.step_slots``), then the egos' syncs:

@@ -129,31 +129,8 @@ class Traffic:
         """Registry index, centre x, y, heading, speed, road lane and yielding flag of the vehicles near the
         ego (front bumper within ``context_radius_m`` of the ego's), read from SUMO with getters in registry
         order, with the drivers layer's lateral state added. Vehicles that left the network in the last
-        SUMO step are dropped from the registry first."""
-        for vid in self.sim.arrived():
-            i = self._index.get(vid)
-            if i is not None:
-                self._alive[i] = self._yield[i] = self._ctrl[i] = False
-        alive = np.flatnonzero(self._alive)
-        pos, v, angle = self.sim.read_vehicles([self._ids[i] for i in alive], angles=self._read_angles)
-        pos[:, 1] -= self.names.copy.y_offset_m  # into the road's own frame (exact: offsets are whole metres)
-        xf, yf = ego.front(self._half_len)
-        r = self.sumo_cfg.context_radius_m
-        near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
-        idx, pos, v, angle = alive[near], pos[near], v[near], angle[near]
-        if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
-            x = pos[:, 0] - self._half_len
-            y_lane = pos[:, 1]
-            psi = self._lat_psi[idx]
-        else:
-            psi_sumo = np.radians(90.0 - angle)
-            x = pos[:, 0] - self._half_len * np.cos(psi_sumo)
-            y_lane = pos[:, 1] - self._half_len * np.sin(psi_sumo)
-            psi = psi_sumo + self._lat_psi[idx]
-        lane = self.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it
-        y = y_lane + self._lat_t[idx]
-        self._v_last[idx] = v
-        return idx, x, y, psi, v, lane, self._yield[idx]
+        SUMO step are dropped from the registry first. (``observe_slots`` with one scenario.)"""
+        return observe_slots([self], [ego])[0]
 
     def indices(self, ids: list[str]) -> np.ndarray:
         """Registry indices of SUMO vehicle ids."""
@@ -308,6 +285,51 @@ class _Registries:
         slot = self.slots.of[g]
         local = g - self.slots.off[slot]
         return [ts[s]._ids[i] for s, i in zip(slot.tolist(), local.tolist(), strict=True)]
+
+
+def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
+    """:meth:`Traffic.observe` of each scenario ``ts[i]`` around its ego ``egos[i]``, with one read of all
+    their vehicles (they share one SUMO simulation); each result is exactly what it would be alone."""
+    t0 = ts[0]
+    sim = t0.sim
+    for vid in sim.arrived():
+        for t in ts:
+            i = t._index.get(vid)
+            if i is not None:
+                t._alive[i] = t._yield[i] = t._ctrl[i] = False
+    alive = [np.flatnonzero(t._alive) for t in ts]
+    ids = [vid for t, a in zip(ts, alive, strict=True) for vid in map(t._ids.__getitem__, a.tolist())]
+    pos, v, angle = sim.read_vehicles(ids, angles=t0._read_angles)
+    rs = _Slots([len(a) for a in alive])
+    pos[:, 1] -= rs.per_element([t.names.copy.y_offset_m for t in ts])  # into the road's own frame (exact)
+    fronts = [e.front(t._half_len) for t, e in zip(ts, egos, strict=True)]
+    xf, yf = rs.per_element([f[0] for f in fronts]), rs.per_element([f[1] for f in fronts])
+    r = t0.sumo_cfg.context_radius_m
+    near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
+    out = []
+    counts = [int(np.count_nonzero(near[rs.off[i]:rs.off[i + 1]])) for i in range(rs.k)] if rs.k > 1 else [0]
+    ns = _Slots(counts) if rs.k > 1 else None
+    pos, v, angle = pos[near], v[near], angle[near]
+    for i, t in enumerate(ts):
+        if rs.k == 1:
+            idx, p, vi, ang = alive[0][near], pos, v, angle
+        else:
+            part = slice(ns.off[i], ns.off[i + 1])
+            idx, p, vi, ang = alive[i][near[rs.off[i]:rs.off[i + 1]]], pos[part], v[part], angle[part]
+        if np.all(ang == 90.0):  # the usual case without the sublane model: everyone heads along +x
+            x = p[:, 0] - t._half_len
+            y_lane = p[:, 1]
+            psi = t._lat_psi[idx]
+        else:
+            psi_sumo = np.radians(90.0 - ang)
+            x = p[:, 0] - t._half_len * np.cos(psi_sumo)
+            y_lane = p[:, 1] - t._half_len * np.sin(psi_sumo)
+            psi = psi_sumo + t._lat_psi[idx]
+        lane = t.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it
+        y = y_lane + t._lat_t[idx]
+        t._v_last[idx] = vi
+        out.append((idx, x, y, psi, vi, lane, t._yield[idx]))
+    return out
 
 
 def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], step_counts: list[int],

@@ -75,7 +75,7 @@ class DenseMergeVecEnv(VectorEnv):
             env.begin_step(a, traffic=False)
         self.batch.drive_traffic()  # every slot's drivers layer in one pass
         self.batch.sim.step()
-        frames = [w.finish_step() for w in self.batch.slots]
+        frames = self.batch.finish_step()
         grids = self.envs[0]._obs.grids(frames)  # every slot's grid in one pass (the slots share the road)
         out = []
         for env, frame, grid in zip(self.envs, frames, grids, strict=True):

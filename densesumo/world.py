@@ -172,14 +172,16 @@ class World:
         if self.ego_mode == "external":
             self._sync_ego()
 
-    def finish_step(self) -> Frame:
-        """Everything of :meth:`step` after SUMO's step: read, observe, decide the outcome."""
+    def finish_step(self, observed: tuple | None = None) -> Frame:
+        """Everything of :meth:`step` after SUMO's step: read, observe, decide the outcome. ``observed``:
+        this slot's part of a BatchWorld's one read of all slots (``traffic.observe_slots``), taken after
+        :meth:`read_ego`."""
         timings = self.timings
         t2 = perf_counter() if timings is not None else 0.0
         dt = self.cfg.dt_s
-        if self.ego_mode == "sumo":
-            self._read_sumo_ego(jerk=None)
-        frame = self._observe()
+        if observed is None:
+            self.read_ego()
+        frame = self._observe(observed)
         self.traffic.after_step(dt)
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + perf_counter() - t2
@@ -190,6 +192,11 @@ class World:
             strict_ok=strict_ok, collision_class=self._collision_class(frame) if frame.collision else None,
         )
         return frame
+
+    def read_ego(self) -> None:
+        """After SUMO's step: a SUMO-driven ego's new state (an external ego is where the model put it)."""
+        if self.ego_mode == "sumo":
+            self._read_sumo_ego(jerk=None)
 
     def close(self) -> None:
         self.sim.close()
@@ -217,8 +224,8 @@ class World:
         self.ego = replace(prev, x=xf - self._half_len * math.cos(psi), y=yf - self._half_len * math.sin(psi),
                            psi=psi, v=v, a=a, jerk=j, stalled=False)
 
-    def _observe(self) -> Frame:
-        idx, x, y, psi, v, lane, yielding = self.traffic.observe(self.ego)
+    def _observe(self, observed: tuple | None = None) -> Frame:
+        idx, x, y, psi, v, lane, yielding = observed or self.traffic.observe(self.ego)
         ego = self.ego
         ego_lane = self._lane_index(ego.y)
         min_d = self._min_distance(ego, x, y, psi)

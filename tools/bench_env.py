@@ -205,15 +205,14 @@ def main(argv: list[str] | None = None) -> int:
                   f"{f['step'] + f['sync'] + f['read']:.0f} µs |", flush=True)
     if args.vector:
         single = 1e3 * bench(60, args.steps)["env_ms"]
-        best_floor = min((f["step"] + f["sync"] + f["read"] for f in floor.values()), default=None)
+        floor_us = {k: f["step"] + f["sync"] + f["read"] for k, f in floor.items()}
         vec = bench_vector(args.vector, args.steps)
         print(f"\n| K | vector env µs per scenario-step (N = 60) | scenario-steps/s "
-              f"| vs the single env ({single:.0f} µs)"
-              + (f" | vs the best floor ({best_floor:.0f} µs)" if best_floor else "") + " |")
-        print("|---|---|---|---|" + ("---|" if best_floor else ""))
+              f"| vs the single env ({single:.0f} µs) | vs the floor at the same K (× its µs) |")
+        print("|---|---|---|---|---|")
         for k, us in vec.items():
-            print(f"| {k} | {us:.0f} | {1e6 / us:.0f} | {single / us:.2f}× faster"
-                  + (f" | {us / best_floor:.2f}×" if best_floor else "") + " |", flush=True)
+            fl = f"{us / floor_us[k]:.2f}× ({floor_us[k]:.0f} µs)" if k in floor_us else "(floor not timed)"
+            print(f"| {k} | {us:.0f} | {1e6 / us:.0f} | {single / us:.2f}× faster | {fl} |", flush=True)
     if args.ppo:
         fps = bench_ppo(args.ppo, args.ppo_repeats)
         print(f"\n| PPO, paper-e1 preset, {args.ppo} steps | fps (each run) |\n|---|---|")
