@@ -181,3 +181,20 @@ def test_a_folder_of_another_benchmark_version_is_refused_untouched(tmp_path):
     assert main([*args[:-1], str(tmp_path / "new")]) == 0  # a new folder is fine, and records its version
     runs = json.loads((tmp_path / "new" / "meta.json").read_text())["runs"]
     assert runs[-1]["benchmark_version"] == 2
+
+
+def test_validation_seeds_for_model_selection_stay_in_their_own_folder(tmp_path):
+    from densesumo.errors import UserError
+    from densesumo.evaluation.cli import main
+    from densesumo.seeds import VALIDATION_SEED_BASE
+
+    out = tmp_path / "val"
+    args = ["--policies", "random", "--experiment", "custom", "--experiments", "E1", "--drivers", "mixed",
+            "--n-vehicles", "15", "--episodes", "2", "--workers", "1", "--no-renders", "--quiet", "--out", str(out)]
+    assert main([*args, "--seed-set", "validation"]) == 0
+    rows = read_rows(out / "episodes.csv")
+    assert sorted(int(r["seed"]) for r in rows) == [VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + 1]
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"}
+    with pytest.raises(UserError, match="holds episodes of the validation seeds, not the evaluation seeds"):
+        main(args)  # the evaluation seeds into the validation folder: refused, nothing touched
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"} == before

@@ -7,7 +7,9 @@
         --gaps 0.5 4 --episodes 10 --out results/custom
 
 Evaluation seeds are ``EVAL_SEED_BASE + k`` (k = 0 … episodes−1, ``densesumo.seeds``), the same for every
-policy and cell, disjoint from training and tuning seeds. Running again with the same ``--out`` resumes:
+policy and cell, disjoint from training and tuning seeds. ``--seed-set validation`` plays the validation
+seeds (``VALIDATION_SEED_BASE + k``) instead: for choosing a model (which checkpoint, which training seed)
+without looking at the evaluation seeds; a folder holds one seed set. Running again with the same ``--out`` resumes:
 finished episodes (policy, cell, seed) are skipped, nothing is rewritten. ``--backend ray --address
 ray://HOST:10001`` (or ``auto``) sends the same episodes to a Ray cluster.
 """
@@ -29,7 +31,13 @@ from densesumo.evaluation.lock import FolderLock
 from densesumo.evaluation.report import policy_label, write_report
 from densesumo.evaluation.runner import IncompatibleResults, RowWriter, plan_tasks, read_rows, run_local, run_ray
 from densesumo.provenance import check_benchmark_version
-from densesumo.seeds import EVAL_SEED_BASE, eval_seeds
+from densesumo.seeds import EVAL_SEED_BASE, VALIDATION_SEED_BASE, eval_seeds, validation_seeds
+
+SEED_SETS = {"evaluation": (EVAL_SEED_BASE, eval_seeds), "validation": (VALIDATION_SEED_BASE, validation_seeds)}
+
+
+def _seeds(args, n: int) -> list[int]:
+    return SEED_SETS[args.seed_set][1](n)
 
 
 def _meta(args, policies, cells) -> dict:
@@ -40,7 +48,8 @@ def _meta(args, policies, cells) -> dict:
             "policies": policies, "episodes_per_cell": args.episodes,
             # every scenario parameter of every cell, defaults included
             "cells": [{**c.to_dict(), "scenario": scenario_from_kwargs(**c.env_kwargs()).to_dict()} for c in cells],
-            "seeds": f"{EVAL_SEED_BASE} + k, k < {args.episodes}", "backend": args.backend,
+            "seeds": f"{SEED_SETS[args.seed_set][0]} + k, k < {args.episodes}", "seed_set": args.seed_set,
+            "backend": args.backend,
             "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
 
 
@@ -61,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gaps", nargs="+", type=float, default=[0.5], help="custom grid: gap_min values (m)")
     p.add_argument("--lanes", type=int, default=3, choices=(2, 3))
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell and policy")
+    p.add_argument("--seed-set", choices=list(SEED_SETS), default="evaluation",
+                   help="evaluation (default: the tables' seeds) or validation (for model selection)")
     p.add_argument("--out", type=Path, required=True, help="output folder (resumed if it exists)")
     p.add_argument("--workers", type=int, default=2, help="processes for the local backend")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
@@ -101,11 +112,14 @@ def _run(args, cells, lock) -> int:
     except IncompatibleResults as exc:
         raise UserError(str(exc)) from None
     done = {(r["policy"], r["cell"], r["seed"]) for r in done_rows}
-    tasks = [t for t in plan_tasks(args.policies, cells, eval_seeds(args.episodes)) if t.key not in done]
+    tasks = [t for t in plan_tasks(args.policies, cells, _seeds(args, args.episodes)) if t.key not in done]
     meta_path = args.out / "meta.json"
     runs = json.loads(meta_path.read_text())["runs"] if meta_path.exists() else []
     for r in runs:
         check_benchmark_version(r.get("benchmark_version"), f"--out {args.out}", "evaluate into a new --out folder")
+        if r.get("seed_set", "evaluation") != args.seed_set:
+            raise UserError(f"--out {args.out} holds episodes of the {r.get('seed_set', 'evaluation')} seeds, not "
+                            f"the {args.seed_set} seeds (--seed-set): evaluate into a new --out folder")
     runs.append(_meta(args, args.policies, cells))
     meta_path.write_text(json.dumps({"runs": runs}, indent=2))
     total = len(tasks) + sum(1 for r in done_rows if r["policy"] in args.policies)
@@ -155,14 +169,14 @@ def _run(args, cells, lock) -> int:
         print(f"ran {len(tasks)} episodes in {wall:.0f}s ({60 * len(tasks) / max(wall, 1e-9):.1f} episodes/min)")
     # the summary covers every row on disk (every policy and cell ever run into this folder) for the
     # requested episode count; rows beyond it are said, not mixed in
-    wanted = {str(s) for s in eval_seeds(args.episodes)}
+    wanted = {str(s) for s in _seeds(args, args.episodes)}
     all_rows = read_rows(csv_path)
     rows = [r for r in all_rows if r["seed"] in wanted]
     beyond = len(all_rows) - len(rows)
     on_disk = list(dict.fromkeys(r["policy"] for r in rows))
     order = [p for p in args.policies if p in on_disk] + [p for p in on_disk if p not in args.policies]
     summary = write_report(args.out, rows, order, cells, runs[-1],
-                           None if args.no_renders else eval_seeds(1)[0], beyond=beyond)
+                           None if args.no_renders else _seeds(args, 1)[0], beyond=beyond)
     print_table(summary, order)
     if beyond:
         print(f"note: {beyond} rows on disk are for seeds beyond the {args.episodes} requested episodes per cell; "
