@@ -30,7 +30,7 @@ from densesumo.net import SumoNames, load_copies, net_path
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.state import Control, Frame
 from densesumo.traffic import observe_slots, step_slots
-from densesumo.world import World
+from densesumo.world import World, min_distances
 
 NET_COPIES = 16
 """Copies in the committed ``merge_<L>lane_x16.net.xml`` nets: the most slots one BatchWorld runs."""
@@ -81,8 +81,10 @@ class BatchWorld:
         frame and outcome."""
         for w in self.slots:
             w.read_ego()
-        observed = observe_slots([w.traffic for w in self.slots], [w.ego for w in self.slots])
-        return [w.finish_step(o) for w, o in zip(self.slots, observed, strict=True)]
+        slots = self.slots
+        observed = observe_slots([w.traffic for w in slots], [w.ego for w in slots])
+        dists = min_distances([w.ego for w in slots], [o[1:4] for o in observed], self.cfg)
+        return [w.finish_step(o, d) for w, o, d in zip(slots, observed, dists, strict=True)]
 
     def drive_traffic(self) -> None:
         """Every slot's drivers layer in one batched pass (``traffic.step_slots``), then the egos' syncs:

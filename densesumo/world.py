@@ -41,7 +41,7 @@ from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
 from densesumo.state import Control, EgoState, Frame, lane_index
 from densesumo.traffic import Courtesy, Traffic
 
-__all__ = ["Courtesy", "Frame", "Traffic", "World", "vtypes_xml"]
+__all__ = ["Courtesy", "Frame", "Traffic", "World", "min_distances", "vtypes_xml"]
 EGO_MODES = ("external", "sumo")
 
 
@@ -172,16 +172,16 @@ class World:
         if self.ego_mode == "external":
             self._sync_ego()
 
-    def finish_step(self, observed: tuple | None = None) -> Frame:
-        """Everything of :meth:`step` after SUMO's step: read, observe, decide the outcome. ``observed``:
-        this slot's part of a BatchWorld's one read of all slots (``traffic.observe_slots``), taken after
-        :meth:`read_ego`."""
+    def finish_step(self, observed: tuple | None = None, min_distance_m: float | None = None) -> Frame:
+        """Everything of :meth:`step` after SUMO's step: read, observe, decide the outcome. ``observed``,
+        ``min_distance_m``: this slot's part of a BatchWorld's one read of all slots
+        (``traffic.observe_slots``, taken after :meth:`read_ego`) and of :func:`min_distances`."""
         timings = self.timings
         t2 = perf_counter() if timings is not None else 0.0
         dt = self.cfg.dt_s
         if observed is None:
             self.read_ego()
-        frame = self._observe(observed)
+        frame = self._observe(observed, min_distance_m)
         self.traffic.after_step(dt)
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + perf_counter() - t2
@@ -224,11 +224,11 @@ class World:
         self.ego = replace(prev, x=xf - self._half_len * math.cos(psi), y=yf - self._half_len * math.sin(psi),
                            psi=psi, v=v, a=a, jerk=j, stalled=False)
 
-    def _observe(self, observed: tuple | None = None) -> Frame:
+    def _observe(self, observed: tuple | None = None, min_distance_m: float | None = None) -> Frame:
         idx, x, y, psi, v, lane, yielding = observed or self.traffic.observe(self.ego)
         ego = self.ego
         ego_lane = self._lane_index(ego.y)
-        min_d = self._min_distance(ego, x, y, psi)
+        min_d = min_distances([ego], [(x, y, psi)], self.cfg)[0] if min_distance_m is None else min_distance_m
         deadend, offroad = road_failures(ego.x, ego.y, ego.psi, ego_lane, self.road, self._half_len)
         self.frame = Frame(
             step=self.step_count, time_s=self.step_count * self.cfg.dt_s, ego=ego, ego_lane=ego_lane,
@@ -249,26 +249,6 @@ class World:
 
     def _lane_index(self, y: float) -> int:
         return lane_index(y, self._lane_y[0], self.road.lane_width_m)
-
-    def _min_distance(self, ego: EgoState, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> float:
-        """Smallest 3-circle distance from the ego to the others (inf if none), exactly.
-
-        Only cars inside a box around the ego can be nearer than 5.9 m (a centre offset of ≥ 10 m
-        along x or ≥ 6 m along y leaves ≥ 10 − 2·1.111 − 2·0.909 m); the rest are looked at only if the
-        box is empty or holds nobody that near.
-        """
-        if not len(x):
-            return float("inf")
-        box = (np.abs(x - ego.x) < 10.0) & (np.abs(y - ego.y) < 6.0)
-        if box.any():
-            d = geometry.circle_distance(ego.x, ego.y, ego.psi, x[box], y[box], psi[box],
-                                         self.cfg.vehicle_length_m, self.cfg.vehicle_width_m)
-            m = float(d.min())
-            if m < 5.9:
-                return m
-        d = geometry.circle_distance(ego.x, ego.y, ego.psi, x, y, psi, self.cfg.vehicle_length_m,
-                                     self.cfg.vehicle_width_m)
-        return float(d.min())
 
     # --- the public picture (slow path: every vehicle, with getters) --------------------------
     def snapshot(self) -> Snapshot:
@@ -344,3 +324,35 @@ class World:
 
     def sumo_teleports(self) -> int:
         return self.sim.teleports()
+
+
+def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                  cfg: ScenarioConfig) -> list[float]:
+    """Smallest 3-circle distance from each ego to its scenario's cars (x, y, heading; inf if none), exactly,
+    for several scenarios at once.
+
+    Only cars inside a box around the ego can be nearer than 5.9 m (a centre offset of ≥ 10 m along x or
+    ≥ 6 m along y leaves ≥ 10 − 2·1.111 − 2·0.909 m): those of every scenario are measured in one pass
+    (each against its own ego, whose heading's cosine and sine are taken as alone); a scenario whose box
+    is empty or holds nobody that near has all its cars measured.
+    """
+    length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
+    k = len(egos)
+    out = [float("inf")] * k
+    boxes = [(np.abs(x - e.x) < 10.0) & (np.abs(y - e.y) < 6.0) for e, (x, y, _) in zip(egos, cars, strict=True)]
+    counts = [int(np.count_nonzero(b)) for b in boxes]
+    if sum(counts):
+        def cat(parts):
+            return np.concatenate(parts) if k > 1 else parts[0]
+
+        of = np.repeat(np.arange(k), counts)
+        bx, by, bpsi = (cat([c[j][b] for c, b in zip(cars, boxes, strict=True)]) for j in range(3))
+        per = [np.array(v) for v in zip(*((e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos), strict=True)]
+        d = geometry.circle_distance_each(*(a[of] for a in per), bx, by, bpsi, length, width)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        for i in np.flatnonzero(counts).tolist():
+            out[i] = float(d[starts[i]:starts[i] + counts[i]].min())
+    for i, (e, (x, y, psi)) in enumerate(zip(egos, cars, strict=True)):
+        if len(x) and not out[i] < 5.9:
+            out[i] = float(geometry.circle_distance(e.x, e.y, e.psi, x, y, psi, length, width).min())
+    return out
