@@ -11,7 +11,8 @@ For each N, in one process and one run (this VM is noisy: compare the ratio, not
 - ``env``: DenseMergeEnv.step with random actions (core + observation + reward + info);
 and a per-step breakdown of the env step. Episodes are reset as they end (resets are not timed).
 
-``--floor 1 16``: the bare floor with K scenarios in one SUMO (N = 60, egos parked): µs per scenario-step
+``--net-copies 32 --vector 16 32`` times K = 32 on a 32-copy net (``tools/make_net.py --lanes 3 --copies 32``
+first; not committed: K = 16 is the fastest per scenario). ``--floor 1 16``: the bare floor with K scenarios in one SUMO (N = 60, egos parked): µs per scenario-step
 for the step alone, + the K ego syncs, + the getters of all vehicles. ``--vector 1 4 16``: ``DenseMergeVec-v0``
 at N = 60, µs per scenario-step with random actions, autoresets included, beside the single env and the
 floor. ``--ppo STEPS``: SB3 PPO with the paper-e1 preset for STEPS steps with ``--backend subproc`` and
@@ -182,9 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--vector", type=int, nargs="*", default=None, help="also time DenseMergeVec-v0 at these K")
     p.add_argument("--floor", type=int, nargs="*", default=None, help="also time the bare floor at these K")
+    p.add_argument("--net-copies", type=int, default=None, metavar="C",
+                   help="run the vector env on the C-copy net (built first with tools/make_net.py --copies C), "
+                        "e.g. 32 to time K = 32")
     p.add_argument("--ppo", type=int, default=0, metavar="STEPS", help="also time PPO training, both backends")
     p.add_argument("--ppo-repeats", type=int, default=1, help="PPO runs per backend (alternating order)")
     args = p.parse_args(argv)
+    if args.net_copies:
+        import densesumo.batch
+
+        densesumo.batch.NET_COPIES = args.net_copies  # the slots BatchWorld may run, and the net it loads
     print("| N | bare SUMO sync+step+read (ms) | core step (ms) | env step (ms) | env steps/s | env / bare | "
           "breakdown of the env step (ms): SUMO step · reads · drivers · observation · reward · rest |")
     print("|---|---|---|---|---|---|---|")
