@@ -270,7 +270,7 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     cand = np.flatnonzero(movable & (attempt | slow))
     if not len(cand):
         return target
-    lane_lo = np.broadcast_to(np.asarray(lane_lo), lane.shape)[cand]
+    lane_lo = lane_lo[cand] if isinstance(lane_lo, np.ndarray) else lane_lo
     # every car keyed by (lane, rank of x) in one sorted array of exact integers: a side lane's leader and
     # follower of a car are the neighbours of its (side lane, rank of x) key (x_j ≥ x_i ⟺ rank_j ≥ rank_i,
     # the rank being the number of cars with a smaller x)

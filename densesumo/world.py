@@ -338,15 +338,14 @@ def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray,
     """
     length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
     k = len(egos)
+    if k == 1:  # one scenario (the single env)
+        return [_min_distance(egos[0], *cars[0], length, width)]
     out = [float("inf")] * k
     boxes = [(np.abs(x - e.x) < 10.0) & (np.abs(y - e.y) < 6.0) for e, (x, y, _) in zip(egos, cars, strict=True)]
     counts = [int(np.count_nonzero(b)) for b in boxes]
     if sum(counts):
-        def cat(parts):
-            return np.concatenate(parts) if k > 1 else parts[0]
-
         of = np.repeat(np.arange(k), counts)
-        bx, by, bpsi = (cat([c[j][b] for c, b in zip(cars, boxes, strict=True)]) for j in range(3))
+        bx, by, bpsi = (np.concatenate([c[j][b] for c, b in zip(cars, boxes, strict=True)]) for j in range(3))
         per = [np.array(v) for v in zip(*((e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos), strict=True)]
         d = geometry.circle_distance_each(*(a[of] for a in per), bx, by, bpsi, length, width)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -356,3 +355,15 @@ def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray,
         if len(x) and not out[i] < 5.9:
             out[i] = float(geometry.circle_distance(e.x, e.y, e.psi, x, y, psi, length, width).min())
     return out
+
+
+def _min_distance(ego: EgoState, x: np.ndarray, y: np.ndarray, psi: np.ndarray, length: float, width: float) -> float:
+    """:func:`min_distances` of one scenario."""
+    if not len(x):
+        return float("inf")
+    box = (np.abs(x - ego.x) < 10.0) & (np.abs(y - ego.y) < 6.0)
+    if box.any():
+        m = float(geometry.circle_distance(ego.x, ego.y, ego.psi, x[box], y[box], psi[box], length, width).min())
+        if m < 5.9:
+            return m
+    return float(geometry.circle_distance(ego.x, ego.y, ego.psi, x, y, psi, length, width).min())
