@@ -10,13 +10,11 @@ numbers with these vTypes (``notes/perf.md``), every Python draw comes from the 
 streams, the copies cannot see each other, and every position is moved into the copy's own frame exactly
 (offsets are whole metres).
 
-What is still per slot: the drivers layer, the reads and the observation run once per slot, in Python
-(numpy over that slot's vehicles), so a scenario-step costs about what a single env step does
-(``python tools/bench_env.py --n 60 --floor 1 16 --vector 1 4 16``; README, Measured) and SUMO's own step
-does not amortise over K either (its cost per scenario grows with K). What it buys today is training: one
-process per core steps several scenarios (``densesumo.sb3``: 1.07–1.59× the fps of eight subprocess envs,
-median 1.32×).
-Batching the drivers layer over (K, N) in one numpy pass is the open part of issue 10.
+Each step, every phase that works on vehicles runs once for all slots, in one numpy pass over all their
+vehicles: the drivers layer (``traffic.step_slots``), the read (``traffic.observe_slots``), the minimum
+distance (``world.min_distances``) and, in the vector env, the grid (``ObservationBuilder.grids``). What is
+still per slot is scalar: the ego's move and sync, the episode tracker, the reward and info
+(``python tools/bench_env.py --n 60 --floor 1 16 --vector 1 4 16``; README, Measured).
 """
 
 from __future__ import annotations

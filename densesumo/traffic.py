@@ -12,7 +12,9 @@ yields, the commanded desired speed) and does, each step (SPEC §3):
 - the refill of the through lanes at their upstream end.
 
 :class:`~densesumo.world.World` drives it: ``reset(episode)``, then ``step(frame, ego, …)`` before each SUMO
-step and ``observe(...)`` on what SUMO read back.
+step and ``observe(...)`` on what SUMO read back. Both are the one-scenario case of :func:`step_slots` and
+:func:`observe_slots`, which a :class:`~densesumo.batch.BatchWorld` calls for all its slots at once: one numpy
+pass per phase over the vehicles of every slot, each slot getting exactly what it would get alone.
 """
 
 from __future__ import annotations
