@@ -198,3 +198,23 @@ def test_validation_seeds_for_model_selection_stay_in_their_own_folder(tmp_path)
     with pytest.raises(UserError, match="holds episodes of the validation seeds, not the evaluation seeds"):
         main(args)  # the evaluation seeds into the validation folder: refused, nothing touched
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"} == before
+
+
+def test_seed_table_pools_training_seeds(tmp_path, capsys):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import seed_table
+
+    def cell(strict, paper):
+        return {"success_rate": strict, "paper_success_rate": paper, "time_to_merge_s": {"mean": 8.0},
+                "hard_brake_rate": 0.2, "at_fault_collision_rate": 0.1}
+
+    summary = {p: {"E1/mixed/N60/gap0.5/L3": cell(s, s + 0.1), "E1/cooperative/N60/gap0.5/L3": cell(s, s)}
+               for p, s in (("a", 0.5), ("b", 0.7), ("c", 0.6))}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    assert seed_table.main([str(tmp_path), "--group", "PPO=a,b,c", "--policy", "a"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "| policy | E1 coop. | E1 mixed |"  # cells in the paper's order
+    assert out[2] == "| PPO | **60 ± 10** (60 ± 10) | **60 ± 10** (70 ± 10) |"  # mean ± std (ddof 1)
+    assert out[3] == "| a | **50** (50) | **50** (60) |"
+    with pytest.raises(SystemExit, match="'d' is not in"):
+        seed_table.main([str(tmp_path), "--policy", "d"])
