@@ -11,12 +11,13 @@ For each N, in one process and one run (this VM is noisy: compare the ratio, not
 - ``env``: DenseMergeEnv.step with random actions (core + observation + reward + info);
 and a per-step breakdown of the env step. Episodes are reset as they end (resets are not timed).
 
-``--net-copies 32 --vector 16 32`` times K = 32 on a 32-copy net (``tools/make_net.py --lanes 3 --copies 32``
-first; not committed: K = 16 is the fastest per scenario). ``--floor 1 16``: the bare floor with K scenarios in one SUMO (N = 60, egos parked): µs per scenario-step
+``--floor 1 16``: the bare floor with K scenarios in one SUMO (N = 60, egos parked): µs per scenario-step
 for the step alone, + the K ego syncs, + the getters of all vehicles. ``--vector 1 4 16``: ``DenseMergeVec-v0``
 at N = 60, µs per scenario-step with random actions, autoresets included, beside the single env and the
 floor. ``--ppo STEPS``: SB3 PPO with the paper-e1 preset for STEPS steps with ``--backend subproc`` and
-``batched``, side by side (SB3's own ``time/fps``, the update included).
+``batched``, side by side (SB3's own ``time/fps``, the update included). ``--net-copies 32 --vector 16 32``
+times K = 32 on a 32-copy net (``tools/make_net.py --lanes 3 --copies 32`` first; not committed: K = 16 is
+the fastest per scenario).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 """The README's Tables II/III from a ``densesumo evaluate`` folder, with training seeds pooled into mean ± std.
 
     python tools/seed_table.py results/paper-tables \\
-        --group "PPO E1=ppo:runs/calibrated-e1-s1/checkpoints/model_1600000_steps.zip,ppo:runs/calibrated-e1-s2/model.zip" \\
+        --group "PPO E1=ppo:runs/calibrated-e1-s2/model.zip,ppo:runs/calibrated-e1-s3/model.zip" \\
         --policy mpc:3,0.25,2 rule
 
 For every row (a policy, or a group of policies = the training seeds of one recipe) and every cell of the
@@ -60,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
             if s not in summary:
                 raise SystemExit(f"{s!r} is not in {path}; it has: {', '.join(summary)}")
     order = {"cooperative": 0, "mixed": 1, "aggressive": 2}
-    cells = sorted((c for c in next(iter(summary.values())) if a.experiment is None or c.startswith(a.experiment + "/")),
-                   key=lambda c: (c.split("/")[0], order.get(c.split("/")[1], 3), c))
+    cells = [c for c in next(iter(summary.values())) if a.experiment is None or c.startswith(a.experiment + "/")]
+    cells.sort(key=lambda c: (c.split("/")[0], order.get(c.split("/")[1], 3), c))
     names = [" ".join(c.split("/")[:2]).replace("cooperative", "coop.").replace("aggressive", "aggr.") for c in cells]
     print("| policy | " + " | ".join(names) + " |")
     print("|---|" + "---|" * len(cells))
