@@ -123,7 +123,7 @@ class Traffic:
         self.lane_changes = 0
         self.escapes = 0
 
-    def step(self, frame: Frame, ego: EgoState, step_count: int, t_s: float, dt: float) -> None:
+    def step(self, frame: Frame, ego: EgoState, step_count: int, dt: float) -> None:
         """The drivers layer's commands for the coming SUMO step (``frame``: the last one's read)."""
         step_slots([self], [frame], [ego], [step_count], dt)
 

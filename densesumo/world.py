@@ -162,7 +162,7 @@ class World:
         """The second part of :meth:`begin_step`: the drivers layer's commands, then the ego's sync."""
         timings = self.timings
         t0 = perf_counter() if timings is not None else 0.0
-        self.traffic.step(self.frame, self.ego, self.step_count, self.step_count * self.cfg.dt_s, self.cfg.dt_s)
+        self.traffic.step(self.frame, self.ego, self.step_count, self.cfg.dt_s)
         self.sync_ego()
         if timings is not None:
             timings["drivers"] = timings.get("drivers", 0.0) + perf_counter() - t0
