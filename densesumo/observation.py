@@ -24,7 +24,7 @@ import numpy as np
 from densesumo import geometry
 from densesumo.config import EgoConfig, ObservationConfig, ScenarioConfig
 from densesumo.net import RoadGeometry
-from densesumo.state import Frame
+from densesumo.state import Frame, Slots
 
 EGO_VECTOR_NAMES = ("deadend_distance", "in_target_lane", "lateral_offset", "heading", "speed", "accel",
                     "steer", "jerk", "steer_rate")
@@ -81,19 +81,14 @@ class ObservationBuilder:
             occ[1, max(f - h, 0): f + h + 1] = 1.0
         # the others, all scenarios at once: each fills the cells whose centre lies within its extent along
         # the road, in its scenario's grid
-        sizes = [len(fr.x) for fr in frames]
-        if not sum(sizes):
+        sl = Slots([len(fr.x) for fr in frames])
+        if not sl.off[-1]:
             return g
-        cat = np.concatenate if k > 1 else (lambda parts: parts[0])
+        cat, of = sl.cat, sl.of
         x, lane, psi_all = cat([fr.x for fr in frames]), cat([fr.lane for fr in frames]), cat([fr.psi for fr in frames])
-        if k == 1:
-            e = frames[0].ego
-            ego_x, ego_y, ego_v, ego_psi, ego_lane, of = e.x, e.y, e.v, e.psi, frames[0].ego_lane, None
-        else:
-            of = np.repeat(np.arange(k), sizes)
-            ego_x, ego_y, ego_v, ego_psi = (np.array([getattr(fr.ego, a) for fr in frames])[of]
-                                            for a in ("x", "y", "v", "psi"))
-            ego_lane = np.array([fr.ego_lane for fr in frames])[of]
+        ego_x, ego_y, ego_v, ego_psi = (sl.per_element([getattr(fr.ego, a) for fr in frames])
+                                        for a in ("x", "y", "v", "psi"))
+        ego_lane = sl.per_element([fr.ego_lane for fr in frames])
         dx = x - ego_x
         col = 1 - (lane - ego_lane)
         near = (col >= 0) & (col <= 2) & (np.abs(dx) <= f * cell + self._len)

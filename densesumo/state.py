@@ -84,3 +84,36 @@ class Frame:
     deadend: bool
     offroad: bool
     outcome: str | None
+
+
+class Slots:
+    """The arrays of K scenarios laid end to end: where each one's part starts (``off``), and each element's
+    scenario (``of``; None for one scenario). The batched phases of ``traffic``, ``world`` and ``observation``
+    use it."""
+
+    def __init__(self, sizes: list[int]) -> None:
+        self.k = len(sizes)
+        if self.k == 1:  # one scenario (the single env): nothing to lay out
+            self.off, self.of = (0, sizes[0]), None
+        else:
+            self.off = np.zeros(self.k + 1, dtype=np.int64)
+            self.off[1:] = np.cumsum(sizes)
+            self.of = np.repeat(np.arange(self.k), sizes)
+
+    def cat(self, parts: list[np.ndarray]) -> np.ndarray:
+        return parts[0] if self.k == 1 else np.concatenate(parts)
+
+    def split(self, a: np.ndarray) -> list[np.ndarray]:
+        return [a] if self.k == 1 else [a[self.off[i]:self.off[i + 1]] for i in range(self.k)]
+
+    def per_element(self, values: list):
+        """One value per scenario, repeated over its elements (one scenario: the value itself)."""
+        return values[0] if self.k == 1 else np.asarray(values)[self.of]
+
+    def starts(self, base: Slots) -> np.ndarray | int:
+        """For each element, where its scenario's part of ``base`` (a layout of the same scenarios) starts."""
+        return 0 if self.k == 1 else base.off[self.of]
+
+    def having(self, mask: np.ndarray) -> list[int]:
+        """The scenarios with an element in ``mask``."""
+        return ([0] if mask.any() else []) if self.k == 1 else np.unique(self.of[mask]).tolist()

@@ -31,7 +31,7 @@ from densesumo.episode import HARD_BRAKE_MPS2
 from densesumo.net import SINGLE, RoadGeometry, SumoNames
 from densesumo.scenario import Drivers, Episode, delta_grid, sample_drivers
 from densesumo.sim import SumoSim
-from densesumo.state import EgoState, Frame, lane_index
+from densesumo.state import EgoState, Frame, Slots, lane_index
 
 _LC_THROUGH = 0b1000000000  # 512: no own lane changes; TraCI requests respect others' gaps
 _LC_NONE = 0
@@ -229,43 +229,12 @@ _DRIVER_FIELDS = ("p_coop", "percept_m", "delta_idx", "headway_s", "min_gap_m", 
                   "v_des", "cycle_s", "stop_s", "phase_s")
 
 
-class _Slots:
-    """The arrays of K scenarios laid end to end: where each one's part starts, and each element's scenario."""
-
-    def __init__(self, sizes: list[int]) -> None:
-        self.k = len(sizes)
-        if self.k == 1:  # one scenario (the single env): nothing to lay out
-            self.off, self.of = (0, sizes[0]), None
-        else:
-            self.off = np.zeros(self.k + 1, dtype=np.int64)
-            self.off[1:] = np.cumsum(sizes)
-            self.of = np.repeat(np.arange(self.k), sizes)
-
-    def cat(self, parts: list[np.ndarray]) -> np.ndarray:
-        return parts[0] if self.k == 1 else np.concatenate(parts)
-
-    def split(self, a: np.ndarray) -> list[np.ndarray]:
-        return [a] if self.k == 1 else [a[self.off[i]:self.off[i + 1]] for i in range(self.k)]
-
-    def per_element(self, values: list):
-        """One value per scenario, repeated over its elements (one scenario: the value itself)."""
-        return values[0] if self.k == 1 else np.asarray(values)[self.of]
-
-    def starts(self, base: _Slots) -> np.ndarray | int:
-        """For each element, where its scenario's part of ``base`` (a layout of the same scenarios) starts."""
-        return 0 if self.k == 1 else base.off[self.of]
-
-    def having(self, mask: np.ndarray) -> list[int]:
-        """The scenarios with an element in ``mask``."""
-        return ([0] if mask.any() else []) if self.k == 1 else np.unique(self.of[mask]).tolist()
-
-
 class _Registries:
     """The registries of K scenarios end to end (driver models cached until one of them registers cars)."""
 
     def __init__(self, ts: list[Traffic]) -> None:
         self.ts = ts
-        self.slots = _Slots([t._n for t in ts])
+        self.slots = Slots([t._n for t in ts])
         key = tuple(t._generation for t in ts)
         hit = ts[0]._models_cache  # kept by the first scenario of the group
         if hit is None or hit[0] != key:
@@ -302,7 +271,7 @@ def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
     alive = [np.flatnonzero(t._alive) for t in ts]
     ids = [vid for t, a in zip(ts, alive, strict=True) for vid in map(t._ids.__getitem__, a.tolist())]
     pos, v, angle = sim.read_vehicles(ids, angles=t0._read_angles)
-    rs = _Slots([len(a) for a in alive])
+    rs = Slots([len(a) for a in alive])
     pos[:, 1] -= rs.per_element([t.names.copy.y_offset_m for t in ts])  # into the road's own frame (exact)
     fronts = [e.front(t._half_len) for t, e in zip(ts, egos, strict=True)]
     xf, yf = rs.per_element([f[0] for f in fronts]), rs.per_element([f[1] for f in fronts])
@@ -310,7 +279,7 @@ def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
     near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
     out = []
     counts = [int(np.count_nonzero(near[rs.off[i]:rs.off[i + 1]])) for i in range(rs.k)] if rs.k > 1 else [0]
-    ns = _Slots(counts) if rs.k > 1 else None
+    ns = Slots(counts) if rs.k > 1 else None
     pos, v, angle = pos[near], v[near], angle[near]
     for i, t in enumerate(ts):
         if rs.k == 1:
@@ -392,7 +361,7 @@ def _cooperate(reg: _Registries, dt: float) -> None:
     cfg, road, sim = t0.cfg, t0.road, t0.sim
     length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
     frames = [t.frame for t in ts]
-    fs = _Slots([len(f.idx) for f in frames])
+    fs = Slots([len(f.idx) for f in frames])
     n = int(fs.off[-1])
     now = np.zeros(len(reg.alive), dtype=bool)
     ctrl = np.zeros(len(reg.alive), dtype=bool)
@@ -460,7 +429,7 @@ def _cooperate(reg: _Registries, dt: float) -> None:
     reg.ctrl = ctrl
 
 
-def _intrusions(fs: _Slots, pair_draws: list, lead_dist: drv.LeaderDistance, common: dict):
+def _intrusions(fs: Slots, pair_draws: list, lead_dist: drv.LeaderDistance, common: dict):
     """``drivers.intrusion_leaders`` for the scenarios that have an intruding car (rare once the initial
     offsets have relaxed), each alone; (intruder followed, distance) per car of all of them."""
     if fs.k == 1:
@@ -526,7 +495,7 @@ def _random_lane_changes(reg: _Registries, dt: float) -> None:
     cfg, road, sim = t0.cfg, t0.road, t0.sim
     half = t0._half_len
     frames = [t.frame for t in ts]
-    fs = _Slots([len(f.idx) for f in frames])
+    fs = Slots([len(f.idx) for f in frames])
     n = int(fs.off[-1])
     if not n:
         return

@@ -38,7 +38,7 @@ from densesumo.net import SINGLE, RoadGeometry, SumoNames, load_geometry
 from densesumo.scenario import Episode, sample_episode
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
-from densesumo.state import Control, EgoState, Frame, lane_index
+from densesumo.state import Control, EgoState, Frame, Slots, lane_index
 from densesumo.traffic import Courtesy, Traffic
 
 __all__ = ["Courtesy", "Frame", "Traffic", "World", "min_distances", "vtypes_xml"]
@@ -344,13 +344,13 @@ def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray,
     boxes = [(np.abs(x - e.x) < 10.0) & (np.abs(y - e.y) < 6.0) for e, (x, y, _) in zip(egos, cars, strict=True)]
     counts = [int(np.count_nonzero(b)) for b in boxes]
     if sum(counts):
-        of = np.repeat(np.arange(k), counts)
-        bx, by, bpsi = (np.concatenate([c[j][b] for c, b in zip(cars, boxes, strict=True)]) for j in range(3))
-        per = [np.array(v) for v in zip(*((e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos), strict=True)]
-        d = geometry.circle_distance_each(*(a[of] for a in per), bx, by, bpsi, length, width)
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        sl = Slots(counts)
+        bx, by, bpsi = (sl.cat([c[j][b] for c, b in zip(cars, boxes, strict=True)]) for j in range(3))
+        per = [sl.per_element(list(v))
+               for v in zip(*((e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos), strict=True)]
+        d = geometry.circle_distance_each(*per, bx, by, bpsi, length, width)
         for i in np.flatnonzero(counts).tolist():
-            out[i] = float(d[starts[i]:starts[i] + counts[i]].min())
+            out[i] = float(d[sl.off[i]:sl.off[i + 1]].min())
     for i, (e, (x, y, psi)) in enumerate(zip(egos, cars, strict=True)):
         if len(x) and not out[i] < 5.9:
             out[i] = float(geometry.circle_distance(e.x, e.y, e.psi, x, y, psi, length, width).min())
