@@ -118,6 +118,16 @@ def leader_distance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndar
     return LeaderDistance(x, y, psi, lane, length_m, width_m)[np.arange(len(x))]
 
 
+def skip_draws(rng: np.random.Generator, count: int) -> None:
+    """Move ``rng`` on as ``rng.random(count)`` would, without making the draws (each of its doubles takes
+    one 64-bit output: PCG64's ``advance`` is exact, tested); a bit generator without ``advance`` draws."""
+    advance = getattr(rng.bit_generator, "advance", None)
+    if advance is None:
+        rng.random(count)
+    else:
+        advance(count)
+
+
 def intrusion_reach(y: np.ndarray, psi: np.ndarray, lane_center_y: np.ndarray, length_m: float,
                     width_m: float) -> np.ndarray:
     """The authors' lateral reach of each car's body from its lane centre (|t| + extent)."""
@@ -139,7 +149,8 @@ def intrusion_leaders(
     always when it reaches over the watcher's footprint and otherwise with probability p_c (drawn per
     pair and step); the nearest candidate by body distance wins against the same-lane leader
     (``lead_dist``). Returns, per car, the intruder it follows (−1: none) and the body distance to it.
-    ``u``: the (n, n) per-pair draws, else drawn from ``rng``.
+    ``u``: the (n, n) per-pair draws, else drawn from ``rng`` (or skipped, :func:`skip_draws`, when no car
+    intrudes: the stream moves on the same).
     """
     n = len(x)
     none = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
@@ -148,11 +159,11 @@ def intrusion_leaders(
     t = y - lane_center_y
     reach = intrusion_reach(y, psi, lane_center_y, length_m, width_m)
     intruders = np.flatnonzero(reach > lane_width_m / 2 - percept_m.max())
-    # the per-pair draws are made whether used or not, so the stream does not depend on the scene
-    draw = (rng.random((n, n)) if u is None else u) < p_coop[:, None]
     if not len(intruders):  # the usual case once the initial offsets have relaxed
+        if u is None:  # the per-pair draws are made whether used or not: the stream does not depend on the scene
+            skip_draws(rng, n * n)
         return none
-    draw = draw[:, intruders]
+    draw = ((rng.random((n, n)) if u is None else u) < p_coop[:, None])[:, intruders]
     dx = x[intruders][None, :] - x[:, None]  # (watcher i, intruder j)
     dy = y[intruders][None, :] - y[:, None]
     dist = np.hypot(dx, dy)

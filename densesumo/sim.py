@@ -11,6 +11,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
+from itertools import chain
 
 import libsumo as traci
 import numpy as np
@@ -204,7 +205,8 @@ class SumoSim:
             return np.empty((0, 2)), np.empty(0), np.empty(0)
         # the SWIG functions themselves: libsumo's Python wrappers around them cost as much again
         get_pos, get_speed, get_angle = _lib.vehicle_getPosition, _lib.vehicle_getSpeed, _lib.vehicle_getAngle
-        pos = np.array([get_pos(i, False) for i in ids], dtype=np.float64)
+        # (x, y) tuples flattened straight into the array: a third cheaper than np.array of the tuples
+        pos = np.fromiter(chain.from_iterable(map(get_pos, ids)), dtype=np.float64, count=2 * n).reshape(n, 2)
         speed = np.fromiter(map(get_speed, ids), dtype=np.float64, count=n)
         if not angles:
             return pos, speed, np.full(n, 90.0)

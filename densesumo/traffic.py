@@ -383,12 +383,8 @@ def _cooperate(reg: _Registries, dt: float) -> None:
         cos_sin = None if fs.k == 1 else (fs.per_element([math.cos(e.psi) for e in egos]),
                                           fs.per_element([math.sin(e.psi) for e in egos]))
         # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
-        draws, pair_draws = [], []
-        for t, f in zip(ts, frames, strict=True):
-            m = len(f.idx)
-            draws.append(t.episode.rng.random(m) if m else np.zeros(0))
-            # (intrusion_leaders draws only where there are two cars or more)
-            pair_draws.append(t.episode.rng.random((m, m)) if cfg.background_intrusion and m >= 2 else None)
+        # (the per-pair draws of the intrusions come after these, in ``_intrusions``)
+        draws = [t.episode.rng.random(len(f.idx)) if len(f.idx) else np.zeros(0) for t, f in zip(ts, frames, strict=True)]
         common = dict(x=x, y=y, psi=psi, lane=lane, lane_center_y=lane_c, p_coop=p_coop, percept_m=percept,
                       lane_width_m=road.lane_width_m, length_m=length, width_m=width, coop_range_m=cfg.coop_range_m)
         lead_dist = drv.LeaderDistance(x, y, psi, drv.group_lanes(lane, fs.of), length, width)
@@ -398,7 +394,7 @@ def _cooperate(reg: _Registries, dt: float) -> None:
         v_lead = np.full(n, ego_v) if fs.k == 1 else ego_v.astype(np.float64)
         to_other = np.zeros(n, dtype=bool)
         if cfg.background_intrusion:
-            other, d_other = _intrusions(fs, pair_draws, lead_dist, common)
+            other, d_other = _intrusions(fs, [t.episode.rng for t in ts], lead_dist, common)
             to_other = (other >= 0) & (d_other < gap)
             to_ego &= ~to_other
             gap = np.where(to_other, d_other, gap)
@@ -429,11 +425,12 @@ def _cooperate(reg: _Registries, dt: float) -> None:
     reg.ctrl = ctrl
 
 
-def _intrusions(fs: Slots, pair_draws: list, lead_dist: drv.LeaderDistance, common: dict):
+def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.LeaderDistance, common: dict):
     """``drivers.intrusion_leaders`` for the scenarios that have an intruding car (rare once the initial
-    offsets have relaxed), each alone; (intruder followed, distance) per car of all of them."""
+    offsets have relaxed), each alone with its own stream (``rngs``: its per-pair draws are made there, or
+    skipped where no car intrudes); (intruder followed, distance) per car of all of them."""
     if fs.k == 1:
-        return drv.intrusion_leaders(None, lead_dist=lead_dist, u=pair_draws[0], **common)
+        return drv.intrusion_leaders(rngs[0], lead_dist=lead_dist, **common)
     n = int(fs.off[-1])
     other, d_other = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
     reach = drv.intrusion_reach(common["y"], common["psi"], common["lane_center_y"], common["length_m"],
@@ -441,10 +438,13 @@ def _intrusions(fs: Slots, pair_draws: list, lead_dist: drv.LeaderDistance, comm
     half = 0.5 * common["lane_width_m"]
     for i in range(fs.k):
         lo, hi = int(fs.off[i]), int(fs.off[i + 1])
-        if hi - lo < 2 or not np.any(reach[lo:hi] > half - common["percept_m"][lo:hi].max()):
+        if hi - lo < 2:
+            continue
+        if not np.any(reach[lo:hi] > half - common["percept_m"][lo:hi].max()):
+            drv.skip_draws(rngs[i], (hi - lo) ** 2)  # as intrusion_leaders does when no car intrudes
             continue
         part = {k: (a[lo:hi] if isinstance(a, np.ndarray) else a) for k, a in common.items()}
-        o, dd = drv.intrusion_leaders(None, lead_dist=_Offset(lead_dist, lo), u=pair_draws[i], **part)
+        o, dd = drv.intrusion_leaders(rngs[i], lead_dist=_Offset(lead_dist, lo), **part)
         other[lo:hi] = np.where(o >= 0, o + lo, -1)
         d_other[lo:hi] = dd
     return other, d_other

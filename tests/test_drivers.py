@@ -68,6 +68,24 @@ def test_intruding_background_car_becomes_a_leader():
     assert (who == -1).all()
 
 
+def test_skipped_draws_leave_the_stream_where_the_draws_would():
+    # intrusion_leaders skips its per-pair draws when nobody intrudes: the stream must move on the same
+    drawn, skipped = np.random.default_rng(7), np.random.default_rng(7)
+    drawn.random(5), skipped.random(5)
+    drawn.random((9, 9))
+    drv.skip_draws(skipped, 81)
+    assert drawn.random(4).tolist() == skipped.random(4).tolist()
+    x, lane = np.array([0.0, -6.0, 30.0]), np.array([2, 1, 1])
+    common = dict(x=x, y=LANES[lane], psi=np.zeros(3), lane=lane, lane_center_y=LANES[lane], p_coop=np.ones(3),
+                  percept_m=np.zeros(3), lead_dist=np.full(3, np.inf), lane_width_m=3.0, length_m=4.0, width_m=1.8,
+                  coop_range_m=50.0)
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    who, _ = drv.intrusion_leaders(a, **common)  # everyone centred: no intruder, the draws skipped
+    assert (who == -1).all()
+    b.random((3, 3))
+    assert a.random() == b.random()
+
+
 def test_lateral_pd_relaxes_to_the_authors_right_bias():
     rng = np.random.default_rng(1)
     t, phi = rng.uniform(-0.75, 0.75, 300), rng.uniform(-0.1, 0.1, 300)
