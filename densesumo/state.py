@@ -95,16 +95,31 @@ class Slots:
         self.k = len(sizes)
         if self.k == 1:  # one scenario (the single env): nothing to lay out
             self.off, self.of = (0, sizes[0]), None
+            self.bounds = [0, sizes[0]]
         else:
             self.off = np.zeros(self.k + 1, dtype=np.int64)
             self.off[1:] = np.cumsum(sizes)
             self.of = np.repeat(np.arange(self.k), sizes)
+            self.bounds = self.off.tolist()
+        """``off`` as Python ints (for slicing)."""
 
     def cat(self, parts: list[np.ndarray]) -> np.ndarray:
         return parts[0] if self.k == 1 else np.concatenate(parts)
 
     def split(self, a: np.ndarray) -> list[np.ndarray]:
-        return [a] if self.k == 1 else [a[self.off[i]:self.off[i + 1]] for i in range(self.k)]
+        if self.k == 1:
+            return [a]
+        b = self.bounds
+        return [a[b[i]:b[i + 1]] for i in range(self.k)]
+
+    def max(self, a: np.ndarray) -> np.ndarray:
+        """Each scenario's largest element of ``a`` (−inf where a scenario has none)."""
+        out = np.full(self.k, -np.inf)
+        if len(a):
+            b = self.bounds
+            has = np.flatnonzero(np.diff(b))
+            out[has] = np.maximum.reduceat(a, np.asarray(b[:-1])[has])
+        return out
 
     def per_element(self, values: list):
         """One value per scenario, repeated over its elements (one scenario: the value itself)."""

@@ -110,6 +110,8 @@ class Traffic:
         self._ids: list[str] = []
         self._index: dict[str, int] = {}
         self._alive = np.zeros(0, dtype=bool)
+        self._live: tuple[np.ndarray, list[str]] | None = None
+        """(registry indices, SUMO ids) of the vehicles alive, kept until ``_alive`` changes."""
         self._yield = np.zeros(0, dtype=bool)
         self._ctrl = np.zeros(0, dtype=bool)
         self._vmax_cmd = np.zeros(0)
@@ -143,7 +145,19 @@ class Traffic:
 
     def alive_ids(self) -> list[str]:
         """SUMO ids of the vehicles still in the simulation."""
-        return self.ids(np.flatnonzero(self._alive))
+        return list(self._live_ids()[1])
+
+    def _live_ids(self) -> tuple[np.ndarray, list[str]]:
+        """(registry indices, SUMO ids) of the vehicles still in the simulation (do not modify)."""
+        if self._live is None:
+            idx = np.flatnonzero(self._alive)
+            self._live = idx, list(map(self._ids.__getitem__, idx.tolist()))
+        return self._live
+
+    def _gone(self, idx) -> None:
+        """Registry vehicles ``idx`` left the simulation."""
+        self._alive[idx] = self._yield[idx] = self._ctrl[idx] = False
+        self._live = None
 
     def lateral(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lateral offset, heading offset, yielding) of registry vehicles ``idx``: what the drivers layer
@@ -165,6 +179,7 @@ class Traffic:
         idx = np.arange(start, start + n_new)
         self._ids.extend(self.names.vehicle(i) for i in idx)
         self._alive = np.concatenate([self._alive, np.ones(n_new, dtype=bool)])
+        self._live = None
         self._yield = np.concatenate([self._yield, np.zeros(n_new, dtype=bool)])
         self._ctrl = np.concatenate([self._ctrl, np.zeros(n_new, dtype=bool)])
         self._vmax_cmd = np.concatenate([self._vmax_cmd, new.v_des.copy()])
@@ -260,47 +275,77 @@ class _Registries:
 
 def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
     """:meth:`Traffic.observe` of each scenario ``ts[i]`` around its ego ``egos[i]``, with one read of all
-    their vehicles (they share one SUMO simulation); each result is exactly what it would be alone."""
+    their vehicles (they share one SUMO simulation) and one numpy pass over them; each result is exactly
+    what it would be alone (elementwise operations, each scenario's own offsets)."""
     t0 = ts[0]
     sim = t0.sim
-    for vid in sim.arrived():
-        for t in ts:
-            i = t._index.get(vid)
+    arrived = sim.arrived()
+    if arrived:
+        by_prefix = {t.names.prefix: t for t in ts}  # an id is its episode's prefix (up to the '.') + name
+        for vid in arrived:
+            t = by_prefix.get(vid[:vid.find(".") + 1])
+            i = None if t is None else t._index.get(vid)
             if i is not None:
-                t._alive[i] = t._yield[i] = t._ctrl[i] = False
-    alive = [np.flatnonzero(t._alive) for t in ts]
-    ids = [vid for t, a in zip(ts, alive, strict=True) for vid in map(t._ids.__getitem__, a.tolist())]
-    pos, v, angle = sim.read_vehicles(ids, angles=t0._read_angles)
+                t._gone(i)
+    if len(ts) == 1:
+        return [_observe_one(t0, egos[0])]
+    live = [t._live_ids() for t in ts]
+    alive = [a for a, _ in live]
+    pos, v, angle = sim.read_vehicles([vid for _, ids in live for vid in ids], angles=t0._read_angles)
     rs = Slots([len(a) for a in alive])
+    reg = Slots([t._n for t in ts])
     pos[:, 1] -= rs.per_element([t.names.copy.y_offset_m for t in ts])  # into the road's own frame (exact)
     fronts = [e.front(t._half_len) for t, e in zip(ts, egos, strict=True)]
     xf, yf = rs.per_element([f[0] for f in fronts]), rs.per_element([f[1] for f in fronts])
     r = t0.sumo_cfg.context_radius_m
     near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
-    out = []
-    counts = [int(np.count_nonzero(near[rs.off[i]:rs.off[i + 1]])) for i in range(rs.k)] if rs.k > 1 else [0]
-    ns = Slots(counts) if rs.k > 1 else None
+    local = np.concatenate(alive)[near]  # registry index within its scenario
+    g = local + reg.off[rs.of[near]]  # and in the registries laid end to end
+    ns = Slots(np.bincount(rs.of[near], minlength=rs.k).tolist())
     pos, v, angle = pos[near], v[near], angle[near]
-    for i, t in enumerate(ts):
-        if rs.k == 1:
-            idx, p, vi, ang = alive[0][near], pos, v, angle
-        else:
-            part = slice(ns.off[i], ns.off[i + 1])
-            idx, p, vi, ang = alive[i][near[rs.off[i]:rs.off[i + 1]]], pos[part], v[part], angle[part]
-        if np.all(ang == 90.0):  # the usual case without the sublane model: everyone heads along +x
-            x = p[:, 0] - t._half_len
-            y_lane = p[:, 1]
-            psi = t._lat_psi[idx]
-        else:
-            psi_sumo = np.radians(90.0 - ang)
-            x = p[:, 0] - t._half_len * np.cos(psi_sumo)
-            y_lane = p[:, 1] - t._half_len * np.sin(psi_sumo)
-            psi = psi_sumo + t._lat_psi[idx]
-        lane = t.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it
-        y = y_lane + t._lat_t[idx]
-        t._v_last[idx] = vi
-        out.append((idx, x, y, psi, vi, lane, t._yield[idx]))
-    return out
+    half = rs.per_element([t._half_len for t in ts])[near]
+    lat_psi = reg.cat([t._lat_psi for t in ts])[g]
+    if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
+        x = pos[:, 0] - half
+        y_lane = pos[:, 1]
+        psi = lat_psi
+    else:
+        psi_sumo = np.radians(90.0 - angle)
+        x = pos[:, 0] - half * np.cos(psi_sumo)
+        y_lane = pos[:, 1] - half * np.sin(psi_sumo)
+        psi = psi_sumo + lat_psi
+    lane = t0.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it (one road)
+    y = y_lane + reg.cat([t._lat_t for t in ts])[g]
+    yielding = reg.cat([t._yield for t in ts])[g]
+    v_last = reg.cat([t._v_last for t in ts])
+    v_last[g] = v
+    for t, part in zip(ts, reg.split(v_last), strict=True):
+        t._v_last = part
+    return list(zip(*(ns.split(a) for a in (local, x, y, psi, v, lane, yielding)), strict=True))
+
+
+def _observe_one(t: Traffic, ego: EgoState) -> tuple:
+    """:func:`observe_slots` of one scenario."""
+    alive, ids = t._live_ids()
+    pos, v, angle = t.sim.read_vehicles(ids, angles=t._read_angles)
+    pos[:, 1] -= t.names.copy.y_offset_m
+    xf, yf = ego.front(t._half_len)
+    r = t.sumo_cfg.context_radius_m
+    near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
+    idx, p, v, angle = alive[near], pos[near], v[near], angle[near]
+    if np.all(angle == 90.0):
+        x = p[:, 0] - t._half_len
+        y_lane = p[:, 1]
+        psi = t._lat_psi[idx]
+    else:
+        psi_sumo = np.radians(90.0 - angle)
+        x = p[:, 0] - t._half_len * np.cos(psi_sumo)
+        y_lane = p[:, 1] - t._half_len * np.sin(psi_sumo)
+        psi = psi_sumo + t._lat_psi[idx]
+    lane = t.road.lane_of_y(y_lane)
+    y = y_lane + t._lat_t[idx]
+    t._v_last[idx] = v
+    return idx, x, y, psi, v, lane, t._yield[idx]
 
 
 def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], step_counts: list[int],
@@ -435,12 +480,15 @@ def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.Leade
     other, d_other = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
     reach = drv.intrusion_reach(common["y"], common["psi"], common["lane_center_y"], common["length_m"],
                                 common["width_m"])
-    half = 0.5 * common["lane_width_m"]
+    # which scenarios have an intruder (intrusion_leaders' own test, for all at once)
+    threshold = 0.5 * common["lane_width_m"] - fs.max(common["percept_m"])
+    intruded = fs.max(reach - threshold[fs.of]) > 0.0
+    b = fs.bounds
     for i in range(fs.k):
-        lo, hi = int(fs.off[i]), int(fs.off[i + 1])
+        lo, hi = b[i], b[i + 1]
         if hi - lo < 2:
             continue
-        if not np.any(reach[lo:hi] > half - common["percept_m"][lo:hi].max()):
+        if not intruded[i]:
             drv.skip_draws(rngs[i], (hi - lo) ** 2)  # as intrusion_leaders does when no car intrudes
             continue
         part = {k: (a[lo:hi] if isinstance(a, np.ndarray) else a) for k, a in common.items()}
@@ -530,8 +578,7 @@ def _random_lane_changes(reg: _Registries, dt: float) -> None:
         for i in fs.having(leave):
             t = ts[i]
             local = frames[i].idx[leave[fs.off[i]:fs.off[i + 1]]]
-            t._alive[local] = False
-            t._yield[local] = t._ctrl[local] = False
+            t._gone(local)
             t.escapes += len(local)
     pick = target >= 1
     if not pick.any():
