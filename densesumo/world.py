@@ -340,17 +340,21 @@ def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray,
     k = len(egos)
     if k == 1:  # one scenario (the single env)
         return [_min_distance(egos[0], *cars[0], length, width)]
-    out = [float("inf")] * k
-    boxes = [(np.abs(x - e.x) < 10.0) & (np.abs(y - e.y) < 6.0) for e, (x, y, _) in zip(egos, cars, strict=True)]
-    counts = [int(np.count_nonzero(b)) for b in boxes]
-    if sum(counts):
-        sl = Slots(counts)
-        bx, by, bpsi = (sl.cat([c[j][b] for c, b in zip(cars, boxes, strict=True)]) for j in range(3))
-        per = [sl.per_element(list(v))
-               for v in zip(*((e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos), strict=True)]
-        d = geometry.circle_distance_each(*per, bx, by, bpsi, length, width)
-        for i in np.flatnonzero(counts).tolist():
-            out[i] = float(d[sl.off[i]:sl.off[i + 1]].min())
+    sl = Slots([len(c[0]) for c in cars])
+    x, y, psi = (sl.cat([c[j] for c in cars]) for j in range(3))
+    near = np.full(k, np.inf)
+    if len(x):
+        # each car's own ego: centre, and the heading's cosine and sine as math takes them alone
+        own = np.array([(e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos])[sl.of]
+        box = np.flatnonzero((np.abs(x - own[:, 0]) < 10.0) & (np.abs(y - own[:, 1]) < 6.0))
+        if len(box):
+            e = own[box]
+            d = geometry.circle_distance_each(e[:, 0], e[:, 1], e[:, 2], e[:, 3], x[box], y[box], psi[box],
+                                              length, width)
+            of = sl.of[box]  # ascending: each scenario's box cars are one run
+            first = np.flatnonzero(np.concatenate(([True], of[1:] != of[:-1])))
+            near[of[first]] = np.minimum.reduceat(d, first)
+    out = near.tolist()
     for i, (e, (x, y, psi)) in enumerate(zip(egos, cars, strict=True)):
         if len(x) and not out[i] < 5.9:
             out[i] = float(geometry.circle_distance(e.x, e.y, e.psi, x, y, psi, length, width).min())
