@@ -257,6 +257,20 @@ class DenseMergeEnv(gym.Env):
         return (float(self._act_mid[0] + self._act_half[0] * u0),
                 float(self._act_mid[1] + self._act_half[1] * u1))
 
+    def controls_of(self, actions: np.ndarray) -> np.ndarray:
+        """:meth:`action_to_controls` of a batch of actions (shape (K, 2)), in one go: the same numbers
+        (elementwise float64 arithmetic), the same refusals."""
+        a = np.asarray(actions)
+        if a.dtype.kind != "f" or a.ndim != 2 or a.shape[1:] != self.action_space.shape:
+            raise ValueError(f"actions: expected a float array of shape (K, {self.action_space.shape[0]}), "
+                             f"got dtype {a.dtype} and shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"actions are not finite: {a[~np.isfinite(a).all(axis=1)]!r}")
+        a = a.astype(np.float64)
+        if self.control == Control.DIRECT:
+            return a
+        return self._act_mid + self._act_half * np.clip(a, -1.0, 1.0)
+
     def _shielded(self, controls: tuple[float, float]) -> tuple[tuple[float, float], bool]:
         """The env's own shield (``shield=True``, for training with the shield in the loop)."""
         from densesumo.safety import ShieldFilter
@@ -328,9 +342,10 @@ class DenseMergeEnv(gym.Env):
         return self._obs(frame), info
 
     # --- the phases around SUMO's step (``DenseMergeVecEnv`` steps one SUMO for all its slots) -----
-    def begin_step(self, action, traffic: bool = True) -> None:
+    def begin_step(self, action, traffic: bool = True, controls: np.ndarray | None = None) -> None:
         """:meth:`step` up to SUMO's step. ``traffic=False``: the ego's move only; the drivers layer is then
-        driven by the vector env's BatchWorld for all its slots at once."""
+        driven by the vector env's BatchWorld for all its slots at once. ``controls``: the action's controls,
+        already mapped (:meth:`controls_of`, for all slots at once)."""
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
         self._intervened = False
@@ -338,7 +353,8 @@ class DenseMergeEnv(gym.Env):
         if self.control == Control.SUMO:
             begin(mode=Control.SUMO)
         else:
-            controls = self.action_to_controls(action)
+            if controls is None:
+                controls = self.action_to_controls(action)
             if self.shield:
                 controls, self._intervened = self._shielded(controls)
             begin(controls, self.control)

@@ -17,11 +17,14 @@ from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
+from gymnasium.vector.utils import batch_space
 
 from densesumo.batch import BatchWorld
 from densesumo.env import DenseMergeEnv
 from densesumo.state import Control
+
+
+_MISSING = object()
 
 
 class DenseMergeVecEnv(VectorEnv):
@@ -52,16 +55,43 @@ class DenseMergeVecEnv(VectorEnv):
         return self.stack_obs(obs), infos
 
     def step(self, actions):
-        obs, infos = [], {}
-        rewards = np.zeros(self.num_envs)
-        terms = np.zeros(self.num_envs, dtype=bool)
-        truncs = np.zeros(self.num_envs, dtype=bool)
-        for i, (o, rewards[i], terms[i], truncs[i], info, final) in enumerate(self.step_slots(actions)):
+        out = self.step_slots(actions)
+        obs, rewards, terms, truncs, infos, finals = zip(*out, strict=True)
+        batched = self.batch_infos(list(infos))
+        for i, final in enumerate(finals):
             if final is not None:
-                infos = self._add_info(infos, {"final_obs": final[0], "final_info": final[1]}, i)
-            obs.append(o)
-            infos = self._add_info(infos, info, i)
-        return self.stack_obs(obs), rewards, terms, truncs, infos
+                batched = self._add_info(batched, {"final_obs": final[0], "final_info": final[1]}, i)
+        return (self.stack_obs(obs), np.array(rewards, dtype=np.float64), np.array(terms, dtype=bool),
+                np.array(truncs, dtype=bool), batched)
+
+    def batch_infos(self, infos: list[dict[str, Any]]) -> dict[str, Any]:
+        """The slots' infos as gymnasium's vector infos (``VectorEnv._add_info``: an array per key and a mask
+        ``_key``), each key every slot has with values of one plain type set in one go, the rest slot by slot."""
+        out: dict[str, Any] = {}
+        rest = [dict(i) for i in infos]
+        k = self.num_envs
+        for key in infos[0]:
+            values = [i.get(key, _MISSING) for i in infos]
+            kind = type(values[0])
+            if not all(type(v) is kind for v in values):
+                continue
+            if kind is dict:
+                out[key] = self.batch_infos(values)
+            elif kind in (int, float, bool) or issubclass(kind, np.number):
+                out[key] = np.array(values, dtype=kind)
+            elif kind is str or values[0] is None:
+                out[key] = np.empty(k, dtype=object)
+                for j, v in enumerate(values):
+                    out[key][j] = v
+            else:
+                continue
+            out[f"_{key}"] = np.ones(k, dtype=np.bool_)
+            for r in rest:
+                del r[key]
+        for i, r in enumerate(rest):
+            if r:
+                out = self._add_info(out, r, i)
+        return out
 
     def step_slots(self, actions) -> list[tuple[Any, float, bool, bool, dict, tuple[Any, dict] | None]]:
         """One step of every slot, as a list of (observation, reward, terminated, truncated, info, final)
@@ -71,8 +101,10 @@ class DenseMergeVecEnv(VectorEnv):
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions: expected shape {self.action_space.shape} (num_envs={self.num_envs}, "
                              f"action dims), got {actions.shape}")
-        for env, a in zip(self.envs, actions.astype(np.float32, copy=False), strict=True):
-            env.begin_step(a, traffic=False)
+        first = self.envs[0]  # all slots' controls at once: the slots share one action mapping
+        controls = [None] * self.num_envs if first.control == Control.SUMO else first.controls_of(actions)
+        for env, c in zip(self.envs, controls, strict=True):
+            env.begin_step(None, traffic=False, controls=c)
         self.batch.drive_traffic()  # every slot's drivers layer in one pass
         self.batch.sim.step()
         frames = self.batch.finish_step()
@@ -87,10 +119,9 @@ class DenseMergeVecEnv(VectorEnv):
             out.append((o, r, te, tr, info, final))
         return out
 
-    def stack_obs(self, obs: list) -> Any:
+    def stack_obs(self, obs) -> dict[str, np.ndarray]:
         """The slots' observations as one batched observation of ``observation_space``."""
-        out = create_empty_array(self.single_observation_space, self.num_envs)
-        return concatenate(self.single_observation_space, obs, out)
+        return {key: np.stack([o[key] for o in obs]) for key in self.single_observation_space.spaces}
 
     def close_extras(self, **kwargs: Any) -> None:
         self.batch.close()

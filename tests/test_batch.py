@@ -191,3 +191,32 @@ def test_the_vector_env_meets_gymnasiums_vector_api():
             v.reset(seed=[1, 2])
     finally:
         v.close()
+
+
+def _same_infos(a, b) -> bool:
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same_infos(a[k], b[k]) for k in a)
+    return a.dtype == b.dtype and a.shape == b.shape and all(x == y for x, y in zip(a.tolist(), b.tolist(), strict=True))
+
+
+def test_the_vector_infos_are_gymnasiums():
+    """``batch_infos`` sets the keys every slot has in one go: the same arrays, dtypes and masks as gymnasium's
+    ``_add_info`` slot by slot, for plain values, nested dicts, outcomes (None / str) and keys only some have."""
+    from densesumo.vector import DenseMergeVecEnv
+
+    v = DenseMergeVecEnv.__new__(DenseMergeVecEnv)  # batch_infos needs no simulation
+    v.num_envs = 3
+    infos = [
+        {"reward_terms": {"a": 0.5, "b": -1.0}, "outcome": None, "steps": 4, "flag": True},
+        {"reward_terms": {"a": 1.5, "b": 0.0}, "outcome": "success", "steps": 9, "flag": False, "m": 2.5},
+        {"reward_terms": {"a": 2.0, "b": 3.0, "c": 1.0}, "outcome": None, "steps": 1, "flag": True},
+    ]
+    folded: dict = {}
+    for i, info in enumerate(infos):
+        folded = v._add_info(folded, info, i)
+    assert _same_infos(v.batch_infos(infos), folded)
+    same = [{"outcome": None, "x": float(i)} for i in range(3)]
+    folded = {}
+    for i, info in enumerate(same):
+        folded = v._add_info(folded, info, i)
+    assert _same_infos(v.batch_infos(same), folded)
