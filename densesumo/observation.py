@@ -61,24 +61,20 @@ class ObservationBuilder:
         g = np.zeros((k, *self.grid_shape), dtype=np.float32)
         road, cell, f = self.road, self.cfg.cell_m, self.cfg.fov_cells
         n = self.n_cells
-        for i, frame in enumerate(frames):
-            ego, occ = frame.ego, g[i, 0]
-            # walls: cells whose column's lane is not road there (cell j is at ego.x + (j − F)·cell)
-            j_start = math.ceil(f + (road.approach_start_x - ego.x) / cell)  # first cell on the road
-            j_end = math.floor(f + (road.exit_end_x - ego.x) / cell)  # last cell on the road
-            j_dead = math.floor(f + (road.deadend_x - ego.x) / cell)  # last cell of lane 0
-            for c, lane in enumerate((frame.ego_lane + 1, frame.ego_lane, frame.ego_lane - 1)):
-                if lane < 0 or lane >= road.lanes:
-                    occ[c] = 1.0
-                    continue
-                last = j_dead if lane == 0 else j_end
-                if j_start > 0:
-                    occ[c, : min(j_start, n)] = 1.0
-                if last < n - 1:
-                    occ[c, max(last + 1, 0):] = 1.0
-            # the ego's own body in the current column
-            h = math.floor(geometry.half_extent_x(ego.psi, self._len, self._wid) / cell)
-            occ[1, max(f - h, 0): f + h + 1] = 1.0
+        # walls, all scenarios at once: cells whose column's lane is not road there (cell j is at
+        # ego.x + (j − F)·cell): before the road's start, beyond its end, lane 0 beyond the deadend, no lane
+        ego_x = np.array([fr.ego.x for fr in frames])
+        j_start = np.ceil(f + (road.approach_start_x - ego_x) / cell)  # first cell on the road
+        j_end = np.floor(f + (road.exit_end_x - ego_x) / cell)  # last cell on the road
+        j_dead = np.floor(f + (road.deadend_x - ego_x) / cell)  # last cell of lane 0
+        lanes = np.array([fr.ego_lane for fr in frames])[:, None] + np.array([1, 0, -1])  # (K, 3): the columns
+        last = np.where(lanes == 0, j_dead[:, None], j_end[:, None])
+        j = np.arange(n)
+        wall = (j < j_start[:, None, None]) | (j > last[:, :, None]) | ((lanes < 0) | (lanes >= road.lanes))[:, :, None]
+        # the ego's own body in the current column
+        h = np.array([math.floor(geometry.half_extent_x(fr.ego.psi, self._len, self._wid) / cell) for fr in frames])
+        wall[:, 1] |= np.abs(j - f) <= h[:, None]
+        g[:, 0] = wall
         # the others, all scenarios at once: each fills the cells whose centre lies within its extent along
         # the road, in its scenario's grid
         sl = Slots([len(fr.x) for fr in frames])
@@ -86,9 +82,13 @@ class ObservationBuilder:
             return g
         cat, of = sl.cat, sl.of
         x, lane, psi_all = cat([fr.x for fr in frames]), cat([fr.lane for fr in frames]), cat([fr.psi for fr in frames])
-        ego_x, ego_y, ego_v, ego_psi = (sl.per_element([getattr(fr.ego, a) for fr in frames])
-                                        for a in ("x", "y", "v", "psi"))
-        ego_lane = sl.per_element([fr.ego_lane for fr in frames])
+        if k == 1:
+            e = frames[0].ego
+            ego_x, ego_y, ego_v, ego_psi, ego_lane = e.x, e.y, e.v, e.psi, frames[0].ego_lane
+        else:
+            own = np.array([(fr.ego.x, fr.ego.y, fr.ego.v, fr.ego.psi) for fr in frames])[of]
+            ego_x, ego_y, ego_v, ego_psi = own.T
+            ego_lane = lanes[:, 1][of]
         dx = x - ego_x
         col = 1 - (lane - ego_lane)
         near = (col >= 0) & (col <= 2) & (np.abs(dx) <= f * cell + self._len)
