@@ -140,6 +140,7 @@ def intrusion_leaders(
     rng: np.random.Generator | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lead_dist: np.ndarray | LeaderDistance,
     lane_width_m: float, length_m: float, width_m: float, coop_range_m: float, u: np.ndarray | None = None,
+    group: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Background cars that take an intruding background car of an adjacent lane as their leader.
 
@@ -150,7 +151,9 @@ def intrusion_leaders(
     pair and step); the nearest candidate by body distance wins against the same-lane leader
     (``lead_dist``). Returns, per car, the intruder it follows (−1: none) and the body distance to it.
     ``u``: the (n, n) per-pair draws, else drawn from ``rng`` (or skipped, :func:`skip_draws`, when no car
-    intrudes: the stream moves on the same).
+    intrudes: the stream moves on the same). ``group``: each car's scenario (ascending runs), when the arrays
+    hold several: a car sees only its own scenario's, ``u`` holds each scenario's draws in its diagonal
+    block, and each car gets exactly what its scenario alone would.
     """
     n = len(x)
     none = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
@@ -158,7 +161,12 @@ def intrusion_leaders(
         return none
     t = y - lane_center_y
     reach = intrusion_reach(y, psi, lane_center_y, length_m, width_m)
-    intruders = np.flatnonzero(reach > lane_width_m / 2 - percept_m.max())
+    if group is None:
+        widest = percept_m.max()
+    else:  # each scenario's own largest λ_p
+        first = np.flatnonzero(np.concatenate(([True], group[1:] != group[:-1])))
+        widest = np.repeat(np.maximum.reduceat(percept_m, first), np.diff(np.append(first, n)))
+    intruders = np.flatnonzero(reach > lane_width_m / 2 - widest)
     if not len(intruders):  # the usual case once the initial offsets have relaxed
         if u is None:  # the per-pair draws are made whether used or not: the stream does not depend on the scene
             skip_draws(rng, n * n)
@@ -168,6 +176,8 @@ def intrusion_leaders(
     dy = y[intruders][None, :] - y[:, None]
     dist = np.hypot(dx, dy)
     cand = (dx > 0.0) & (dist <= coop_range_m) & (lane[intruders][None, :] != lane[:, None])
+    if group is not None:
+        cand &= group[intruders][None, :] == group[:, None]
     cand &= (np.abs(dy) < lane_width_m) & (dist - width_m > 1.0)
     cand &= reach[intruders][None, :] > lane_width_m / 2 - percept_m[:, None]
     if not cand.any():

@@ -115,18 +115,18 @@ class SumoSim:
                     *, max_speed: float, accel: float, decel: float, emergency_decel: float,
                     min_gap: float, tau: float, lc_mode: int, speed_mode: int) -> None:
         """Insert a background vehicle with its front bumper at ``pos_m`` on ``lane_id``, forced."""
-        traci.vehicle.add(vid, route, typeID=type_id, departSpeed=f"{speed:.6f}")
+        # the SWIG functions themselves (a reset adds every car: libsumo's wrappers would cost a third more)
+        _lib.vehicle_add(vid, route, typeID=type_id, departSpeed=f"{speed:.6f}")
         # add + moveTo forces insertion even at gaps SUMO would deem unsafe (dense start, SPEC §3)
-        traci.vehicle.moveTo(vid, lane_id, pos_m)
-        v = traci.vehicle
-        v.setMaxSpeed(vid, max_speed)
-        v.setAccel(vid, accel)
-        v.setDecel(vid, decel)
-        v.setEmergencyDecel(vid, emergency_decel)
-        v.setMinGap(vid, min_gap)
-        v.setTau(vid, tau)
-        v.setLaneChangeMode(vid, lc_mode)
-        v.setSpeedMode(vid, speed_mode)
+        _lib.vehicle_moveTo(vid, lane_id, pos_m)
+        _lib.vehicle_setMaxSpeed(vid, max_speed)
+        _lib.vehicle_setAccel(vid, accel)
+        _lib.vehicle_setDecel(vid, decel)
+        _lib.vehicle_setEmergencyDecel(vid, emergency_decel)
+        _lib.vehicle_setMinGap(vid, min_gap)
+        _lib.vehicle_setTau(vid, tau)
+        _lib.vehicle_setLaneChangeMode(vid, lc_mode)
+        _lib.vehicle_setSpeedMode(vid, speed_mode)
 
     def stop_at_lane_end(self, vid: str, edge: str, lane_index: int, pos_m: float) -> None:
         """Make a vehicle wait at the end of a dead-end lane instead of leaving the network there."""

@@ -484,28 +484,40 @@ def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.Leade
     threshold = 0.5 * common["lane_width_m"] - fs.max(common["percept_m"])
     intruded = fs.max(reach - threshold[fs.of]) > 0.0
     b = fs.bounds
+    chosen = []
     for i in range(fs.k):
-        lo, hi = b[i], b[i + 1]
-        if hi - lo < 2:
-            continue
-        if not intruded[i]:
-            drv.skip_draws(rngs[i], (hi - lo) ** 2)  # as intrusion_leaders does when no car intrudes
-            continue
-        part = {k: (a[lo:hi] if isinstance(a, np.ndarray) else a) for k, a in common.items()}
-        o, dd = drv.intrusion_leaders(rngs[i], lead_dist=_Offset(lead_dist, lo), **part)
-        other[lo:hi] = np.where(o >= 0, o + lo, -1)
-        d_other[lo:hi] = dd
+        size = b[i + 1] - b[i]
+        if size >= 2:  # (intrusion_leaders draws only where there are two cars or more)
+            if intruded[i]:
+                chosen.append(i)
+            else:
+                drv.skip_draws(rngs[i], size * size)  # as intrusion_leaders does when no car intrudes
+    if not chosen:
+        return other, d_other
+    # the scenarios with an intruder, in one pass: each one's per-pair draws from its own stream in its
+    # diagonal block (the other pairs are never candidates: different scenarios)
+    idx = np.concatenate([np.arange(b[i], b[i + 1]) for i in chosen])
+    u = np.ones((len(idx), len(idx)))
+    at = 0
+    for i in chosen:
+        size = b[i + 1] - b[i]
+        u[at:at + size, at:at + size] = rngs[i].random((size, size))
+        at += size
+    part = {k: (a[idx] if isinstance(a, np.ndarray) else a) for k, a in common.items()}
+    o, dd = drv.intrusion_leaders(None, lead_dist=_Subset(lead_dist, idx), u=u, group=fs.of[idx], **part)
+    other[idx] = np.where(o >= 0, idx[np.maximum(o, 0)], -1)
+    d_other[idx] = dd
     return other, d_other
 
 
-class _Offset:
-    """A scenario's view of a LeaderDistance over several: local car i is ``lo + i``."""
+class _Subset:
+    """A view of a LeaderDistance over some of its cars: car i of the view is ``idx[i]``."""
 
-    def __init__(self, inner: drv.LeaderDistance, lo: int) -> None:
-        self.inner, self.lo = inner, lo
+    def __init__(self, inner: drv.LeaderDistance, idx: np.ndarray) -> None:
+        self.inner, self.idx = inner, idx
 
-    def __getitem__(self, idx: np.ndarray) -> np.ndarray:
-        return self.inner[np.asarray(idx, dtype=np.int64) + self.lo]
+    def __getitem__(self, i: np.ndarray) -> np.ndarray:
+        return self.inner[self.idx[np.asarray(i, dtype=np.int64)]]
 
 
 def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
