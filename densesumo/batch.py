@@ -11,7 +11,7 @@ streams, the copies cannot see each other, and every position is moved into the 
 (offsets are whole metres).
 
 Each step, every phase that works on vehicles runs once for all slots, in one numpy pass over all their
-vehicles: the drivers layer (``traffic.step_slots``), the read (``traffic.observe_slots``), the minimum
+vehicles: the drivers layer (``traffic.step_slots``), the read (``traffic.read_scene``), the minimum
 distance (``world.min_distances``) and, in the vector env, the grid (``ObservationBuilder.grids``). What is
 still per slot is scalar: the ego's move and sync, the episode tracker, the reward and info
 (``python tools/bench_env.py --n 60 --floor 1 16 --vector 1 4 16``; README, Measured).
@@ -26,8 +26,8 @@ import numpy as np
 from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
 from densesumo.net import SumoNames, load_copies, net_path
 from densesumo.sim import SumoSim, vtypes_xml
-from densesumo.state import Control, Frame
-from densesumo.traffic import observe_slots, step_slots
+from densesumo.state import Control, Frame, Scene
+from densesumo.traffic import read_scene, step_slots
 from densesumo.world import World, min_distances
 
 NET_COPIES = 16
@@ -55,6 +55,8 @@ class BatchWorld:
                 self.sim.add_routes(names)
             self.slots.append(World(self.cfg, self.ego_cfg, self.sumo_cfg, ego_mode, shared_sim=self.sim,
                                     names=names))
+        self.scene: Scene | None = None
+        """The last read of every slot's vehicles, with the frames it made (``state.Scene``)."""
 
     @property
     def k(self) -> int:
@@ -75,21 +77,24 @@ class BatchWorld:
         return self.finish_step()
 
     def finish_step(self) -> list[Frame]:
-        """After SUMO's step: one read of every slot's vehicles (``traffic.observe_slots``), then each slot's
+        """After SUMO's step: one read of every slot's vehicles (``traffic.read_scene``), then each slot's
         frame and outcome."""
         for w in self.slots:
             w.read_ego()
         slots = self.slots
-        observed = observe_slots([w.traffic for w in slots], [w.ego for w in slots])
-        dists = min_distances([w.ego for w in slots], [o[1:4] for o in observed], self.cfg)
-        return [w.finish_step(o, d) for w, o, d in zip(slots, observed, dists, strict=True)]
+        scene = read_scene([w.traffic for w in slots], [w.ego for w in slots])
+        observed = scene.parts()
+        dists = min_distances([w.ego for w in slots], [o[1:4] for o in observed], self.cfg, scene=scene)
+        scene.frames = [w.finish_step(o, d) for w, o, d in zip(slots, observed, dists, strict=True)]
+        self.scene = scene
+        return list(scene.frames)  # the caller's list: the scene keeps its own
 
     def drive_traffic(self) -> None:
         """Every slot's drivers layer in one batched pass (``traffic.step_slots``), then the egos' syncs:
         what follows the egos' moves (``World.move_ego``) and precedes SUMO's step."""
         slots = self.slots
         step_slots([w.traffic for w in slots], [w.frame for w in slots], [w.ego for w in slots],
-                   [w.step_count for w in slots], self.cfg.dt_s)
+                   [w.step_count for w in slots], self.cfg.dt_s, scene=self.scene)
         for w in slots:
             w.sync_ego()
 

@@ -24,7 +24,7 @@ import numpy as np
 from densesumo import geometry
 from densesumo.config import EgoConfig, ObservationConfig, ScenarioConfig
 from densesumo.net import RoadGeometry
-from densesumo.state import Frame, Slots
+from densesumo.state import Frame, Scene
 
 EGO_VECTOR_NAMES = ("deadend_distance", "in_target_lane", "lateral_offset", "heading", "speed", "accel",
                     "steer", "jerk", "steer_rate")
@@ -54,9 +54,10 @@ class ObservationBuilder:
     def grid(self, frame: Frame) -> np.ndarray:
         return self.grids([frame])[0]
 
-    def grids(self, frames: list[Frame]) -> np.ndarray:
+    def grids(self, frames: list[Frame], scene: Scene | None = None) -> np.ndarray:
         """The grids of several scenarios' frames at once, (K, 4, 3, 2F+1): each exactly its frame's grid
-        (every value is elementwise in its own scenario's ego and cars)."""
+        (every value is elementwise in its own scenario's ego and cars). ``scene``: their cars laid end to
+        end, if the caller holds them (``Scene.joined``)."""
         k = len(frames)
         g = np.zeros((k, *self.grid_shape), dtype=np.float32)
         road, cell, f = self.road, self.cfg.cell_m, self.cfg.fov_cells
@@ -77,11 +78,12 @@ class ObservationBuilder:
         g[:, 0] = wall
         # the others, all scenarios at once: each fills the cells whose centre lies within its extent along
         # the road, in its scenario's grid
-        sl = Slots([len(fr.x) for fr in frames])
-        if not sl.off[-1]:
+        sc = Scene.joined(scene, frames)
+        sl = sc.layout
+        if not sl.bounds[-1]:
             return g
-        cat, of = sl.cat, sl.of
-        x, lane, psi_all = cat([fr.x for fr in frames]), cat([fr.lane for fr in frames]), cat([fr.psi for fr in frames])
+        of = sl.of
+        x, lane, psi_all = sc.x, sc.lane, sc.psi
         if k == 1:
             e = frames[0].ego
             ego_x, ego_y, ego_v, ego_psi, ego_lane = e.x, e.y, e.v, e.psi, frames[0].ego_lane
@@ -106,7 +108,7 @@ class ObservationBuilder:
         if not len(flat):
             return g
         sel = (lambda a: a) if k == 1 else (lambda a: a[near])
-        v, y = cat([fr.v for fr in frames])[near], cat([fr.y for fr in frames])[near]
+        v, y = sc.v[near], sc.y[near]
         rel_v = (v - sel(ego_v)) * (1.0 / self.cfg.rel_speed_scale_mps)
         rel_v = np.minimum(np.maximum(rel_v, -1.0), 1.0)
         rel_y = (y - sel(ego_y)) * (1.0 / road.lane_width_m)

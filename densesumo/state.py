@@ -5,7 +5,8 @@
   arrays (``densesumo.world`` fills it; observation, reward, baselines and the shield read it);
 - :class:`Control` — how an action drives the ego: ``jerk`` (the paper's jerk and steering rate),
   ``direct`` (acceleration and steering angle, for the baselines) or ``sumo`` (SUMO drives the ego);
-- :func:`lane_index` — the lane holding a lateral position, the one rule every caller uses.
+- :func:`lane_index` — the lane holding a lateral position, the one rule every caller uses;
+- :class:`Slots` and :class:`Scene` — K scenarios' arrays laid end to end, for the batched phases.
 """
 
 from __future__ import annotations
@@ -132,3 +133,44 @@ class Slots:
     def having(self, mask: np.ndarray) -> list[int]:
         """The scenarios with an element in ``mask``."""
         return ([0] if mask.any() else []) if self.k == 1 else np.unique(self.of[mask]).tolist()
+
+
+SCENE_FIELDS = ("idx", "x", "y", "psi", "v", "lane", "yielding")
+"""The vehicle arrays of a :class:`Frame`, in the order of ``Traffic.observe``'s result."""
+
+
+@dataclass
+class Scene:
+    """The vehicle arrays of K scenarios' frames laid end to end (``layout``): what the batched phases read.
+
+    A :class:`~densesumo.batch.BatchWorld` builds one from its read of all slots and keeps it with the frames
+    it was split into (``frames``); a phase given the same frames uses it instead of joining them again.
+    """
+
+    layout: Slots
+    idx: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    psi: np.ndarray
+    v: np.ndarray
+    lane: np.ndarray
+    yielding: np.ndarray
+    frames: list[Frame] | None = None
+
+    @classmethod
+    def of(cls, frames: list[Frame]) -> Scene:
+        layout = Slots([len(f.idx) for f in frames])
+        return cls(layout, *(layout.cat([getattr(f, a) for f in frames]) for a in SCENE_FIELDS), frames=list(frames))
+
+    @classmethod
+    def joined(cls, scene: Scene | None, frames: list[Frame]) -> Scene:
+        """``scene`` if it holds exactly these frames, else these frames joined."""
+        if scene is not None and scene.frames is not None and len(scene.frames) == len(frames) \
+                and all(a is b for a, b in zip(scene.frames, frames, strict=True)):
+            return scene
+        return cls.of(frames)
+
+    def parts(self) -> list[tuple]:
+        """Each scenario's (idx, x, y, psi, v, lane, yielding)."""
+        split = self.layout.split
+        return list(zip(*(split(getattr(self, a)) for a in SCENE_FIELDS), strict=True))

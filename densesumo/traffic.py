@@ -31,7 +31,7 @@ from densesumo.episode import HARD_BRAKE_MPS2
 from densesumo.net import SINGLE, RoadGeometry, SumoNames
 from densesumo.scenario import Drivers, Episode, delta_grid, sample_drivers
 from densesumo.sim import SumoSim
-from densesumo.state import EgoState, Frame, Slots, lane_index
+from densesumo.state import EgoState, Frame, Scene, Slots, lane_index
 
 _LC_THROUGH = 0b1000000000  # 512: no own lane changes; TraCI requests respect others' gaps
 _LC_NONE = 0
@@ -277,6 +277,11 @@ def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
     """:meth:`Traffic.observe` of each scenario ``ts[i]`` around its ego ``egos[i]``, with one read of all
     their vehicles (they share one SUMO simulation) and one numpy pass over them; each result is exactly
     what it would be alone (elementwise operations, each scenario's own offsets)."""
+    return read_scene(ts, egos).parts()
+
+
+def read_scene(ts: list[Traffic], egos: list[EgoState]) -> Scene:
+    """:func:`observe_slots`, its results laid end to end (a :class:`~densesumo.state.Scene`)."""
     t0 = ts[0]
     sim = t0.sim
     arrived = sim.arrived()
@@ -288,7 +293,8 @@ def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
             if i is not None:
                 t._gone(i)
     if len(ts) == 1:
-        return [_observe_one(t0, egos[0])]
+        one = _observe_one(t0, egos[0])
+        return Scene(Slots([len(one[0])]), *one)
     live = [t._live_ids() for t in ts]
     alive = [a for a, _ in live]
     pos, v, angle = sim.read_vehicles([vid for _, ids in live for vid in ids], angles=t0._read_angles)
@@ -321,7 +327,7 @@ def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
     v_last[g] = v
     for t, part in zip(ts, reg.split(v_last), strict=True):
         t._v_last = part
-    return list(zip(*(ns.split(a) for a in (local, x, y, psi, v, lane, yielding)), strict=True))
+    return Scene(ns, local, x, y, psi, v, lane, yielding)
 
 
 def _observe_one(t: Traffic, ego: EgoState) -> tuple:
@@ -349,13 +355,14 @@ def _observe_one(t: Traffic, ego: EgoState) -> tuple:
 
 
 def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], step_counts: list[int],
-               dt: float) -> None:
+               dt: float, scene: Scene | None = None) -> None:
     """The drivers layer's commands for the coming SUMO step of each scenario ``ts[i]`` (its last read
     ``frames[i]``, its ego ``egos[i]``), in one numpy pass per phase over all their vehicles.
 
     Every scenario's commands are exactly those it would get alone: every operation is elementwise or
     grouped by scenario, each scenario draws from its own streams in its own order, and the ego's
     trigonometry is done per scenario as alone. Scenarios whose settings differ are passed in groups.
+    ``scene``: the frames' vehicles laid end to end, if the caller holds them (``Scene.joined``).
     """
     groups: dict[tuple, list[int]] = {}
     for i, t in enumerate(ts):
@@ -370,12 +377,13 @@ def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], ste
         for t, i in zip(g_ts, members, strict=True):
             t.frame, t.ego = frames[i], egos[i]
         reg = _Registries(g_ts)
+        sc = Scene.joined(scene, [frames[i] for i in members])
         _lateral(reg, dt)
-        _cooperate(reg, dt)
+        _cooperate(reg, sc, dt)
         _stop_and_go(reg, [step_counts[i] * dt for i in members], dt)
         cfg = g_ts[0].cfg
         if cfg.lanes > 2 or cfg.escape_past_deadend:  # a 2-lane road has only the escape beyond the deadend
-            _random_lane_changes(reg, dt)
+            _random_lane_changes(reg, sc, dt)
         for t, i in zip(g_ts, members, strict=True):
             if t.cfg.refill and step_counts[i] % _REFILL_EVERY == 0:
                 t._refill()
@@ -394,7 +402,7 @@ def _lateral(reg: _Registries, dt: float) -> None:
         t._lat_t, t._lat_psi = a, b
 
 
-def _cooperate(reg: _Registries, dt: float) -> None:
+def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
     """Decide and command who yields this step: to the ego (``Traffic._yield``) or to an intruding car.
 
     A driver whose leader is the ego or an intruding car of an adjacent lane (the authors' leader
@@ -406,15 +414,14 @@ def _cooperate(reg: _Registries, dt: float) -> None:
     cfg, road, sim = t0.cfg, t0.road, t0.sim
     length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
     frames = [t.frame for t in ts]
-    fs = Slots([len(f.idx) for f in frames])
-    n = int(fs.off[-1])
+    fs = sc.layout
+    n = fs.bounds[-1]
     now = np.zeros(len(reg.alive), dtype=bool)
     ctrl = np.zeros(len(reg.alive), dtype=bool)
     if n:
         cat = fs.cat
-        x, y, psi, v = (cat([getattr(f, a) for f in frames]) for a in ("x", "y", "psi", "v"))
-        lane = cat([f.lane for f in frames])
-        g = cat([f.idx for f in frames]) + fs.starts(reg.slots)  # positions in the end-to-end registries
+        x, y, psi, v, lane = sc.x, sc.y, sc.psi, sc.v, sc.lane
+        g = sc.idx + fs.starts(reg.slots)  # positions in the end-to-end registries
         alive = reg.alive[g]
         lane_c = t0._lane_y[np.minimum(np.maximum(lane, 0), cfg.lanes - 1)]
         p_coop, percept = d["p_coop"][g], d["percept_m"][g]
@@ -541,7 +548,7 @@ def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
         reg.ts[0].sim.set_max_speeds(reg.ids(ch), new[changed].tolist())
 
 
-def _random_lane_changes(reg: _Registries, dt: float) -> None:
+def _random_lane_changes(reg: _Registries, sc: Scene, dt: float) -> None:
     """The authors' lane changer (SPEC §3a), carried out by SUMO.
 
     Between the through lanes; and, for a target-lane car wholly past the lane end, to the right:
@@ -555,13 +562,13 @@ def _random_lane_changes(reg: _Registries, dt: float) -> None:
     cfg, road, sim = t0.cfg, t0.road, t0.sim
     half = t0._half_len
     frames = [t.frame for t in ts]
-    fs = Slots([len(f.idx) for f in frames])
-    n = int(fs.off[-1])
+    fs = sc.layout
+    n = fs.bounds[-1]
     if not n:
         return
     cat = fs.cat
-    x, lane, v = cat([f.x for f in frames]), cat([f.lane for f in frames]), cat([f.v for f in frames])
-    g = cat([f.idx for f in frames]) + fs.starts(reg.slots)
+    x, lane, v = sc.x, sc.lane, sc.v
+    g = sc.idx + fs.starts(reg.slots)
     attempt = cat([t.episode.lane_change_rng.random(len(f.idx)) if len(f.idx) else np.zeros(0)
                    for t, f in zip(ts, frames, strict=True)]) < cfg.lane_change_rate_per_s * dt
     # only cars whose side-lane neighbours are surely in the frame (context radius) may change

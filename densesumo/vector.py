@@ -108,7 +108,7 @@ class DenseMergeVecEnv(VectorEnv):
         self.batch.drive_traffic()  # every slot's drivers layer in one pass
         self.batch.sim.step()
         frames = self.batch.finish_step()
-        grids = self.envs[0]._obs.grids(frames)  # every slot's grid in one pass (the slots share the road)
+        grids = self.envs[0]._obs.grids(frames, self.batch.scene)  # every slot's grid in one pass (one road)
         out = []
         for env, frame, grid in zip(self.envs, frames, grids, strict=True):
             o, r, te, tr, info = env.finish_step(frame, grid)

@@ -38,7 +38,7 @@ from densesumo.net import SINGLE, RoadGeometry, SumoNames, load_geometry
 from densesumo.scenario import Episode, sample_episode
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
-from densesumo.state import Control, EgoState, Frame, Slots, lane_index
+from densesumo.state import Control, EgoState, Frame, Scene, Slots, lane_index
 from densesumo.traffic import Courtesy, Traffic
 
 __all__ = ["Courtesy", "Frame", "Traffic", "World", "min_distances", "vtypes_xml"]
@@ -327,21 +327,24 @@ class World:
 
 
 def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                  cfg: ScenarioConfig) -> list[float]:
+                  cfg: ScenarioConfig, scene: Scene | None = None) -> list[float]:
     """Smallest 3-circle distance from each ego to its scenario's cars (x, y, heading; inf if none), exactly,
     for several scenarios at once.
 
     Only cars inside a box around the ego can be nearer than 5.9 m (a centre offset of ≥ 10 m along x or
     ≥ 6 m along y leaves ≥ 10 − 2·1.111 − 2·0.909 m): those of every scenario are measured in one pass
     (each against its own ego, whose heading's cosine and sine are taken as alone); a scenario whose box
-    is empty or holds nobody that near has all its cars measured.
+    is empty or holds nobody that near has all its cars measured. ``scene``: the same cars laid end to end.
     """
     length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
     k = len(egos)
     if k == 1:  # one scenario (the single env)
         return [_min_distance(egos[0], *cars[0], length, width)]
-    sl = Slots([len(c[0]) for c in cars])
-    x, y, psi = (sl.cat([c[j] for c in cars]) for j in range(3))
+    if scene is None:
+        sl = Slots([len(c[0]) for c in cars])
+        x, y, psi = (sl.cat([c[j] for c in cars]) for j in range(3))
+    else:
+        sl, x, y, psi = scene.layout, scene.x, scene.y, scene.psi
     near = np.full(k, np.inf)
     if len(x):
         # each car's own ego: centre, and the heading's cosine and sine as math takes them alone
