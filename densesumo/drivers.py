@@ -171,23 +171,32 @@ def intrusion_leaders(
         if u is None:  # the per-pair draws are made whether used or not: the stream does not depend on the scene
             skip_draws(rng, n * n)
         return none
-    draw = ((rng.random((n, n)) if u is None else u) < p_coop[:, None])[:, intruders]
-    dx = x[intruders][None, :] - x[:, None]  # (watcher i, intruder j)
-    dy = y[intruders][None, :] - y[:, None]
+    if u is None:
+        u = rng.random((n, n))
+    # the pairs (watcher i, intruder j) of one scenario: every car of an intruder's scenario watches it
+    if group is None:
+        jj = np.repeat(intruders, n)
+        ii = np.tile(np.arange(n), len(intruders))
+    else:
+        run = np.searchsorted(first, intruders, side="right") - 1  # each intruder's scenario run
+        size = np.diff(np.append(first, n))[run]
+        jj = np.repeat(intruders, size)
+        ii = np.arange(len(jj)) - np.repeat(np.cumsum(size) - size, size) + np.repeat(first[run], size)
+    dx = x[jj] - x[ii]
+    dy = y[jj] - y[ii]
     dist = np.hypot(dx, dy)
-    cand = (dx > 0.0) & (dist <= coop_range_m) & (lane[intruders][None, :] != lane[:, None])
-    if group is not None:
-        cand &= group[intruders][None, :] == group[:, None]
+    cand = (dx > 0.0) & (dist <= coop_range_m) & (lane[jj] != lane[ii])
     cand &= (np.abs(dy) < lane_width_m) & (dist - width_m > 1.0)
-    cand &= reach[intruders][None, :] > lane_width_m / 2 - percept_m[:, None]
+    cand &= reach[jj] > lane_width_m / 2 - percept_m[ii]
     if not cand.any():
         return none
-    risk = reach[intruders][None, :] > lane_width_m - (np.abs(t)[:, None] + width_m / 2)
-    cand &= risk | draw
-    i, j = np.nonzero(cand)
+    ii, jj = ii[cand], jj[cand]
+    risk = reach[jj] > lane_width_m - (np.abs(t[ii]) + width_m / 2)
+    keep = risk | (u[ii, jj] < p_coop[ii])
+    i, j = ii[keep], jj[keep]
     if not len(i):
         return none
-    j = intruders[j]
+    # (in the order of the old (watcher, intruder) matrix's nonzero for each watcher: ascending intruders)
     d = geometry.pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
     best = np.full(n, np.inf)
     np.minimum.at(best, i, d)

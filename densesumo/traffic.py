@@ -502,9 +502,9 @@ def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.Leade
     if not chosen:
         return other, d_other
     # the scenarios with an intruder, in one pass: each one's per-pair draws from its own stream in its
-    # diagonal block (the other pairs are never candidates: different scenarios)
+    # diagonal block (the other pairs are never looked at: different scenarios)
     idx = np.concatenate([np.arange(b[i], b[i + 1]) for i in chosen])
-    u = np.ones((len(idx), len(idx)))
+    u = np.empty((len(idx), len(idx)))
     at = 0
     for i in chosen:
         size = b[i + 1] - b[i]

@@ -86,6 +86,34 @@ def test_skipped_draws_leave_the_stream_where_the_draws_would():
     assert a.random() == b.random()
 
 
+def test_intrusion_leaders_of_several_scenarios_at_once_are_each_ones_alone():
+    rng = np.random.default_rng(11)
+    parts, alone = [], []
+    for m in (16, 2, 24):  # three scenarios laid end to end, intruders in each
+        lane = rng.integers(0, 3, m)
+        x = rng.uniform(-40, 40, m)
+        y = LANES[lane] + rng.uniform(-1.4, 1.4, m)
+        common = dict(x=x, y=y, psi=rng.uniform(-0.1, 0.1, m), lane=lane, lane_center_y=LANES[lane],
+                      p_coop=rng.uniform(0.3, 1, m), percept_m=rng.uniform(0, 0.5, m), lane_width_m=3.0,
+                      length_m=4.0, width_m=1.8, coop_range_m=50.0)
+        lead = drv.leader_distance(x, common["y"], common["psi"], lane, 4.0, 1.8)
+        u = rng.random((m, m))
+        alone.append(drv.intrusion_leaders(None, lead_dist=lead, u=u, **common))
+        parts.append((common, lead, u))
+    assert sum((o >= 0).sum() for o, _ in alone) >= 3  # the case is exercised
+    sizes = [len(c["x"]) for c, _, _ in parts]
+    off = np.cumsum([0, *sizes])
+    joined = {k: np.concatenate([c[k] for c, _, _ in parts]) if isinstance(parts[0][0][k], np.ndarray)
+              else parts[0][0][k] for k in parts[0][0]}
+    u = np.full((off[-1], off[-1]), np.nan)  # only the diagonal blocks may be read
+    for (_, _, ui), lo, hi in zip(parts, off[:-1], off[1:], strict=True):
+        u[lo:hi, lo:hi] = ui
+    who, d = drv.intrusion_leaders(None, lead_dist=np.concatenate([lead for _, lead, _ in parts]), u=u,
+                                   group=np.repeat(np.arange(3), sizes), **joined)
+    for (o, dd), lo, hi in zip(alone, off[:-1], off[1:], strict=True):
+        assert np.array_equal(who[lo:hi], np.where(o >= 0, o + lo, -1)) and np.array_equal(d[lo:hi], dd)
+
+
 def test_lateral_pd_relaxes_to_the_authors_right_bias():
     rng = np.random.default_rng(1)
     t, phi = rng.uniform(-0.75, 0.75, 300), rng.uniform(-0.1, 0.1, 300)
