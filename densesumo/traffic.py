@@ -94,6 +94,7 @@ class Traffic:
         self.frame: Frame | None = None
         self.ego: EgoState | None = None
         self._models_cache: tuple | None = None
+        self._read_cache: tuple | None = None
 
     def reset(self, episode: Episode, cfg: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
         """Register and insert the episode's vehicles (SUMO has just been started, or, in a simulation shared
@@ -106,7 +107,7 @@ class Traffic:
         self._n = 0
         self._generation = next(_GENERATIONS)
         """Changes with every registration (process-wide): concatenations of the registry's driver models
-        are kept until it changes."""
+        are kept until it changes (``_live_generation``: also with every departure)."""
         self._ids: list[str] = []
         self._index: dict[str, int] = {}
         self._alive = np.zeros(0, dtype=bool)
@@ -158,6 +159,7 @@ class Traffic:
         """Registry vehicles ``idx`` left the simulation."""
         self._alive[idx] = self._yield[idx] = self._ctrl[idx] = False
         self._live = None
+        self._live_generation = next(_GENERATIONS)
 
     def lateral(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lateral offset, heading offset, yielding) of registry vehicles ``idx``: what the drivers layer
@@ -186,7 +188,7 @@ class Traffic:
         self._lat_t = np.concatenate([self._lat_t, new.lat_offset_m])
         self._lat_psi = np.concatenate([self._lat_psi, new.lat_heading_rad])
         self._v_last = np.concatenate([self._v_last, np.zeros(n_new)])
-        self._generation = next(_GENERATIONS)
+        self._generation = self._live_generation = next(_GENERATIONS)
         return idx
 
     def _insert(self, idx: np.ndarray, x_center: np.ndarray, lane: np.ndarray, speed: np.ndarray) -> None:
@@ -295,21 +297,19 @@ def read_scene(ts: list[Traffic], egos: list[EgoState]) -> Scene:
     if len(ts) == 1:
         one = _observe_one(t0, egos[0])
         return Scene(Slots([len(one[0])]), *one)
-    live = [t._live_ids() for t in ts]
-    alive = [a for a, _ in live]
-    pos, v, angle = sim.read_vehicles([vid for _, ids in live for vid in ids], angles=t0._read_angles)
-    rs = Slots([len(a) for a in alive])
-    reg = Slots([t._n for t in ts])
-    pos[:, 1] -= rs.per_element([t.names.copy.y_offset_m for t in ts])  # into the road's own frame (exact)
+    lay = _ReadLayout.of(ts)
+    rs, reg = lay.read, lay.registries
+    pos, v, angle = sim.read_vehicles(lay.ids, angles=t0._read_angles)
+    pos[:, 1] -= lay.y_offset  # into the road's own frame (exact)
     fronts = [e.front(t._half_len) for t, e in zip(ts, egos, strict=True)]
     xf, yf = rs.per_element([f[0] for f in fronts]), rs.per_element([f[1] for f in fronts])
     r = t0.sumo_cfg.context_radius_m
     near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
-    local = np.concatenate(alive)[near]  # registry index within its scenario
-    g = local + reg.off[rs.of[near]]  # and in the registries laid end to end
+    local = lay.local[near]  # registry index within its scenario
+    g = local + lay.reg_start[near]  # and in the registries laid end to end
     ns = Slots(np.bincount(rs.of[near], minlength=rs.k).tolist())
     pos, v, angle = pos[near], v[near], angle[near]
-    half = rs.per_element([t._half_len for t in ts])[near]
+    half = lay.half[near]
     lat_psi = reg.cat([t._lat_psi for t in ts])[g]
     if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
         x = pos[:, 0] - half
@@ -328,6 +328,30 @@ def read_scene(ts: list[Traffic], egos: list[EgoState]) -> Scene:
     for t, part in zip(ts, reg.split(v_last), strict=True):
         t._v_last = part
     return Scene(ns, local, x, y, psi, v, lane, yielding)
+
+
+class _ReadLayout:
+    """What the read of several scenarios' vehicles needs that changes only when a car enters or leaves one
+    of them: the ids in reading order and each one's scenario, registry index and offsets (kept by the
+    first scenario until a registry changes)."""
+
+    def __init__(self, ts: list[Traffic]) -> None:
+        live = [t._live_ids() for t in ts]
+        self.ids = [vid for _, ids in live for vid in ids]
+        self.read = Slots([len(a) for a, _ in live])
+        self.registries = Slots([t._n for t in ts])
+        self.local = np.concatenate([a for a, _ in live])
+        self.reg_start = self.registries.off[self.read.of]
+        self.y_offset = self.read.per_element([t.names.copy.y_offset_m for t in ts])
+        self.half = self.read.per_element([t._half_len for t in ts])
+
+    @classmethod
+    def of(cls, ts: list[Traffic]) -> _ReadLayout:
+        key = tuple(t._live_generation for t in ts)
+        hit = ts[0]._read_cache
+        if hit is None or hit[0] != key:
+            hit = ts[0]._read_cache = (key, cls(ts))
+        return hit[1]
 
 
 def _observe_one(t: Traffic, ego: EgoState) -> tuple:
