@@ -118,14 +118,52 @@ def leader_distance(x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndar
     return LeaderDistance(x, y, psi, lane, length_m, width_m)[np.arange(len(x))]
 
 
-def skip_draws(rng: np.random.Generator, count: int) -> None:
+def skip_draws(rng: np.random.Generator | BufferedStream, count: int) -> None:
     """Move ``rng`` on as ``rng.random(count)`` would, without making the draws (each of its doubles takes
     one 64-bit output: PCG64's ``advance`` is exact, tested); a bit generator without ``advance`` draws."""
+    if isinstance(rng, BufferedStream):
+        rng.skip(count)
+        return
     advance = getattr(rng.bit_generator, "advance", None)
     if advance is None:
         rng.random(count)
     else:
         advance(count)
+
+
+class BufferedStream:
+    """A generator's uniform doubles, drawn in blocks and handed out in order: ``random(n)`` gives exactly
+    what ``rng.random(n)`` would have given at this point of the stream (its doubles are consecutive
+    outputs, however the draws are split: tested), for a fraction of the cost of a call per step and car.
+    Draw from the stream only through this object once it wraps it."""
+
+    BLOCK = 2048
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self._buf = np.zeros(0)
+        self._pos = 0
+
+    def random(self, size: int | tuple[int, ...]) -> np.ndarray:
+        shape = (size,) if isinstance(size, int) else tuple(size)
+        n = math.prod(shape)
+        pos, buf = self._pos, self._buf
+        if pos + n <= len(buf):
+            self._pos = pos + n
+            return buf[pos:pos + n].reshape(shape)
+        rest = buf[pos:]
+        self._buf = self.rng.random(max(self.BLOCK, n - len(rest)))
+        self._pos = n - len(rest)
+        return np.concatenate([rest, self._buf[:self._pos]]).reshape(shape)
+
+    def skip(self, count: int) -> None:
+        """Move on as ``random(count)`` would."""
+        left = len(self._buf) - self._pos
+        if count <= left:
+            self._pos += count
+        else:
+            self._buf, self._pos = np.zeros(0), 0
+            skip_draws(self.rng, count - left)
 
 
 def intrusion_reach(y: np.ndarray, psi: np.ndarray, lane_center_y: np.ndarray, length_m: float,

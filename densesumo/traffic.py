@@ -104,6 +104,10 @@ class Traffic:
         if names is not None:
             self.names = names
         self.episode = ep = episode
+        # the run-time streams drawn every step, in blocks (exactly the same doubles in the same order)
+        self._coop_draws = drv.BufferedStream(ep.rng)
+        self._lane_change_draws = drv.BufferedStream(ep.lane_change_rng)
+        self._lateral_draws = drv.BufferedStream(ep.lateral_rng)
         self._n = 0
         self._generation = next(_GENERATIONS)
         """Changes with every registration (process-wide): concatenations of the registry's driver models
@@ -417,7 +421,7 @@ def _lateral(reg: _Registries, dt: float) -> None:
     """The authors' lateral PD for every background car (SUMO keeps them on the lane centres)."""
     ts, sl = reg.ts, reg.slots
     cfg = ts[0].cfg
-    u = sl.cat([t.episode.lateral_rng.random(t._n) for t in ts])
+    u = sl.cat([t._lateral_draws.random(t._n) for t in ts])
     lat_t, lat_psi = drv.lateral_step(
         sl.cat([t._lat_t for t in ts]), sl.cat([t._lat_psi for t in ts]), sl.cat([t._v_last for t in ts]), u, dt,
         cfg.lateral_kp, cfg.lateral_kd, cfg.lateral_bias_m, cfg.lateral_accel_max_mps2,
@@ -460,7 +464,7 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
                                           fs.per_element([math.sin(e.psi) for e in egos]))
         # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
         # (the per-pair draws of the intrusions come after these, in ``_intrusions``)
-        draws = [t.episode.rng.random(len(f.idx)) if len(f.idx) else np.zeros(0) for t, f in zip(ts, frames, strict=True)]
+        draws = [t._coop_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0) for t, f in zip(ts, frames, strict=True)]
         common = dict(x=x, y=y, psi=psi, lane=lane, lane_center_y=lane_c, p_coop=p_coop, percept_m=percept,
                       lane_width_m=road.lane_width_m, length_m=length, width_m=width, coop_range_m=cfg.coop_range_m)
         lead_dist = drv.LeaderDistance(x, y, psi, drv.group_lanes(lane, fs.of), length, width)
@@ -470,7 +474,7 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
         v_lead = np.full(n, ego_v) if fs.k == 1 else ego_v.astype(np.float64)
         to_other = np.zeros(n, dtype=bool)
         if cfg.background_intrusion:
-            other, d_other = _intrusions(fs, [t.episode.rng for t in ts], lead_dist, common)
+            other, d_other = _intrusions(fs, [t._coop_draws for t in ts], lead_dist, common)
             to_other = (other >= 0) & (d_other < gap)
             to_ego &= ~to_other
             gap = np.where(to_other, d_other, gap)
@@ -501,7 +505,7 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
     reg.ctrl = ctrl
 
 
-def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.LeaderDistance, common: dict):
+def _intrusions(fs: Slots, rngs: list[drv.BufferedStream], lead_dist: drv.LeaderDistance, common: dict):
     """``drivers.intrusion_leaders`` for the scenarios that have an intruding car (rare once the initial
     offsets have relaxed), each alone with its own stream (``rngs``: its per-pair draws are made there, or
     skipped where no car intrudes); (intruder followed, distance) per car of all of them."""
@@ -593,7 +597,7 @@ def _random_lane_changes(reg: _Registries, sc: Scene, dt: float) -> None:
     cat = fs.cat
     x, lane, v = sc.x, sc.lane, sc.v
     g = sc.idx + fs.starts(reg.slots)
-    attempt = cat([t.episode.lane_change_rng.random(len(f.idx)) if len(f.idx) else np.zeros(0)
+    attempt = cat([t._lane_change_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
                    for t, f in zip(ts, frames, strict=True)]) < cfg.lane_change_rate_per_s * dt
     # only cars whose side-lane neighbours are surely in the frame (context radius) may change
     ego_x = fs.per_element([t.ego.x for t in ts])

@@ -86,6 +86,15 @@ def test_skipped_draws_leave_the_stream_where_the_draws_would():
     assert a.random() == b.random()
 
 
+def test_a_buffered_stream_hands_out_the_generators_own_doubles():
+    plain, buffered = np.random.default_rng(4), drv.BufferedStream(np.random.default_rng(4))
+    for n, skip in ((60, 0), (45, 2025), (3000, 0), (7, 5000), ((9, 9), 0), (2041, 30), (1, 0)):
+        if skip:
+            plain.random(skip)
+            drv.skip_draws(buffered, skip)
+        assert np.array_equal(plain.random(n), buffered.random(n))
+
+
 def test_intrusion_leaders_of_several_scenarios_at_once_are_each_ones_alone():
     rng = np.random.default_rng(11)
     parts, alone = [], []
