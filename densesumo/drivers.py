@@ -330,7 +330,17 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     if n == 0 or not movable.any():
         return target
     lane_key = group_lanes(lane, group)
-    lead = same_lane_leader(x, lane_key)
+    # every car keyed by (lane, rank of x) in one sorted array of exact integers: a side lane's leader and
+    # follower of a car are the neighbours of its (side lane, rank of x) key (x_j ≥ x_i ⟺ rank_j ≥ rank_i,
+    # the rank being the number of cars with a smaller x); sorted stably, the keys order the cars as
+    # same_lane_leader's lexsort by (lane, x) does, so each car's leader is the next one of its lane there
+    rank = np.searchsorted(np.sort(x), x, side="left")
+    keys = lane_key * (n + 1) + rank
+    order = np.argsort(keys, kind="stable")
+    sl = lane_key[order]
+    lead = np.full(n, -1, dtype=np.int64)
+    same = sl[1:] == sl[:-1]
+    lead[order[:-1][same]] = order[1:][same]
     has_lead = lead >= 0
     lead_gap = np.where(has_lead, x[lead] - x - length_m, np.inf)
     lead_v = np.where(has_lead, v[lead], np.inf)
@@ -339,13 +349,7 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     if not len(cand):
         return target
     lane_lo = lane_lo[cand] if isinstance(lane_lo, np.ndarray) else lane_lo
-    # every car keyed by (lane, rank of x) in one sorted array of exact integers: a side lane's leader and
-    # follower of a car are the neighbours of its (side lane, rank of x) key (x_j ≥ x_i ⟺ rank_j ≥ rank_i,
-    # the rank being the number of cars with a smaller x)
-    rank = np.searchsorted(np.sort(x), x, side="left")
-    keys = lane_key * (n + 1) + rank
-    order = np.argsort(keys, kind="stable")
-    sk, sx, sv, sl = keys[order], x[order], v[order], lane_key[order]
+    sk, sx, sv = keys[order], x[order], v[order]
     xc, vc, lc, kc, rc = x[cand], v[cand], lane[cand], lane_key[cand], rank[cand]
     for side in (-1, 1):  # right first, so that left overrides it
         s_lane, s_key = lc + side, kc + side
