@@ -359,9 +359,9 @@ class DenseMergeEnv(gym.Env):
                 controls, self._intervened = self._shielded(controls)
             begin(controls, self.control)
 
-    def finish_step(self, frame=None, grid: np.ndarray | None = None):
-        """:meth:`step` after SUMO's step. The vector env passes each slot's ``frame`` (``World.finish_step``)
-        and ``grid`` (``ObservationBuilder.grids`` of all its slots at once)."""
+    def finish_step(self, frame=None, grid: np.ndarray | None = None, ego_vector: np.ndarray | None = None):
+        """:meth:`step` after SUMO's step. The vector env passes each slot's ``frame`` (``World.finish_step``),
+        ``grid`` and ``ego_vector`` (``ObservationBuilder.grids`` / ``ego_vectors`` of all its slots at once)."""
         if frame is None:
             frame = self.world.finish_step()
         intervened = self._intervened
@@ -380,7 +380,10 @@ class DenseMergeEnv(gym.Env):
             info.update(tracker.summary())
             info.update(self.world.courtesy.summary())
             info["episode_seed"] = self.episode_seed
-        obs = self._obs(frame) if grid is None else {"grid": grid, "ego": self._obs.ego_vector(frame)}
+        if grid is None:
+            obs = self._obs(frame)
+        else:
+            obs = {"grid": grid, "ego": self._obs.ego_vector(frame) if ego_vector is None else ego_vector}
         return obs, float(reward), tracker.terminated, tracker.truncated, info
 
     def render(self):

@@ -125,21 +125,26 @@ class ObservationBuilder:
         return g
 
     def ego_vector(self, frame: Frame) -> np.ndarray:
-        e, road = frame.ego, self.road
-        x_front = e.x + 0.5 * self._len * math.cos(e.psi)
-        d = (road.deadend_x - x_front) / self.cfg.deadend_scale_m
-        t = (e.y - road.target_y) / road.lane_width_m
-        vec = np.array([
-            d,
-            float(frame.ego_lane == road.target_lane),
-            t,
-            float(geometry.wrap_angle(e.psi)) / math.pi,
-            e.v / self.cfg.speed_scale_mps,
-            e.a / self._accel_scale,
-            e.delta / self._steer_scale,
-            e.jerk / self._jerk_scale,
-            e.steer_rate / self._rate_scale,
-        ], dtype=np.float32)
+        return self.ego_vectors([frame])[0]
+
+    def ego_vectors(self, frames: list[Frame]) -> np.ndarray:
+        """The ego vectors of several frames at once, (K, 9) float32 (each exactly its frame's alone: the
+        heading's cosine taken by ``math`` per frame, the rest elementwise)."""
+        road, cfg = self.road, self.cfg
+        e = np.array([(f.ego.x, f.ego.y, f.ego.psi, f.ego.v, f.ego.a, f.ego.delta, f.ego.jerk, f.ego.steer_rate,
+                       math.cos(f.ego.psi), f.ego_lane == road.target_lane) for f in frames]).T
+        x_front = e[0] + 0.5 * self._len * e[8]
+        vec = np.stack([
+            (road.deadend_x - x_front) / cfg.deadend_scale_m,
+            e[9],
+            (e[1] - road.target_y) / road.lane_width_m,
+            geometry.wrap_angle(e[2]) / math.pi,
+            e[3] / cfg.speed_scale_mps,
+            e[4] / self._accel_scale,
+            e[5] / self._steer_scale,
+            e[6] / self._jerk_scale,
+            e[7] / self._rate_scale,
+        ], axis=1).astype(np.float32)
         return np.minimum(np.maximum(vec, EGO_LOW), EGO_HIGH)
 
     def __call__(self, frame: Frame) -> dict[str, np.ndarray]:

@@ -108,10 +108,11 @@ class DenseMergeVecEnv(VectorEnv):
         self.batch.drive_traffic()  # every slot's drivers layer in one pass
         self.batch.sim.step()
         frames = self.batch.finish_step()
-        grids = self.envs[0]._obs.grids(frames, self.batch.scene)  # every slot's grid in one pass (one road)
+        builder = self.envs[0]._obs  # every slot's observation in one pass (the slots share the road)
+        grids, egos = builder.grids(frames, self.batch.scene), builder.ego_vectors(frames)
         out = []
-        for env, frame, grid in zip(self.envs, frames, grids, strict=True):
-            o, r, te, tr, info = env.finish_step(frame, grid)
+        for env, frame, grid, ego in zip(self.envs, frames, grids, egos, strict=True):
+            o, r, te, tr, info = env.finish_step(frame, grid, ego)
             final = None
             if te or tr:
                 final = (o, info)
