@@ -42,6 +42,7 @@ class ObservationBuilder:
         f = self.cfg.fov_cells
         self.n_cells = 2 * f + 1
         self.cell_dx = (np.arange(self.n_cells) - f) * self.cfg.cell_m  # cell centres, relative to the ego
+        self._cells = np.arange(self.n_cells)
         self.grid_shape = (4, 3, self.n_cells)
         self._len, self._wid = scenario.vehicle_length_m, scenario.vehicle_width_m
         self._accel_scale = max(abs(v) for v in ego.accel_mps2)
@@ -62,19 +63,24 @@ class ObservationBuilder:
         g = np.zeros((k, *self.grid_shape), dtype=np.float32)
         road, cell, f = self.road, self.cfg.cell_m, self.cfg.fov_cells
         n = self.n_cells
-        # walls, all scenarios at once: cells whose column's lane is not road there (cell j is at
-        # ego.x + (j − F)·cell): before the road's start, beyond its end, lane 0 beyond the deadend, no lane
-        ego_x = np.array([fr.ego.x for fr in frames])
-        j_start = np.ceil(f + (road.approach_start_x - ego_x) / cell)  # first cell on the road
-        j_end = np.floor(f + (road.exit_end_x - ego_x) / cell)  # last cell on the road
-        j_dead = np.floor(f + (road.deadend_x - ego_x) / cell)  # last cell of lane 0
-        lanes = np.array([fr.ego_lane for fr in frames])[:, None] + np.array([1, 0, -1])  # (K, 3): the columns
-        last = np.where(lanes == 0, j_dead[:, None], j_end[:, None])
-        j = np.arange(n)
-        wall = (j < j_start[:, None, None]) | (j > last[:, :, None]) | ((lanes < 0) | (lanes >= road.lanes))[:, :, None]
-        # the ego's own body in the current column
-        h = np.array([math.floor(geometry.half_extent_x(fr.ego.psi, self._len, self._wid) / cell) for fr in frames])
-        wall[:, 1] |= np.abs(j - f) <= h[:, None]
+        # walls: cells whose column's lane is not road there (cell j is at ego.x + (j − F)·cell) — before
+        # the road's start, beyond its end, lane 0 beyond the deadend, no lane — and the ego's own body in
+        # the current column: per scenario and column, the road cells first … last, then all at once
+        first, last, body = [], [], []
+        for frame in frames:
+            ego = frame.ego
+            j_start = math.ceil(f + (road.approach_start_x - ego.x) / cell)  # first cell on the road
+            j_end = math.floor(f + (road.exit_end_x - ego.x) / cell)  # last cell on the road
+            j_dead = math.floor(f + (road.deadend_x - ego.x) / cell)  # last cell of lane 0
+            for lane in (frame.ego_lane + 1, frame.ego_lane, frame.ego_lane - 1):
+                valid = 0 <= lane < road.lanes
+                first.append(j_start if valid else n)
+                last.append((j_dead if lane == 0 else j_end) if valid else -1)
+            body.append(math.floor(geometry.half_extent_x(ego.psi, self._len, self._wid) / cell))
+        j = self._cells
+        wall = (j < np.array(first)[:, None]) | (j > np.array(last)[:, None])
+        wall = wall.reshape(k, 3, n)
+        wall[:, 1] |= np.abs(j - f) <= np.array(body)[:, None]
         g[:, 0] = wall
         # the others, all scenarios at once: each fills the cells whose centre lies within its extent along
         # the road, in its scenario's grid
@@ -90,7 +96,7 @@ class ObservationBuilder:
         else:
             own = np.array([(fr.ego.x, fr.ego.y, fr.ego.v, fr.ego.psi) for fr in frames])[of]
             ego_x, ego_y, ego_v, ego_psi = own.T
-            ego_lane = lanes[:, 1][of]
+            ego_lane = np.array([fr.ego_lane for fr in frames])[of]
         dx = x - ego_x
         col = 1 - (lane - ego_lane)
         near = (col >= 0) & (col <= 2) & (np.abs(dx) <= f * cell + self._len)
@@ -128,24 +134,24 @@ class ObservationBuilder:
         return self.ego_vectors([frame])[0]
 
     def ego_vectors(self, frames: list[Frame]) -> np.ndarray:
-        """The ego vectors of several frames at once, (K, 9) float32 (each exactly its frame's alone: the
-        heading's cosine taken by ``math`` per frame, the rest elementwise)."""
-        road, cfg = self.road, self.cfg
-        e = np.array([(f.ego.x, f.ego.y, f.ego.psi, f.ego.v, f.ego.a, f.ego.delta, f.ego.jerk, f.ego.steer_rate,
-                       math.cos(f.ego.psi), f.ego_lane == road.target_lane) for f in frames]).T
-        x_front = e[0] + 0.5 * self._len * e[8]
-        vec = np.stack([
-            (road.deadend_x - x_front) / cfg.deadend_scale_m,
-            e[9],
-            (e[1] - road.target_y) / road.lane_width_m,
-            geometry.wrap_angle(e[2]) / math.pi,
-            e[3] / cfg.speed_scale_mps,
-            e[4] / self._accel_scale,
-            e[5] / self._steer_scale,
-            e[6] / self._jerk_scale,
-            e[7] / self._rate_scale,
-        ], axis=1).astype(np.float32)
+        """The ego vectors of several frames at once, (K, 9) float32."""
+        vec = np.array([self._ego_values(f) for f in frames], dtype=np.float32)
         return np.minimum(np.maximum(vec, EGO_LOW), EGO_HIGH)
+
+    def _ego_values(self, frame: Frame) -> tuple[float, ...]:
+        e, road = frame.ego, self.road
+        x_front = e.x + 0.5 * self._len * math.cos(e.psi)
+        return (
+            (road.deadend_x - x_front) / self.cfg.deadend_scale_m,
+            float(frame.ego_lane == road.target_lane),
+            (e.y - road.target_y) / road.lane_width_m,
+            float(geometry.wrap_angle(e.psi)) / math.pi,
+            e.v / self.cfg.speed_scale_mps,
+            e.a / self._accel_scale,
+            e.delta / self._steer_scale,
+            e.jerk / self._jerk_scale,
+            e.steer_rate / self._rate_scale,
+        )
 
     def __call__(self, frame: Frame) -> dict[str, np.ndarray]:
         return {"grid": self.grid(frame), "ego": self.ego_vector(frame)}
