@@ -145,16 +145,16 @@ class BufferedStream:
         self._pos = 0
 
     def random(self, size: int | tuple[int, ...]) -> np.ndarray:
-        shape = (size,) if isinstance(size, int) else tuple(size)
-        n = math.prod(shape)
+        if not isinstance(size, int):
+            return self.random(math.prod(size)).reshape(size)
         pos, buf = self._pos, self._buf
-        if pos + n <= len(buf):
-            self._pos = pos + n
-            return buf[pos:pos + n].reshape(shape)
+        if pos + size <= len(buf):
+            self._pos = pos + size
+            return buf[pos:pos + size]
         rest = buf[pos:]
-        self._buf = self.rng.random(max(self.BLOCK, n - len(rest)))
-        self._pos = n - len(rest)
-        return np.concatenate([rest, self._buf[:self._pos]]).reshape(shape)
+        self._buf = self.rng.random(max(self.BLOCK, size - len(rest)))
+        self._pos = size - len(rest)
+        return np.concatenate([rest, self._buf[:self._pos]])
 
     def skip(self, count: int) -> None:
         """Move on as ``random(count)`` would."""
