@@ -159,7 +159,9 @@ def bench_vector(ks: list[int], steps: int, seed: int = 0) -> dict[int, float]:
 def bench_ppo(steps: int, repeats: int = 1) -> dict[str, list[float]]:
     """SB3 PPO fps with the paper-e1 preset for each backend (SB3's time/fps over the whole run), ``repeats``
     times, alternating the order (the VM's speed drifts)."""
+    import contextlib
     import csv
+    import io
     import tempfile
     from pathlib import Path
 
@@ -172,7 +174,8 @@ def bench_ppo(steps: int, repeats: int = 1) -> dict[str, list[float]]:
             with tempfile.TemporaryDirectory(prefix="bench_ppo_") as tmp:
                 cfg = PRESETS["paper-e1"].replace(total_steps=steps, backend=backend, checkpoint_every=10 ** 9,
                                                   eval_every=10 ** 9)
-                train(cfg, Path(tmp) / "run", progress=False)
+                with contextlib.redirect_stdout(io.StringIO()):  # SB3's tables: the fps is read from the csv
+                    train(cfg, Path(tmp) / "run", progress=False)
                 rows = list(csv.DictReader((Path(tmp) / "run" / "progress.csv").open()))
                 fps[backend].append(float(rows[-1]["time/fps"]))
     return fps
