@@ -464,7 +464,8 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
                                           fs.per_element([math.sin(e.psi) for e in egos]))
         # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
         # (the per-pair draws of the intrusions come after these, in ``_intrusions``)
-        draws = [t._coop_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0) for t, f in zip(ts, frames, strict=True)]
+        draws = [t._coop_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
+                 for t, f in zip(ts, frames, strict=True)]
         common = dict(x=x, y=y, psi=psi, lane=lane, lane_center_y=lane_c, p_coop=p_coop, percept_m=percept,
                       lane_width_m=road.lane_width_m, length_m=length, width_m=width, coop_range_m=cfg.coop_range_m)
         lead_dist = drv.LeaderDistance(x, y, psi, drv.group_lanes(lane, fs.of), length, width)

@@ -23,7 +23,6 @@ from densesumo.batch import BatchWorld
 from densesumo.env import DenseMergeEnv
 from densesumo.state import Control
 
-
 _MISSING = object()
 
 

@@ -196,7 +196,8 @@ def test_the_vector_env_meets_gymnasiums_vector_api():
 def _same_infos(a, b) -> bool:
     if isinstance(a, dict):
         return isinstance(b, dict) and a.keys() == b.keys() and all(_same_infos(a[k], b[k]) for k in a)
-    return a.dtype == b.dtype and a.shape == b.shape and all(x == y for x, y in zip(a.tolist(), b.tolist(), strict=True))
+    same = all(x == y for x, y in zip(a.tolist(), b.tolist(), strict=True))
+    return a.dtype == b.dtype and a.shape == b.shape and same
 
 
 def test_the_vector_infos_are_gymnasiums():

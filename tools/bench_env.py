@@ -15,7 +15,9 @@ and a per-step breakdown of the env step. Episodes are reset as they end (resets
 for the step alone, + the K ego syncs, + the getters of all vehicles. ``--vector 1 4 16``: ``DenseMergeVec-v0``
 at N = 60, µs per scenario-step with random actions, autoresets included, beside the single env and the
 floor. ``--ppo STEPS``: SB3 PPO with the paper-e1 preset for STEPS steps with ``--backend subproc`` and
-``batched``, side by side (SB3's own ``time/fps``, the update included). ``--net-copies 32 --vector 16 32``
+``batched``, side by side (SB3's own ``time/fps``, the update included). ``--phases 16``: the vector env's
+step at K = 16 phase by phase (each phase's function wrapped with a timer; the read includes the getters,
+the drivers' phases are timed inside the drivers layer). ``--net-copies 32 --vector 16 32``
 times K = 32 on a 32-copy net (``tools/make_net.py --lanes 3 --copies 32`` first; not committed: K = 16 is
 the fastest per scenario).
 """
@@ -156,6 +158,75 @@ def bench_vector(ks: list[int], steps: int, seed: int = 0) -> dict[int, float]:
     return res
 
 
+PHASES = (  # (module, attribute, label): the vector env step's phases, in the order they run
+    ("densesumo.env", "DenseMergeEnv.controls_of", "action → controls"),
+    ("densesumo.world", "World.move_ego", "ego bicycle step (per slot)"),
+    ("densesumo.traffic", "_Registries", "drivers: registries joined"),
+    ("densesumo.traffic", "_lateral", "drivers: lateral PD"),
+    ("densesumo.traffic", "_cooperate", "drivers: cooperation"),
+    ("densesumo.traffic", "_stop_and_go", "drivers: stop-and-go"),
+    ("densesumo.traffic", "_random_lane_changes", "drivers: lane changer"),
+    ("densesumo.traffic", "Traffic._refill", "drivers: refills (per slot)"),
+    ("densesumo.world", "World.sync_ego", "ego sync (per slot)"),
+    ("densesumo.sim", "SumoSim.step", "SUMO's simulationStep"),
+    ("densesumo.sim", "SumoSim.read_vehicles", "getters of all vehicles"),
+    ("densesumo.batch", "read_scene", "read (getters included)"),
+    ("densesumo.batch", "min_distances", "minimum distances"),
+    ("densesumo.world", "World.finish_step", "tracker, outcome (per slot)"),
+    ("densesumo.observation", "ObservationBuilder.grids", "grids"),
+    ("densesumo.observation", "ObservationBuilder.ego_vectors", "ego vectors"),
+    ("densesumo.env", "DenseMergeEnv.finish_step", "reward, info (per slot)"),
+    ("densesumo.env", "DenseMergeEnv.reset", "autoresets"),
+    ("densesumo.vector", "DenseMergeVecEnv.batch_infos", "infos"),
+    ("densesumo.vector", "DenseMergeVecEnv.stack_obs", "observations stacked"),
+)
+
+
+def bench_phases(k: int, steps: int, seed: int = 0) -> tuple[dict[str, float], float]:
+    """µs per scenario-step of each phase of ``DenseMergeVec-v0``'s step at K (N = 60, random actions),
+    each function wrapped with a timer (nested phases are counted in both), and the whole step."""
+    import importlib
+
+    from densesumo.vector import DenseMergeVecEnv
+
+    spent: dict[str, float] = {}
+
+    def timed(fn, label):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.perf_counter() - t0
+        return wrapper
+
+    undo = []
+    for mod_name, attr, label in PHASES:
+        owner = importlib.import_module(mod_name)
+        *path, name = attr.split(".")
+        for part in path:
+            owner = getattr(owner, part)
+        undo.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, timed(getattr(owner, name), label))
+    try:
+        v = DenseMergeVecEnv(k)
+        rng = np.random.default_rng(seed)
+        v.reset(seed=seed)
+        for _ in range(20):
+            v.step(rng.uniform(-1, 1, (k, 2)).astype(np.float32))
+        spent.clear()
+        n = max(1, steps // k)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            v.step(rng.uniform(-1, 1, (k, 2)).astype(np.float32))
+        total = time.perf_counter() - t0
+        v.close()
+    finally:
+        for owner, name, fn in undo:
+            setattr(owner, name, fn)
+    return {label: 1e6 * spent.get(label, 0.0) / (n * k) for _, _, label in PHASES}, 1e6 * total / (n * k)
+
+
 def bench_ppo(steps: int, repeats: int = 1) -> dict[str, list[float]]:
     """SB3 PPO fps with the paper-e1 preset for each backend (SB3's time/fps over the whole run), ``repeats``
     times, alternating the order (the VM's speed drifts)."""
@@ -190,6 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--net-copies", type=int, default=None, metavar="C",
                    help="run the vector env on the C-copy net (built first with tools/make_net.py --copies C), "
                         "e.g. 32 to time K = 32")
+    p.add_argument("--phases", type=int, default=None, metavar="K",
+                   help="also time each phase of the vector env's step at K scenarios")
     p.add_argument("--ppo", type=int, default=0, metavar="STEPS", help="also time PPO training, both backends")
     p.add_argument("--ppo-repeats", type=int, default=1, help="PPO runs per backend (alternating order)")
     args = p.parse_args(argv)
@@ -225,6 +298,12 @@ def main(argv: list[str] | None = None) -> int:
         for k, us in vec.items():
             fl = f"{us / floor_us[k]:.2f}× ({floor_us[k]:.0f} µs)" if k in floor_us else "(floor not timed)"
             print(f"| {k} | {us:.0f} | {1e6 / us:.0f} | {single / us:.2f}× faster | {fl} |", flush=True)
+    if args.phases:
+        phases, total = bench_phases(args.phases, args.steps)
+        print(f"\n| phase of the vector env's step, K = {args.phases} (timers on: {total:.0f} µs in all) "
+              f"| µs per scenario-step |\n|---|---|")
+        for label, us in phases.items():
+            print(f"| {label} | {us:.1f} |")
     if args.ppo:
         fps = bench_ppo(args.ppo, args.ppo_repeats)
         print(f"\n| PPO, paper-e1 preset, {args.ppo} steps | fps (each run) |\n|---|---|")
