@@ -196,8 +196,9 @@ def test_the_vector_env_meets_gymnasiums_vector_api():
 def _same_infos(a, b) -> bool:
     if isinstance(a, dict):
         return isinstance(b, dict) and a.keys() == b.keys() and all(_same_infos(a[k], b[k]) for k in a)
-    same = all(x == y for x, y in zip(a.tolist(), b.tolist(), strict=True))
-    return a.dtype == b.dtype and a.shape == b.shape and same
+    if a.dtype != b.dtype or a.shape != b.shape:
+        return False
+    return all(x == y for x, y in zip(a.tolist(), b.tolist(), strict=True))
 
 
 def test_the_vector_infos_are_gymnasiums():
