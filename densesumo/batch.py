@@ -11,10 +11,13 @@ streams, the copies cannot see each other, and every position is moved into the 
 (offsets are whole metres).
 
 Each step, every phase that works on vehicles runs once for all slots, in one numpy pass over all their
-vehicles: the drivers layer (``traffic.step_slots``), the read (``traffic.read_scene``), the minimum
-distance (``world.min_distances``) and, in the vector env, the grid (``ObservationBuilder.grids``). What is
-still per slot is scalar: the ego's move and sync, the episode tracker, the reward and info
-(``python tools/bench_env.py --n 60 --floor 1 16 --vector 1 4 16``; README, Measured).
+vehicles: the read (``traffic.read_scene``: every slot's frame arrays end to end, a
+:class:`~densesumo.state.Scene` kept here as :attr:`BatchWorld.scene` with the frames it was split into),
+the minimum distance (``world.min_distances``), in the vector env the grid and the ego vector
+(``ObservationBuilder.grids`` / ``ego_vectors``), and the next step's drivers layer (``traffic.step_slots``),
+which all reuse that scene rather than join the frames again. What is still per slot is scalar: the ego's
+move and sync, the episode tracker, the reward and info (``python tools/bench_env.py --n 60 --floor 1 16
+--vector 1 4 16 --phases 16``; README, Measured).
 """
 
 from __future__ import annotations

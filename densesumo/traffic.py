@@ -13,8 +13,10 @@ yields, the commanded desired speed) and does, each step (SPEC §3):
 
 :class:`~densesumo.world.World` drives it: ``reset(episode)``, then ``step(frame, ego, …)`` before each SUMO
 step and ``observe(...)`` on what SUMO read back. Both are the one-scenario case of :func:`step_slots` and
-:func:`observe_slots`, which a :class:`~densesumo.batch.BatchWorld` calls for all its slots at once: one numpy
-pass per phase over the vehicles of every slot, each slot getting exactly what it would get alone.
+:func:`observe_slots` (:func:`read_scene`), which a :class:`~densesumo.batch.BatchWorld` calls for all its slots
+at once: one numpy pass per phase over the vehicles of every slot, each slot getting exactly what it would
+get alone. The per-step draws come from each episode's own streams, handed out in blocks
+(``drivers.BufferedStream``: the same doubles in the same order).
 """
 
 from __future__ import annotations
