@@ -13,7 +13,8 @@ and a per-step breakdown of the env step. Episodes are reset as they end (resets
 
 ``--floor 1 16``: the bare floor with K scenarios in one SUMO (N = 60, egos parked): µs per scenario-step
 for the step alone, + the K ego syncs, + the getters of all vehicles. ``--vector 1 4 16``: ``DenseMergeVec-v0``
-at N = 60, µs per scenario-step with random actions, autoresets included, beside the single env and the
+at N = 60, µs per scenario-step with random actions over ``--steps`` steps of every slot (so that each slot
+lives through several episodes: autoresets included at their own rate), beside the single env and the
 floor. ``--ppo STEPS``: SB3 PPO with the paper-e1 preset for STEPS steps with ``--backend subproc`` and
 ``batched``, side by side (SB3's own ``time/fps``, the update included). ``--phases 16``: the vector env's
 step at K = 16 phase by phase (each phase's function wrapped with a timer; the read includes the getters,
@@ -149,7 +150,7 @@ def bench_vector(ks: list[int], steps: int, seed: int = 0) -> dict[int, float]:
     for k in ks:
         v = gym.make_vec(densesumo.VEC_ENV_ID, num_envs=k)
         v.reset(seed=seed)
-        n = max(1, steps // k)
+        n = steps  # steps of every slot: each slot lives through several episodes, resets included
         t0 = time.perf_counter()
         for _ in range(n):
             v.step(rng.uniform(-1, 1, (k, 2)).astype(np.float32))
@@ -215,7 +216,7 @@ def bench_phases(k: int, steps: int, seed: int = 0) -> tuple[dict[str, float], f
         for _ in range(20):
             v.step(rng.uniform(-1, 1, (k, 2)).astype(np.float32))
         spent.clear()
-        n = max(1, steps // k)
+        n = steps  # steps of every slot: each slot lives through several episodes, resets included
         t0 = time.perf_counter()
         for _ in range(n):
             v.step(rng.uniform(-1, 1, (k, 2)).astype(np.float32))
