@@ -136,12 +136,13 @@ class Traffic:
         """The drivers layer's commands for the coming SUMO step (``frame``: the last one's read)."""
         step_slots([self], [frame], [ego], [step_count], dt)
 
-    def observe(self, ego: EgoState):
+    def observe(self, ego: EgoState, arrivals: bool = True):
         """Registry index, centre x, y, heading, speed, road lane and yielding flag of the vehicles near the
         ego (front bumper within ``context_radius_m`` of the ego's), read from SUMO with getters in registry
         order, with the drivers layer's lateral state added. Vehicles that left the network in the last
-        SUMO step are dropped from the registry first. (``observe_slots`` with one scenario.)"""
-        return observe_slots([self], [ego])[0]
+        SUMO step are dropped from the registry first (``arrivals=False``: not looked for, see
+        :func:`read_scene`). (``observe_slots`` with one scenario.)"""
+        return observe_slots([self], [ego], arrivals=arrivals)[0]
 
     def indices(self, ids: list[str]) -> np.ndarray:
         """Registry indices of SUMO vehicle ids."""
@@ -281,18 +282,20 @@ class _Registries:
         return [ts[s]._ids[i] for s, i in zip(slot.tolist(), local.tolist(), strict=True)]
 
 
-def observe_slots(ts: list[Traffic], egos: list[EgoState]) -> list[tuple]:
+def observe_slots(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -> list[tuple]:
     """:meth:`Traffic.observe` of each scenario ``ts[i]`` around its ego ``egos[i]``, with one read of all
     their vehicles (they share one SUMO simulation) and one numpy pass over them; each result is exactly
     what it would be alone (elementwise operations, each scenario's own offsets)."""
-    return read_scene(ts, egos).parts()
+    return read_scene(ts, egos, arrivals).parts()
 
 
-def read_scene(ts: list[Traffic], egos: list[EgoState]) -> Scene:
-    """:func:`observe_slots`, its results laid end to end (a :class:`~densesumo.state.Scene`)."""
+def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -> Scene:
+    """:func:`observe_slots`, its results laid end to end (a :class:`~densesumo.state.Scene`). ``arrivals=False``:
+    the vehicles that left in SUMO's last step are not looked for (the first read of an episode: none of its
+    cars can have, and the list holds the vehicles of the episodes a shared simulation has just ended)."""
     t0 = ts[0]
     sim = t0.sim
-    arrived = sim.arrived()
+    arrived = sim.arrived() if arrivals else ()
     if arrived:
         by_prefix = {t.names.prefix: t for t in ts}  # an id is its episode's prefix (up to the '.') + name
         for vid in arrived:

@@ -114,7 +114,7 @@ class World:
                              external=False, vid=names.ego)
             self._read_sumo_ego(jerk=0.0)
         self.step_count = 0
-        frame = self._observe()
+        frame = self._observe(self.traffic.observe(self.ego, arrivals=False))  # a fresh episode: nobody has left
         self.tracker.reset(frame.min_distance_m)
         return frame
 
