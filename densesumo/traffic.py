@@ -200,9 +200,11 @@ class Traffic:
 
     def _insert(self, idx: np.ndarray, x_center: np.ndarray, lane: np.ndarray, speed: np.ndarray) -> None:
         d, road, names = self.drivers, self.road, self.names
-        for i, xc, k, v in zip(idx, x_center, lane, speed, strict=True):
+        rows = zip(*(a.tolist() for a in (idx, x_center, lane, speed, d.delta_idx[idx], d.v_des[idx], d.accel[idx],
+                                          d.decel[idx], d.min_gap_m[idx], d.headway_s[idx])), strict=True)
+        for i, xc, k, v, delta_idx, v_des, accel, decel, min_gap, headway in rows:
             vid = self._ids[i]
-            self._index[vid] = int(i)
+            self._index[vid] = i
             front = xc + self._half_len
             if front <= road.approach_end_x or k == 0:
                 lane_id, pos = names.approach_lane(k), min(front, road.approach_end_x)
@@ -212,11 +214,9 @@ class Traffic:
                 lane_id, pos = names.junction_lane(k - 1), front - road.approach_end_x
             through = k > 0
             self.sim.add_vehicle(
-                vid, f"bg{d.delta_idx[i]}", names.route_through if through else names.route_approach, lane_id, pos,
-                float(v), max_speed=float(d.v_des[i]), accel=float(d.accel[i]), decel=float(d.decel[i]),
-                emergency_decel=self.cfg.emergency_decel_mps2, min_gap=float(d.min_gap_m[i]),
-                tau=float(d.headway_s[i]), lc_mode=_LC_THROUGH if through else _LC_NONE,
-                speed_mode=_SPEED_MODE_BG,
+                vid, f"bg{delta_idx}", names.route_through if through else names.route_approach, lane_id, pos,
+                v, max_speed=v_des, accel=accel, decel=decel, emergency_decel=self.cfg.emergency_decel_mps2,
+                min_gap=min_gap, tau=headway, lc_mode=_LC_THROUGH if through else _LC_NONE, speed_mode=_SPEED_MODE_BG,
             )
             if not through:  # wait at the deadend rather than leave the network there
                 self.sim.stop_at_lane_end(vid, names.copy.approach, 0, road.approach_end_x - 0.1)
