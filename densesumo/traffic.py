@@ -15,8 +15,8 @@ yields, the commanded desired speed) and does, each step (SPEC §3):
 step and ``observe(...)`` on what SUMO read back. Both are the one-scenario case of :func:`step_slots` and
 :func:`observe_slots` (:func:`read_scene`), which a :class:`~densesumo.batch.BatchWorld` calls for all its slots
 at once: one numpy pass per phase over the vehicles of every slot, each slot getting exactly what it would
-get alone. The per-step draws come from each episode's own streams, handed out in blocks
-(``drivers.BufferedStream``: the same doubles in the same order).
+get alone. The per-step draws come from each episode's own streams (the lane changer's and the lateral
+PD's handed out in blocks, ``drivers.BufferedStream``: the same doubles in the same order).
 """
 
 from __future__ import annotations
@@ -106,8 +106,10 @@ class Traffic:
         if names is not None:
             self.names = names
         self.episode = ep = episode
-        # the run-time streams drawn every step, in blocks (exactly the same doubles in the same order)
-        self._coop_draws = drv.BufferedStream(ep.rng)
+        # the run-time streams drawn every step: the lane changer's and the lateral PD's in blocks (exactly
+        # the same doubles in the same order); the cooperation's as they come — after its per-car draws it
+        # skips (or draws) the m² per-pair ones, which would throw a block away every step
+        self._coop_draws = ep.rng
         self._lane_change_draws = drv.BufferedStream(ep.lane_change_rng)
         self._lateral_draws = drv.BufferedStream(ep.lateral_rng)
         self._n = 0
@@ -511,7 +513,7 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
     reg.ctrl = ctrl
 
 
-def _intrusions(fs: Slots, rngs: list[drv.BufferedStream], lead_dist: drv.LeaderDistance, common: dict):
+def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.LeaderDistance, common: dict):
     """``drivers.intrusion_leaders`` for the scenarios that have an intruding car (rare once the initial
     offsets have relaxed), each alone with its own stream (``rngs``: its per-pair draws are made there, or
     skipped where no car intrudes); (intruder followed, distance) per car of all of them."""
