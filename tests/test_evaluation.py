@@ -218,3 +218,15 @@ def test_seed_table_pools_training_seeds(tmp_path, capsys):
     assert out[3] == "| a | **50** (50) | **50** (60) |"
     with pytest.raises(SystemExit, match="'d' is not in"):
         seed_table.main([str(tmp_path), "--policy", "d"])
+
+
+def test_bench_ab_refuses_a_bad_base_or_sizes(capsys):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import bench_ab
+
+    with pytest.raises(SystemExit):
+        bench_ab.main(["--base", "no-such-commit-anywhere"])
+    assert "--base no-such-commit-anywhere" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        bench_ab.main(["--base", "HEAD", "--k", "16", "--steps", "8"])
+    assert "need k ≥ 0, steps ≥ k" in capsys.readouterr().err
