@@ -320,17 +320,7 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     g = local + lay.reg_start[near]  # and in the registries laid end to end
     ns = Slots(np.bincount(rs.of[near], minlength=rs.k).tolist())
     pos, v, angle = pos[near], v[near], angle[near]
-    half = lay.half[near]
-    lat_psi = reg.cat([t._lat_psi for t in ts])[g]
-    if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
-        x = pos[:, 0] - half
-        y_lane = pos[:, 1]
-        psi = lat_psi
-    else:
-        psi_sumo = np.radians(90.0 - angle)
-        x = pos[:, 0] - half * np.cos(psi_sumo)
-        y_lane = pos[:, 1] - half * np.sin(psi_sumo)
-        psi = psi_sumo + lat_psi
+    x, y_lane, psi = _centres(pos, angle, lay.half[near], reg.cat([t._lat_psi for t in ts])[g])
     lane = t0.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it (one road)
     y = y_lane + reg.cat([t._lat_t for t in ts])[g]
     yielding = reg.cat([t._yield for t in ts])[g]
@@ -339,6 +329,17 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     for t, part in zip(ts, reg.split(v_last), strict=True):
         t._v_last = part
     return Scene(ns, local, x, y, psi, v, lane, yielding)
+
+
+def _centres(front: np.ndarray, angle: np.ndarray, half_len, lat_psi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Centre x, the lane's y (SUMO's lateral position; the drivers layer's offset comes on top) and the
+    heading of cars whose front bumpers SUMO puts at ``front`` with ``angle`` (degrees), heading offsets
+    ``lat_psi`` added."""
+    if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
+        return front[:, 0] - half_len, front[:, 1], lat_psi
+    psi_sumo = np.radians(90.0 - angle)
+    return (front[:, 0] - half_len * np.cos(psi_sumo), front[:, 1] - half_len * np.sin(psi_sumo),
+            psi_sumo + lat_psi)
 
 
 class _ReadLayout:
@@ -373,16 +374,8 @@ def _observe_one(t: Traffic, ego: EgoState) -> tuple:
     xf, yf = ego.front(t._half_len)
     r = t.sumo_cfg.context_radius_m
     near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
-    idx, p, v, angle = alive[near], pos[near], v[near], angle[near]
-    if np.all(angle == 90.0):
-        x = p[:, 0] - t._half_len
-        y_lane = p[:, 1]
-        psi = t._lat_psi[idx]
-    else:
-        psi_sumo = np.radians(90.0 - angle)
-        x = p[:, 0] - t._half_len * np.cos(psi_sumo)
-        y_lane = p[:, 1] - t._half_len * np.sin(psi_sumo)
-        psi = psi_sumo + t._lat_psi[idx]
+    idx, v = alive[near], v[near]
+    x, y_lane, psi = _centres(pos[near], angle[near], t._half_len, t._lat_psi[idx])
     lane = t.road.lane_of_y(y_lane)
     y = y_lane + t._lat_t[idx]
     t._v_last[idx] = v
