@@ -134,8 +134,8 @@ def skip_draws(rng: np.random.Generator | BufferedStream, count: int) -> None:
 class BufferedStream:
     """A generator's uniform doubles, drawn in blocks and handed out in order: ``random(n)`` gives exactly
     what ``rng.random(n)`` would have given at this point of the stream (its doubles are consecutive
-    outputs, however the draws are split: tested), for a fraction of the cost of a call per step and car.
-    Draw from the stream only through this object once it wraps it."""
+    outputs, however the draws are split: tested), for a fraction of the cost of a Generator call per step
+    and scenario. Draw from the stream only through this object once it wraps it."""
 
     BLOCK = 2048
 
@@ -234,7 +234,7 @@ def intrusion_leaders(
     i, j = ii[keep], jj[keep]
     if not len(i):
         return none
-    # (in the order of the old (watcher, intruder) matrix's nonzero for each watcher: ascending intruders)
+    # (each watcher's candidates in ascending intruder order: a tie in distance goes to the later one)
     d = geometry.pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
     best = np.full(n, np.inf)
     np.minimum.at(best, i, d)
