@@ -97,9 +97,8 @@ class LeaderDistance:
 
     def __getitem__(self, idx: np.ndarray) -> np.ndarray:
         idx = np.asarray(idx, dtype=np.int64)
-        todo = idx[np.isnan(self._d[idx])]
+        todo = idx[np.isnan(self._d[idx])]  # (a car asked for twice is measured twice, to the same value)
         if len(todo):
-            todo = np.unique(todo)
             j = self.lead[todo]
             d = np.full(len(todo), np.inf)
             has = j >= 0
