@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from densesumo import geometry
+from densesumo.state import run_starts
 
 
 def desired_speed(t_s: float, v_des: np.ndarray, stop_go: np.ndarray, cycle_s: np.ndarray,
@@ -201,7 +202,7 @@ def intrusion_leaders(
     if group is None:
         widest = percept_m.max()
     else:  # each scenario's own largest λ_p
-        first = np.flatnonzero(np.concatenate(([True], group[1:] != group[:-1])))
+        first = run_starts(group)
         widest = np.repeat(np.maximum.reduceat(percept_m, first), np.diff(np.append(first, n)))
     intruders = np.flatnonzero(reach > lane_width_m / 2 - widest)
     if not len(intruders):  # the usual case once the initial offsets have relaxed

@@ -250,12 +250,12 @@ class DenseMergeEnv(gym.Env):
                              f"got dtype {a.dtype} and shape {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action {action!r} is not finite")
-        u0, u1 = float(a[0]), float(a[1])
-        if self.control == Control.DIRECT:
-            return u0, u1
-        u0, u1 = min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0)
-        return (float(self._act_mid[0] + self._act_half[0] * u0),
-                float(self._act_mid[1] + self._act_half[1] * u1))
+        c = self._mapped(a.astype(np.float64))
+        return float(c[0]), float(c[1])
+
+    def _mapped(self, a: np.ndarray) -> np.ndarray:
+        """The physical controls of finite float64 actions (the last axis: an action's two values)."""
+        return a if self.control == Control.DIRECT else self._act_mid + self._act_half * np.clip(a, -1.0, 1.0)
 
     def controls_of(self, actions: np.ndarray) -> np.ndarray:
         """:meth:`action_to_controls` of a batch of actions (shape (K, 2)), in one go: the same numbers
@@ -266,10 +266,7 @@ class DenseMergeEnv(gym.Env):
                              f"got dtype {a.dtype} and shape {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions are not finite: {a[~np.isfinite(a).all(axis=1)]!r}")
-        a = a.astype(np.float64)
-        if self.control == Control.DIRECT:
-            return a
-        return self._act_mid + self._act_half * np.clip(a, -1.0, 1.0)
+        return self._mapped(a.astype(np.float64))
 
     def _shielded(self, controls: tuple[float, float]) -> tuple[tuple[float, float], bool]:
         """The env's own shield (``shield=True``, for training with the shield in the loop)."""

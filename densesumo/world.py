@@ -38,7 +38,7 @@ from densesumo.net import SINGLE, RoadGeometry, SumoNames, load_geometry
 from densesumo.scenario import Episode, sample_episode
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
-from densesumo.state import Control, EgoState, Frame, Scene, Slots, lane_index
+from densesumo.state import Control, EgoState, Frame, Scene, Slots, lane_index, run_starts
 from densesumo.traffic import Courtesy, Traffic
 
 __all__ = ["Courtesy", "Frame", "Traffic", "World", "min_distances", "vtypes_xml"]
@@ -355,7 +355,7 @@ def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray,
             d = geometry.circle_distance_each(e[:, 0], e[:, 1], e[:, 2], e[:, 3], x[box], y[box], psi[box],
                                               length, width)
             of = sl.of[box]  # ascending: each scenario's box cars are one run
-            first = np.flatnonzero(np.concatenate(([True], of[1:] != of[:-1])))
+            first = run_starts(of)
             near[of[first]] = np.minimum.reduceat(d, first)
     out = near.tolist()
     for i, (e, (x, y, psi)) in enumerate(zip(egos, cars, strict=True)):
