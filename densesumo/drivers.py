@@ -310,24 +310,28 @@ def lateral_step(offset_m: np.ndarray, heading_rad: np.ndarray, speed: np.ndarra
     return offset, heading
 
 
+_SIDES = np.array([-1, 1])
+
+
 def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des: np.ndarray,
                         attempt: np.ndarray, movable: np.ndarray, lane_lo: int | np.ndarray, lane_hi: int,
                         gap_m: float, leader_range_m: float = 20.0, length_m: float = 4.0,
                         group: np.ndarray | None = None) -> np.ndarray:
-    """Target lane of each car that changes lanes now (−1: none), by the authors' changer.
+    """Target lane of each of the first ``len(movable)`` cars that changes lanes now (−1: none), by the
+    authors' changer.
 
     ``movable`` cars may change between lanes ``lane_lo`` (per car, or one for all) … ``lane_hi``; the
-    other cars (and the ego or a blocker, if passed in the arrays) are there to be seen. A random
-    ``attempt`` needs the side lane's leader
-    more than ``gap_m`` ahead (centre to centre, equal lengths: rear to rear) and its follower more
-    than ``gap_m`` behind; the slow-leader change (every step) needs the same gaps, a leader within
-    ``leader_range_m`` (bumper gap) no faster than min(v_des, v), a side follower no faster than v + 1
-    and a side leader faster than the current one. Left is preferred (the authors' code). ``group``: each
-    car's scenario, when the arrays hold several (no car sees another scenario's).
+    other cars, and the cars after the first ``len(movable)`` (the ego, a blocker: ``v_des``, ``attempt``,
+    ``movable`` and ``lane_lo`` hold the first cars' only), are there to be seen. A random ``attempt`` needs
+    the side lane's leader more than ``gap_m`` ahead (centre to centre, equal lengths: rear to rear) and its
+    follower more than ``gap_m`` behind; the slow-leader change (every step) needs the same gaps, a leader
+    within ``leader_range_m`` (bumper gap) no faster than min(v_des, v), a side follower no faster than
+    v + 1 and a side leader faster than the current one. Left is preferred (the authors' code). ``group``:
+    each car's scenario, when the arrays hold several (no car sees another scenario's).
     """
-    n = len(x)
-    target = np.full(n, -1, dtype=np.int64)
-    if n == 0 or not movable.any():
+    n, m = len(x), len(movable)
+    target = np.full(m, -1, dtype=np.int64)
+    if m == 0 or not movable.any():
         return target
     lane_key = group_lanes(lane, group)
     # every car keyed by (lane, rank of x) in one sorted array of exact integers: a side lane's leader and
@@ -341,29 +345,32 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     lead = np.full(n, -1, dtype=np.int64)
     same = sl[1:] == sl[:-1]
     lead[order[:-1][same]] = order[1:][same]
+    lead = lead[:m]
     has_lead = lead >= 0
-    lead_gap = np.where(has_lead, x[lead] - x - length_m, np.inf)
+    lead_gap = np.where(has_lead, x[lead] - x[:m] - length_m, np.inf)
     lead_v = np.where(has_lead, v[lead], np.inf)
-    slow = (lead_gap < leader_range_m) & (lead_v <= np.minimum(v_des, v))
+    slow = (lead_gap < leader_range_m) & (lead_v <= np.minimum(v_des, v[:m]))
     cand = np.flatnonzero(movable & (attempt | slow))
-    if not len(cand):
+    c = len(cand)
+    if not c:
         return target
-    lane_lo = lane_lo[cand] if isinstance(lane_lo, np.ndarray) else lane_lo
-    sk, sx, sv = keys[order], x[order], v[order]
-    xc, vc, lc, kc, rc = x[cand], v[cand], lane[cand], lane_key[cand], rank[cand]
-    for side in (-1, 1):  # right first, so that left overrides it
-        s_lane, s_key = lc + side, kc + side
-        ok = (s_lane >= lane_lo) & (s_lane <= lane_hi) & (lc >= lane_lo) & (lc <= lane_hi)
-        j = np.searchsorted(sk, s_key * (n + 1) + rc, side="left")  # the side leader (or level), if any
-        jf, jr = np.minimum(j, n - 1), np.maximum(j - 1, 0)
-        has_f = (j < n) & (sl[jf] == s_key)
-        has_r = (j > 0) & (sl[jr] == s_key)
-        fore_gap = np.where(has_f, sx[jf] - xc, np.inf)
-        rear_gap = np.where(has_r, xc - sx[jr], np.inf)
-        fore_v = np.where(has_f, sv[jf], np.inf)
-        rear_v = np.where(has_r, sv[jr], -np.inf)
-        room = ok & (fore_gap > gap_m) & (rear_gap > gap_m)
-        slow_ok = room & slow[cand] & (rear_v <= vc + 1.0) & (fore_v > lead_v[cand])
-        go = (attempt[cand] & room) | slow_ok
-        target[cand[go]] = s_lane[go]
+    # both sides in one pass: every candidate's right side (−1), then every candidate's left (+1); a side
+    # without a leader (follower) has an infinite gap to it, and one as fast as wanted
+    both = np.concatenate([cand, cand])
+    side = np.repeat(_SIDES, c)
+    lc, xc, vc = lane[both], x[both], v[both]
+    s_lane, s_key = lc + side, lane_key[both] + side
+    lo = lane_lo[both] if isinstance(lane_lo, np.ndarray) else lane_lo
+    ok = (s_lane >= lo) & (s_lane <= lane_hi) & (lc >= lo) & (lc <= lane_hi)
+    j = np.searchsorted(keys[order], s_key * (n + 1) + rank[both], side="left")  # the side leader (or level)
+    jf, jr = np.minimum(j, n - 1), np.maximum(j - 1, 0)
+    no_f = (j >= n) | (sl[jf] != s_key)
+    no_r = (j <= 0) | (sl[jr] != s_key)
+    sx, sv = x[order], v[order]
+    room = ok & (no_f | (sx[jf] - xc > gap_m)) & (no_r | (xc - sx[jr] > gap_m))
+    slow_ok = slow[both] & (no_r | (sv[jr] <= vc + 1.0)) & (no_f | (sv[jf] > lead_v[both]))
+    go = room & (attempt[both] | slow_ok)
+    right, left = go[:c], go[c:]
+    target[cand[right]] = s_lane[:c][right]
+    target[cand[left]] = s_lane[c:][left]  # left overrides right
     return target

@@ -609,16 +609,13 @@ def _random_lane_changes(reg: _Registries, sc: Scene, dt: float) -> None:
     # seen: appended after all the cars (within a scenario, after its cars, as alone)
     k = fs.k
     group = None if k == 1 else np.concatenate([fs.of, np.arange(k), np.arange(k)])
-    no = np.zeros(2 * k, dtype=bool)
     target = drv.lane_change_targets(
         x=np.concatenate([x, [t.ego.x for t in ts], np.full(k, road.deadend_x + half)]),
         lane=np.concatenate([lane, [f.ego_lane for f in frames], np.zeros(k, dtype=lane.dtype)]),
         v=np.concatenate([v, [t.ego.v for t in ts], np.zeros(k)]),
-        v_des=np.concatenate([reg.vmax[g], np.zeros(2 * k)]),
-        attempt=np.concatenate([attempt, no]), movable=np.concatenate([movable, no]),
-        lane_lo=np.concatenate([lowest, np.ones(2 * k, dtype=lowest.dtype)]), lane_hi=cfg.lanes - 1,
+        v_des=reg.vmax[g], attempt=attempt, movable=movable, lane_lo=lowest, lane_hi=cfg.lanes - 1,
         gap_m=cfg.lane_change_gap_m, length_m=cfg.vehicle_length_m, group=group,
-    )[:n]
+    )
     leave = target == 0
     if leave.any():
         gone = g[leave]
