@@ -88,19 +88,23 @@ def same_lane_leader(x: np.ndarray, lane: np.ndarray) -> np.ndarray:
 
 class LeaderDistance:
     """Body distance of each car to its same-lane leader (inf: none among these cars), computed only for
-    the cars asked about (few: those that consider yielding) and remembered."""
+    the cars asked about (few: those that consider yielding) and remembered; the leaders are found at the
+    first question (in most steps of one scenario nobody asks)."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray, length_m: float,
                  width_m: float) -> None:
-        self.x, self.y, self.psi, self.length_m, self.width_m = x, y, psi, length_m, width_m
-        self.lead = same_lane_leader(x, lane)
-        self._d = np.full(len(x), np.nan)
+        self.x, self.y, self.psi, self.lane, self.length_m, self.width_m = x, y, psi, lane, length_m, width_m
+        self._lead: np.ndarray | None = None
+        self._d: np.ndarray | None = None
 
     def __getitem__(self, idx: np.ndarray) -> np.ndarray:
         idx = np.asarray(idx, dtype=np.int64)
+        if self._lead is None:
+            self._lead = same_lane_leader(self.x, self.lane)
+            self._d = np.full(len(self.x), np.nan)
         todo = idx[np.isnan(self._d[idx])]  # (a car asked for twice is measured twice, to the same value)
         if len(todo):
-            j = self.lead[todo]
+            j = self._lead[todo]
             d = np.full(len(todo), np.inf)
             has = j >= 0
             if has.any():
@@ -174,11 +178,15 @@ def intrusion_reach(y: np.ndarray, psi: np.ndarray, lane_center_y: np.ndarray, l
     return np.abs(t) + extent
 
 
+def _no_leaders(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
+
+
 def intrusion_leaders(
     rng: np.random.Generator | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_center_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lead_dist: np.ndarray | LeaderDistance,
     lane_width_m: float, length_m: float, width_m: float, coop_range_m: float, u: np.ndarray | None = None,
-    group: np.ndarray | None = None,
+    group: np.ndarray | None = None, reach: np.ndarray | None = None, widest: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Background cars that take an intruding background car of an adjacent lane as their leader.
 
@@ -191,26 +199,30 @@ def intrusion_leaders(
     ``u``: the (n, n) per-pair draws, else drawn from ``rng`` (or skipped, :func:`skip_draws`, when no car
     intrudes: the stream moves on the same). ``group``: each car's scenario (ascending runs), when the arrays
     hold several: a car sees only its own scenario's, ``u`` holds each scenario's draws in its diagonal
-    block, and each car gets exactly what its scenario alone would.
+    block, and each car gets exactly what its scenario alone would. ``reach`` (:func:`intrusion_reach`) and
+    ``widest`` (each car's scenario's largest λ_p), if the caller has them.
     """
     n = len(x)
-    none = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
     if n < 2:
-        return none
-    t = y - lane_center_y
-    reach = intrusion_reach(y, psi, lane_center_y, length_m, width_m)
-    if group is None:
-        widest = percept_m.max()
-    else:  # each scenario's own largest λ_p
+        return _no_leaders(n)
+    if reach is None:
+        reach = intrusion_reach(y, psi, lane_center_y, length_m, width_m)
+    if group is not None:
         first = run_starts(group)
-        widest = np.repeat(np.maximum.reduceat(percept_m, first), np.diff(np.append(first, n)))
+    if widest is None:
+        if group is None:
+            widest = percept_m.max()
+        else:  # each scenario's own largest λ_p
+            widest = np.repeat(np.maximum.reduceat(percept_m, first), np.diff(np.append(first, n)))
     intruders = np.flatnonzero(reach > lane_width_m / 2 - widest)
     if not len(intruders):  # the usual case once the initial offsets have relaxed
         if u is None:  # the per-pair draws are made whether used or not: the stream does not depend on the scene
             skip_draws(rng, n * n)
-        return none
+        return _no_leaders(n)
     if u is None:
         u = rng.random((n, n))
+    none = _no_leaders(n)
+    t = y - lane_center_y
     # the pairs (watcher i, intruder j) of one scenario: every car of an intruder's scenario watches it
     if group is None:
         jj = np.repeat(intruders, n)

@@ -319,7 +319,7 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     local = lay.local[near]  # registry index within its scenario
     g = local + lay.reg_start[near]  # and in the registries laid end to end
     ns = Slots(np.bincount(rs.of[near], minlength=rs.k).tolist())
-    pos, v, angle = pos[near], v[near], angle[near]
+    pos, v, angle = pos[near], v[near], angle[near] if t0._read_angles else None
     x, y_lane, psi = _centres(pos, angle, lay.half[near], reg.cat([t._lat_psi for t in ts])[g])
     lane = t0.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it (one road)
     y = y_lane + reg.cat([t._lat_t for t in ts])[g]
@@ -331,11 +331,11 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     return Scene(ns, local, x, y, psi, v, lane, yielding)
 
 
-def _centres(front: np.ndarray, angle: np.ndarray, half_len, lat_psi: np.ndarray) -> tuple[np.ndarray, ...]:
+def _centres(front: np.ndarray, angle: np.ndarray | None, half_len, lat_psi: np.ndarray) -> tuple[np.ndarray, ...]:
     """Centre x, the lane's y (SUMO's lateral position; the drivers layer's offset comes on top) and the
-    heading of cars whose front bumpers SUMO puts at ``front`` with ``angle`` (degrees), heading offsets
-    ``lat_psi`` added."""
-    if np.all(angle == 90.0):  # the usual case without the sublane model: everyone heads along +x
+    heading of cars whose front bumpers SUMO puts at ``front`` with ``angle`` (degrees; None: not read, 90°
+    for all), heading offsets ``lat_psi`` added."""
+    if angle is None or np.all(angle == 90.0):  # the usual case without the sublane model: all head along +x
         return front[:, 0] - half_len, front[:, 1], lat_psi
     psi_sumo = np.radians(90.0 - angle)
     return (front[:, 0] - half_len * np.cos(psi_sumo), front[:, 1] - half_len * np.sin(psi_sumo),
@@ -375,7 +375,7 @@ def _observe_one(t: Traffic, ego: EgoState) -> tuple:
     r = t.sumo_cfg.context_radius_m
     near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
     idx, v = alive[near], v[near]
-    x, y_lane, psi = _centres(pos[near], angle[near], t._half_len, t._lat_psi[idx])
+    x, y_lane, psi = _centres(pos[near], angle[near] if t._read_angles else None, t._half_len, t._lat_psi[idx])
     lane = t.road.lane_of_y(y_lane)
     y = y_lane + t._lat_t[idx]
     t._v_last[idx] = v
@@ -455,13 +455,16 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
         p_coop, percept = d["p_coop"][g], d["percept_m"][g]
         # the ego, per scenario, computed as a scenario alone computes it
         egos = [t.ego for t in ts]
-        hy = [geometry.half_extent_y(e.psi, length, width) for e in egos]
-        ego_x, ego_y, ego_v = (fs.per_element([getattr(e, a) for e in egos]) for a in ("x", "y", "v"))
-        ego_lane = fs.per_element([t._lane_index(e.y) for t, e in zip(ts, egos, strict=True)])
-        y_lo = fs.per_element([e.y - h for e, h in zip(egos, hy, strict=True)])
-        y_hi = fs.per_element([e.y + h for e, h in zip(egos, hy, strict=True)])
-        cos_sin = None if fs.k == 1 else (fs.per_element([math.cos(e.psi) for e in egos]),
-                                          fs.per_element([math.sin(e.psi) for e in egos]))
+        rows = []
+        for t, e in zip(ts, egos, strict=True):
+            h = geometry.half_extent_y(e.psi, length, width)
+            rows.append((e.x, e.y, e.v, t._lane_index(e.y), e.y - h, e.y + h, math.cos(e.psi), math.sin(e.psi)))
+        if fs.k == 1:
+            ego_x, ego_y, ego_v, ego_lane, y_lo, y_hi = rows[0][:6]
+            cos_sin = None
+        else:  # one row per car (its scenario's values: the lane index exact as a float)
+            ego_x, ego_y, ego_v, ego_lane, y_lo, y_hi, cos_e, sin_e = np.take(np.array(rows).T, fs.of, axis=1)
+            cos_sin = (cos_e, sin_e)
         # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
         # (the per-pair draws of the intrusions come after these, in ``_intrusions``)
         draws = [t._coop_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
@@ -517,8 +520,9 @@ def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.Leade
     reach = drv.intrusion_reach(common["y"], common["psi"], common["lane_center_y"], common["length_m"],
                                 common["width_m"])
     # which scenarios have an intruder (intrusion_leaders' own test, for all at once)
-    threshold = 0.5 * common["lane_width_m"] - fs.max(common["percept_m"])
-    intruded = fs.max(reach - threshold[fs.of]) > 0.0
+    widest = fs.max(common["percept_m"])[fs.of]  # each car's scenario's largest λ_p
+    intruded = np.zeros(fs.k, dtype=bool)
+    intruded[fs.of[reach > 0.5 * common["lane_width_m"] - widest]] = True
     b = fs.bounds
     chosen = []
     for i in range(fs.k):
@@ -540,7 +544,8 @@ def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.Leade
         u[at:at + size, at:at + size] = rngs[i].random((size, size))
         at += size
     part = {k: (a[idx] if isinstance(a, np.ndarray) else a) for k, a in common.items()}
-    o, dd = drv.intrusion_leaders(None, lead_dist=_Subset(lead_dist, idx), u=u, group=fs.of[idx], **part)
+    o, dd = drv.intrusion_leaders(None, lead_dist=_Subset(lead_dist, idx), u=u, group=fs.of[idx], reach=reach[idx],
+                                  widest=widest[idx], **part)
     other[idx] = np.where(o >= 0, idx[np.maximum(o, 0)], -1)
     d_other[idx] = dd
     return other, d_other
