@@ -97,12 +97,22 @@ class Traffic:
         self.ego: EgoState | None = None
         self._models_cache: tuple | None = None
         self._read_cache: tuple | None = None
+        self._group_key = self._settings()
+
+    def _settings(self) -> tuple:
+        """What scenarios passed to :func:`step_slots` in one group must share."""
+        c = self.cfg
+        return (c.lanes, c.vehicle_length_m, c.vehicle_width_m, c.coop_range_m, c.background_intrusion,
+                c.emergency_decel_mps2, c.lateral_kp, c.lateral_kd, c.lateral_bias_m, c.lateral_accel_max_mps2,
+                c.stop_go_ramp_mps2, c.lane_change_rate_per_s, c.lane_change_gap_m, c.escape_past_deadend,
+                self.sumo_cfg.context_radius_m, self.road.lane_width_m)
 
     def reset(self, episode: Episode, cfg: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
         """Register and insert the episode's vehicles (SUMO has just been started, or, in a simulation shared
         with other scenarios, the previous episode's vehicles removed; ``names``: this episode's ids)."""
         if cfg is not None:
             self.cfg = cfg
+            self._group_key = self._settings()
         if names is not None:
             self.names = names
         self.episode = ep = episode
@@ -394,12 +404,7 @@ def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], ste
     """
     groups: dict[tuple, list[int]] = {}
     for i, t in enumerate(ts):
-        c = t.cfg
-        key = (c.lanes, c.vehicle_length_m, c.vehicle_width_m, c.coop_range_m, c.background_intrusion,
-               c.emergency_decel_mps2, c.lateral_kp, c.lateral_kd, c.lateral_bias_m, c.lateral_accel_max_mps2,
-               c.stop_go_ramp_mps2, c.lane_change_rate_per_s, c.lane_change_gap_m, c.escape_past_deadend,
-               t.sumo_cfg.context_radius_m, t.road.lane_width_m)
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(t._group_key, []).append(i)
     for members in groups.values():
         g_ts = [ts[i] for i in members]
         for t, i in zip(g_ts, members, strict=True):
