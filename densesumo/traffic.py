@@ -270,14 +270,14 @@ class _Registries:
 
     def __init__(self, ts: list[Traffic]) -> None:
         self.ts = ts
-        self.slots = Slots([t._n for t in ts])
         key = tuple(t._generation for t in ts)
         hit = ts[0]._models_cache  # kept by the first scenario of the group
         if hit is None or hit[0] != key:
-            models = {f: self.slots.cat([getattr(t.drivers, f) for t in ts]) for f in _DRIVER_FIELDS}
-            models["delta"] = self.slots.cat([t._delta_values[t.drivers.delta_idx] for t in ts])
-            hit = ts[0]._models_cache = (key, models)
-        self.d = hit[1]
+            slots = Slots([t._n for t in ts])
+            models = {f: slots.cat([getattr(t.drivers, f) for t in ts]) for f in _DRIVER_FIELDS}
+            models["delta"] = slots.cat([t._delta_values[t.drivers.delta_idx] for t in ts])
+            hit = ts[0]._models_cache = (key, slots, models)
+        self.slots, self.d = hit[1], hit[2]
         cat = self.slots.cat
         self.alive = cat([t._alive for t in ts])
         self.ctrl = cat([t._ctrl for t in ts])
