@@ -73,6 +73,25 @@ def group_lanes(lane: np.ndarray, group: np.ndarray | None) -> np.ndarray:
     return lane if group is None else group * GROUP_STRIDE + lane + 1
 
 
+_RANKED_FROM = 400
+"""From this many cars on, sorting by (lane, rank of x) is cheaper than numpy's lexsort by (lane, x)."""
+
+
+def x_ranks(x: np.ndarray) -> np.ndarray:
+    """Each car's place in the order of x (equal x: by index), 0 … n − 1."""
+    rank = np.empty(len(x), dtype=np.int64)
+    rank[np.argsort(x, kind="stable")] = np.arange(len(x))
+    return rank
+
+
+def lane_order(x: np.ndarray, lane: np.ndarray) -> np.ndarray:
+    """The cars ordered by lane, then x, then index (numpy's stable lexsort by (lane, x)), by the cheaper way
+    for their number."""
+    if len(x) < _RANKED_FROM:
+        return np.lexsort((x, lane))
+    return np.argsort(lane * len(x) + x_ranks(x))  # (distinct keys: any sort gives the one order)
+
+
 def same_lane_leader(x: np.ndarray, lane: np.ndarray) -> np.ndarray:
     """Index of each car's nearest car ahead in the same lane (−1: none among these cars; ``lane`` may be
     :func:`group_lanes` keys)."""
@@ -80,7 +99,7 @@ def same_lane_leader(x: np.ndarray, lane: np.ndarray) -> np.ndarray:
     leader = np.full(n, -1, dtype=np.int64)
     if n < 2:
         return leader
-    order = np.lexsort((x, lane))  # by lane, then x ascending
+    order = lane_order(x, lane)  # by lane, then x ascending
     same = lane[order][1:] == lane[order][:-1]
     leader[order[:-1][same]] = order[1:][same]
     return leader
@@ -346,13 +365,13 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     if m == 0 or not movable.any():
         return target
     lane_key = group_lanes(lane, group)
-    # every car keyed by (lane, rank of x) in one sorted array of exact integers: a side lane's leader and
-    # follower of a car are the neighbours of its (side lane, rank of x) key (x_j ≥ x_i ⟺ rank_j ≥ rank_i,
-    # the rank being the number of cars with a smaller x); sorted stably, the keys order the cars as
-    # same_lane_leader's lexsort by (lane, x) does, so each car's leader is the next one of its lane there
-    rank = np.searchsorted(np.sort(x), x, side="left")
+    # every car keyed by (lane, rank of x) in one sorted array of exact integers (:func:`x_ranks`: equal x by
+    # index): a side lane's leader and follower of a car are the neighbours of its (side lane, rank) key
+    # (x_j > x_i ⟹ rank_j > rank_i; a side-lane car level with it, either way, leaves no gap), and the keys
+    # order the cars as same_lane_leader does, so each car's leader is the next one of its lane there
+    rank = x_ranks(x)
     keys = lane_key * (n + 1) + rank
-    order = np.argsort(keys, kind="stable")
+    order = np.argsort(keys)  # (distinct keys)
     sl = lane_key[order]
     lead = np.full(n, -1, dtype=np.int64)
     same = sl[1:] == sl[:-1]
