@@ -171,3 +171,54 @@ def test_left_is_preferred_and_the_lowest_lane_is_per_car():
 @pytest.mark.parametrize("n", [0, 1])
 def test_tiny_inputs(n):
     assert len(changes(np.zeros(n), np.ones(n), np.zeros(n))) == n
+
+
+@pytest.mark.parametrize("n", [5, 60, 399, 400, 1000])
+def test_lane_order_is_lexsort_by_lane_then_x(n):
+    rng = np.random.default_rng(n)
+    x = np.round(rng.uniform(0, 100, n), 0)  # many ties: equal x go by index, as lexsort's
+    lane = rng.integers(0, 50, n)
+    assert np.array_equal(drv.lane_order(x, lane), np.lexsort((x, lane)))
+    assert np.array_equal(drv.x_ranks(x), np.argsort(np.argsort(x, kind="stable"), kind="stable"))
+
+
+def _changes_by_hand(x, lane, v, v_des, attempt, movable, lo, hi, gap, group, leader_range=20.0, length=4.0):
+    """The authors' changer car by car (continuous x: no ties), for the vectorised one to be checked against."""
+    target = []
+    for i in range(len(movable)):
+        same = [j for j in range(len(x)) if j != i and group[j] == group[i]]
+        ahead = [j for j in same if lane[j] == lane[i] and x[j] > x[i]]
+        lead = min(ahead, key=lambda j: x[j]) if ahead else None
+        slow = lead is not None and x[lead] - x[i] - length < leader_range and v[lead] <= min(v_des[i], v[i])
+        t = -1
+        if movable[i] and (attempt[i] or slow):
+            for side in (-1, 1):
+                s = lane[i] + side
+                if not (lo[i] <= s <= hi and lo[i] <= lane[i] <= hi):
+                    continue
+                fore = [j for j in same if lane[j] == s and x[j] >= x[i]]
+                rear = [j for j in same if lane[j] == s and x[j] < x[i]]
+                f = min(fore, key=lambda j: x[j]) if fore else None
+                r = max(rear, key=lambda j: x[j]) if rear else None
+                room = (f is None or x[f] - x[i] > gap) and (r is None or x[i] - x[r] > gap)
+                slow_ok = room and slow and (r is None or v[r] <= v[i] + 1) and (f is None or v[f] > v[lead])
+                if (attempt[i] and room) or slow_ok:
+                    t = s
+        target.append(t)
+    return np.array(target)
+
+
+def test_lane_changer_matches_the_rule_car_by_car():
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        k = int(rng.integers(1, 4))
+        sizes = rng.integers(1, 25, k)
+        m = int(sizes.sum())
+        group = np.concatenate([np.repeat(np.arange(k), sizes), np.arange(k)])  # + one seen-only car each
+        n = len(group)
+        x, lane, v = rng.uniform(0, 120, n), rng.integers(0, 3, n), rng.uniform(0, 6, n)
+        v_des, attempt, movable = rng.uniform(0, 6, m), rng.random(m) < 0.3, rng.random(m) < 0.8
+        lo = rng.integers(0, 2, m)
+        got = drv.lane_change_targets(x=x, lane=lane, v=v, v_des=v_des, attempt=attempt, movable=movable, lane_lo=lo,
+                                      lane_hi=2, gap_m=8.0, group=None if k == 1 else group)
+        assert np.array_equal(got, _changes_by_hand(x, lane, v, v_des, attempt, movable, lo, 2, 8.0, group))
