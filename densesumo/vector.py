@@ -67,27 +67,30 @@ class DenseMergeVecEnv(VectorEnv):
         """The slots' infos as gymnasium's vector infos (``VectorEnv._add_info``: an array per key and a mask
         ``_key``), each key every slot has with values of one plain type set in one go, the rest slot by slot."""
         out: dict[str, Any] = {}
-        rest = [dict(i) for i in infos]
         k = self.num_envs
-        for key in infos[0]:
-            values = [i.get(key, _MISSING) for i in infos]
+        keys = list(infos[0])
+        if all(list(i) == keys for i in infos):  # the usual case: the same keys in the same order, by column
+            columns = zip(*(i.values() for i in infos), strict=True)
+        else:
+            columns = ([i.get(key, _MISSING) for i in infos] for key in keys)
+        done = set()
+        for key, values in zip(keys, columns, strict=True):
             kind = type(values[0])
-            if not all(type(v) is kind for v in values):
+            if any(type(v) is not kind for v in values):
                 continue
             if kind is dict:
-                out[key] = self.batch_infos(values)
+                out[key] = self.batch_infos(list(values))
             elif kind in (int, float, bool) or issubclass(kind, np.number):
                 out[key] = np.array(values, dtype=kind)
             elif kind is str or values[0] is None:
                 out[key] = np.empty(k, dtype=object)
-                for j, v in enumerate(values):
-                    out[key][j] = v
+                out[key][:] = values
             else:
                 continue
             out[f"_{key}"] = np.ones(k, dtype=np.bool_)
-            for r in rest:
-                del r[key]
-        for i, r in enumerate(rest):
+            done.add(key)
+        for i, info in enumerate(infos):
+            r = {key: value for key, value in info.items() if key not in done}
             if r:
                 out = self._add_info(out, r, i)
         return out

@@ -218,7 +218,10 @@ def test_the_vector_infos_are_gymnasiums():
         folded = v._add_info(folded, info, i)
     assert _same_infos(v.batch_infos(infos), folded)
     same = [{"outcome": None, "x": float(i)} for i in range(3)]
-    folded = {}
-    for i, info in enumerate(same):
-        folded = v._add_info(folded, info, i)
-    assert _same_infos(v.batch_infos(same), folded)
+    mixed = [{"terms": {"t": 0.0}, "outcome": None}, {"terms": {"t": 100}, "outcome": "success"},
+             {"terms": {"t": 1.0}, "outcome": "timeout"}]  # the same keys; an int among floats, None among str
+    for case in (same, mixed):
+        folded = {}
+        for i, info in enumerate(case):
+            folded = v._add_info(folded, info, i)
+        assert _same_infos(v.batch_infos(case), folded)
