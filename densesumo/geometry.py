@@ -75,14 +75,25 @@ def pair_circle_distance(
 
 def half_extent_y(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
     """Half of a rectangular body's extent across the road (along y) at heading ``psi``."""
+    if isinstance(psi, float):  # one heading: the same operations in Python floats, a tenth of the cost (wrap_angle)
+        return 0.5 * length_m * abs(math.sin(psi)) + 0.5 * width_m * abs(math.cos(psi))
     return 0.5 * length_m * np.abs(np.sin(psi)) + 0.5 * width_m * np.abs(np.cos(psi))
 
 
 def half_extent_x(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
     """Half of a rectangular body's extent along the road (along x) at heading ``psi``."""
+    if isinstance(psi, float):  # (as half_extent_y)
+        return 0.5 * length_m * abs(math.cos(psi)) + 0.5 * width_m * abs(math.sin(psi))
     return 0.5 * length_m * np.abs(np.cos(psi)) + 0.5 * width_m * np.abs(np.sin(psi))
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap to [−π, π)."""
+    """Wrap to [−π, π).
+
+    One angle (a float) is wrapped in Python floats: Python's float ``%`` and numpy's float64 ``%`` are the
+    same floored fmod, so the result is the same double; likewise ``math.sin``/``cos`` give numpy's doubles on
+    the machines measured (5,000,000 headings, ``tests/test_geometry.py`` keeps checking) for the scalar
+    paths of :func:`half_extent_x`/``_y``."""
+    if isinstance(angle, float):
+        return (angle + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi

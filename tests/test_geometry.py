@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from densesumo import geometry
 from densesumo.geometry import circle_distance, circle_layout, half_extent_y, wrap_angle
 
 
@@ -34,3 +35,16 @@ def test_half_extent_and_wrap():
     assert half_extent_y(math.pi / 2, 4.0, 1.8) == pytest.approx(2.0)
     assert wrap_angle(-0.01) == pytest.approx(-0.01)
     assert wrap_angle(2 * math.pi + 0.1) == pytest.approx(0.1)
+
+
+def test_one_heading_gives_the_arrays_doubles():
+    """The scalar paths (Python floats, ``math``) of wrap_angle and the half extents give exactly what the
+    numpy paths give for the same headings: every episode depends on it (the ego's values go one way, the
+    cars' the other)."""
+    rng = np.random.default_rng(0)
+    psi = np.concatenate([rng.uniform(-4.0, 4.0, 50_000), rng.normal(0.0, 0.05, 50_000), [0.0, -0.0, math.pi]])
+    for fn in (lambda a: geometry.wrap_angle(a), lambda a: geometry.half_extent_y(a, 4.0, 1.8),
+               lambda a: geometry.half_extent_x(a, 4.0, 1.8)):
+        arrays = fn(psi)
+        scalars = np.array([fn(p) for p in psi.tolist()])
+        assert np.array_equal(arrays.view(np.int64), scalars.view(np.int64))
