@@ -24,6 +24,12 @@ def _clip(value: float, bounds: tuple[float, float]) -> float:
 
 def propagate(state: EgoState, a: float, delta: float, dt: float, cfg: EgoConfig) -> EgoState:
     """Move the bicycle over ``dt`` with acceleration ``a`` and steering ``delta`` held constant."""
+    x, y, psi, v_end, stalled = _arc(state, a, delta, dt, cfg)
+    return EgoState(x, y, psi, v_end, a, delta, state.jerk, state.steer_rate, stalled)
+
+
+def _arc(state: EgoState, a: float, delta: float, dt: float, cfg: EgoConfig) -> tuple[float, float, float, float, bool]:
+    """:func:`propagate`'s new (x, y, ψ, v, stalled)."""
     v_end = state.v + a * dt
     if v_end >= 0.0:
         s = state.v * dt + 0.5 * a * dt * dt
@@ -44,7 +50,7 @@ def propagate(state: EgoState, a: float, delta: float, dt: float, cfg: EgoConfig
         y = state.y + radius * (math.cos(course) - math.cos(course + dpsi))
         psi = state.psi + dpsi
     stalled = state.v + a * dt < 0.0 and a <= state.a
-    return EgoState(x, y, psi, v_end, a, delta, state.jerk, state.steer_rate, stalled)
+    return x, y, psi, v_end, stalled
 
 
 def step_jerk(state: EgoState, jerk: float, steer_rate: float, dt: float, cfg: EgoConfig) -> EgoState:
@@ -53,8 +59,8 @@ def step_jerk(state: EgoState, jerk: float, steer_rate: float, dt: float, cfg: E
     steer_rate = _clip(steer_rate, cfg.steer_rate_radps)
     a = _clip(state.a + jerk * dt, cfg.accel_mps2)
     delta = _clip(state.delta + steer_rate * dt, cfg.steer_rad)
-    out = propagate(state, a, delta, dt, cfg)
-    return EgoState(out.x, out.y, out.psi, out.v, out.a, out.delta, jerk, steer_rate, out.stalled)
+    x, y, psi, v, stalled = _arc(state, a, delta, dt, cfg)
+    return EgoState(x, y, psi, v, a, delta, jerk, steer_rate, stalled)
 
 
 def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: EgoConfig) -> EgoState:
@@ -65,9 +71,8 @@ def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: Ego
     """
     a = _clip(accel, cfg.accel_mps2)
     delta = _clip(steer, cfg.steer_rad)
-    out = propagate(state, a, delta, dt, cfg)
-    return EgoState(out.x, out.y, out.psi, out.v, out.a, out.delta, (a - state.a) / dt,
-                    (delta - state.delta) / dt, out.stalled)
+    x, y, psi, v, stalled = _arc(state, a, delta, dt, cfg)
+    return EgoState(x, y, psi, v, a, delta, (a - state.a) / dt, (delta - state.delta) / dt, stalled)
 
 
 def propagate_batch(x: np.ndarray, y: np.ndarray, psi: np.ndarray, v: np.ndarray, a: np.ndarray,
