@@ -69,15 +69,17 @@ class DenseMergeVecEnv(VectorEnv):
         out: dict[str, Any] = {}
         k = self.num_envs
         keys = list(infos[0])
-        if all(list(i) == keys for i in infos):  # the usual case: the same keys in the same order, by column
+        uniform = all(list(i) == keys for i in infos)
+        if uniform:  # the usual case: the same keys in the same order, by column
             columns = zip(*(i.values() for i in infos), strict=True)
         else:
             columns = ([i.get(key, _MISSING) for i in infos] for key in keys)
         done = set()
         for key, values in zip(keys, columns, strict=True):
-            kind = type(values[0])
-            if any(type(v) is not kind for v in values):
+            kinds = set(map(type, values))
+            if len(kinds) != 1:
                 continue
+            kind = kinds.pop()
             if kind is dict:
                 out[key] = self.batch_infos(list(values))
             elif kind in (int, float, bool) or issubclass(kind, np.number):
@@ -89,6 +91,8 @@ class DenseMergeVecEnv(VectorEnv):
                 continue
             out[f"_{key}"] = np.ones(k, dtype=np.bool_)
             done.add(key)
+        if uniform and len(done) == len(keys):
+            return out
         for i, info in enumerate(infos):
             r = {key: value for key, value in info.items() if key not in done}
             if r:
