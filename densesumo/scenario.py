@@ -7,6 +7,7 @@ SUMO's ``--seed``. No SUMO here.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -22,9 +23,16 @@ IDM_DELTA_STEP = 0.05
 
 
 def delta_grid(cfg: ScenarioConfig) -> np.ndarray:
-    lo, hi = cfg.idm_delta
+    """The IDM δ of each background vType (read-only: one array per δ range, kept; every refill asks)."""
+    return _delta_grid(*cfg.idm_delta)
+
+
+@functools.lru_cache(maxsize=16)
+def _delta_grid(lo: float, hi: float) -> np.ndarray:
     n = max(1, round((hi - lo) / IDM_DELTA_STEP) + 1)
-    return np.linspace(lo, hi, n)
+    grid = np.linspace(lo, hi, n)
+    grid.setflags(write=False)
+    return grid
 
 
 @dataclass

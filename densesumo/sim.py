@@ -179,11 +179,11 @@ class SumoSim:
 
     def rear_vehicle(self, lane_id: str) -> tuple[str, float, float] | None:
         """(id, front-bumper x, speed) of the rear-most vehicle on ``lane_id``, or None."""
-        ids = traci.lane.getLastStepVehicleIDs(lane_id)
+        ids = _lib.lane_getLastStepVehicleIDs(lane_id)  # (the SWIG functions: each refill of each lane calls them)
         if not ids:
             return None
         vid = ids[0]
-        return vid, traci.vehicle.getPosition(vid)[0], traci.vehicle.getSpeed(vid)
+        return vid, _lib.vehicle_getPosition(vid)[0], _lib.vehicle_getSpeed(vid)
 
     # --- stepping and reading ----------------------------------------------------------------
     def step(self) -> None:
