@@ -189,7 +189,7 @@ class Traffic:
         self.courtesy.after(self._v_last, dt)
 
     def _lane_index(self, y: float) -> int:
-        return lane_index(y, self._lane_y[0], self.road.lane_width_m)
+        return lane_index(y, self.road.lane_center_y[0], self.road.lane_width_m)  # (Python floats: the same doubles)
 
     # --- registry ----------------------------------------------------------------------------
     def _register(self, new: Drivers) -> np.ndarray:

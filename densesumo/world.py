@@ -248,7 +248,7 @@ class World:
                                cfg.vehicle_width_m)
 
     def _lane_index(self, y: float) -> int:
-        return lane_index(y, self._lane_y[0], self.road.lane_width_m)
+        return lane_index(y, self.road.lane_center_y[0], self.road.lane_width_m)  # (Python floats: the same doubles)
 
     # --- the public picture (slow path: every vehicle, with getters) --------------------------
     def snapshot(self) -> Snapshot:
