@@ -359,7 +359,7 @@ class _ReadLayout:
 
     def __init__(self, ts: list[Traffic]) -> None:
         live = [t._live_ids() for t in ts]
-        self.ids = [vid for _, ids in live for vid in ids]
+        self.ids = list(itertools.chain.from_iterable(ids for _, ids in live))
         self.read = Slots([len(a) for a, _ in live])
         self.registries = Slots([t._n for t in ts])
         self.local = np.concatenate([a for a, _ in live])
