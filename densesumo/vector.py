@@ -108,7 +108,7 @@ class DenseMergeVecEnv(VectorEnv):
             raise ValueError(f"actions: expected shape {self.action_space.shape} (num_envs={self.num_envs}, "
                              f"action dims), got {actions.shape}")
         first = self.envs[0]  # all slots' controls at once: the slots share one action mapping
-        controls = [None] * self.num_envs if first.control == Control.SUMO else first.controls_of(actions)
+        controls = [None] * self.num_envs if first.control == Control.SUMO else first.controls_of(actions).tolist()
         for env, c in zip(self.envs, controls, strict=True):
             env.begin_step(None, traffic=False, controls=c)
         self.batch.drive_traffic()  # every slot's drivers layer in one pass
