@@ -130,7 +130,7 @@ class SumoSim:
 
     def stop_at_lane_end(self, vid: str, edge: str, lane_index: int, pos_m: float) -> None:
         """Make a vehicle wait at the end of a dead-end lane instead of leaving the network there."""
-        traci.vehicle.setStop(vid, edge, pos=pos_m, laneIndex=lane_index, duration=1e6)
+        _lib.vehicle_setStop(vid, edge, pos=pos_m, laneIndex=lane_index, duration=1e6)
 
     def add_ego(self, type_id: str, route: str, lane_id: str, pos_m: float, speed: float,
                 *, external: bool, vid: str = EGO_ID) -> None:
@@ -174,8 +174,9 @@ class SumoSim:
             change(vid, int(k), duration_s)
 
     def remove_vehicles(self, ids: Iterable[str]) -> None:
+        remove = _lib.vehicle_remove  # the SWIG function: a reset in a shared simulation removes ~60 cars
         for vid in ids:
-            traci.vehicle.remove(vid)
+            remove(vid)
 
     def rear_vehicle(self, lane_id: str) -> tuple[str, float, float] | None:
         """(id, front-bumper x, speed) of the rear-most vehicle on ``lane_id``, or None."""
