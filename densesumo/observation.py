@@ -108,11 +108,10 @@ class ObservationBuilder:
         lo = np.maximum(np.ceil(f + (dx - ohx) / cell), 0).astype(np.int64)
         hi = np.minimum(np.floor(f + (dx + ohx) / cell), n - 1).astype(np.int64)
         cells = lo[:, None] + self._span[None, :]
-        ok = cells <= hi[:, None]
-        veh = np.broadcast_to(np.arange(len(dx))[:, None], cells.shape)[ok]
-        flat = (col[:, None] * n + cells)[ok]
-        if not len(flat):
+        veh, span = np.nonzero(cells <= hi[:, None])  # each covered cell's car (in the order of a mask's read)
+        if not len(veh):
             return g
+        flat = col[veh] * n + cells[veh, span]
         sel = (lambda a: a) if k == 1 else (lambda a: a[near])
         v, y = sc.v[near], sc.y[near]
         rel_v = (v - sel(ego_v)) * (1.0 / self.cfg.rel_speed_scale_mps)
@@ -122,12 +121,13 @@ class ObservationBuilder:
             rel_h = np.full(len(dx), geometry.wrap_angle(-ego_psi) * (1.0 / math.pi))
         else:  # (a car heading along +x: ψ − ψ_ego is −ψ_ego exactly, as above)
             rel_h = geometry.wrap_angle(psi - sel(ego_psi)) * (1.0 / math.pi)
-        gf = g.reshape(k, 4, -1)
-        slot = 0 if k == 1 else of[near][veh]
-        gf[slot, 0, flat] = 1.0
-        gf[slot, 1, flat] = rel_v[veh]
-        gf[slot, 2, flat] = rel_y[veh]
-        gf[slot, 3, flat] = rel_h[veh]
+        # into the grids as one flat array: channel c of cell ``flat`` of slot s is at s·4·3·n + c·3·n + flat
+        gf = g.reshape(-1)
+        at = flat if k == 1 else of[near][veh] * (12 * n) + flat
+        gf[at] = 1.0
+        gf[at + 3 * n] = rel_v[veh]
+        gf[at + 6 * n] = rel_y[veh]
+        gf[at + 9 * n] = rel_h[veh]
         return g
 
     def ego_vector(self, frame: Frame) -> np.ndarray:
