@@ -167,7 +167,7 @@ class Scene:
     def of(cls, frames: list[Frame]) -> Scene:
         if len(frames) == 1:  # one scenario (the single env): its arrays as they are
             f = frames[0]
-            return cls(Slots([len(f.idx)]), f.idx, f.x, f.y, f.psi, f.v, f.lane, f.yielding, frames=[f])
+            return cls(Slots([len(f.idx)]), *(getattr(f, a) for a in SCENE_FIELDS), frames=[f])
         layout = Slots([len(f.idx) for f in frames])
         return cls(layout, *(layout.cat([getattr(f, a) for f in frames]) for a in SCENE_FIELDS), frames=list(frames))
 
@@ -182,6 +182,6 @@ class Scene:
     def parts(self) -> list[tuple]:
         """Each scenario's (idx, x, y, psi, v, lane, yielding)."""
         if self.layout.k == 1:
-            return [(self.idx, self.x, self.y, self.psi, self.v, self.lane, self.yielding)]
+            return [tuple(getattr(self, a) for a in SCENE_FIELDS)]
         split = self.layout.split
         return list(zip(*(split(getattr(self, a)) for a in SCENE_FIELDS), strict=True))
