@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """A/B of the vector env's speed: a git commit against the working tree, in interleaved runs.
 
-    python tools/bench_ab.py --base 9dcbf39                 # K = 16, 12 runs of each, 2400 scenario-steps
+    python tools/bench_ab.py --base 9dcbf39                 # K = 16, 12 runs of each, 9600 scenario-steps
     python tools/bench_ab.py --base main~5 --k 1 --runs 8   # K = 1: the single env's path
 
 This VM's speed drifts by up to 2× within minutes, so one run of each side says little: the two sides run
@@ -63,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--base", required=True, help="the commit to compare the working tree against")
     p.add_argument("--k", type=int, default=16, help="scenarios per SUMO (0: the single env)")
-    p.add_argument("--steps", type=int, default=2400, help="scenario-steps timed per run")
+    p.add_argument("--steps", type=int, default=9600,
+                   help="scenario-steps timed per run (600 per slot at K = 16: shorter runs drift as much as a 5 %% gain)")
     p.add_argument("--runs", type=int, default=12, help="runs of each side, alternating")
     args = p.parse_args(argv)
     if args.k < 0 or args.steps < max(args.k, 1) or args.runs < 1:
