@@ -101,6 +101,7 @@ class Slots:
             self.off = np.zeros(self.k + 1, dtype=np.int64)
             self.off[1:] = np.cumsum(sizes)
             self.of = np.repeat(np.arange(self.k), sizes)
+            self._full = 0 not in sizes
             self.bounds = self.off.tolist()
         """``off`` as Python ints (for slicing)."""
 
@@ -115,6 +116,8 @@ class Slots:
 
     def max(self, a: np.ndarray) -> np.ndarray:
         """Each scenario's largest element of ``a`` (−inf where a scenario has none)."""
+        if self.k > 1 and self._full:  # the usual case: every scenario has elements
+            return np.maximum.reduceat(a, self.off[:-1])
         out = np.full(self.k, -np.inf)
         if len(a):
             b = self.bounds

@@ -225,3 +225,13 @@ def test_the_vector_infos_are_gymnasiums():
         for i, info in enumerate(case):
             folded = v._add_info(folded, info, i)
         assert _same_infos(v.batch_infos(case), folded)
+
+
+@pytest.mark.parametrize("sizes", [[3, 1, 4], [2, 0, 5, 0], [0, 0], [6]])
+def test_each_slots_largest_element(sizes):
+    from densesumo.state import Slots
+
+    rng = np.random.default_rng(len(sizes))
+    parts = [rng.normal(size=n) for n in sizes]
+    got = Slots(sizes).max(np.concatenate(parts))
+    assert got.tolist() == [p.max() if len(p) else -np.inf for p in parts]
