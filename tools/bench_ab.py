@@ -64,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--base", required=True, help="the commit to compare the working tree against")
     p.add_argument("--k", type=int, default=16, help="scenarios per SUMO (0: the single env)")
     p.add_argument("--steps", type=int, default=9600,
-                   help="scenario-steps timed per run (600 per slot at K = 16: shorter runs drift as much as a 5 %% gain)")
+                   help="scenario-steps timed per run (600 per slot at K = 16: shorter runs drift as much as a "
+                        "5 %% gain)")
     p.add_argument("--runs", type=int, default=12, help="runs of each side, alternating")
     args = p.parse_args(argv)
     if args.k < 0 or args.steps < max(args.k, 1) or args.runs < 1:
