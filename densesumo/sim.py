@@ -190,11 +190,12 @@ class SumoSim:
     def step(self) -> None:
         traci.simulationStep()
 
-    def read_vehicles(self, ids: Sequence[str], angles: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def read_vehicles(self, ids: Sequence[str],
+                      angles: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Front-bumper positions (n, 2), speeds (n,) and SUMO angles in degrees (n,) of ``ids``, in that order.
 
-        ``angles=False``: the angles are not read and come back as 90° (heading along +x): what SUMO
-        reports on these straight roads whenever lane changes are instantaneous (no
+        ``angles=False``: the angles are not read and come back as None — every car heads along +x (90°):
+        what SUMO reports on these straight roads whenever lane changes are instantaneous (no
         ``--lanechange.duration``, no sublane model; measured: 236,490 of 236,490 reads).
 
         Per-vehicle getters in a fixed order: the cheapest full read measured (``notes/perf.md``), cheaper
@@ -203,14 +204,14 @@ class SumoSim:
         """
         n = len(ids)
         if n == 0:
-            return np.empty((0, 2)), np.empty(0), np.empty(0)
+            return np.empty((0, 2)), np.empty(0), np.empty(0) if angles else None
         # the SWIG functions themselves: libsumo's Python wrappers around them cost as much again
         get_pos, get_speed, get_angle = _lib.vehicle_getPosition, _lib.vehicle_getSpeed, _lib.vehicle_getAngle
         # (x, y) tuples flattened straight into the array: a third cheaper than np.array of the tuples
         pos = np.fromiter(chain.from_iterable(map(get_pos, ids)), dtype=np.float64, count=2 * n).reshape(n, 2)
         speed = np.fromiter(map(get_speed, ids), dtype=np.float64, count=n)
         if not angles:
-            return pos, speed, np.full(n, 90.0)
+            return pos, speed, None
         angle = np.fromiter(map(get_angle, ids), dtype=np.float64, count=n)
         return pos, speed, angle
 

@@ -329,7 +329,7 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     local = lay.local[near]  # registry index within its scenario
     g = local + lay.reg_start[near]  # and in the registries laid end to end
     ns = Slots(np.bincount(rs.of[near], minlength=rs.k).tolist())
-    pos, v, angle = pos[near], v[near], angle[near] if t0._read_angles else None
+    pos, v, angle = pos[near], v[near], None if angle is None else angle[near]
     x, y_lane, psi = _centres(pos, angle, lay.half[near], reg.cat([t._lat_psi for t in ts])[g])
     lane = t0.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it (one road)
     y = y_lane + reg.cat([t._lat_t for t in ts])[g]
@@ -385,7 +385,7 @@ def _observe_one(t: Traffic, ego: EgoState) -> tuple:
     r = t.sumo_cfg.context_radius_m
     near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
     idx, v = alive[near], v[near]
-    x, y_lane, psi = _centres(pos[near], angle[near] if t._read_angles else None, t._half_len, t._lat_psi[idx])
+    x, y_lane, psi = _centres(pos[near], None if angle is None else angle[near], t._half_len, t._lat_psi[idx])
     lane = t.road.lane_of_y(y_lane)
     y = y_lane + t._lat_t[idx]
     t._v_last[idx] = v

@@ -70,7 +70,6 @@ class World:
         self.traffic = Traffic(self.sim, self.cfg, self.road, self.sumo_cfg, names)
         self.tracker = EpisodeTracker(self.cfg)
         self._half_len = self.cfg.vehicle_length_m / 2.0
-        self._lane_y = np.asarray(self.road.lane_center_y)
         self.timings: dict[str, float] | None = None
         """Set to ``{}`` to accumulate seconds per phase of :meth:`step` (tools/bench_env.py)."""
         self.frame: Frame | None = None
