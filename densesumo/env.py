@@ -208,6 +208,7 @@ class DenseMergeEnv(gym.Env):
         j, r = self.ego_cfg.jerk_mps3, self.ego_cfg.steer_rate_radps
         self._act_mid = np.array([(j[0] + j[1]) / 2, (r[0] + r[1]) / 2])
         self._act_half = np.array([(j[1] - j[0]) / 2, (r[1] - r[0]) / 2])
+        self._act_mid_half = (tuple(self._act_mid.tolist()), tuple(self._act_half.tolist()))
         self._frame = None
         self._phi = 0.0
         self.episode_seed: int | None = None
@@ -248,10 +249,13 @@ class DenseMergeEnv(gym.Env):
         if a.dtype.kind != "f" or a.shape != self.action_space.shape:
             raise ValueError(f"action {action!r}: expected a float array of shape {self.action_space.shape}, "
                              f"got dtype {a.dtype} and shape {a.shape}")
-        if not np.all(np.isfinite(a)):
+        first, second = a.tolist()  # (exact doubles: the same arithmetic as _mapped's, in Python floats)
+        if not (math.isfinite(first) and math.isfinite(second)):
             raise ValueError(f"action {action!r} is not finite")
-        c = self._mapped(a.astype(np.float64))
-        return float(c[0]), float(c[1])
+        if self.control == Control.DIRECT:
+            return first, second
+        (m0, m1), (h0, h1) = self._act_mid_half
+        return m0 + h0 * min(max(first, -1.0), 1.0), m1 + h1 * min(max(second, -1.0), 1.0)
 
     def _mapped(self, a: np.ndarray) -> np.ndarray:
         """The physical controls of finite float64 actions (the last axis: an action's two values)."""

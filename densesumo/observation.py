@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from densesumo import geometry
+from densesumo import geometry, kernels
 from densesumo.config import EgoConfig, ObservationConfig, ScenarioConfig
 from densesumo.net import RoadGeometry
 from densesumo.state import Frame, Scene
@@ -50,7 +50,7 @@ class ObservationBuilder:
         self._jerk_scale = max(abs(v) for v in ego.jerk_mps3)
         self._rate_scale = max(abs(v) for v in ego.steer_rate_radps)
         # a car covers at most this many cells (rotated by up to 90°)
-        self._span = np.arange(math.ceil(2 * math.hypot(self._len, self._wid) / 2 / self.cfg.cell_m) + 1)
+        self._max_span = math.ceil(2 * math.hypot(self._len, self._wid) / 2 / self.cfg.cell_m) + 1
 
     def grid(self, frame: Frame) -> np.ndarray:
         return self.grids([frame])[0]
@@ -61,73 +61,19 @@ class ObservationBuilder:
         end, if the caller holds them (``Scene.joined``)."""
         k = len(frames)
         g = np.zeros((k, *self.grid_shape), dtype=np.float32)
-        road, cell, f = self.road, self.cfg.cell_m, self.cfg.fov_cells
-        n = self.n_cells
-        # walls: cells whose column's lane is not road there (cell j is at ego.x + (j − F)·cell) — before
-        # the road's start, beyond its end, lane 0 beyond the deadend, no lane — and the ego's own body in
-        # the current column: per scenario and column, the road cells first … last, then all at once
-        first, last, body = [], [], []
-        for frame in frames:
-            ego = frame.ego
-            j_start = math.ceil(f + (road.approach_start_x - ego.x) / cell)  # first cell on the road
-            j_end = math.floor(f + (road.exit_end_x - ego.x) / cell)  # last cell on the road
-            j_dead = math.floor(f + (road.deadend_x - ego.x) / cell)  # last cell of lane 0
-            for lane in (frame.ego_lane + 1, frame.ego_lane, frame.ego_lane - 1):
-                valid = 0 <= lane < road.lanes
-                first.append(j_start if valid else n)
-                last.append((j_dead if lane == 0 else j_end) if valid else -1)
-            body.append(math.floor(geometry.half_extent_x(ego.psi, self._len, self._wid) / cell))
-        j = self._cells
-        wall = (j < np.array(first)[:, None]) | (j > np.array(last)[:, None])
-        wall = wall.reshape(k, 3, n)
-        wall[:, 1] |= np.abs(j - f) <= np.array(body)[:, None]
-        g[:, 0] = wall
-        # the others, all scenarios at once: each fills the cells whose centre lies within its extent along
-        # the road, in its scenario's grid
+        road, cfg = self.road, self.cfg
         sc = Scene.joined(scene, frames)
-        sl = sc.layout
-        if not sl.bounds[-1]:
-            return g
-        of = sl.of
-        x, lane, psi_all = sc.x, sc.lane, sc.psi
         if k == 1:
             e = frames[0].ego
-            ego_x, ego_y, ego_v, ego_psi, ego_lane = e.x, e.y, e.v, e.psi, frames[0].ego_lane
+            ego_x, ego_y, ego_v, ego_psi = (np.array([a]) for a in (e.x, e.y, e.v, e.psi))
+            ego_lane, off = np.array([frames[0].ego_lane]), np.array([0, len(sc.x)])
         else:
-            own = np.array([(fr.ego.x, fr.ego.y, fr.ego.v, fr.ego.psi) for fr in frames])[of]
-            ego_x, ego_y, ego_v, ego_psi = own.T
-            ego_lane = np.array([fr.ego_lane for fr in frames])[of]
-        dx = x - ego_x
-        col = 1 - (lane - ego_lane)
-        near = (col >= 0) & (col <= 2) & (np.abs(dx) <= f * cell + self._len)
-        if not near.any():
-            return g
-        dx, col, psi = dx[near], col[near], psi_all[near]
-        straight = not psi.any()  # the usual case: SUMO's cars all head along +x
-        ohx = self._len / 2 if straight else geometry.half_extent_x(psi, self._len, self._wid)
-        lo = np.maximum(np.ceil(f + (dx - ohx) / cell), 0).astype(np.int64)
-        hi = np.minimum(np.floor(f + (dx + ohx) / cell), n - 1).astype(np.int64)
-        cells = lo[:, None] + self._span[None, :]
-        veh, span = np.nonzero(cells <= hi[:, None])  # each covered cell's car (in the order of a mask's read)
-        if not len(veh):
-            return g
-        flat = col[veh] * n + cells[veh, span]
-        sel = (lambda a: a) if k == 1 else (lambda a: a[near])
-        v, y = sc.v[near], sc.y[near]
-        rel_v = (v - sel(ego_v)) * (1.0 / self.cfg.rel_speed_scale_mps)
-        rel_v = np.minimum(np.maximum(rel_v, -1.0), 1.0)
-        rel_y = (y - sel(ego_y)) * (1.0 / road.lane_width_m)
-        if straight and k == 1:
-            rel_h = np.full(len(dx), geometry.wrap_angle(-ego_psi) * (1.0 / math.pi))
-        else:  # (a car heading along +x: ψ − ψ_ego is −ψ_ego exactly, as above)
-            rel_h = geometry.wrap_angle(psi - sel(ego_psi)) * (1.0 / math.pi)
-        # into the grids as one flat array: channel c of cell ``flat`` of slot s is at s·4·3·n + c·3·n + flat
-        gf = g.reshape(-1)
-        at = flat if k == 1 else of[near][veh] * (12 * n) + flat
-        gf[at] = 1.0
-        gf[at + 3 * n] = rel_v[veh]
-        gf[at + 6 * n] = rel_y[veh]
-        gf[at + 9 * n] = rel_h[veh]
+            ego_x, ego_y, ego_v, ego_psi = np.array([(fr.ego.x, fr.ego.y, fr.ego.v, fr.ego.psi) for fr in frames]).T
+            ego_lane, off = np.array([fr.ego_lane for fr in frames]), sc.layout.off
+        kernels.fill_grids(g, off, sc.x, sc.y, sc.v, sc.psi, sc.lane, ego_x, ego_y, ego_v, ego_psi, ego_lane,
+                           road.lanes, cfg.fov_cells, cfg.cell_m, cfg.fov_cells * cfg.cell_m + self._len,
+                           self._max_span, self._len, self._wid, road.approach_start_x, road.exit_end_x,
+                           road.deadend_x, 1.0 / cfg.rel_speed_scale_mps, 1.0 / road.lane_width_m, 1.0 / math.pi)
         return g
 
     def ego_vector(self, frame: Frame) -> np.ndarray:

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from densesumo import drivers as drv
-from densesumo import geometry
+from densesumo import geometry, kernels
 from densesumo.config import ScenarioConfig, SumoConfig
 from densesumo.episode import HARD_BRAKE_MPS2
 from densesumo.net import SINGLE, RoadGeometry, SumoNames
@@ -456,38 +456,35 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
         x, y, psi, v, lane = sc.x, sc.y, sc.psi, sc.v, sc.lane
         g = sc.idx + fs.starts(reg.slots)  # positions in the end-to-end registries
         alive = reg.alive[g]
-        lane_c = t0._lane_y[np.minimum(np.maximum(lane, 0), cfg.lanes - 1)]
         p_coop, percept = d["p_coop"][g], d["percept_m"][g]
         # the ego, per scenario, computed as a scenario alone computes it
-        egos = [t.ego for t in ts]
         rows = []
-        for t, e in zip(ts, egos, strict=True):
+        for t in ts:
+            e = t.ego
             h = geometry.half_extent_y(e.psi, length, width)
-            rows.append((e.x, e.y, e.v, t._lane_index(e.y), e.y - h, e.y + h, math.cos(e.psi), math.sin(e.psi)))
-        if fs.k == 1:
-            ego_x, ego_y, ego_v, ego_lane, y_lo, y_hi = rows[0][:6]
-            cos_sin = None
-        else:  # one row per car (its scenario's values: the lane index exact as a float)
-            ego_x, ego_y, ego_v, ego_lane, y_lo, y_hi, cos_e, sin_e = np.take(np.array(rows).T, fs.of, axis=1)
-            cos_sin = (cos_e, sin_e)
+            rows.append((e.x, e.y, e.v, e.y - h, e.y + h, math.cos(e.psi), math.sin(e.psi)))
+        ego_x, ego_y, ego_v, y_lo, y_hi, cos_e, sin_e = np.array(rows).T
+        ego_lane = np.array([t._lane_index(t.ego.y) for t in ts])
         # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
-        # (the per-pair draws of the intrusions come after these, in ``_intrusions``)
+        # (the per-pair draws of the intrusions come after these, in ``drivers.intrusion_leaders``)
         draws = [t._coop_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
                  for t, f in zip(ts, frames, strict=True)]
-        common = dict(x=x, y=y, psi=psi, lane=lane, lane_center_y=lane_c, p_coop=p_coop, percept_m=percept,
-                      lane_width_m=road.lane_width_m, length_m=length, width_m=width, coop_range_m=cfg.coop_range_m)
-        lead_dist = drv.LeaderDistance(x, y, psi, drv.group_lanes(lane, fs.of), length, width)
-        to_ego, gap = drv.yielders(None, ego_x=ego_x, ego_y=ego_y, ego_psi=egos[0].psi if fs.k == 1 else None,
-                                   ego_lane=ego_lane, ego_y_lo=y_lo,
-                                   ego_y_hi=y_hi, lead_dist=lead_dist, u=cat(draws), ego_cos_sin=cos_sin, **common)
-        v_lead = np.full(n, ego_v) if fs.k == 1 else ego_v.astype(np.float64)
+        off = np.asarray(fs.off)
+        to_ego, gap, intruded, reach, lane_c = kernels.yielders(
+            off, x, y, psi, lane, t0._lane_y, p_coop, percept, cat(draws), ego_x, ego_y, ego_lane, y_lo, y_hi,
+            cos_e, sin_e, road.lane_width_m, length, width, cfg.coop_range_m, *drv.reach_constants(length, width))
+        v_lead = np.full(n, ego_v[0]) if fs.k == 1 else ego_v[fs.of]
         to_other = np.zeros(n, dtype=bool)
         if cfg.background_intrusion:
-            other, d_other = _intrusions(fs, [t._coop_draws for t in ts], lead_dist, common)
+            other, d_other = drv.intrusion_leaders(
+                [t._coop_draws for t in ts], x=x, y=y, psi=psi, lane=lane, lane_y=t0._lane_y, p_coop=p_coop,
+                percept_m=percept, lane_width_m=road.lane_width_m, length_m=length, width_m=width,
+                coop_range_m=cfg.coop_range_m, off=off, pre=(intruded, reach, lane_c))
             to_other = (other >= 0) & (d_other < gap)
-            to_ego &= ~to_other
-            gap = np.where(to_other, d_other, gap)
-            v_lead = np.where(to_other, v[np.maximum(other, 0)], v_lead)
+            if to_other.any():
+                to_ego &= ~to_other
+                gap = np.where(to_other, d_other, gap)
+                v_lead = np.where(to_other, v[np.maximum(other, 0)], v_lead)
         to_ego &= alive
         follow = (to_ego | to_other) & alive
         if follow.any():
@@ -512,58 +509,6 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
     for t, a, b in zip(ts, reg.slots.split(now), reg.slots.split(ctrl), strict=True):
         t._yield, t._ctrl = a, b
     reg.ctrl = ctrl
-
-
-def _intrusions(fs: Slots, rngs: list[np.random.Generator], lead_dist: drv.LeaderDistance, common: dict):
-    """``drivers.intrusion_leaders`` for the scenarios that have an intruding car (rare once the initial
-    offsets have relaxed), each alone with its own stream (``rngs``: its per-pair draws are made there, or
-    skipped where no car intrudes); (intruder followed, distance) per car of all of them."""
-    if fs.k == 1:
-        return drv.intrusion_leaders(rngs[0], lead_dist=lead_dist, **common)
-    n = int(fs.off[-1])
-    other, d_other = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
-    reach = drv.intrusion_reach(common["y"], common["psi"], common["lane_center_y"], common["length_m"],
-                                common["width_m"])
-    # which scenarios have an intruder (intrusion_leaders' own test, for all at once)
-    widest = fs.max(common["percept_m"])[fs.of]  # each car's scenario's largest λ_p
-    intruded = np.zeros(fs.k, dtype=bool)
-    intruded[fs.of[reach > 0.5 * common["lane_width_m"] - widest]] = True
-    b = fs.bounds
-    chosen = []
-    for i in range(fs.k):
-        size = b[i + 1] - b[i]
-        if size >= 2:  # (intrusion_leaders draws only where there are two cars or more)
-            if intruded[i]:
-                chosen.append(i)
-            else:
-                drv.skip_draws(rngs[i], size * size)  # as intrusion_leaders does when no car intrudes
-    if not chosen:
-        return other, d_other
-    # the scenarios with an intruder, in one pass: each one's per-pair draws from its own stream in its
-    # diagonal block (the other pairs are never looked at: different scenarios)
-    idx = np.concatenate([np.arange(b[i], b[i + 1]) for i in chosen])
-    u = np.empty((len(idx), len(idx)))
-    at = 0
-    for i in chosen:
-        size = b[i + 1] - b[i]
-        u[at:at + size, at:at + size] = rngs[i].random((size, size))
-        at += size
-    part = {k: (a[idx] if isinstance(a, np.ndarray) else a) for k, a in common.items()}
-    o, dd = drv.intrusion_leaders(None, lead_dist=_Subset(lead_dist, idx), u=u, group=fs.of[idx], reach=reach[idx],
-                                  widest=widest[idx], **part)
-    other[idx] = np.where(o >= 0, idx[np.maximum(o, 0)], -1)
-    d_other[idx] = dd
-    return other, d_other
-
-
-class _Subset:
-    """A view of a LeaderDistance over some of its cars: car i of the view is ``idx[i]``."""
-
-    def __init__(self, inner: drv.LeaderDistance, idx: np.ndarray) -> None:
-        self.inner, self.idx = inner, idx
-
-    def __getitem__(self, i: np.ndarray) -> np.ndarray:
-        return self.inner[self.idx[np.asarray(i, dtype=np.int64)]]
 
 
 def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:

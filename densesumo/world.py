@@ -29,7 +29,7 @@ from time import perf_counter
 
 import numpy as np
 
-from densesumo import geometry
+from densesumo import geometry, kernels
 from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
 from densesumo.ego import step_direct, step_jerk
 from densesumo.episode import EpisodeTracker, road_failures, success_flags
@@ -38,7 +38,7 @@ from densesumo.net import SINGLE, RoadGeometry, SumoNames, load_geometry
 from densesumo.scenario import Episode, sample_episode
 from densesumo.sim import SumoSim, vtypes_xml
 from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
-from densesumo.state import Control, EgoState, Frame, Scene, Slots, lane_index, run_starts
+from densesumo.state import Control, EgoState, Frame, Scene, Slots, lane_index
 from densesumo.traffic import Courtesy, Traffic
 
 __all__ = ["Courtesy", "Frame", "Traffic", "World", "min_distances", "vtypes_xml"]
@@ -327,49 +327,15 @@ class World:
 
 def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
                   cfg: ScenarioConfig, scene: Scene | None = None) -> list[float]:
-    """Smallest 3-circle distance from each ego to its scenario's cars (x, y, heading; inf if none), exactly,
-    for several scenarios at once.
-
-    Only cars inside a box around the ego can be nearer than 5.9 m (a centre offset of ≥ 10 m along x or
-    ≥ 6 m along y leaves ≥ 10 − 2·1.111 − 2·0.909 m): those of every scenario are measured in one pass
-    (each against its own ego, whose heading's cosine and sine are taken as alone); a scenario whose box
-    is empty or holds nobody that near has all its cars measured. ``scene``: the same cars laid end to end.
-    """
-    length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
-    k = len(egos)
-    if k == 1:  # one scenario (the single env)
-        return [_min_distance(egos[0], *cars[0], length, width)]
+    """Smallest 3-circle distance from each ego to its scenario's cars (x, y, heading; inf if none), for
+    several scenarios at once (``kernels.min_distances``; each ego's heading cosine and sine taken as
+    alone). ``scene``: the same cars laid end to end."""
     if scene is None:
         sl = Slots([len(c[0]) for c in cars])
         x, y, psi = (sl.cat([c[j] for c in cars]) for j in range(3))
     else:
         sl, x, y, psi = scene.layout, scene.x, scene.y, scene.psi
-    near = np.full(k, np.inf)
-    if len(x):
-        # each car's own ego: centre, and the heading's cosine and sine as math takes them alone
-        own = np.array([(e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos])[sl.of]
-        box = np.flatnonzero((np.abs(x - own[:, 0]) < 10.0) & (np.abs(y - own[:, 1]) < 6.0))
-        if len(box):
-            e = own[box]
-            d = geometry.circle_distance_each(e[:, 0], e[:, 1], e[:, 2], e[:, 3], x[box], y[box], psi[box],
-                                              length, width)
-            of = sl.of[box]  # ascending: each scenario's box cars are one run
-            first = run_starts(of)
-            near[of[first]] = np.minimum.reduceat(d, first)
-    out = near.tolist()
-    for i, (e, (x, y, psi)) in enumerate(zip(egos, cars, strict=True)):
-        if len(x) and not out[i] < 5.9:
-            out[i] = float(geometry.circle_distance(e.x, e.y, e.psi, x, y, psi, length, width).min())
-    return out
-
-
-def _min_distance(ego: EgoState, x: np.ndarray, y: np.ndarray, psi: np.ndarray, length: float, width: float) -> float:
-    """:func:`min_distances` of one scenario."""
-    if not len(x):
-        return float("inf")
-    box = (np.abs(x - ego.x) < 10.0) & (np.abs(y - ego.y) < 6.0)
-    if box.any():
-        m = float(geometry.circle_distance(ego.x, ego.y, ego.psi, x[box], y[box], psi[box], length, width).min())
-        if m < 5.9:
-            return m
-    return float(geometry.circle_distance(ego.x, ego.y, ego.psi, x, y, psi, length, width).min())
+    off = np.array(sl.off)
+    ego_x, ego_y, cos, sin = np.array([(e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos]).T
+    radius, offset = geometry.circle_layout(cfg.vehicle_length_m, cfg.vehicle_width_m)
+    return kernels.min_distances(off, x, y, psi, ego_x, ego_y, cos, sin, offset, radius).tolist()

@@ -1,7 +1,8 @@
-"""The drivers layer as pure numpy (SPEC §3): leader selection, lateral PD, the authors' lane changer."""
+"""The drivers layer (SPEC §3): leader selection, lateral PD, the authors' lane changer."""
 
 import numpy as np
 import pytest
+import reference_drivers as ref
 
 from densesumo import drivers as drv
 
@@ -14,7 +15,7 @@ def yield_to_ego(x, lane, p_coop, ego_y, y=None, rng=None):
     y = LANES[lane] if y is None else np.asarray(y, float)
     n = len(x)
     return drv.yielders(
-        rng or np.random.default_rng(0), x=x, y=y, psi=np.zeros(n), lane=lane, lane_center_y=LANES[lane],
+        rng or np.random.default_rng(0), x=x, y=y, psi=np.zeros(n), lane=lane, lane_y=LANES,
         p_coop=np.full(n, p_coop), percept_m=np.zeros(n), ego_x=0.0, ego_y=ego_y, ego_psi=0.0, ego_lane=0,
         ego_y_lo=ego_y - 0.9, ego_y_hi=ego_y + 0.9, lane_width_m=3.0, length_m=4.0, width_m=1.8,
         coop_range_m=50.0,
@@ -55,16 +56,16 @@ def test_intruding_background_car_becomes_a_leader():
     # lane-2 car at x=0 pushed 0.8 m towards lane 1; a lane-1 driver 6 m behind it, its own leader far ahead
     x, lane = np.array([0.0, -6.0, 30.0]), np.array([2, 1, 1])
     y = LANES[lane] + np.array([-0.8, 0.0, 0.0])
-    common = dict(x=x, y=y, psi=np.zeros(3), lane=lane, lane_center_y=LANES[lane], percept_m=np.zeros(3),
+    common = dict(x=x, y=y, psi=np.zeros(3), lane=lane, lane_y=LANES, percept_m=np.zeros(3),
                   lane_width_m=3.0, length_m=4.0, width_m=1.8, coop_range_m=50.0)
-    lead = drv.leader_distance(x, y, np.zeros(3), lane, 4.0, 1.8)
-    who, d = drv.intrusion_leaders(np.random.default_rng(0), p_coop=np.ones(3), lead_dist=lead, **common)
+    lead = ref.leader_distance(x, y, np.zeros(3), lane, 4.0, 1.8)
+    who, d = drv.intrusion_leaders([np.random.default_rng(0)], p_coop=np.ones(3), **common)
     assert who.tolist() == [-1, 0, -1] and 0 < d[1] < lead[1]
-    who, _ = drv.intrusion_leaders(np.random.default_rng(0), p_coop=np.zeros(3), lead_dist=lead, **common)
+    who, _ = drv.intrusion_leaders([np.random.default_rng(0)], p_coop=np.zeros(3), **common)
     assert (who == -1).all()  # no footprint overlap, p_c = 0
     # centred again: no longer a candidate for anyone
     common["y"] = LANES[lane]
-    who, _ = drv.intrusion_leaders(np.random.default_rng(0), p_coop=np.ones(3), lead_dist=lead, **common)
+    who, _ = drv.intrusion_leaders([np.random.default_rng(0)], p_coop=np.ones(3), **common)
     assert (who == -1).all()
 
 
@@ -76,11 +77,10 @@ def test_skipped_draws_leave_the_stream_where_the_draws_would():
     drv.skip_draws(skipped, 81)
     assert drawn.random(4).tolist() == skipped.random(4).tolist()
     x, lane = np.array([0.0, -6.0, 30.0]), np.array([2, 1, 1])
-    common = dict(x=x, y=LANES[lane], psi=np.zeros(3), lane=lane, lane_center_y=LANES[lane], p_coop=np.ones(3),
-                  percept_m=np.zeros(3), lead_dist=np.full(3, np.inf), lane_width_m=3.0, length_m=4.0, width_m=1.8,
-                  coop_range_m=50.0)
+    common = dict(x=x, y=LANES[lane], psi=np.zeros(3), lane=lane, lane_y=LANES, p_coop=np.ones(3),
+                  percept_m=np.zeros(3), lane_width_m=3.0, length_m=4.0, width_m=1.8, coop_range_m=50.0)
     a, b = np.random.default_rng(3), np.random.default_rng(3)
-    who, _ = drv.intrusion_leaders(a, **common)  # everyone centred: no intruder, the draws skipped
+    who, _ = drv.intrusion_leaders([a], **common)  # everyone centred: no intruder, the draws skipped
     assert (who == -1).all()
     b.random((3, 3))
     assert a.random() == b.random()
@@ -102,23 +102,17 @@ def test_intrusion_leaders_of_several_scenarios_at_once_are_each_ones_alone():
         lane = rng.integers(0, 3, m)
         x = rng.uniform(-40, 40, m)
         y = LANES[lane] + rng.uniform(-1.4, 1.4, m)
-        common = dict(x=x, y=y, psi=rng.uniform(-0.1, 0.1, m), lane=lane, lane_center_y=LANES[lane],
+        common = dict(x=x, y=y, psi=rng.uniform(-0.1, 0.1, m), lane=lane, lane_y=LANES,
                       p_coop=rng.uniform(0.3, 1, m), percept_m=rng.uniform(0, 0.5, m), lane_width_m=3.0,
                       length_m=4.0, width_m=1.8, coop_range_m=50.0)
-        lead = drv.leader_distance(x, common["y"], common["psi"], lane, 4.0, 1.8)
         u = rng.random((m, m))
-        alone.append(drv.intrusion_leaders(None, lead_dist=lead, u=u, **common))
-        parts.append((common, lead, u))
+        alone.append(drv.intrusion_leaders(None, u=[u], **common))
+        parts.append((common, u))
     assert sum((o >= 0).sum() for o, _ in alone) >= 3  # the case is exercised
-    sizes = [len(c["x"]) for c, _, _ in parts]
-    off = np.cumsum([0, *sizes])
-    joined = {k: np.concatenate([c[k] for c, _, _ in parts]) if isinstance(parts[0][0][k], np.ndarray)
+    off = np.cumsum([0, *(len(c["x"]) for c, _ in parts)])
+    joined = {k: np.concatenate([c[k] for c, _ in parts]) if k != "lane_y" and isinstance(parts[0][0][k], np.ndarray)
               else parts[0][0][k] for k in parts[0][0]}
-    u = np.full((off[-1], off[-1]), np.nan)  # only the diagonal blocks may be read
-    for (_, _, ui), lo, hi in zip(parts, off[:-1], off[1:], strict=True):
-        u[lo:hi, lo:hi] = ui
-    who, d = drv.intrusion_leaders(None, lead_dist=np.concatenate([lead for _, lead, _ in parts]), u=u,
-                                   group=np.repeat(np.arange(3), sizes), **joined)
+    who, d = drv.intrusion_leaders(None, u=[u for _, u in parts], off=off, **joined)
     for (o, dd), lo, hi in zip(alone, off[:-1], off[1:], strict=True):
         assert np.array_equal(who[lo:hi], np.where(o >= 0, o + lo, -1)) and np.array_equal(d[lo:hi], dd)
 
@@ -171,15 +165,6 @@ def test_left_is_preferred_and_the_lowest_lane_is_per_car():
 @pytest.mark.parametrize("n", [0, 1])
 def test_tiny_inputs(n):
     assert len(changes(np.zeros(n), np.ones(n), np.zeros(n))) == n
-
-
-@pytest.mark.parametrize("n", [5, 60, 399, 400, 1000])
-def test_lane_order_is_lexsort_by_lane_then_x(n):
-    rng = np.random.default_rng(n)
-    x = np.round(rng.uniform(0, 100, n), 0)  # many ties: equal x go by index, as lexsort's
-    lane = rng.integers(0, 50, n)
-    assert np.array_equal(drv.lane_order(x, lane), np.lexsort((x, lane)))
-    assert np.array_equal(drv.x_ranks(x), np.argsort(np.argsort(x, kind="stable"), kind="stable"))
 
 
 def _changes_by_hand(x, lane, v, v_des, attempt, movable, lo, hi, gap, group, leader_range=20.0, length=4.0):

@@ -1,0 +1,303 @@
+"""Compiled loops of the per-step hot path (numba): the lane changer, the ego's yielders, the grid and the
+minimum distance, for one scenario or K laid end to end.
+
+Each kernel does, car by car, exactly the arithmetic of the numpy code it replaced — the same operations in
+the same order on the same doubles, IEEE without fast-math (numba never contracts ``a * b + c``) — so the
+episodes of benchmark version 2 are unchanged bit for bit (the trajectory hashes and the difficulty
+fingerprint, and ``tests/test_kernels.py`` against the numpy formulas on random scenes). Where numpy's own
+vectorised functions give other doubles than the C library (``arctan2``, ``power``), that part stays in numpy
+outside the kernel; ``cos``, ``sin``, ``hypot`` and ``sqrt`` are the C library's in both (tested).
+
+Why: at K = 1 every numpy call costs about a microsecond whatever its size, and a step of the drivers layer
+and the observation made several hundred of them. Compiled once per machine (``cache=True``: the first
+import after an install compiles for a few seconds, later ones load the cache).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_JIT = {"cache": True, "nogil": True}
+
+
+@njit(**_JIT)
+def lane_change_targets(x, lane, lane_key, v, v_des, attempt, movable, lane_lo, lane_hi, gap_m, leader_range_m,
+                        length_m):  # pragma: no cover - compiled
+    """``drivers.lane_change_targets`` (its docstring), with ``lane_lo`` one value per movable car."""
+    n, m = x.shape[0], movable.shape[0]
+    target = np.full(m, -1, dtype=np.int64)
+    if m == 0:
+        return target
+    # every car keyed by (lane key, rank of x; equal x by index), as exact integers: a car's same-lane leader
+    # is the next key of its lane, its side lane's leader the first key at or after (side lane, its rank)
+    by_x = np.argsort(x, kind="mergesort")
+    rank = np.empty(n, dtype=np.int64)
+    for r in range(n):
+        rank[by_x[r]] = r
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        keys[i] = lane_key[i] * (n + 1) + rank[i]
+    order = np.argsort(keys)  # (distinct keys)
+    place = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        place[order[p]] = p
+    sorted_keys = keys[order]
+    for i in range(m):
+        if not movable[i]:
+            continue
+        p = place[i]
+        lead_gap, lead_v = np.inf, np.inf
+        if p + 1 < n and lane_key[order[p + 1]] == lane_key[i]:
+            lead = order[p + 1]
+            lead_gap = x[lead] - x[i] - length_m
+            lead_v = v[lead]
+        slow = lead_gap < leader_range_m and lead_v <= min(v_des[i], v[i])
+        if not (attempt[i] or slow):
+            continue
+        li, lo, xi, vi = lane[i], lane_lo[i], x[i], v[i]
+        for side in (-1, 1):  # right, then left: left is preferred (it overrides)
+            s_lane = li + side
+            if not (lo <= s_lane <= lane_hi and lo <= li <= lane_hi):
+                continue
+            s_key = lane_key[i] + side
+            j = np.searchsorted(sorted_keys, s_key * (n + 1) + rank[i])  # the side leader (or level car)
+            has_f = j < n and lane_key[order[j]] == s_key
+            has_r = j > 0 and lane_key[order[j - 1]] == s_key
+            if has_f and not x[order[j]] - xi > gap_m:
+                continue
+            if has_r and not xi - x[order[j - 1]] > gap_m:
+                continue
+            slow_ok = slow and (not has_r or v[order[j - 1]] <= vi + 1.0) and (not has_f or v[order[j]] > lead_v)
+            if attempt[i] or slow_ok:
+                target[i] = s_lane
+    return target
+
+
+@njit(**_JIT)
+def _circles_min_d2(ax, ay, ca, sa, bx, by, cb, sb, k0, k2):  # pragma: no cover - compiled
+    """Smallest squared distance between the 3 circles of two cars (centres, heading cosines and sines;
+    circle offsets (k0, 0, k2)), each circle centre computed as ``geometry`` computes it."""
+    best = np.inf
+    for a in range(3):
+        ka = k0 if a == 0 else (0.0 if a == 1 else k2)
+        px, py = ax + ka * ca, ay + ka * sa
+        for b in range(3):
+            kb = k0 if b == 0 else (0.0 if b == 1 else k2)
+            dx = (bx + kb * cb) - px
+            dy = (by + kb * sb) - py
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+    return best
+
+
+@njit(**_JIT)
+def _distance(d2, radius):  # pragma: no cover - compiled
+    return max(math.sqrt(d2) - 2.0 * radius, 0.0)
+
+
+@njit(**_JIT)
+def min_distances(off, x, y, psi, ego_x, ego_y, ego_cos, ego_sin, offset, radius):  # pragma: no cover - compiled
+    """Each scenario's smallest 3-circle distance from its ego to its cars (``off``: where each scenario's
+    cars start; inf: none; ``geometry.circle_layout``'s circles)."""
+    k = ego_x.shape[0]
+    out = np.full(k, np.inf)
+    for s in range(k):
+        ex, ey, ec, es = ego_x[s], ego_y[s], ego_cos[s], ego_sin[s]
+        best = np.inf
+        for i in range(off[s], off[s + 1]):
+            best = min(best, _circles_min_d2(ex, ey, ec, es, x[i], y[i], math.cos(psi[i]), math.sin(psi[i]),
+                                             -offset, offset))
+        out[s] = _distance(best, radius)
+    return out
+
+
+@njit(**_JIT)
+def _same_lane_leader(i, lo, hi, x, lane):  # pragma: no cover - compiled
+    """Car i's nearest car ahead in its lane among cars lo … hi − 1 (by x, then index; −1: none), as
+    ``drivers.same_lane_leader`` orders them."""
+    best = -1
+    for j in range(lo, hi):
+        if j == i or lane[j] != lane[i]:
+            continue
+        if x[j] > x[i] or (x[j] == x[i] and j > i):
+            if best < 0 or x[j] < x[best] or (x[j] == x[best] and j < best):
+                best = j
+    return best
+
+
+@njit(**_JIT)
+def yielders(off, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego_x, ego_y, ego_lane, ego_y_lo, ego_y_hi,
+             ego_cos, ego_sin, lane_width_m, length_m, width_m, coop_range_m, reach_e,
+             reach_a):  # pragma: no cover - compiled
+    """``drivers.yielders`` for K scenarios laid end to end (``off``; the ego's values per scenario, the p_c
+    draws ``u``), the same-lane leaders found within each scenario; and whether each scenario has a car
+    intruding towards a neighbour lane (``drivers.intrusion_leaders``' test: its reach
+    ``|t| + reach_e·|sin(ψ + reach_a)|`` beyond half a lane width less the scenario's widest λ_p).
+
+    Returns (yields to its ego, body distance to the ego (inf: not a candidate), scenario intruded), and per
+    car its reach and its lane's centre (for :func:`intrusion_leaders`).
+    """
+    n, k = x.shape[0], ego_x.shape[0]
+    radius = 1.01 * width_m / 2.0
+    offset = 1.01 * length_m / 2.0 - radius
+    half_w = 0.5 * width_m
+    lanes = lane_y.shape[0]
+    yields = np.zeros(n, dtype=np.bool_)
+    d_ego = np.full(n, np.inf)
+    reach = np.empty(n)
+    lane_c = np.empty(n)
+    intruded = np.zeros(k, dtype=np.bool_)
+    for s in range(k):
+        lo, hi = off[s], off[s + 1]
+        widest = -np.inf
+        for i in range(lo, hi):
+            widest = max(widest, percept_m[i])
+        ex, ey, el = ego_x[s], ego_y[s], ego_lane[s]
+        for i in range(lo, hi):
+            lc = lane_c[i] = lane_y[min(max(lane[i], 0), lanes - 1)]
+            reach[i] = abs(y[i] - lc) + reach_e * abs(math.sin(psi[i] + reach_a))
+            if reach[i] > lane_width_m / 2 - widest:
+                intruded[s] = True
+            dx = ex - x[i]
+            if not (abs(lane[i] - el) == 1 and dx > 0.0 and math.hypot(dx, ey - y[i]) <= coop_range_m):
+                continue
+            half = 0.5 * lane_width_m + percept_m[i]
+            if not (ego_y_hi[s] > lc - half and ego_y_lo[s] < lc + half):  # perceives the ego
+                continue
+            forced = ego_y_hi[s] > y[i] - half_w and ego_y_lo[s] < y[i] + half_w  # footprint overlap
+            if not (forced or u[i] < p_coop[i]):
+                continue
+            c, sn = math.cos(psi[i]), math.sin(psi[i])
+            d = _distance(_circles_min_d2(ex, ey, ego_cos[s], ego_sin[s], x[i], y[i], c, sn, -offset, offset),
+                          radius)
+            d_ego[i] = d
+            yields[i] = d < min(_leader_distance(i, lo, hi, x, y, psi, lane, c, sn, -offset, offset, radius),
+                                coop_range_m)
+    return yields, d_ego, intruded, reach, lane_c
+
+
+@njit(**_JIT)
+def _leader_distance(i, lo, hi, x, y, psi, lane, c, sn, k0, k2, radius):  # pragma: no cover - compiled
+    """Body distance of car i (heading cosine and sine c, sn) to its same-lane leader among cars lo … hi − 1
+    (inf: none)."""
+    j = _same_lane_leader(i, lo, hi, x, lane)
+    if j < 0:
+        return np.inf
+    return _distance(_circles_min_d2(x[i], y[i], c, sn, x[j], y[j], math.cos(psi[j]), math.sin(psi[j]), k0, k2),
+                     radius)
+
+
+@njit(**_JIT)
+def intrusion_leaders(off, drawn, u, u_off, x, y, psi, lane, lane_c, reach, p_coop, percept_m, lane_width_m,
+                      length_m, width_m, coop_range_m):  # pragma: no cover - compiled
+    """``drivers.intrusion_leaders`` (its docstring) for the scenarios ``drawn`` of K laid end to end
+    (``off``), each with its per-pair draws in ``u`` from ``u_off[s]`` on, row-major (watcher, intruder) as
+    ``rng.random((n, n))`` gives them; the same-lane leaders found within each scenario.
+
+    Returns, per car, the intruder it follows (−1: none) and the body distance to it (inf: none).
+    """
+    n = x.shape[0]
+    radius = 1.01 * width_m / 2.0
+    offset = 1.01 * length_m / 2.0 - radius
+    leader = np.full(n, -1, dtype=np.int64)
+    dist_out = np.full(n, np.inf)
+    for s in range(off.shape[0] - 1):
+        lo, hi = off[s], off[s + 1]
+        if not drawn[s]:
+            continue
+        size = hi - lo
+        widest = -np.inf
+        for i in range(lo, hi):
+            widest = max(widest, percept_m[i])
+        for i in range(lo, hi):  # the watcher
+            best, best_j = np.inf, -1
+            ci, si = math.cos(psi[i]), math.sin(psi[i])
+            for j in range(lo, hi):  # the intruder: candidates in ascending order, a tie to the later one
+                if not reach[j] > lane_width_m / 2 - widest:
+                    continue
+                dx = x[j] - x[i]
+                dy = y[j] - y[i]
+                dist = math.hypot(dx, dy)
+                if not (dx > 0.0 and dist <= coop_range_m and lane[j] != lane[i] and abs(dy) < lane_width_m
+                        and dist - width_m > 1.0 and reach[j] > lane_width_m / 2 - percept_m[i]):
+                    continue
+                risk = reach[j] > lane_width_m - (abs(y[i] - lane_c[i]) + width_m / 2)
+                if not (risk or u[u_off[s] + (i - lo) * size + (j - lo)] < p_coop[i]):
+                    continue
+                d = _distance(_circles_min_d2(x[i], y[i], ci, si, x[j], y[j], math.cos(psi[j]), math.sin(psi[j]),
+                                              -offset, offset), radius)
+                if d <= best:
+                    best, best_j = d, j
+            if best_j >= 0 and best < min(_leader_distance(i, lo, hi, x, y, psi, lane, ci, si, -offset, offset,
+                                                           radius), coop_range_m):
+                leader[i], dist_out[i] = best_j, best
+    return leader, dist_out
+
+
+@njit(**_JIT)
+def lateral_pd(offset_m, heading_rad, speed, bias_draw, dt, kp, kd, bias_m, accel_max):  # pragma: no cover
+    """``drivers.lateral_step`` but for its arctan2 (numpy's differs from the C library's): the new offset,
+    the new lateral velocity, the longitudinal speed floored at 1e−9 and whether it is above 0.4 m/s."""
+    n = offset_m.shape[0]
+    offset = np.empty(n)
+    v_t2 = np.empty(n)
+    v_s_floor = np.empty(n)
+    moving = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        v_s = speed[i] * math.cos(heading_rad[i])
+        v_t = speed[i] * math.sin(heading_rad[i])
+        a = min(max(-kp * (offset_m[i] + bias_m * bias_draw[i]) - kd * v_t, -accel_max), accel_max)
+        offset[i] = offset_m[i] + v_t * dt + 0.5 * a * dt * dt
+        v_t2[i] = v_t + a * dt
+        v_s_floor[i] = max(v_s, 1e-9)
+        moving[i] = v_s > 0.4
+    return offset, v_t2, v_s_floor, moving
+
+
+@njit(**_JIT)
+def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lane, lanes, fov_cells, cell_m,
+               reach_m, max_span, length_m, width_m, start_x, end_x, deadend_x, inv_speed, inv_lane_width,
+               inv_pi):  # pragma: no cover - compiled
+    """``ObservationBuilder.grids`` into ``g`` (K, 4, 3, n_cells) float32, zeros: the walls and the ego's
+    body in the occupancy channel, then each scenario's cars (``off``) within ``reach_m`` of its ego along
+    the road, in order (a later car overwrites an earlier one's cell), each over at most ``max_span`` cells."""
+    f = fov_cells
+    n_cells = g.shape[3]
+    two_pi = 2.0 * np.pi
+    for s in range(ego_x.shape[0]):
+        ex, el, ep = ego_x[s], ego_lane[s], ego_psi[s]
+        j_start = math.ceil(f + (start_x - ex) / cell_m)
+        j_end = math.floor(f + (end_x - ex) / cell_m)
+        j_dead = math.floor(f + (deadend_x - ex) / cell_m)
+        body = math.floor((0.5 * length_m * abs(math.cos(ep)) + 0.5 * width_m * abs(math.sin(ep))) / cell_m)
+        for c in range(3):
+            ln = el + 1 - c
+            valid = 0 <= ln < lanes
+            first = j_start if valid else n_cells
+            last = (j_dead if ln == 0 else j_end) if valid else -1
+            for j in range(n_cells):
+                if j < first or j > last or (c == 1 and abs(j - f) <= body):
+                    g[s, 0, c, j] = 1.0
+        for i in range(off[s], off[s + 1]):
+            dx = x[i] - ex
+            col = 1 - (lane[i] - el)
+            if not (0 <= col <= 2 and abs(dx) <= reach_m):
+                continue
+            p = psi[i]
+            ohx = 0.5 * length_m * abs(math.cos(p)) + 0.5 * width_m * abs(math.sin(p))
+            lo = max(math.ceil(f + (dx - ohx) / cell_m), 0)
+            hi = min(math.floor(f + (dx + ohx) / cell_m), n_cells - 1, lo + max_span - 1)
+            if hi < lo:
+                continue
+            rel_v = min(max((v[i] - ego_v[s]) * inv_speed, -1.0), 1.0)
+            rel_y = (y[i] - ego_y[s]) * inv_lane_width
+            rel_h = ((p - ep + np.pi) % two_pi - np.pi) * inv_pi
+            for j in range(lo, hi + 1):
+                g[s, 0, col, j] = 1.0
+                g[s, 1, col, j] = rel_v
+                g[s, 2, col, j] = rel_y
+                g[s, 3, col, j] = rel_h

@@ -1,0 +1,165 @@
+"""The compiled kernels give, bit for bit, what the numpy formulation of benchmark version 2 gives
+(``reference_drivers``), on random scenes: same cars chosen, same doubles — so no episode changed."""
+
+import math
+
+import numpy as np
+import pytest
+import reference_drivers as ref
+from numba import njit
+
+from densesumo import drivers as drv
+from densesumo import geometry
+from densesumo.world import min_distances
+
+LANES = np.array([-7.5, -4.5, -1.5])
+
+
+def test_the_c_library_math_the_kernels_use_equals_numpys():
+    # the kernels call cos, sin, hypot and sqrt car by car; numpy's vectorised versions must give the same
+    # doubles on this machine, or the kernels would not reproduce benchmark version 2's episodes
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(0, 2, 200_000), rng.normal(0, 30, 200_000)
+
+    @njit
+    def each(a, b):
+        out = np.empty((4, len(a)))
+        for i in range(len(a)):
+            out[0, i], out[1, i] = math.cos(a[i]), math.sin(a[i])
+            out[2, i], out[3, i] = math.hypot(a[i], b[i]), math.sqrt(abs(b[i]))
+        return out
+
+    got = each(a, b)
+    assert np.array_equal(got, np.stack([np.cos(a), np.sin(a), np.hypot(a, b), np.sqrt(np.abs(b))]))
+    wrapped = ((a + np.pi) % (2 * np.pi) - np.pi)
+
+    @njit
+    def wrap(a):
+        out = np.empty(len(a))
+        for i in range(len(a)):
+            out[i] = (a[i] + np.pi) % (2.0 * np.pi) - np.pi
+        return out
+
+    assert np.array_equal(wrap(a), wrapped)
+
+
+def _scene(rng, n, offsets=1.4):
+    lane = rng.integers(0, 3, n)
+    return dict(x=np.round(rng.uniform(-45, 45, n), int(rng.integers(0, 3))), lane=lane,
+                y=LANES[lane] + rng.uniform(-offsets, offsets, n),
+                psi=np.where(rng.random(n) < 0.5, 0.0, rng.uniform(-0.3, 0.3, n)),
+                p_coop=rng.uniform(0, 1, n), percept_m=rng.uniform(0, 0.6, n))
+
+
+def test_yielders_equal_the_numpy_formulation():
+    rng = np.random.default_rng(1)
+    yields = 0
+    for _ in range(400):
+        n = int(rng.integers(0, 40))
+        s = _scene(rng, n)
+        ego_y, ego_psi = float(rng.uniform(-7.5, -3.0)), float(rng.uniform(-0.4, 0.4))
+        h = geometry.half_extent_y(ego_psi, 4.0, 1.8)
+        ego = dict(ego_x=float(rng.uniform(-5, 5)), ego_y=ego_y, ego_psi=ego_psi,
+                   ego_lane=int(np.floor((ego_y + 7.5) / 3.0 + 0.5)), ego_y_lo=ego_y - h, ego_y_hi=ego_y + h)
+        u = rng.random(n)
+        common = dict(x=s["x"], y=s["y"], psi=s["psi"], lane=s["lane"], p_coop=s["p_coop"], percept_m=s["percept_m"],
+                      lane_width_m=3.0, length_m=4.0, width_m=1.8, coop_range_m=30.0, u=u, **ego)
+        got = drv.yielders(None, lane_y=LANES, **common)
+        want = ref.yielders(None, lane_center_y=LANES[np.clip(s["lane"], 0, 2)], **common)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        yields += int(got[0].sum())
+    assert yields > 50  # the case is exercised
+
+
+def test_intrusion_leaders_equal_the_numpy_formulation():
+    rng = np.random.default_rng(2)
+    follows = 0
+    for _ in range(200):
+        sizes = rng.integers(0, 30, int(rng.integers(1, 5)))
+        off = np.cumsum([0, *sizes])
+        s = _scene(rng, int(off[-1]))
+        common = dict(x=s["x"], y=s["y"], psi=s["psi"], lane=s["lane"], p_coop=s["p_coop"], percept_m=s["percept_m"],
+                      lane_width_m=3.0, length_m=4.0, width_m=1.8, coop_range_m=30.0)
+        seeds = rng.integers(0, 2**32, len(sizes))
+        mine = [np.random.default_rng(q) for q in seeds]
+        got = drv.intrusion_leaders(mine, lane_y=LANES, off=off, **common)
+        theirs = [np.random.default_rng(q) for q in seeds]
+        group = np.repeat(np.arange(len(sizes)), sizes)
+        lead = ref.leader_distance(s["x"], s["y"], s["psi"], drv.group_lanes(s["lane"], group), 4.0, 1.8)
+        lane_c = LANES[np.clip(s["lane"], 0, 2)]
+        for i, lo, hi in zip(range(len(sizes)), off[:-1], off[1:], strict=True):  # each scenario alone
+            part = {k: a[lo:hi] for k, a in common.items() if isinstance(a, np.ndarray)}
+            scalars = {k: a for k, a in common.items() if not isinstance(a, np.ndarray)}
+            who, d = ref.intrusion_leaders(theirs[i], lane_center_y=lane_c[lo:hi], lead_dist=lead[lo:hi], **part,
+                                           **scalars)
+            assert np.array_equal(got[0][lo:hi], np.where(who >= 0, who + lo, -1))
+            assert np.array_equal(got[1][lo:hi], d)
+            follows += int((who >= 0).sum())
+        for a, b in zip(mine, theirs, strict=True):  # each stream moved on the same (drawn or skipped)
+            assert a.random() == b.random()
+    assert follows > 20
+
+
+def test_lane_changer_equals_the_numpy_formulation():
+    rng = np.random.default_rng(3)
+    changes = 0
+    for _ in range(1500):
+        k = int(rng.integers(1, 5))
+        sizes = rng.integers(0, 30, k)
+        m = int(sizes.sum())
+        n = m + 2 * k  # each scenario's ego and blocker: seen only
+        x = np.round(rng.uniform(0, 150, n), int(rng.integers(0, 3)))  # ties too
+        lanes = int(rng.integers(2, 5))
+        lane, v = rng.integers(0, lanes, n), np.round(rng.uniform(0, 8, n), 1)
+        args = dict(x=x, lane=lane, v=v, v_des=rng.uniform(0, 8, m), attempt=rng.random(m) < 0.3,
+                    movable=rng.random(m) < 0.8, lane_hi=lanes - 1, gap_m=float(rng.choice([4.0, 8.0, 12.0])),
+                    lane_lo=rng.integers(0, 2, m) if rng.random() < 0.5 else int(rng.integers(0, 2)),
+                    group=None if k == 1 else np.concatenate([np.repeat(np.arange(k), sizes), np.arange(k),
+                                                              np.arange(k)]))
+        got = drv.lane_change_targets(**args)
+        assert np.array_equal(got, ref.lane_change_targets(**args))
+        changes += int((got >= 0).sum())
+    assert changes > 1000
+
+
+def test_lateral_step_equals_the_numpy_formulation():
+    rng = np.random.default_rng(4)
+    n = 5000
+    t, phi = rng.uniform(-1, 1, n), rng.uniform(-0.2, 0.2, n)
+    v = np.where(rng.random(n) < 0.2, 0.3, rng.uniform(0, 9, n))  # some below 0.4 m/s: heading 0
+    for _ in range(5):
+        u = rng.random(n)
+        got = drv.lateral_step(t, phi, v, u, 0.2, 3.0, 2.0, 0.2, 1.034)
+        want = ref.lateral_step(t, phi, v, u, 0.2, 3.0, 2.0, 0.2, 1.034)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        t, phi = got
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_min_distance_is_the_smallest_over_every_car(k):
+    rng = np.random.default_rng(5)
+
+    class Ego:
+        def __init__(self):
+            self.x, self.y, self.psi = rng.uniform(-5, 5), rng.uniform(-7, -2), rng.uniform(-0.5, 0.5)
+
+    for _ in range(100):
+        egos = [Ego() for _ in range(k)]
+        cars = []
+        for _ in range(k):
+            n = int(rng.integers(0, 12))
+            cars.append((rng.uniform(-20, 20, n), rng.uniform(-12, 4, n), rng.uniform(-0.5, 0.5, n)))
+        cfg = type("Cfg", (), {"vehicle_length_m": 4.0, "vehicle_width_m": 1.8})
+        got = min_distances(egos, cars, cfg)
+        for e, (x, y, psi), d in zip(egos, cars, got, strict=True):
+            want = float(geometry.circle_distance(e.x, e.y, e.psi, x, y, psi).min()) if len(x) else math.inf
+            assert d == want
+
+
+def test_min_distance_sees_a_car_two_lanes_over_nearer_than_one_ahead():
+    # benchmark version 2 measured only cars within ±6 m across the road once one of them was nearer than
+    # 5.9 m; a car 6.1 m to the side (4.28 m away) is nearer than one 9.2 m ahead (5.18 m away)
+    ego = type("Ego", (), {"x": 0.0, "y": 0.0, "psi": 0.0})
+    cfg = type("Cfg", (), {"vehicle_length_m": 4.0, "vehicle_width_m": 1.8})
+    d = min_distances([ego], [(np.array([7.0 + 2.222, 0.0]), np.array([0.0, 6.1]), np.zeros(2))], cfg)[0]
+    assert d == pytest.approx(6.1 - 1.818)
