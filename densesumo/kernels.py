@@ -301,3 +301,32 @@ def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lan
                 g[s, 1, col, j] = rel_v
                 g[s, 2, col, j] = rel_y
                 g[s, 3, col, j] = rel_h
+
+
+@njit(**_JIT)
+def scene_lane_changes(off, g, x, lane, v, alive, ctrl, vmax, u, p_attempt, ego_x, ego_lane, ego_v, inner_m, escape,
+                       target_lane, half_len_m, deadend_x, lane_hi, gap_m, length_m):  # pragma: no cover - compiled
+    """``traffic._random_lane_changes``' targets for K scenarios laid end to end (``off``; registry positions
+    ``g`` into ``alive``, ``ctrl`` and ``vmax``): each car attempts with its draw ``u`` < ``p_attempt``, may
+    move if within ``inner_m`` of its ego along the road, alive and not yielding, down to lane 0 if it may
+    escape past the deadend (else lane 1); each scenario's ego and blocker (stopped, just past the lane end)
+    are there to be seen. Returns the target lane per car (−1: none; :func:`lane_change_targets`)."""
+    m, k = x.shape[0], ego_x.shape[0]
+    n = m + 2 * k
+    xs, lanes, vs = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+    keys = np.empty(n, dtype=np.int64)
+    v_des, lo = np.empty(m), np.empty(m, dtype=np.int64)
+    attempt, movable = np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.bool_)
+    for s in range(k):
+        for i in range(off[s], off[s + 1]):
+            xs[i], lanes[i], vs[i] = x[i], lane[i], v[i]
+            keys[i] = s * 64 + lane[i] + 1  # (drivers.group_lanes: no scenario sees another's cars)
+            gi = g[i]
+            v_des[i] = vmax[gi]
+            attempt[i] = u[i] < p_attempt
+            movable[i] = abs(x[i] - ego_x[s]) < inner_m and alive[gi] and not ctrl[gi]
+            lo[i] = 0 if escape and lane[i] == target_lane and x[i] - half_len_m > deadend_x else 1
+        e, b = m + s, m + k + s
+        xs[e], lanes[e], vs[e], keys[e] = ego_x[s], ego_lane[s], ego_v[s], s * 64 + ego_lane[s] + 1
+        xs[b], lanes[b], vs[b], keys[b] = deadend_x + half_len_m, 0, 0.0, s * 64 + 1
+    return lane_change_targets(xs, lanes, keys, vs, v_des, attempt, movable, lo, lane_hi, gap_m, 20.0, length_m)

@@ -550,27 +550,18 @@ def _random_lane_changes(reg: _Registries, sc: Scene, dt: float) -> None:
     n = fs.bounds[-1]
     if not n:
         return
-    cat = fs.cat
-    x, lane, v = sc.x, sc.lane, sc.v
+    x = sc.x
     g = sc.idx + fs.starts(reg.slots)
-    attempt = cat([t._lane_change_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
-                   for t, f in zip(ts, frames, strict=True)]) < cfg.lane_change_rate_per_s * dt
-    # only cars whose side-lane neighbours are surely in the frame (context radius) may change
-    ego_x = fs.per_element([t.ego.x for t in ts])
-    inner = np.abs(x - ego_x) < t0.sumo_cfg.context_radius_m - 2.0 * cfg.lane_change_gap_m
-    movable = inner & reg.alive[g] & ~reg.ctrl[g]
-    lowest = np.where(cfg.escape_past_deadend & (lane == road.target_lane) & (x - half > road.deadend_x), 0, 1)
-    # the ego and the authors' blocker (stopped, just past the lane end) of each scenario are there to be
-    # seen: appended after all the cars (within a scenario, after its cars, as alone)
-    k = fs.k
-    group = None if k == 1 else np.concatenate([fs.of, np.arange(k), np.arange(k)])
-    target = drv.lane_change_targets(
-        x=np.concatenate([x, [t.ego.x for t in ts], np.full(k, road.deadend_x + half)]),
-        lane=np.concatenate([lane, [f.ego_lane for f in frames], np.zeros(k, dtype=lane.dtype)]),
-        v=np.concatenate([v, [t.ego.v for t in ts], np.zeros(k)]),
-        v_des=reg.vmax[g], attempt=attempt, movable=movable, lane_lo=lowest, lane_hi=cfg.lanes - 1,
-        gap_m=cfg.lane_change_gap_m, length_m=cfg.vehicle_length_m, group=group,
-    )
+    u = fs.cat([t._lane_change_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
+                for t, f in zip(ts, frames, strict=True)])
+    ego_x, ego_v = np.array([(t.ego.x, t.ego.v) for t in ts]).T
+    # only cars whose side-lane neighbours are surely in the frame (context radius) may change; the ego and
+    # the authors' blocker (stopped, just past the lane end) of each scenario are there to be seen
+    inner_m = t0.sumo_cfg.context_radius_m - 2.0 * cfg.lane_change_gap_m
+    target = kernels.scene_lane_changes(
+        np.asarray(fs.off), g, x, sc.lane, sc.v, reg.alive, reg.ctrl, reg.vmax, u, cfg.lane_change_rate_per_s * dt,
+        ego_x, np.array([f.ego_lane for f in frames]), ego_v, inner_m, cfg.escape_past_deadend, road.target_lane, half,
+        road.deadend_x, cfg.lanes - 1, cfg.lane_change_gap_m, cfg.vehicle_length_m)
     leave = target == 0
     if leave.any():
         gone = g[leave]
