@@ -112,8 +112,7 @@ class BufferedStream:
 def yielders(
     rng: np.random.Generator | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, ego_x: float, ego_y: float, ego_psi: float,
-    ego_lane: int, ego_y_lo: float, ego_y_hi: float, lane_width_m: float, length_m: float, width_m: float,
-    coop_range_m: float, u: np.ndarray | None = None,
+    lane_width_m: float, length_m: float, width_m: float, coop_range_m: float, u: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mask of the drivers of one scenario that yield to the ego this step, and their body distance to it
     (inf: not a candidate). ``lane_y``: the road's lane centres.
@@ -126,12 +125,19 @@ def yielders(
     """
     n = len(x)
     u = rng.random(n) if u is None else u
-    mask, d, _, _, _ = kernels.yielders(
-        np.array([0, n]), *_floats(x, y, psi), np.asarray(lane, dtype=np.int64), _floats(lane_y)[0],
-        *_floats(p_coop, percept_m, u), *_floats([ego_x], [ego_y]), np.array([ego_lane], dtype=np.int64),
-        *_floats([ego_y_lo], [ego_y_hi], [math.cos(ego_psi)], [math.sin(ego_psi)]), lane_width_m, length_m, width_m,
-        coop_range_m, *reach_constants(length_m, width_m))
+    mask, d, _ = kernels.yielders(
+        np.array([0, n]), np.arange(n), *_floats(x, y, psi), np.asarray(lane, dtype=np.int64),
+        *_floats(lane_y, p_coop, percept_m, u), np.array([[ego_x, ego_y, 0.0, ego_psi]], dtype=np.float64),
+        lane_width_m, length_m, width_m, coop_range_m, *reach_constants(length_m, width_m))
     return mask, d
+
+
+def skip_pair_draws(rngs: list, sizes: list[int]) -> None:
+    """Move each scenario's stream on past the per-pair draws of :func:`intrusion_leaders` that it does not
+    make: ``sizes[s]²`` doubles where there are two cars or more."""
+    for rng, size in zip(rngs, sizes, strict=True):
+        if size >= 2:
+            skip_draws(rng, size * size)
 
 
 def _floats(*arrays) -> list[np.ndarray]:
@@ -147,7 +153,6 @@ def intrusion_leaders(
     rngs: list[np.random.Generator] | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lane_width_m: float, length_m: float,
     width_m: float, coop_range_m: float, off: np.ndarray | None = None, u: list[np.ndarray] | None = None,
-    pre: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Background cars that take an intruding background car of an adjacent lane as their leader.
 
@@ -161,26 +166,22 @@ def intrusion_leaders(
     ``off``: where each scenario's cars start, when the arrays hold several (None: one); a car sees only its
     own scenario's. The per-pair draws: each scenario's ``rngs[s].random((n_s, n_s))`` (watcher, intruder),
     made only where a car intrudes and there are two cars or more, else skipped (:func:`skip_draws`: the
-    stream moves on the same); or given, ``u[s]``. ``pre``: (scenario intruded, reach, lane centre per car)
-    as ``kernels.yielders`` returns them, if the caller has them.
+    stream moves on the same); or given, ``u[s]``.
     """
     n = len(x)
     off = np.array([0, n]) if off is None else np.asarray(off, dtype=np.int64)
     x, y, psi, p_coop, percept_m = _floats(x, y, psi, p_coop, percept_m)
     lane = np.asarray(lane, dtype=np.int64)
-    if pre is None:
-        lane_c = np.asarray(lane_y, dtype=np.float64)[np.clip(lane, 0, len(lane_y) - 1)]
-        e, a = reach_constants(length_m, width_m)
-        reach = np.abs(y - lane_c) + e * np.abs(np.sin(psi + a))
-        widest = np.full(len(off) - 1, -np.inf)
-        for s in range(len(off) - 1):
-            if off[s + 1] > off[s]:
-                widest[s] = percept_m[off[s]:off[s + 1]].max()
-        intruded = np.zeros(len(off) - 1, dtype=bool)
-        hit = np.flatnonzero(reach > lane_width_m / 2 - np.repeat(widest, np.diff(off)))
-        intruded[np.searchsorted(off, hit, side="right") - 1] = True
-    else:
-        intruded, reach, lane_c = pre
+    lane_c = np.asarray(lane_y, dtype=np.float64)[np.clip(lane, 0, len(lane_y) - 1)]
+    e, a = reach_constants(length_m, width_m)
+    reach = np.abs(y - lane_c) + e * np.abs(np.sin(psi + a))
+    widest = np.full(len(off) - 1, -np.inf)
+    for s in range(len(off) - 1):
+        if off[s + 1] > off[s]:
+            widest[s] = percept_m[off[s]:off[s + 1]].max()
+    intruded = np.zeros(len(off) - 1, dtype=bool)
+    hit = np.flatnonzero(reach > lane_width_m / 2 - np.repeat(widest, np.diff(off)))
+    intruded[np.searchsorted(off, hit, side="right") - 1] = True
     drawn = np.zeros(len(off) - 1, dtype=bool)
     u_off = np.zeros(len(off) - 1, dtype=np.int64)
     blocks, at = [], 0
@@ -193,7 +194,7 @@ def intrusion_leaders(
             drawn[s], u_off[s] = True, at
             at += size * size
         elif u is None:
-            skip_draws(rngs[s], size * size)
+            skip_pair_draws([rngs[s]], [size])
     leader, dist = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
     if not blocks:
         return leader, dist

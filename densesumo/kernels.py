@@ -24,6 +24,32 @@ _JIT = {"cache": True, "nogil": True}
 
 
 @njit(**_JIT)
+def near_cars(pos, slot, per_slot, radius_m, lane0_y, lane_width_m):  # pragma: no cover - compiled
+    """The read vehicles whose front bumper ``pos`` (n, 2; SUMO's frame) is within ``radius_m`` of their
+    scenario's ego's (``slot``: each one's scenario; ``per_slot`` (K, 4): the scenario's y offset in SUMO,
+    half car length, ego front bumper x and y): (their indices, centre x — heading along +x —, lane y in the
+    scenario's frame, road lane; ``RoadGeometry.lane_of_y``)."""
+    m = pos.shape[0]
+    keep = np.empty(m, dtype=np.int64)
+    c = 0
+    for i in range(m):
+        s = slot[i]
+        dx = pos[i, 0] - per_slot[s, 2]
+        dy = (pos[i, 1] - per_slot[s, 0]) - per_slot[s, 3]
+        if dx * dx + dy * dy <= radius_m * radius_m:
+            keep[c] = i
+            c += 1
+    x, y, lane = np.empty(c), np.empty(c), np.empty(c, dtype=np.int64)
+    for j in range(c):
+        i = keep[j]
+        s = slot[i]
+        x[j] = pos[i, 0] - per_slot[s, 1]
+        y[j] = pos[i, 1] - per_slot[s, 0]
+        lane[j] = math.floor((y[j] - lane0_y) / lane_width_m + 0.5)
+    return keep[:c], x, y, lane
+
+
+@njit(**_JIT)
 def lane_change_targets(x, lane, lane_key, v, v_des, attempt, movable, lane_lo, lane_hi, gap_m, leader_range_m,
                         length_m):  # pragma: no cover - compiled
     """``drivers.lane_change_targets`` (its docstring), with ``lane_lo`` one value per movable car."""
@@ -130,54 +156,54 @@ def _same_lane_leader(i, lo, hi, x, lane):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def yielders(off, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego_x, ego_y, ego_lane, ego_y_lo, ego_y_hi,
-             ego_cos, ego_sin, lane_width_m, length_m, width_m, coop_range_m, reach_e,
-             reach_a):  # pragma: no cover - compiled
-    """``drivers.yielders`` for K scenarios laid end to end (``off``; the ego's values per scenario, the p_c
-    draws ``u``), the same-lane leaders found within each scenario; and whether each scenario has a car
-    intruding towards a neighbour lane (``drivers.intrusion_leaders``' test: its reach
-    ``|t| + reach_e·|sin(ψ + reach_a)|`` beyond half a lane width less the scenario's widest λ_p).
+def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_width_m, length_m, width_m,
+             coop_range_m, reach_e, reach_a):  # pragma: no cover - compiled
+    """``drivers.yielders`` for K scenarios laid end to end (``off``; each car's driver model at ``g`` in
+    ``p_coop`` and ``percept_m``; its p_c draw ``u``; ``ego`` (K, 4): each scenario's ego x, y, v, ψ), the
+    same-lane leaders found within each scenario; and whether each scenario has a car intruding towards a
+    neighbour lane (``drivers.intrusion_leaders``' test: its reach ``|t| + reach_e·|sin(ψ + reach_a)|``
+    beyond half a lane width less the scenario's widest λ_p).
 
-    Returns (yields to its ego, body distance to the ego (inf: not a candidate), scenario intruded), and per
-    car its reach and its lane's centre (for :func:`intrusion_leaders`).
+    Returns (yields to its ego, body distance to the ego (inf: not a candidate), scenario intruded).
     """
-    n, k = x.shape[0], ego_x.shape[0]
+    n, k = x.shape[0], ego.shape[0]
     radius = 1.01 * width_m / 2.0
     offset = 1.01 * length_m / 2.0 - radius
     half_w = 0.5 * width_m
     lanes = lane_y.shape[0]
     yields = np.zeros(n, dtype=np.bool_)
     d_ego = np.full(n, np.inf)
-    reach = np.empty(n)
-    lane_c = np.empty(n)
     intruded = np.zeros(k, dtype=np.bool_)
     for s in range(k):
         lo, hi = off[s], off[s + 1]
         widest = -np.inf
         for i in range(lo, hi):
-            widest = max(widest, percept_m[i])
-        ex, ey, el = ego_x[s], ego_y[s], ego_lane[s]
+            widest = max(widest, percept_m[g[i]])
+        # the ego as one scenario alone computes it (state.lane_index, geometry.half_extent_y: the same doubles)
+        ex, ey, ep = ego[s, 0], ego[s, 1], ego[s, 3]
+        ec, es = math.cos(ep), math.sin(ep)
+        el = math.floor((ey - lane_y[0]) / lane_width_m + 0.5)
+        h = 0.5 * length_m * abs(es) + 0.5 * width_m * abs(ec)
+        ey_lo, ey_hi = ey - h, ey + h
         for i in range(lo, hi):
-            lc = lane_c[i] = lane_y[min(max(lane[i], 0), lanes - 1)]
-            reach[i] = abs(y[i] - lc) + reach_e * abs(math.sin(psi[i] + reach_a))
-            if reach[i] > lane_width_m / 2 - widest:
+            lc = lane_y[min(max(lane[i], 0), lanes - 1)]
+            if abs(y[i] - lc) + reach_e * abs(math.sin(psi[i] + reach_a)) > lane_width_m / 2 - widest:
                 intruded[s] = True
             dx = ex - x[i]
             if not (abs(lane[i] - el) == 1 and dx > 0.0 and math.hypot(dx, ey - y[i]) <= coop_range_m):
                 continue
-            half = 0.5 * lane_width_m + percept_m[i]
-            if not (ego_y_hi[s] > lc - half and ego_y_lo[s] < lc + half):  # perceives the ego
+            half = 0.5 * lane_width_m + percept_m[g[i]]
+            if not (ey_hi > lc - half and ey_lo < lc + half):  # perceives the ego
                 continue
-            forced = ego_y_hi[s] > y[i] - half_w and ego_y_lo[s] < y[i] + half_w  # footprint overlap
-            if not (forced or u[i] < p_coop[i]):
+            forced = ey_hi > y[i] - half_w and ey_lo < y[i] + half_w  # footprint overlap
+            if not (forced or u[i] < p_coop[g[i]]):
                 continue
             c, sn = math.cos(psi[i]), math.sin(psi[i])
-            d = _distance(_circles_min_d2(ex, ey, ego_cos[s], ego_sin[s], x[i], y[i], c, sn, -offset, offset),
-                          radius)
+            d = _distance(_circles_min_d2(ex, ey, ec, es, x[i], y[i], c, sn, -offset, offset), radius)
             d_ego[i] = d
             yields[i] = d < min(_leader_distance(i, lo, hi, x, y, psi, lane, c, sn, -offset, offset, radius),
                                 coop_range_m)
-    return yields, d_ego, intruded, reach, lane_c
+    return yields, d_ego, intruded
 
 
 @njit(**_JIT)

@@ -22,12 +22,11 @@ PD's handed out in blocks, ``drivers.BufferedStream``: the same doubles in the s
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 
 from densesumo import drivers as drv
-from densesumo import geometry, kernels
+from densesumo import kernels
 from densesumo.config import ScenarioConfig, SumoConfig
 from densesumo.episode import HARD_BRAKE_MPS2
 from densesumo.net import SINGLE, RoadGeometry, SumoNames
@@ -321,17 +320,15 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     lay = _ReadLayout.of(ts)
     rs, reg = lay.read, lay.registries
     pos, v, angle = sim.read_vehicles(lay.ids, angles=t0._read_angles)
-    pos[:, 1] -= lay.y_offset  # into the road's own frame (exact)
-    fronts = [e.front(t._half_len) for t, e in zip(ts, egos, strict=True)]
-    xf, yf = rs.per_element([f[0] for f in fronts]), rs.per_element([f[1] for f in fronts])
-    r = t0.sumo_cfg.context_radius_m
-    near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
+    per_slot = np.array([(t.names.copy.y_offset_m, t._half_len, *e.front(t._half_len))
+                         for t, e in zip(ts, egos, strict=True)])
+    near, x, y_lane, lane, psi_sumo = _near_cars(pos, angle, rs.of, per_slot, t0)
     local = lay.local[near]  # registry index within its scenario
     g = local + lay.reg_start[near]  # and in the registries laid end to end
     ns = Slots(np.bincount(rs.of[near], minlength=rs.k).tolist())
-    pos, v, angle = pos[near], v[near], None if angle is None else angle[near]
-    x, y_lane, psi = _centres(pos, angle, lay.half[near], reg.cat([t._lat_psi for t in ts])[g])
-    lane = t0.road.lane_of_y(y_lane)  # the lane SUMO holds it in; the offset does not change it (one road)
+    v = v[near]
+    psi = reg.cat([t._lat_psi for t in ts])[g]
+    psi = psi if psi_sumo is None else psi_sumo + psi
     y = y_lane + reg.cat([t._lat_t for t in ts])[g]
     yielding = reg.cat([t._yield for t in ts])[g]
     v_last = reg.cat([t._v_last for t in ts])
@@ -341,15 +338,24 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     return Scene(ns, local, x, y, psi, v, lane, yielding)
 
 
-def _centres(front: np.ndarray, angle: np.ndarray | None, half_len, lat_psi: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Centre x, the lane's y (SUMO's lateral position; the drivers layer's offset comes on top) and the
-    heading of cars whose front bumpers SUMO puts at ``front`` with ``angle`` (degrees; None: not read, 90°
-    for all), heading offsets ``lat_psi`` added."""
-    if angle is None or np.all(angle == 90.0):  # the usual case without the sublane model: all head along +x
-        return front[:, 0] - half_len, front[:, 1], lat_psi
-    psi_sumo = np.radians(90.0 - angle)
-    return (front[:, 0] - half_len * np.cos(psi_sumo), front[:, 1] - half_len * np.sin(psi_sumo),
-            psi_sumo + lat_psi)
+def _near_cars(pos: np.ndarray, angle: np.ndarray | None, slot: np.ndarray, per_slot: np.ndarray,
+               t: Traffic) -> tuple[np.ndarray, ...]:
+    """The read cars near their ego (``kernels.near_cars``: front bumpers ``pos`` in SUMO's frame, each car's
+    scenario ``slot``, ``per_slot`` its y offset, half length and ego front bumper): (their indices, centre
+    x, the lane's y — SUMO's lateral position; the drivers layer's offset comes on top —, road lane, and
+    SUMO's heading, or None where every car heads along +x)."""
+    road = t.road
+    near, x, y_lane, lane = kernels.near_cars(pos, slot, per_slot, t.sumo_cfg.context_radius_m,
+                                              road.lane_center_y[0], road.lane_width_m)
+    if angle is None or np.all(angle[near] == 90.0):  # the usual case without the sublane model
+        return near, x, y_lane, lane, None
+    # turning cars (continuous lane changes or the sublane model): the centre is behind the front bumper along
+    # the heading (``angle``: SUMO's degrees)
+    psi_sumo = np.radians(90.0 - angle[near])
+    half = per_slot[slot[near], 1]
+    x = pos[near, 0] - half * np.cos(psi_sumo)
+    y_lane = (pos[near, 1] - per_slot[slot[near], 0]) - half * np.sin(psi_sumo)
+    return near, x, y_lane, road.lane_of_y(y_lane), psi_sumo
 
 
 class _ReadLayout:
@@ -364,8 +370,6 @@ class _ReadLayout:
         self.registries = Slots([t._n for t in ts])
         self.local = np.concatenate([a for a, _ in live])
         self.reg_start = self.registries.off[self.read.of]
-        self.y_offset = self.read.per_element([t.names.copy.y_offset_m for t in ts])
-        self.half = self.read.per_element([t._half_len for t in ts])
 
     @classmethod
     def of(cls, ts: list[Traffic]) -> _ReadLayout:
@@ -380,13 +384,10 @@ def _observe_one(t: Traffic, ego: EgoState) -> tuple:
     """:func:`observe_slots` of one scenario."""
     alive, ids = t._live_ids()
     pos, v, angle = t.sim.read_vehicles(ids, angles=t._read_angles)
-    pos[:, 1] -= t.names.copy.y_offset_m
-    xf, yf = ego.front(t._half_len)
-    r = t.sumo_cfg.context_radius_m
-    near = (pos[:, 0] - xf) ** 2 + (pos[:, 1] - yf) ** 2 <= r * r
+    per_slot = np.array([(t.names.copy.y_offset_m, t._half_len, *ego.front(t._half_len))])
+    near, x, y_lane, lane, psi_sumo = _near_cars(pos, angle, np.zeros(len(ids), dtype=np.int64), per_slot, t)
     idx, v = alive[near], v[near]
-    x, y_lane, psi = _centres(pos[near], None if angle is None else angle[near], t._half_len, t._lat_psi[idx])
-    lane = t.road.lane_of_y(y_lane)
+    psi = t._lat_psi[idx] if psi_sumo is None else psi_sumo + t._lat_psi[idx]
     y = y_lane + t._lat_t[idx]
     t._v_last[idx] = v
     return idx, x, y, psi, v, lane, t._yield[idx]
@@ -456,42 +457,37 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
         x, y, psi, v, lane = sc.x, sc.y, sc.psi, sc.v, sc.lane
         g = sc.idx + fs.starts(reg.slots)  # positions in the end-to-end registries
         alive = reg.alive[g]
-        p_coop, percept = d["p_coop"][g], d["percept_m"][g]
-        # the ego, per scenario, computed as a scenario alone computes it
-        rows = []
-        for t in ts:
-            e = t.ego
-            h = geometry.half_extent_y(e.psi, length, width)
-            rows.append((e.x, e.y, e.v, e.y - h, e.y + h, math.cos(e.psi), math.sin(e.psi)))
-        ego_x, ego_y, ego_v, y_lo, y_hi, cos_e, sin_e = np.array(rows).T
-        ego_lane = np.array([t._lane_index(t.ego.y) for t in ts])
+        ego = np.array([(t.ego.x, t.ego.y, t.ego.v, t.ego.psi) for t in ts])
         # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
         # (the per-pair draws of the intrusions come after these, in ``drivers.intrusion_leaders``)
         draws = [t._coop_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
                  for t, f in zip(ts, frames, strict=True)]
         off = np.asarray(fs.off)
-        to_ego, gap, intruded, reach, lane_c = kernels.yielders(
-            off, x, y, psi, lane, t0._lane_y, p_coop, percept, cat(draws), ego_x, ego_y, ego_lane, y_lo, y_hi,
-            cos_e, sin_e, road.lane_width_m, length, width, cfg.coop_range_m, *drv.reach_constants(length, width))
-        v_lead = np.full(n, ego_v[0]) if fs.k == 1 else ego_v[fs.of]
-        to_other = np.zeros(n, dtype=bool)
+        to_ego, gap, intruded = kernels.yielders(
+            off, g, x, y, psi, lane, t0._lane_y, d["p_coop"], d["percept_m"], cat(draws), ego, road.lane_width_m,
+            length, width, cfg.coop_range_m, *drv.reach_constants(length, width))
+        to_other = other = None
         if cfg.background_intrusion:
-            other, d_other = drv.intrusion_leaders(
-                [t._coop_draws for t in ts], x=x, y=y, psi=psi, lane=lane, lane_y=t0._lane_y, p_coop=p_coop,
-                percept_m=percept, lane_width_m=road.lane_width_m, length_m=length, width_m=width,
-                coop_range_m=cfg.coop_range_m, off=off, pre=(intruded, reach, lane_c))
-            to_other = (other >= 0) & (d_other < gap)
-            if to_other.any():
+            if intruded.any():
+                other, d_other = drv.intrusion_leaders(
+                    [t._coop_draws for t in ts], x=x, y=y, psi=psi, lane=lane, lane_y=t0._lane_y,
+                    p_coop=d["p_coop"][g], percept_m=d["percept_m"][g], lane_width_m=road.lane_width_m,
+                    length_m=length, width_m=width, coop_range_m=cfg.coop_range_m, off=off)
+                to_other = (other >= 0) & (d_other < gap)
                 to_ego &= ~to_other
                 gap = np.where(to_other, d_other, gap)
-                v_lead = np.where(to_other, v[np.maximum(other, 0)], v_lead)
+            else:  # nobody intrudes: the per-pair draws are skipped, as intrusion_leaders does
+                drv.skip_pair_draws([t._coop_draws for t in ts], np.diff(fs.bounds).tolist())
         to_ego &= alive
-        follow = (to_ego | to_other) & alive
+        follow = to_ego if to_other is None else (to_ego | to_other) & alive
         if follow.any():
             yg = g[follow]
             vf = v[follow]
+            v_lead = np.full(len(vf), ego[0, 2]) if fs.k == 1 else ego[fs.of[follow], 2]
+            if to_other is not None:
+                v_lead = np.where(to_other[follow], v[np.maximum(other[follow], 0)], v_lead)
             # headway = body distance to the leader, as the authors' leader selection measures it
-            acc = drv.idm_accel(vf, reg.vmax[yg], gap[follow], v_lead[follow], d["delta"][yg], d["headway_s"][yg],
+            acc = drv.idm_accel(vf, reg.vmax[yg], gap[follow], v_lead, d["delta"][yg], d["headway_s"][yg],
                                 d["min_gap_m"][yg], d["accel"][yg], d["decel"][yg])
             acc = np.minimum(np.maximum(acc, -cfg.emergency_decel_mps2), d["accel"][yg])
             sim.set_speeds(reg.ids(yg), np.maximum(vf + acc * dt, 0.0).tolist())

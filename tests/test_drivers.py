@@ -16,9 +16,8 @@ def yield_to_ego(x, lane, p_coop, ego_y, y=None, rng=None):
     n = len(x)
     return drv.yielders(
         rng or np.random.default_rng(0), x=x, y=y, psi=np.zeros(n), lane=lane, lane_y=LANES,
-        p_coop=np.full(n, p_coop), percept_m=np.zeros(n), ego_x=0.0, ego_y=ego_y, ego_psi=0.0, ego_lane=0,
-        ego_y_lo=ego_y - 0.9, ego_y_hi=ego_y + 0.9, lane_width_m=3.0, length_m=4.0, width_m=1.8,
-        coop_range_m=50.0,
+        p_coop=np.full(n, p_coop), percept_m=np.zeros(n), ego_x=0.0, ego_y=ego_y, ego_psi=0.0, lane_width_m=3.0,
+        length_m=4.0, width_m=1.8, coop_range_m=50.0,
     )
 
 
@@ -42,7 +41,7 @@ def test_a_driver_with_a_car_between_it_and_the_ego_never_yields():
 def test_aggressive_drivers_yield_only_to_a_footprint_overlap():
     mask, _ = yield_to_ego([-7.0], [1], 0.0, NOSE_IN)
     assert not mask.any()
-    deep = -6.0 + 1.2 - 0.9  # 1.2 m in: over the driver's own footprint (its edge at −6 + 0.6)
+    deep = -6.0 + 0.8 - 0.9  # 0.8 m in (its centre still in lane 0): over the driver's footprint (edge at −6 + 0.6)
     mask, _ = yield_to_ego([-7.0], [1], 0.0, deep)
     assert mask.all()
 

@@ -10,6 +10,7 @@ from numba import njit
 
 from densesumo import drivers as drv
 from densesumo import geometry
+from densesumo.state import lane_index
 from densesumo.world import min_distances
 
 LANES = np.array([-7.5, -4.5, -1.5])
@@ -59,13 +60,14 @@ def test_yielders_equal_the_numpy_formulation():
         s = _scene(rng, n)
         ego_y, ego_psi = float(rng.uniform(-7.5, -3.0)), float(rng.uniform(-0.4, 0.4))
         h = geometry.half_extent_y(ego_psi, 4.0, 1.8)
-        ego = dict(ego_x=float(rng.uniform(-5, 5)), ego_y=ego_y, ego_psi=ego_psi,
-                   ego_lane=int(np.floor((ego_y + 7.5) / 3.0 + 0.5)), ego_y_lo=ego_y - h, ego_y_hi=ego_y + h)
+        ego = dict(ego_x=float(rng.uniform(-5, 5)), ego_y=ego_y, ego_psi=ego_psi)
         u = rng.random(n)
         common = dict(x=s["x"], y=s["y"], psi=s["psi"], lane=s["lane"], p_coop=s["p_coop"], percept_m=s["percept_m"],
                       lane_width_m=3.0, length_m=4.0, width_m=1.8, coop_range_m=30.0, u=u, **ego)
         got = drv.yielders(None, lane_y=LANES, **common)
-        want = ref.yielders(None, lane_center_y=LANES[np.clip(s["lane"], 0, 2)], **common)
+        # (the ego's lane and lateral extent as the env computes them: state.lane_index, geometry.half_extent_y)
+        want = ref.yielders(None, lane_center_y=LANES[np.clip(s["lane"], 0, 2)], ego_lane=lane_index(ego_y, -7.5, 3.0),
+                            ego_y_lo=ego_y - h, ego_y_hi=ego_y + h, **common)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
         yields += int(got[0].sum())
     assert yields > 50  # the case is exercised
