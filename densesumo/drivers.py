@@ -153,6 +153,7 @@ def intrusion_leaders(
     rngs: list[np.random.Generator] | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lane_width_m: float, length_m: float,
     width_m: float, coop_range_m: float, off: np.ndarray | None = None, u: list[np.ndarray] | None = None,
+    intruded: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Background cars that take an intruding background car of an adjacent lane as their leader.
 
@@ -166,22 +167,16 @@ def intrusion_leaders(
     ``off``: where each scenario's cars start, when the arrays hold several (None: one); a car sees only its
     own scenario's. The per-pair draws: each scenario's ``rngs[s].random((n_s, n_s))`` (watcher, intruder),
     made only where a car intrudes and there are two cars or more, else skipped (:func:`skip_draws`: the
-    stream moves on the same); or given, ``u[s]``.
+    stream moves on the same); or given, ``u[s]``. ``intruded``: which scenarios have an intruding car, if
+    the caller knows (``kernels.yielders``).
     """
     n = len(x)
     off = np.array([0, n]) if off is None else np.asarray(off, dtype=np.int64)
-    x, y, psi, p_coop, percept_m = _floats(x, y, psi, p_coop, percept_m)
+    x, y, psi, lane_y, p_coop, percept_m = _floats(x, y, psi, lane_y, p_coop, percept_m)
     lane = np.asarray(lane, dtype=np.int64)
-    lane_c = np.asarray(lane_y, dtype=np.float64)[np.clip(lane, 0, len(lane_y) - 1)]
-    e, a = reach_constants(length_m, width_m)
-    reach = np.abs(y - lane_c) + e * np.abs(np.sin(psi + a))
-    widest = np.full(len(off) - 1, -np.inf)
-    for s in range(len(off) - 1):
-        if off[s + 1] > off[s]:
-            widest[s] = percept_m[off[s]:off[s + 1]].max()
-    intruded = np.zeros(len(off) - 1, dtype=bool)
-    hit = np.flatnonzero(reach > lane_width_m / 2 - np.repeat(widest, np.diff(off)))
-    intruded[np.searchsorted(off, hit, side="right") - 1] = True
+    reach_e, reach_a = reach_constants(length_m, width_m)
+    if intruded is None:
+        intruded = kernels.intruded(off, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a)
     drawn = np.zeros(len(off) - 1, dtype=bool)
     u_off = np.zeros(len(off) - 1, dtype=np.int64)
     blocks, at = [], 0
@@ -199,8 +194,8 @@ def intrusion_leaders(
     if not blocks:
         return leader, dist
     return kernels.intrusion_leaders(off, drawn, blocks[0] if len(blocks) == 1 else np.concatenate(blocks), u_off,
-                                     x, y, psi, lane, lane_c, reach, p_coop, percept_m, lane_width_m, length_m,
-                                     width_m, coop_range_m)
+                                     x, y, psi, lane, lane_y, p_coop, percept_m, lane_width_m, length_m, width_m,
+                                     coop_range_m, reach_e, reach_a)
 
 
 def lateral_step(offset_m: np.ndarray, heading_rad: np.ndarray, speed: np.ndarray, bias_draw: np.ndarray,

@@ -156,6 +156,35 @@ def _same_lane_leader(i, lo, hi, x, lane):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
+def _reach(y, psi, lane_c, reach_e, reach_a):  # pragma: no cover - compiled
+    """The authors' lateral reach of a body from its lane centre: |t| + e·|sin(ψ + a)|
+    (``drivers.reach_constants``)."""
+    return abs(y - lane_c) + reach_e * abs(math.sin(psi + reach_a))
+
+
+@njit(**_JIT)
+def _lane_centre(lane_y, lane):  # pragma: no cover - compiled
+    return lane_y[min(max(lane, 0), lane_y.shape[0] - 1)]
+
+
+@njit(**_JIT)
+def intruded(off, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a):  # pragma: no cover
+    """Whether each scenario (``off``) has a car reaching beyond half a lane width less the scenario's widest
+    λ_p from its lane centre (``intrusion_leaders``' candidates)."""
+    k = off.shape[0] - 1
+    out = np.zeros(k, dtype=np.bool_)
+    for s in range(k):
+        widest = -np.inf
+        for i in range(off[s], off[s + 1]):
+            widest = max(widest, percept_m[i])
+        for i in range(off[s], off[s + 1]):
+            if _reach(y[i], psi[i], _lane_centre(lane_y, lane[i]), reach_e, reach_a) > lane_width_m / 2 - widest:
+                out[s] = True
+                break
+    return out
+
+
+@njit(**_JIT)
 def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_width_m, length_m, width_m,
              coop_range_m, reach_e, reach_a):  # pragma: no cover - compiled
     """``drivers.yielders`` for K scenarios laid end to end (``off``; each car's driver model at ``g`` in
@@ -170,7 +199,6 @@ def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_wi
     radius = 1.01 * width_m / 2.0
     offset = 1.01 * length_m / 2.0 - radius
     half_w = 0.5 * width_m
-    lanes = lane_y.shape[0]
     yields = np.zeros(n, dtype=np.bool_)
     d_ego = np.full(n, np.inf)
     intruded = np.zeros(k, dtype=np.bool_)
@@ -186,8 +214,8 @@ def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_wi
         h = 0.5 * length_m * abs(es) + 0.5 * width_m * abs(ec)
         ey_lo, ey_hi = ey - h, ey + h
         for i in range(lo, hi):
-            lc = lane_y[min(max(lane[i], 0), lanes - 1)]
-            if abs(y[i] - lc) + reach_e * abs(math.sin(psi[i] + reach_a)) > lane_width_m / 2 - widest:
+            lc = _lane_centre(lane_y, lane[i])
+            if _reach(y[i], psi[i], lc, reach_e, reach_a) > lane_width_m / 2 - widest:
                 intruded[s] = True
             dx = ex - x[i]
             if not (abs(lane[i] - el) == 1 and dx > 0.0 and math.hypot(dx, ey - y[i]) <= coop_range_m):
@@ -218,8 +246,8 @@ def _leader_distance(i, lo, hi, x, y, psi, lane, c, sn, k0, k2, radius):  # prag
 
 
 @njit(**_JIT)
-def intrusion_leaders(off, drawn, u, u_off, x, y, psi, lane, lane_c, reach, p_coop, percept_m, lane_width_m,
-                      length_m, width_m, coop_range_m):  # pragma: no cover - compiled
+def intrusion_leaders(off, drawn, u, u_off, x, y, psi, lane, lane_y, p_coop, percept_m, lane_width_m, length_m,
+                      width_m, coop_range_m, reach_e, reach_a):  # pragma: no cover - compiled
     """``drivers.intrusion_leaders`` (its docstring) for the scenarios ``drawn`` of K laid end to end
     (``off``), each with its per-pair draws in ``u`` from ``u_off[s]`` on, row-major (watcher, intruder) as
     ``rng.random((n, n))`` gives them; the same-lane leaders found within each scenario.
@@ -231,6 +259,10 @@ def intrusion_leaders(off, drawn, u, u_off, x, y, psi, lane, lane_c, reach, p_co
     offset = 1.01 * length_m / 2.0 - radius
     leader = np.full(n, -1, dtype=np.int64)
     dist_out = np.full(n, np.inf)
+    lane_c, reach = np.empty(n), np.empty(n)
+    for i in range(n):
+        lane_c[i] = _lane_centre(lane_y, lane[i])
+        reach[i] = _reach(y[i], psi[i], lane_c[i], reach_e, reach_a)
     for s in range(off.shape[0] - 1):
         lo, hi = off[s], off[s + 1]
         if not drawn[s]:

@@ -472,7 +472,7 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
                 other, d_other = drv.intrusion_leaders(
                     [t._coop_draws for t in ts], x=x, y=y, psi=psi, lane=lane, lane_y=t0._lane_y,
                     p_coop=d["p_coop"][g], percept_m=d["percept_m"][g], lane_width_m=road.lane_width_m,
-                    length_m=length, width_m=width, coop_range_m=cfg.coop_range_m, off=off)
+                    length_m=length, width_m=width, coop_range_m=cfg.coop_range_m, off=off, intruded=intruded)
                 to_other = (other >= 0) & (d_other < gap)
                 to_ego &= ~to_other
                 gap = np.where(to_other, d_other, gap)
