@@ -57,26 +57,40 @@ def lane_change_targets(x, lane, lane_key, v, v_des, attempt, movable, lane_lo, 
     target = np.full(m, -1, dtype=np.int64)
     if m == 0:
         return target
-    # every car keyed by (lane key, rank of x; equal x by index), as exact integers: a car's same-lane leader
-    # is the next key of its lane, its side lane's leader the first key at or after (side lane, its rank)
-    by_x = np.argsort(x, kind="mergesort")
-    rank = np.empty(n, dtype=np.int64)
-    for r in range(n):
-        rank[by_x[r]] = r
-    keys = np.empty(n, dtype=np.int64)
+    # the cars ordered by (lane key, x, index): bucketed by lane key (in index order), each bucket sorted by x
+    # by insertion (a stable sort: equal x stay in index order; a bucket is one scenario's lane, a few dozen
+    # cars); a car's same-lane leader is the next one of its bucket, its side lane's leader the first car of
+    # that bucket after it in (x, index)
+    key_lo, key_hi = lane_key.min(), lane_key.max()
+    buckets = key_hi - key_lo + 1
+    start = np.zeros(buckets + 1, dtype=np.int64)
     for i in range(n):
-        keys[i] = lane_key[i] * (n + 1) + rank[i]
-    order = np.argsort(keys)  # (distinct keys)
+        start[lane_key[i] - key_lo + 1] += 1
+    for b in range(buckets):
+        start[b + 1] += start[b]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        b = lane_key[i] - key_lo
+        order[fill[b]] = i
+        fill[b] += 1
+    for b in range(buckets):
+        for p in range(start[b] + 1, start[b + 1]):
+            cur = order[p]
+            q = p - 1
+            while q >= start[b] and x[order[q]] > x[cur]:
+                order[q + 1] = order[q]
+                q -= 1
+            order[q + 1] = cur
     place = np.empty(n, dtype=np.int64)
     for p in range(n):
         place[order[p]] = p
-    sorted_keys = keys[order]
     for i in range(m):
         if not movable[i]:
             continue
         p = place[i]
         lead_gap, lead_v = np.inf, np.inf
-        if p + 1 < n and lane_key[order[p + 1]] == lane_key[i]:
+        if p + 1 < start[lane_key[i] - key_lo + 1]:
             lead = order[p + 1]
             lead_gap = x[lead] - x[i] - length_m
             lead_v = v[lead]
@@ -88,10 +102,18 @@ def lane_change_targets(x, lane, lane_key, v, v_des, attempt, movable, lane_lo, 
             s_lane = li + side
             if not (lo <= s_lane <= lane_hi and lo <= li <= lane_hi):
                 continue
-            s_key = lane_key[i] + side
-            j = np.searchsorted(sorted_keys, s_key * (n + 1) + rank[i])  # the side leader (or level car)
-            has_f = j < n and lane_key[order[j]] == s_key
-            has_r = j > 0 and lane_key[order[j - 1]] == s_key
+            sb = lane_key[i] + side - key_lo
+            b_lo = start[min(max(sb, 0), buckets)]
+            b_hi = start[min(max(sb + 1, 0), buckets)]
+            j, top = b_lo, b_hi  # the side leader: the first car of the bucket after car i in (x, index)
+            while j < top:
+                mid = (j + top) // 2
+                c = order[mid]
+                if x[c] > xi or (x[c] == xi and c > i):
+                    top = mid
+                else:
+                    j = mid + 1
+            has_f, has_r = j < b_hi, j > b_lo
             if has_f and not x[order[j]] - xi > gap_m:
                 continue
             if has_r and not xi - x[order[j - 1]] > gap_m:

@@ -21,6 +21,9 @@ step at K = 16 phase by phase (each phase's function wrapped with a timer; the r
 the drivers' phases are timed inside the drivers layer). ``--net-copies 32 --vector 16 32``
 times K = 32 on a 32-copy net (``tools/make_net.py --lanes 3 --copies 32`` first; not committed: K = 16 is
 the fastest per scenario).
+
+``--interleave 0 16 --rounds 10 --block 2000``: the single env and the vector env at K = 16 each against its
+own floor in alternating blocks on the same SUMO (the ratio no longer depends on when the VM was slow).
 """
 
 from __future__ import annotations
@@ -228,6 +231,83 @@ def bench_phases(k: int, steps: int, seed: int = 0) -> tuple[dict[str, float], f
     return {label: 1e6 * spent.get(label, 0.0) / (n * k) for _, _, label in PHASES}, 1e6 * total / (n * k)
 
 
+def bench_interleaved(k: int, rounds: int, block: int, seed: int = 0) -> dict[str, list[float]]:
+    """The floor and the env at N = 60 in alternating blocks on one SUMO, so that the VM's drift hits both
+    alike: ``rounds`` rounds of ``block`` scenario-steps each (the order swapped every round). ``k = 0``: the
+    single env against the bare sync + step + read of its own scenario; ``k ≥ 1``: DenseMergeVec-v0 with K
+    slots against the bare step of its BatchWorld (K ego syncs, one SUMO step, the getters of all slots).
+    Returns µs per scenario-step of each block, per side."""
+    rng = np.random.default_rng(seed)
+    if k == 0:
+        from densesumo.env import DenseMergeEnv
+
+        env = DenseMergeEnv(n_vehicles=60)
+        worlds = [env.world]
+    else:
+        from densesumo.vector import DenseMergeVecEnv
+
+        env = DenseMergeVecEnv(k)
+        worlds = env.batch.slots
+    sim = worlds[0].sim
+    episode = [seed]
+
+    def floor_block() -> float:
+        elapsed, done = 0.0, 0
+        while done < block:
+            for i, w in enumerate(worlds):
+                if k == 0:
+                    w.reset(episode[0])
+                else:
+                    env.batch.reset(i, episode[0] + i)
+            episode[0] += k + 1
+            ids = [w.traffic.alive_ids() for w in worlds]
+            for _ in range(100):
+                t0 = time.perf_counter()
+                for w in worlds:
+                    w._sync_ego()
+                sim.step()
+                gone = set(sim.arrived())
+                for j in range(len(worlds)):
+                    if gone:
+                        ids[j] = [i for i in ids[j] if i not in gone]
+                    sim.read_vehicles(ids[j])
+                elapsed += time.perf_counter() - t0
+                done += max(k, 1)
+        return 1e6 * elapsed / done
+
+    def env_block() -> float:
+        elapsed, done = 0.0, 0
+        env.reset(seed=episode[0])
+        episode[0] += k + 1
+        while done < block:
+            if k == 0:
+                a = rng.uniform(-1, 1, 2)
+                t0 = time.perf_counter()
+                _, _, term, trunc, _ = env.step(a)
+                elapsed += time.perf_counter() - t0
+                done += 1
+                if term or trunc:
+                    env.reset(seed=episode[0])
+                    episode[0] += 1
+            else:  # autoresets included, at their own rate
+                a = rng.uniform(-1, 1, (k, 2)).astype(np.float32)
+                t0 = time.perf_counter()
+                env.step(a)
+                elapsed += time.perf_counter() - t0
+                done += k
+        return 1e6 * elapsed / done
+
+    out: dict[str, list[float]] = {"floor": [], "env": []}
+    floor_block(), env_block()  # warm-up
+    try:
+        for r in range(rounds):
+            for side in ("floor", "env") if r % 2 == 0 else ("env", "floor"):
+                out[side].append(floor_block() if side == "floor" else env_block())
+    finally:
+        env.close()
+    return out
+
+
 def bench_ppo(steps: int, repeats: int = 1) -> dict[str, list[float]]:
     """SB3 PPO fps with the paper-e1 preset for each backend (SB3's time/fps over the whole run), ``repeats``
     times, alternating the order (the VM's speed drifts)."""
@@ -266,7 +346,25 @@ def main(argv: list[str] | None = None) -> int:
                    help="also time each phase of the vector env's step at K scenarios")
     p.add_argument("--ppo", type=int, default=0, metavar="STEPS", help="also time PPO training, both backends")
     p.add_argument("--ppo-repeats", type=int, default=1, help="PPO runs per backend (alternating order)")
+    p.add_argument("--interleave", type=int, nargs="*", default=None, metavar="K",
+                   help="the env against its floor in alternating blocks on one SUMO (0: the single env, K ≥ 1: "
+                        "the vector env with K slots); --rounds blocks of --block scenario-steps each")
+    p.add_argument("--rounds", type=int, default=10)
+    p.add_argument("--block", type=int, default=2000)
     args = p.parse_args(argv)
+    if args.interleave is not None:
+        print(f"| env, N = 60 ({args.rounds} rounds of {args.block} scenario-steps, floor and env alternating) "
+              "| floor µs (min · median) | env µs (min · median) | env / floor (ratio of the medians; per round: "
+              "min … max) | scenario-steps/s (the env's median) |\n|---|---|---|---|---|")
+        for k in args.interleave:
+            r = bench_interleaved(k, args.rounds, args.block)
+            f, e = np.array(r["floor"]), np.array(r["env"])
+            per = e / f
+            name = "single env" if k == 0 else f"vector env, K = {k}"
+            print(f"| {name} | {f.min():.0f} · {np.median(f):.0f} | {e.min():.0f} · {np.median(e):.0f} | "
+                  f"**{np.median(e) / np.median(f):.2f}×** ({per.min():.2f} … {per.max():.2f}) | "
+                  f"{1e6 / np.median(e):,.0f} |", flush=True)
+        return 0
     if args.net_copies:
         import densesumo.batch
 
