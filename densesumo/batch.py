@@ -58,6 +58,9 @@ class BatchWorld:
                 self.sim.add_routes(names)
             self.slots.append(World(self.cfg, self.ego_cfg, self.sumo_cfg, ego_mode, shared_sim=self.sim,
                                     names=names))
+        streams = np.zeros((len(self.slots), *self.slots[0].traffic._streams_of[0].shape[1:]), dtype=np.uint64)
+        for i, w in enumerate(self.slots):  # the slots' run-time streams as rows of one array: drawn all at once
+            w.traffic._streams_of = (streams, i)
         self.scene: Scene | None = None
         """The last read of every slot's vehicles, with the frames it made (``state.Scene``)."""
 

@@ -61,54 +61,6 @@ def group_lanes(lane: np.ndarray, group: np.ndarray | None) -> np.ndarray:
     return lane if group is None else group * GROUP_STRIDE + lane + 1
 
 
-def skip_draws(rng: np.random.Generator | BufferedStream, count: int) -> None:
-    """Move ``rng`` on as ``rng.random(count)`` would, without making the draws (each of its doubles takes
-    one 64-bit output: PCG64's ``advance`` is exact, tested); a bit generator without ``advance`` draws."""
-    if isinstance(rng, BufferedStream):
-        rng.skip(count)
-        return
-    advance = getattr(rng.bit_generator, "advance", None)
-    if advance is None:
-        rng.random(count)
-    else:
-        advance(count)
-
-
-class BufferedStream:
-    """A generator's uniform doubles, drawn in blocks and handed out in order: ``random(n)`` gives exactly
-    what ``rng.random(n)`` would have given at this point of the stream (its doubles are consecutive
-    outputs, however the draws are split: tested), for a fraction of the cost of a Generator call per step
-    and scenario. Draw from the stream only through this object once it wraps it."""
-
-    BLOCK = 2048
-
-    def __init__(self, rng: np.random.Generator) -> None:
-        self.rng = rng
-        self._buf = np.zeros(0)
-        self._pos = 0
-
-    def random(self, size: int | tuple[int, ...]) -> np.ndarray:
-        if not isinstance(size, int):
-            return self.random(math.prod(size)).reshape(size)
-        pos, buf = self._pos, self._buf
-        if pos + size <= len(buf):
-            self._pos = pos + size
-            return buf[pos:pos + size]
-        rest = buf[pos:]
-        self._buf = self.rng.random(max(self.BLOCK, size - len(rest)))
-        self._pos = size - len(rest)
-        return np.concatenate([rest, self._buf[:self._pos]])
-
-    def skip(self, count: int) -> None:
-        """Move on as ``random(count)`` would."""
-        left = len(self._buf) - self._pos
-        if count <= left:
-            self._pos += count
-        else:
-            self._buf, self._pos = np.zeros(0), 0
-            skip_draws(self.rng, count - left)
-
-
 def yielders(
     rng: np.random.Generator | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, ego_x: float, ego_y: float, ego_psi: float,
@@ -130,14 +82,6 @@ def yielders(
         *_floats(lane_y, p_coop, percept_m, u), np.array([[ego_x, ego_y, 0.0, ego_psi]], dtype=np.float64),
         lane_width_m, length_m, width_m, coop_range_m, *reach_constants(length_m, width_m))
     return mask, d
-
-
-def skip_pair_draws(rngs: list, sizes: list[int]) -> None:
-    """Move each scenario's stream on past the per-pair draws of :func:`intrusion_leaders` that it does not
-    make: ``sizes[s]²`` doubles where there are two cars or more."""
-    for rng, size in zip(rngs, sizes, strict=True):
-        if size >= 2:
-            skip_draws(rng, size * size)
 
 
 def _floats(*arrays) -> list[np.ndarray]:
@@ -166,8 +110,8 @@ def intrusion_leaders(
 
     ``off``: where each scenario's cars start, when the arrays hold several (None: one); a car sees only its
     own scenario's. The per-pair draws: each scenario's ``rngs[s].random((n_s, n_s))`` (watcher, intruder),
-    made only where a car intrudes and there are two cars or more, else skipped (:func:`skip_draws`: the
-    stream moves on the same); or given, ``u[s]``. ``intruded``: which scenarios have an intruding car, if
+    made only where a car intrudes and there are two cars or more, else jumped over (the stream moves on the
+    same); or given, ``u[s]`` (for the scenarios that draw). ``intruded``: which scenarios have an intruding car, if
     the caller knows (``kernels.yielders``).
     """
     n = len(x)
@@ -177,25 +121,20 @@ def intrusion_leaders(
     reach_e, reach_a = reach_constants(length_m, width_m)
     if intruded is None:
         intruded = kernels.intruded(off, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a)
-    drawn = np.zeros(len(off) - 1, dtype=bool)
-    u_off = np.zeros(len(off) - 1, dtype=np.int64)
-    blocks, at = [], 0
-    for s, size in enumerate(np.diff(off).tolist()):
-        if size < 2:
-            continue
-        if intruded[s]:
-            block = rngs[s].random(size * size) if u is None else np.ravel(u[s])  # (row-major)
-            blocks.append(block)
-            drawn[s], u_off[s] = True, at
-            at += size * size
-        elif u is None:
-            skip_pair_draws([rngs[s]], [size])
-    leader, dist = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
-    if not blocks:
-        return leader, dist
-    return kernels.intrusion_leaders(off, drawn, blocks[0] if len(blocks) == 1 else np.concatenate(blocks), u_off,
-                                     x, y, psi, lane, lane_y, p_coop, percept_m, lane_width_m, length_m, width_m,
-                                     coop_range_m, reach_e, reach_a)
+    if u is None:  # each scenario's generator's stream, continued in the kernel and handed back
+        states = np.stack([kernels.pcg64_state(r) for r in rngs])[:, None]
+        u_flat, u_off, drawn = kernels.pair_draws(states, 0, off, intruded)
+        for r, st in zip(rngs, states[:, 0], strict=True):
+            kernels.set_pcg64_state(r, st)
+    else:
+        sizes = np.diff(off)
+        drawn = (sizes >= 2) & intruded
+        u_flat = np.concatenate([np.ravel(u[s]) for s in np.flatnonzero(drawn)] + [np.zeros(0)])
+        u_off = np.concatenate([[0], np.cumsum(np.where(drawn, sizes * sizes, 0))[:-1]])
+    if not drawn.any():
+        return np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
+    return kernels.intrusion_leaders(off, drawn, u_flat, u_off, x, y, psi, lane, lane_y, p_coop, percept_m,
+                                     lane_width_m, length_m, width_m, coop_range_m, reach_e, reach_a)
 
 
 def lateral_step(offset_m: np.ndarray, heading_rad: np.ndarray, speed: np.ndarray, bias_draw: np.ndarray,

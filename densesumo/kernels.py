@@ -23,6 +23,123 @@ from numba import njit
 _JIT = {"cache": True, "nogil": True}
 
 
+# --- the episodes' run-time random streams: numpy's PCG64, stepped here ------------------------------------
+# A stream's state is 4 uint64: the 128-bit LCG state (high, low word) and increment (high, low); a double is
+# PCG64's XSL-RR output of the stepped state, its top 53 bits scaled by 2⁻⁵³ — exactly numpy's
+# ``Generator.random`` (and ``advance`` its jump-ahead; tests/test_kernels.py draws both against numpy's).
+_M32 = np.uint64(0xFFFFFFFF)
+_MULT_HI = np.uint64(0x2360ED051FC65DA4)
+_MULT_LO = np.uint64(0x4385DF649FCCF645)
+_U0, _U1, _U11, _U32, _U58, _U63 = (np.uint64(v) for v in (0, 1, 11, 32, 58, 63))
+_TO_DOUBLE = 1.0 / 9007199254740992.0
+
+
+def pcg64_state(rng: np.random.Generator) -> np.ndarray:
+    """The 4-word state of a numpy Generator's PCG64 (its stream continues here; the Generator is left as it
+    is and must not be drawn from for the same stream)."""
+    state = rng.bit_generator.state
+    if state.get("bit_generator") != "PCG64":
+        raise TypeError(f"a run-time stream must be numpy's PCG64, got {state.get('bit_generator')!r}")
+    s, inc, m = state["state"]["state"], state["state"]["inc"], (1 << 64) - 1
+    return np.array([s >> 64, s & m, inc >> 64, inc & m], dtype=np.uint64)
+
+
+def set_pcg64_state(rng: np.random.Generator, st: np.ndarray) -> None:
+    """Put a 4-word state (:func:`pcg64_state`) back into the Generator (its 32-bit buffer left as it is)."""
+    state = rng.bit_generator.state
+    hi, lo, inc_hi, inc_lo = (int(w) for w in st)
+    state["state"] = {"state": (hi << 64) | lo, "inc": (inc_hi << 64) | inc_lo}
+    rng.bit_generator.state = state
+
+
+@njit(**_JIT)
+def _mulhi64(a, b):  # pragma: no cover - compiled
+    a_lo, a_hi, b_lo, b_hi = a & _M32, a >> _U32, b & _M32, b >> _U32
+    lo_lo, hi_lo, lo_hi = a_lo * b_lo, a_hi * b_lo, a_lo * b_hi
+    cross = (lo_lo >> _U32) + (hi_lo & _M32) + lo_hi
+    return a_hi * b_hi + (hi_lo >> _U32) + (cross >> _U32)
+
+
+@njit(**_JIT)
+def _mul128(a_hi, a_lo, b_hi, b_lo):  # pragma: no cover - compiled
+    return a_hi * b_lo + a_lo * b_hi + _mulhi64(a_lo, b_lo), a_lo * b_lo
+
+
+@njit(**_JIT)
+def _add128(a_hi, a_lo, b_hi, b_lo):  # pragma: no cover - compiled
+    lo = a_lo + b_lo
+    return a_hi + b_hi + (_U1 if lo < a_lo else _U0), lo
+
+
+@njit(**_JIT)
+def _next_double(st):  # pragma: no cover - compiled
+    hi, lo = _mul128(st[0], st[1], _MULT_HI, _MULT_LO)
+    hi, lo = _add128(hi, lo, st[2], st[3])
+    st[0], st[1] = hi, lo
+    rot = hi >> _U58
+    x = hi ^ lo
+    return (((x >> rot) | (x << ((-rot) & _U63))) >> _U11) * _TO_DOUBLE
+
+
+@njit(**_JIT)
+def _advance(st, delta):  # pragma: no cover - compiled
+    """Jump ``delta`` steps ahead (the LCG's square-and-multiply)."""
+    acc_mh, acc_ml, acc_ph, acc_pl = _U0, _U1, _U0, _U0
+    cur_mh, cur_ml, cur_ph, cur_pl = _MULT_HI, _MULT_LO, st[2], st[3]
+    d = np.uint64(delta)
+    while d > _U0:
+        if d & _U1:
+            acc_mh, acc_ml = _mul128(acc_mh, acc_ml, cur_mh, cur_ml)
+            acc_ph, acc_pl = _mul128(acc_ph, acc_pl, cur_mh, cur_ml)
+            acc_ph, acc_pl = _add128(acc_ph, acc_pl, cur_ph, cur_pl)
+        t_h, t_l = _add128(cur_mh, cur_ml, _U0, _U1)
+        cur_ph, cur_pl = _mul128(t_h, t_l, cur_ph, cur_pl)
+        cur_mh, cur_ml = _mul128(cur_mh, cur_ml, cur_mh, cur_ml)
+        d = d >> _U1
+    hi, lo = _mul128(acc_mh, acc_ml, st[0], st[1])
+    st[0], st[1] = _add128(hi, lo, acc_ph, acc_pl)
+
+
+@njit(**_JIT)
+def uniforms(states, stream, off):  # pragma: no cover - compiled
+    """Each scenario's next ``off[s + 1] − off[s]`` doubles of its stream ``states[s, stream]`` (in place),
+    laid end to end: what ``rng.random(n_s)`` of each gives."""
+    out = np.empty(off[-1])
+    for s in range(off.shape[0] - 1):
+        st = states[s, stream]
+        for i in range(off[s], off[s + 1]):
+            out[i] = _next_double(st)
+    return out
+
+
+@njit(**_JIT)
+def pair_draws(states, stream, off, wanted):  # pragma: no cover - compiled
+    """The per-pair draws of ``intrusion_leaders`` from each scenario's stream: n_s² doubles (row-major, as
+    ``rng.random((n_s, n_s))``) where ``wanted`` and two cars or more, skipped (jumped over) where only two
+    cars or more. Returns (the doubles drawn, laid end to end; where each scenario's start; drawn or not)."""
+    k = off.shape[0] - 1
+    drawn = np.zeros(k, dtype=np.bool_)
+    u_off = np.zeros(k, dtype=np.int64)
+    total = 0
+    for s in range(k):
+        size = off[s + 1] - off[s]
+        if size >= 2 and wanted[s]:
+            drawn[s], u_off[s] = True, total
+            total += size * size
+    u = np.empty(total)
+    for s in range(k):
+        size = off[s + 1] - off[s]
+        if size < 2:
+            continue
+        st = states[s, stream]
+        if drawn[s]:
+            for i in range(size * size):
+                u[u_off[s] + i] = _next_double(st)
+        else:
+            _advance(st, size * size)
+    return u, u_off, drawn
+
+
 @njit(**_JIT)
 def near_cars(pos, slot, per_slot, radius_m, lane0_y, lane_width_m):  # pragma: no cover - compiled
     """The read vehicles whose front bumper ``pos`` (n, 2; SUMO's frame) is within ``radius_m`` of their

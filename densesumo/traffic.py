@@ -15,8 +15,9 @@ yields, the commanded desired speed) and does, each step (SPEC §3):
 step and ``observe(...)`` on what SUMO read back. Both are the one-scenario case of :func:`step_slots` and
 :func:`observe_slots` (:func:`read_scene`), which a :class:`~densesumo.batch.BatchWorld` calls for all its slots
 at once: one numpy pass per phase over the vehicles of every slot, each slot getting exactly what it would
-get alone. The per-step draws come from each episode's own streams (the lane changer's and the lateral
-PD's handed out in blocks, ``drivers.BufferedStream``: the same doubles in the same order).
+get alone. The per-step draws come from each episode's own streams (the cooperation's, the lane changer's and
+the lateral PD's), continued in ``densesumo.kernels`` from the episode's PCG64 generators: the same doubles in
+the same order.
 """
 
 from __future__ import annotations
@@ -39,9 +40,12 @@ _LC_NONE = 0
 _SPEED_MODE_BG = 27  # 31 without "regard max decel": yielders may brake harder than comfortable
 _CHANGE_LANE_S = 2.0
 _REFILL_EVERY = 5
-_GENERATIONS = itertools.count()
 """Steps between refill checks: a lane admits at most one car per ~0.9 s (≥ 4.5 m spacing at ≤ 5 m/s)."""
-
+_GENERATIONS = itertools.count()
+_STREAMS = ("rng", "lane_change_rng", "lateral_rng")
+"""The episode's run-time streams, rows of ``Traffic._streams_of``: cooperation (per car, then per pair), lane
+changer (per car), lateral PD (per registry car)."""
+_COOP, _LANE_CHANGE, _LATERAL = range(3)
 
 
 class Courtesy:
@@ -94,6 +98,9 @@ class Traffic:
         """Headings other than +x exist only with continuous lane changes or the sublane model."""
         self.frame: Frame | None = None
         self.ego: EgoState | None = None
+        self._streams_of: tuple[np.ndarray, int] = (np.zeros((1, len(_STREAMS), 4), dtype=np.uint64), 0)
+        """(array, row): the row of a (K, 3, 4) array of PCG64 states (``kernels.pcg64_state``) that holds this
+        scenario's run-time streams (``_STREAMS``); a BatchWorld gives its slots the rows of one array."""
         self._models_cache: tuple | None = None
         self._read_cache: tuple | None = None
         self._group_key = self._settings()
@@ -115,12 +122,10 @@ class Traffic:
         if names is not None:
             self.names = names
         self.episode = ep = episode
-        # the run-time streams drawn every step: the lane changer's and the lateral PD's in blocks (exactly
-        # the same doubles in the same order); the cooperation's as they come — after its per-car draws it
-        # skips (or draws) the m² per-pair ones, which would throw a block away every step
-        self._coop_draws = ep.rng
-        self._lane_change_draws = drv.BufferedStream(ep.lane_change_rng)
-        self._lateral_draws = drv.BufferedStream(ep.lateral_rng)
+        # the run-time streams drawn every step, continued in the kernels from the generators' states (exactly
+        # the doubles the generators would give, in the same order)
+        base, row = self._streams_of
+        base[row] = [kernels.pcg64_state(getattr(ep, name)) for name in _STREAMS]
         self._n = 0
         self._generation = next(_GENERATIONS)
         """Changes with every registration (process-wide): concatenations of the registry's driver models
@@ -277,10 +282,23 @@ class _Registries:
             models["delta"] = slots.cat([t._delta_values[t.drivers.delta_idx] for t in ts])
             hit = ts[0]._models_cache = (key, slots, models)
         self.slots, self.d = hit[1], hit[2]
+        base = ts[0]._streams_of[0]
+        self._gathered = not (base.shape[0] == len(ts) and all(
+            t._streams_of[0] is base and t._streams_of[1] == i for i, t in enumerate(ts)))
+        self.states = np.stack([t._streams_of[0][t._streams_of[1]] for t in ts]) if self._gathered else base
+        """The scenarios' stream states, (K, 3, 4): their BatchWorld's own array when they are its slots in
+        order, else gathered (and written back by :meth:`done`)."""
         cat = self.slots.cat
         self.alive = cat([t._alive for t in ts])
         self.ctrl = cat([t._ctrl for t in ts])
         self.vmax = cat([t._vmax_cmd for t in ts])
+
+    def done(self) -> None:
+        """The step's draws are made: gathered stream states go back to their scenarios."""
+        if self._gathered:
+            for t, st in zip(self.ts, self.states, strict=True):
+                base, row = t._streams_of
+                base[row] = st
 
     def ids(self, g: np.ndarray) -> list[str]:
         """SUMO ids of registry positions ``g`` (of the end-to-end registries)."""
@@ -418,6 +436,7 @@ def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], ste
         cfg = g_ts[0].cfg
         if cfg.lanes > 2 or cfg.escape_past_deadend:  # a 2-lane road has only the escape beyond the deadend
             _random_lane_changes(reg, sc, dt)
+        reg.done()
         for t, i in zip(g_ts, members, strict=True):
             if t.cfg.refill and step_counts[i] % _REFILL_EVERY == 0:
                 t._refill()
@@ -427,7 +446,7 @@ def _lateral(reg: _Registries, dt: float) -> None:
     """The authors' lateral PD for every background car (SUMO keeps them on the lane centres)."""
     ts, sl = reg.ts, reg.slots
     cfg = ts[0].cfg
-    u = sl.cat([t._lateral_draws.random(t._n) for t in ts])
+    u = kernels.uniforms(reg.states, _LATERAL, np.asarray(sl.off))
     lat_t, lat_psi = drv.lateral_step(
         sl.cat([t._lat_t for t in ts]), sl.cat([t._lat_psi for t in ts]), sl.cat([t._v_last for t in ts]), u, dt,
         cfg.lateral_kp, cfg.lateral_kd, cfg.lateral_bias_m, cfg.lateral_accel_max_mps2,
@@ -453,31 +472,27 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
     now = np.zeros(len(reg.alive), dtype=bool)
     ctrl = np.zeros(len(reg.alive), dtype=bool)
     if n:
-        cat = fs.cat
         x, y, psi, v, lane = sc.x, sc.y, sc.psi, sc.v, sc.lane
         g = sc.idx + fs.starts(reg.slots)  # positions in the end-to-end registries
         alive = reg.alive[g]
         ego = np.array([(t.ego.x, t.ego.y, t.ego.v, t.ego.psi) for t in ts])
-        # each scenario's draws from its own stream, in its own order: p_c per car, then per pair
-        # (the per-pair draws of the intrusions come after these, in ``drivers.intrusion_leaders``)
-        draws = [t._coop_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
-                 for t, f in zip(ts, frames, strict=True)]
+        # each scenario's draws from its own stream, in its own order: p_c per car, then per pair (drawn where
+        # a car intrudes, else jumped over: ``kernels.pair_draws``)
         off = np.asarray(fs.off)
+        reach = drv.reach_constants(length, width)
         to_ego, gap, intruded = kernels.yielders(
-            off, g, x, y, psi, lane, t0._lane_y, d["p_coop"], d["percept_m"], cat(draws), ego, road.lane_width_m,
-            length, width, cfg.coop_range_m, *drv.reach_constants(length, width))
+            off, g, x, y, psi, lane, t0._lane_y, d["p_coop"], d["percept_m"], kernels.uniforms(reg.states, _COOP, off),
+            ego, road.lane_width_m, length, width, cfg.coop_range_m, *reach)
         to_other = other = None
         if cfg.background_intrusion:
-            if intruded.any():
-                other, d_other = drv.intrusion_leaders(
-                    [t._coop_draws for t in ts], x=x, y=y, psi=psi, lane=lane, lane_y=t0._lane_y,
-                    p_coop=d["p_coop"][g], percept_m=d["percept_m"][g], lane_width_m=road.lane_width_m,
-                    length_m=length, width_m=width, coop_range_m=cfg.coop_range_m, off=off, intruded=intruded)
+            u, u_off, drawn = kernels.pair_draws(reg.states, _COOP, off, intruded)
+            if drawn.any():
+                other, d_other = kernels.intrusion_leaders(
+                    off, drawn, u, u_off, x, y, psi, lane, t0._lane_y, d["p_coop"][g], d["percept_m"][g],
+                    road.lane_width_m, length, width, cfg.coop_range_m, *reach)
                 to_other = (other >= 0) & (d_other < gap)
                 to_ego &= ~to_other
                 gap = np.where(to_other, d_other, gap)
-            else:  # nobody intrudes: the per-pair draws are skipped, as intrusion_leaders does
-                drv.skip_pair_draws([t._coop_draws for t in ts], np.diff(fs.bounds).tolist())
         to_ego &= alive
         follow = to_ego if to_other is None else (to_ego | to_other) & alive
         if follow.any():
@@ -548,8 +563,7 @@ def _random_lane_changes(reg: _Registries, sc: Scene, dt: float) -> None:
         return
     x = sc.x
     g = sc.idx + fs.starts(reg.slots)
-    u = fs.cat([t._lane_change_draws.random(len(f.idx)) if len(f.idx) else np.zeros(0)
-                for t, f in zip(ts, frames, strict=True)])
+    u = kernels.uniforms(reg.states, _LANE_CHANGE, np.asarray(fs.off))
     ego_x, ego_v = np.array([(t.ego.x, t.ego.v) for t in ts]).T
     # only cars whose side-lane neighbours are surely in the frame (context radius) may change; the ego and
     # the authors' blocker (stopped, just past the lane end) of each scenario are there to be seen

@@ -9,8 +9,13 @@ import math
 import numpy as np
 
 from densesumo import geometry
-from densesumo.drivers import group_lanes, skip_draws
+from densesumo.drivers import group_lanes
 from densesumo.state import run_starts
+
+
+def skip_draws(rng: np.random.Generator, count: int) -> None:
+    """Move ``rng`` on as ``rng.random(count)`` would (PCG64's jump-ahead: one output per double)."""
+    rng.bit_generator.advance(count)
 
 _RANKED_FROM = 400
 _SIDES = np.array([-1, 1])

@@ -5,6 +5,7 @@ import pytest
 import reference_drivers as ref
 
 from densesumo import drivers as drv
+from densesumo import kernels
 
 LANES = np.array([-7.5, -4.5, -1.5])  # lane centres (y), lane 0 the one that ends
 
@@ -70,11 +71,6 @@ def test_intruding_background_car_becomes_a_leader():
 
 def test_skipped_draws_leave_the_stream_where_the_draws_would():
     # intrusion_leaders skips its per-pair draws when nobody intrudes: the stream must move on the same
-    drawn, skipped = np.random.default_rng(7), np.random.default_rng(7)
-    drawn.random(5), skipped.random(5)
-    drawn.random((9, 9))
-    drv.skip_draws(skipped, 81)
-    assert drawn.random(4).tolist() == skipped.random(4).tolist()
     x, lane = np.array([0.0, -6.0, 30.0]), np.array([2, 1, 1])
     common = dict(x=x, y=LANES[lane], psi=np.zeros(3), lane=lane, lane_y=LANES, p_coop=np.ones(3),
                   percept_m=np.zeros(3), lane_width_m=3.0, length_m=4.0, width_m=1.8, coop_range_m=50.0)
@@ -83,15 +79,38 @@ def test_skipped_draws_leave_the_stream_where_the_draws_would():
     assert (who == -1).all()
     b.random((3, 3))
     assert a.random() == b.random()
+    common["y"] = LANES[lane] + np.array([-0.8, 0.0, 0.0])  # an intruder: the draws made
+    drv.intrusion_leaders([a], **common)
+    b.random((3, 3))
+    assert a.random() == b.random()
 
 
-def test_a_buffered_stream_hands_out_the_generators_own_doubles():
-    plain, buffered = np.random.default_rng(4), drv.BufferedStream(np.random.default_rng(4))
-    for n, skip in ((60, 0), (45, 2025), (3000, 0), (7, 5000), ((9, 9), 0), (2041, 30), (1, 0)):
-        if skip:
-            plain.random(skip)
-            drv.skip_draws(buffered, skip)
-        assert np.array_equal(plain.random(n), buffered.random(n))
+def test_the_kernels_streams_are_numpys_generators():
+    # the run-time streams are continued in the kernels from each episode's PCG64 generator: the same doubles,
+    # the same jumps, whatever the split
+    seeds = np.random.SeedSequence(4).spawn(3)
+    gens = [np.random.default_rng(s) for s in seeds]
+    states = np.stack([kernels.pcg64_state(g) for g in gens])[:, None].copy()  # (K, 1, 4)
+    for sizes in ([60, 0, 45], [1, 2, 3000], [7, 7, 7]):
+        off = np.concatenate([[0], np.cumsum(sizes)])
+        got = kernels.uniforms(states, 0, off)
+        assert np.array_equal(got, np.concatenate([g.random(n) for g, n in zip(gens, sizes, strict=True)]))
+        wanted = np.array([True, False, True])
+        u, u_off, drawn = kernels.pair_draws(states, 0, off, wanted)
+        for i, (g, n) in enumerate(zip(gens, sizes, strict=True)):
+            if n >= 2 and wanted[i]:
+                assert drawn[i] and np.array_equal(u[u_off[i]:u_off[i] + n * n], g.random((n, n)).ravel())
+            elif n >= 2:
+                g.bit_generator.advance(n * n)
+    assert np.array_equal(kernels.uniforms(states, 0, np.array([0, 5, 10, 15])),
+                          np.concatenate([g.random(5) for g in gens]))
+    g = np.random.default_rng(9)
+    st = kernels.pcg64_state(g)[None, None].copy()
+    kernels.uniforms(st, 0, np.array([0, 17]))
+    kernels.set_pcg64_state(g, st[0, 0])
+    assert g.random() == np.random.default_rng(9).random(18)[-1]
+    with pytest.raises(TypeError, match="PCG64"):
+        kernels.pcg64_state(np.random.Generator(np.random.MT19937(1)))
 
 
 def test_intrusion_leaders_of_several_scenarios_at_once_are_each_ones_alone():
