@@ -1,16 +1,18 @@
-"""Compiled loops of the per-step hot path (numba): the lane changer, the ego's yielders, the grid and the
-minimum distance, for one scenario or K laid end to end.
+"""Compiled loops of the per-step hot path (numba), for one scenario or K laid end to end: the episodes'
+run-time random streams, the read's near-ego filter, the lane changer, the ego's yielders and the intrusions,
+the lateral PD, the grid and the minimum distance.
 
 Each kernel does, car by car, exactly the arithmetic of the numpy code it replaced — the same operations in
-the same order on the same doubles, IEEE without fast-math (numba never contracts ``a * b + c``) — so the
-episodes of benchmark version 2 are unchanged bit for bit (the trajectory hashes and the difficulty
-fingerprint, and ``tests/test_kernels.py`` against the numpy formulas on random scenes). Where numpy's own
-vectorised functions give other doubles than the C library (``arctan2``, ``power``), that part stays in numpy
-outside the kernel; ``cos``, ``sin``, ``hypot`` and ``sqrt`` are the C library's in both (tested).
+the same order on the same doubles, IEEE without fast-math (so no fused multiply-adds) — so the episodes of
+benchmark version 2 are unchanged bit for bit (the trajectory hashes and the difficulty fingerprint, and
+``tests/test_kernels.py`` against the numpy formulation, ``tests/reference_drivers.py``, on random scenes).
+Where numpy's vectorised functions give other doubles than the C library (``arctan2``, ``power``), that part
+stays in numpy outside the kernel; ``cos``, ``sin``, ``hypot`` and ``sqrt`` are the C library's in both
+(tested). The random streams are numpy's PCG64, continued here from each episode's generators.
 
 Why: at K = 1 every numpy call costs about a microsecond whatever its size, and a step of the drivers layer
-and the observation made several hundred of them. Compiled once per machine (``cache=True``: the first
-import after an install compiles for a few seconds, later ones load the cache).
+and the observation made several hundred of them. Compiled once per machine (``cache=True``: the first run
+after an install compiles for about 5 s, later ones load the cache).
 """
 
 from __future__ import annotations
@@ -282,8 +284,8 @@ def min_distances(off, x, y, psi, ego_x, ego_y, ego_cos, ego_sin, offset, radius
 
 @njit(**_JIT)
 def _same_lane_leader(i, lo, hi, x, lane):  # pragma: no cover - compiled
-    """Car i's nearest car ahead in its lane among cars lo … hi − 1 (by x, then index; −1: none), as
-    ``drivers.same_lane_leader`` orders them."""
+    """Car i's nearest car ahead in its lane among cars lo … hi − 1 (by x, then index: numpy's stable
+    lexsort by (lane, x); −1: none)."""
     best = -1
     for j in range(lo, hi):
         if j == i or lane[j] != lane[i]:
