@@ -52,8 +52,7 @@ def idm_accel(v: np.ndarray, v0: np.ndarray, gap_m: np.ndarray, v_lead: float | 
     return accel * (1.0 - free - (s_star / np.maximum(gap_m, 0.1)) ** 2)
 
 
-GROUP_STRIDE = 64
-"""Lane keys of cars of several scenarios at once: ``group · GROUP_STRIDE + lane + 1`` (lanes −1 … 62)."""
+GROUP_STRIDE = kernels.GROUP_STRIDE
 
 
 def group_lanes(lane: np.ndarray, group: np.ndarray | None) -> np.ndarray:
@@ -97,7 +96,6 @@ def intrusion_leaders(
     rngs: list[np.random.Generator] | None, *, x: np.ndarray, y: np.ndarray, psi: np.ndarray, lane: np.ndarray,
     lane_y: np.ndarray, p_coop: np.ndarray, percept_m: np.ndarray, lane_width_m: float, length_m: float,
     width_m: float, coop_range_m: float, off: np.ndarray | None = None, u: list[np.ndarray] | None = None,
-    intruded: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Background cars that take an intruding background car of an adjacent lane as their leader.
 
@@ -111,16 +109,15 @@ def intrusion_leaders(
     ``off``: where each scenario's cars start, when the arrays hold several (None: one); a car sees only its
     own scenario's. The per-pair draws: each scenario's ``rngs[s].random((n_s, n_s))`` (watcher, intruder),
     made only where a car intrudes and there are two cars or more, else jumped over (the stream moves on the
-    same); or given, ``u[s]`` (for the scenarios that draw). ``intruded``: which scenarios have an intruding car, if
-    the caller knows (``kernels.yielders``).
+    same); or given, one (n_s, n_s) array per scenario (``u[s]``). ``kernels.intrusion_leaders`` with
+    ``kernels.pair_draws`` is the same for K scenarios' stream states (the traffic's).
     """
     n = len(x)
     off = np.array([0, n]) if off is None else np.asarray(off, dtype=np.int64)
     x, y, psi, lane_y, p_coop, percept_m = _floats(x, y, psi, lane_y, p_coop, percept_m)
     lane = np.asarray(lane, dtype=np.int64)
     reach_e, reach_a = reach_constants(length_m, width_m)
-    if intruded is None:
-        intruded = kernels.intruded(off, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a)
+    intruded = kernels.intruded(off, np.arange(n), y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a)
     if u is None:  # each scenario's generator's stream, continued in the kernel and handed back
         states = np.stack([kernels.pcg64_state(r) for r in rngs])[:, None]
         u_flat, u_off, drawn = kernels.pair_draws(states, 0, off, intruded)

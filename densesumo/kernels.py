@@ -24,6 +24,9 @@ from numba import njit
 
 _JIT = {"cache": True, "nogil": True}
 
+GROUP_STRIDE = 64
+"""Lane keys of cars of several scenarios at once: ``scenario · GROUP_STRIDE + lane + 1`` (lanes −1 … 62)."""
+
 
 # --- the episodes' run-time random streams: numpy's PCG64, stepped here ------------------------------------
 # A stream's state is 4 uint64: the 128-bit LCG state (high, low word) and increment (high, low); a double is
@@ -309,19 +312,26 @@ def _lane_centre(lane_y, lane):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def intruded(off, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a):  # pragma: no cover
-    """Whether each scenario (``off``) has a car reaching beyond half a lane width less the scenario's widest
-    λ_p from its lane centre (``intrusion_leaders``' candidates)."""
-    k = off.shape[0] - 1
-    out = np.zeros(k, dtype=np.bool_)
-    for s in range(k):
-        widest = -np.inf
-        for i in range(off[s], off[s + 1]):
-            widest = max(widest, percept_m[i])
-        for i in range(off[s], off[s + 1]):
-            if _reach(y[i], psi[i], _lane_centre(lane_y, lane[i]), reach_e, reach_a) > lane_width_m / 2 - widest:
-                out[s] = True
-                break
+def _slot_intruded(lo, hi, g, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e,
+                   reach_a):  # pragma: no cover - compiled
+    """Whether one of cars lo … hi − 1 (driver models at ``g``) reaches beyond half a lane width less their
+    widest λ_p from its lane centre (``intrusion_leaders``' candidates)."""
+    widest = -np.inf
+    for i in range(lo, hi):
+        widest = max(widest, percept_m[g[i]])
+    for i in range(lo, hi):
+        if _reach(y[i], psi[i], _lane_centre(lane_y, lane[i]), reach_e, reach_a) > lane_width_m / 2 - widest:
+            return True
+    return False
+
+
+@njit(**_JIT)
+def intruded(off, g, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a):  # pragma: no cover
+    """:func:`_slot_intruded` of each scenario (``off``)."""
+    out = np.zeros(off.shape[0] - 1, dtype=np.bool_)
+    for s in range(off.shape[0] - 1):
+        out[s] = _slot_intruded(off[s], off[s + 1], g, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e,
+                                reach_a)
     return out
 
 
@@ -345,9 +355,7 @@ def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_wi
     intruded = np.zeros(k, dtype=np.bool_)
     for s in range(k):
         lo, hi = off[s], off[s + 1]
-        widest = -np.inf
-        for i in range(lo, hi):
-            widest = max(widest, percept_m[g[i]])
+        intruded[s] = _slot_intruded(lo, hi, g, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a)
         # the ego as one scenario alone computes it (state.lane_index, geometry.half_extent_y: the same doubles)
         ex, ey, ep = ego[s, 0], ego[s, 1], ego[s, 3]
         ec, es = math.cos(ep), math.sin(ep)
@@ -356,8 +364,6 @@ def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_wi
         ey_lo, ey_hi = ey - h, ey + h
         for i in range(lo, hi):
             lc = _lane_centre(lane_y, lane[i])
-            if _reach(y[i], psi[i], lc, reach_e, reach_a) > lane_width_m / 2 - widest:
-                intruded[s] = True
             dx = ex - x[i]
             if not (abs(lane[i] - el) == 1 and dx > 0.0 and math.hypot(dx, ey - y[i]) <= coop_range_m):
                 continue
@@ -519,13 +525,13 @@ def scene_lane_changes(off, g, x, lane, v, alive, ctrl, vmax, u, p_attempt, ego_
     for s in range(k):
         for i in range(off[s], off[s + 1]):
             xs[i], lanes[i], vs[i] = x[i], lane[i], v[i]
-            keys[i] = s * 64 + lane[i] + 1  # (drivers.group_lanes: no scenario sees another's cars)
+            keys[i] = s * GROUP_STRIDE + lane[i] + 1  # (drivers.group_lanes: no scenario sees another's cars)
             gi = g[i]
             v_des[i] = vmax[gi]
             attempt[i] = u[i] < p_attempt
             movable[i] = abs(x[i] - ego_x[s]) < inner_m and alive[gi] and not ctrl[gi]
             lo[i] = 0 if escape and lane[i] == target_lane and x[i] - half_len_m > deadend_x else 1
         e, b = m + s, m + k + s
-        xs[e], lanes[e], vs[e], keys[e] = ego_x[s], ego_lane[s], ego_v[s], s * 64 + ego_lane[s] + 1
-        xs[b], lanes[b], vs[b], keys[b] = deadend_x + half_len_m, 0, 0.0, s * 64 + 1
+        xs[e], lanes[e], vs[e], keys[e] = ego_x[s], ego_lane[s], ego_v[s], s * GROUP_STRIDE + ego_lane[s] + 1
+        xs[b], lanes[b], vs[b], keys[b] = deadend_x + half_len_m, 0, 0.0, s * GROUP_STRIDE + 1
     return lane_change_targets(xs, lanes, keys, vs, v_des, attempt, movable, lo, lane_hi, gap_m, 20.0, length_m)

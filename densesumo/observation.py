@@ -42,7 +42,6 @@ class ObservationBuilder:
         f = self.cfg.fov_cells
         self.n_cells = 2 * f + 1
         self.cell_dx = (np.arange(self.n_cells) - f) * self.cfg.cell_m  # cell centres, relative to the ego
-        self._cells = np.arange(self.n_cells)
         self.grid_shape = (4, 3, self.n_cells)
         self._len, self._wid = scenario.vehicle_length_m, scenario.vehicle_width_m
         self._accel_scale = max(abs(v) for v in ego.accel_mps2)

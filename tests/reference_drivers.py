@@ -253,18 +253,7 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
                         attempt: np.ndarray, movable: np.ndarray, lane_lo: int | np.ndarray, lane_hi: int,
                         gap_m: float, leader_range_m: float = 20.0, length_m: float = 4.0,
                         group: np.ndarray | None = None) -> np.ndarray:
-    """Target lane of each of the first ``len(movable)`` cars that changes lanes now (−1: none), by the
-    authors' changer.
-
-    ``movable`` cars may change between lanes ``lane_lo`` (per car, or one for all) … ``lane_hi``; the
-    other cars, and the cars after the first ``len(movable)`` (the ego, a blocker: ``v_des``, ``attempt``,
-    ``movable`` and ``lane_lo`` hold the first cars' only), are there to be seen. A random ``attempt`` needs
-    the side lane's leader more than ``gap_m`` ahead (centre to centre, equal lengths: rear to rear) and its
-    follower more than ``gap_m`` behind; the slow-leader change (every step) needs the same gaps, a leader
-    within ``leader_range_m`` (bumper gap) no faster than min(v_des, v), a side follower no faster than
-    v + 1 and a side leader faster than the current one. Left is preferred (the authors' code). ``group``:
-    each car's scenario, when the arrays hold several (no car sees another scenario's).
-    """
+    """``drivers.lane_change_targets`` as numpy: both sides of every candidate in one vectorised pass."""
     n, m = len(x), len(movable)
     target = np.full(m, -1, dtype=np.int64)
     if m == 0 or not movable.any():
