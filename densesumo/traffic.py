@@ -103,6 +103,9 @@ class Traffic:
         scenario's run-time streams (``_STREAMS``); a BatchWorld gives its slots the rows of one array."""
         self._models_cache: tuple | None = None
         self._read_cache: tuple | None = None
+        self._joined: dict[str, tuple[list[np.ndarray], np.ndarray]] = {}
+        """Kept by the first scenario of a group: per registry field, the views its scenarios were handed and the
+        array they are views of (:func:`_joined`)."""
         self._group_key = self._settings()
 
     def _settings(self) -> tuple:
@@ -288,10 +291,9 @@ class _Registries:
         self.states = np.stack([t._streams_of[0][t._streams_of[1]] for t in ts]) if self._gathered else base
         """The scenarios' stream states, (K, 3, 4): their BatchWorld's own array when they are its slots in
         order, else gathered (and written back by :meth:`done`)."""
-        cat = self.slots.cat
-        self.alive = cat([t._alive for t in ts])
-        self.ctrl = cat([t._ctrl for t in ts])
-        self.vmax = cat([t._vmax_cmd for t in ts])
+        self.alive = _joined(ts, self.slots, "_alive")
+        self.ctrl = _joined(ts, self.slots, "_ctrl")
+        self.vmax = _joined(ts, self.slots, "_vmax_cmd")
 
     def done(self) -> None:
         """The step's draws are made: gathered stream states go back to their scenarios."""
@@ -309,6 +311,42 @@ class _Registries:
         slot = self.slots.of[g]
         local = g - self.slots.off[slot]
         return [ts[s]._ids[i] for s, i in zip(slot.tolist(), local.tolist(), strict=True)]
+
+
+def _kept(ts: list[Traffic], name: str) -> np.ndarray | None:
+    """The array that the scenarios' registry arrays ``name`` are all views of, in order, if they still are
+    (handed out by the last :func:`_joined` or :func:`_spread`; a registration or a reset replaces them)."""
+    hit = ts[0]._joined.get(name)
+    if hit is not None and all(getattr(t, name) is view for t, view in zip(ts, hit[0], strict=True)):
+        return hit[1]
+    return None
+
+
+def _joined(ts: list[Traffic], slots: Slots, name: str) -> np.ndarray:
+    """The scenarios' registry arrays ``name`` laid end to end (``slots``: their registries' layout): the kept
+    array they are views of, else joined anew and each scenario handed its view of it — so that writes into
+    the joined array are writes into theirs."""
+    if len(ts) == 1:
+        return getattr(ts[0], name)
+    kept = _kept(ts, name)
+    return kept if kept is not None else _spread(ts, slots, name, slots.cat([getattr(t, name) for t in ts]))
+
+
+def _spread(ts: list[Traffic], slots: Slots, name: str, a: np.ndarray) -> np.ndarray:
+    """Make ``a`` (registries laid end to end) the scenarios' registry arrays ``name``: copied into the kept
+    array they are views of, else split into views of ``a``. Returns the array they are views of now."""
+    if len(ts) == 1:
+        setattr(ts[0], name, a)
+        return a
+    kept = _kept(ts, name)
+    if kept is not None and kept.shape == a.shape and kept.dtype == a.dtype:
+        kept[:] = a
+        return kept
+    views = slots.split(a)
+    for t, view in zip(ts, views, strict=True):
+        setattr(t, name, view)
+    ts[0]._joined[name] = (views, a)
+    return a
 
 
 def observe_slots(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -> list[tuple]:
@@ -345,14 +383,11 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
     g = local + lay.reg_start[near]  # and in the registries laid end to end
     ns = Slots(np.bincount(rs.of[near], minlength=rs.k).tolist())
     v = v[near]
-    psi = reg.cat([t._lat_psi for t in ts])[g]
+    psi = _joined(ts, reg, "_lat_psi")[g]
     psi = psi if psi_sumo is None else psi_sumo + psi
-    y = y_lane + reg.cat([t._lat_t for t in ts])[g]
-    yielding = reg.cat([t._yield for t in ts])[g]
-    v_last = reg.cat([t._v_last for t in ts])
-    v_last[g] = v
-    for t, part in zip(ts, reg.split(v_last), strict=True):
-        t._v_last = part
+    y = y_lane + _joined(ts, reg, "_lat_t")[g]
+    yielding = _joined(ts, reg, "_yield")[g]
+    _joined(ts, reg, "_v_last")[g] = v  # (into every scenario's own array: they are views of the joined one)
     return Scene(ns, local, x, y, psi, v, lane, yielding)
 
 
@@ -448,11 +483,11 @@ def _lateral(reg: _Registries, dt: float) -> None:
     cfg = ts[0].cfg
     u = kernels.uniforms(reg.states, _LATERAL, np.asarray(sl.off))
     lat_t, lat_psi = drv.lateral_step(
-        sl.cat([t._lat_t for t in ts]), sl.cat([t._lat_psi for t in ts]), sl.cat([t._v_last for t in ts]), u, dt,
+        _joined(ts, sl, "_lat_t"), _joined(ts, sl, "_lat_psi"), _joined(ts, sl, "_v_last"), u, dt,
         cfg.lateral_kp, cfg.lateral_kd, cfg.lateral_bias_m, cfg.lateral_accel_max_mps2,
     )
-    for t, a, b in zip(ts, sl.split(lat_t), sl.split(lat_psi), strict=True):
-        t._lat_t, t._lat_psi = a, b
+    _spread(ts, sl, "_lat_t", lat_t)
+    _spread(ts, sl, "_lat_psi", lat_psi)
 
 
 def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
@@ -517,9 +552,8 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
     released = np.flatnonzero(reg.ctrl & ~ctrl & reg.alive)
     if len(released):
         sim.release_speeds(reg.ids(released))
-    for t, a, b in zip(ts, reg.slots.split(now), reg.slots.split(ctrl), strict=True):
-        t._yield, t._ctrl = a, b
-    reg.ctrl = ctrl
+    _spread(ts, reg.slots, "_yield", now)
+    reg.ctrl = _spread(ts, reg.slots, "_ctrl", ctrl)
 
 
 def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
@@ -535,11 +569,7 @@ def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
     changed = np.abs(new - old) > 1e-12
     if changed.any():
         ch = sg[changed]
-        vmax = reg.vmax.copy()
-        vmax[ch] = new[changed]
-        reg.vmax = vmax
-        for t, part in zip(reg.ts, reg.slots.split(vmax), strict=True):
-            t._vmax_cmd = part
+        reg.vmax[ch] = new[changed]  # (into every scenario's own array: reg.vmax is what they are views of)
         reg.ts[0].sim.set_max_speeds(reg.ids(ch), new[changed].tolist())
 
 
