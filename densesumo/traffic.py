@@ -317,7 +317,8 @@ def _kept(ts: list[Traffic], name: str) -> np.ndarray | None:
     """The array that the scenarios' registry arrays ``name`` are all views of, in order, if they still are
     (handed out by the last :func:`_joined` or :func:`_spread`; a registration or a reset replaces them)."""
     hit = ts[0]._joined.get(name)
-    if hit is not None and all(getattr(t, name) is view for t, view in zip(ts, hit[0], strict=True)):
+    if hit is not None and len(hit[0]) == len(ts) and all(getattr(t, name) is view
+                                                          for t, view in zip(ts, hit[0], strict=True)):
         return hit[1]
     return None
 

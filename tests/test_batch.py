@@ -39,19 +39,24 @@ def single_episode(cfg, seed, n):
         w.close()
 
 
-@pytest.mark.parametrize("stop_and_go, others_apart", [(0.0, False), (0.5, False), (0.0, True)])
+@pytest.mark.parametrize("stop_and_go, others_apart", [(0.0, False), (0.5, False), (0.0, True), (0.0, "sometimes")])
 def test_a_slot_plays_the_single_envs_episode_whatever_the_others_do(stop_and_go, others_apart):
     # others_apart: the other slots run with settings the drivers layer cannot share with the target's (their
-    # own group of the step: the target's streams are gathered and handed back on their own)
+    # own group of the step: the target's streams are gathered and handed back on their own); "sometimes":
+    # each of their episodes draws which, so the groups change from step to step
     cfg = ScenarioConfig(stop_and_go=stop_and_go)
-    theirs = cfg.replace(lane_change_gap_m=cfg.lane_change_gap_m + 2.0) if others_apart else None
+    apart = cfg.replace(lane_change_gap_m=cfg.lane_change_gap_m + 2.0)
+    pick = np.random.default_rng(5)
+
+    def theirs():
+        return apart if others_apart is True or (others_apart and pick.random() < 0.5) else cfg
     seeds, n = (33, 36), 110  # merges with drivers yielding (E1: two successes; E2: a success, a collision)
     expected = [single_episode(cfg, s, n) for s in seeds]
     b = BatchWorld(4, cfg)
     try:
         target = 2  # copy 2 of the net: 400 m beside copy 0
         other = np.random.default_rng(1)
-        frames = [b.reset(i, s, None if i == target else theirs) for i, s in enumerate((11, 12, seeds[0], 13))]
+        frames = [b.reset(i, s, None if i == target else theirs()) for i, s in enumerate((11, 12, seeds[0], 13))]
         got, episode, next_seed, other_resets = [[frames[target]]], 0, 100, 0
         while True:
             ctrl = other.uniform([-4.0, -0.25], [2.0, 0.3], (4, 2))
@@ -60,7 +65,7 @@ def test_a_slot_plays_the_single_envs_episode_whatever_the_others_do(stop_and_go
             got[episode].append(frames[target])
             for i, f in enumerate(frames):  # the others reset at all sorts of times, between two steps
                 if i != target and (f.outcome or other.random() < 0.06):
-                    frames[i], next_seed = b.reset(i, next_seed, theirs), next_seed + 1
+                    frames[i], next_seed = b.reset(i, next_seed, theirs()), next_seed + 1
                     other_resets += 1
             if len(got[episode]) == len(expected[episode]):  # the target's episode is over: its next one
                 episode += 1
