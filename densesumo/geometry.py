@@ -45,34 +45,6 @@ def _to_circles(ex: np.ndarray, ey: np.ndarray, x: np.ndarray, y: np.ndarray, ps
     return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
 
 
-def circle_distance_each(
-    x0: np.ndarray, y0: np.ndarray, cos0: np.ndarray, sin0: np.ndarray, x: np.ndarray, y: np.ndarray,
-    psi: np.ndarray, length_m: float = 4.0, width_m: float = 1.8,
-) -> np.ndarray:
-    """:func:`circle_distance` for one reference car per car (centre x0, y0, heading cosine and sine),
-    elementwise: the value for car i is exactly what ``circle_distance`` gives for its reference alone."""
-    radius, offset = circle_layout(length_m, width_m)
-    k = np.array([-offset, 0.0, offset])
-    return _to_circles(x0[:, None] + k * cos0[:, None], y0[:, None] + k * sin0[:, None], x, y, psi, k, radius)
-
-
-def pair_circle_distance(
-    x0: np.ndarray, y0: np.ndarray, psi0: np.ndarray, x1: np.ndarray, y1: np.ndarray, psi1: np.ndarray,
-    length_m: float = 4.0, width_m: float = 1.8,
-) -> np.ndarray:
-    """Distance between car ``i`` of the first arrays and car ``i`` of the second, elementwise."""
-    radius, offset = circle_layout(length_m, width_m)
-    k = np.array([-offset, 0.0, offset])
-    ax = x0[:, None] + k * np.cos(psi0)[:, None]  # (n, 3)
-    ay = y0[:, None] + k * np.sin(psi0)[:, None]
-    bx = x1[:, None] + k * np.cos(psi1)[:, None]
-    by = y1[:, None] + k * np.sin(psi1)[:, None]
-    dx = ax[:, :, None] - bx[:, None, :]
-    dy = ay[:, :, None] - by[:, None, :]
-    d2 = (dx * dx + dy * dy).reshape(len(x0), 9).min(axis=1)
-    return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
-
-
 def half_extent_y(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
     """Half of a rectangular body's extent across the road (along y) at heading ``psi``."""
     if isinstance(psi, float):  # one heading: the same operations in Python floats, a tenth of the cost (wrap_angle)

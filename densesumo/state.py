@@ -138,12 +138,6 @@ class Slots:
         return ([0] if mask.any() else []) if self.k == 1 else np.unique(self.of[mask]).tolist()
 
 
-def run_starts(keys: np.ndarray) -> np.ndarray:
-    """Where each run of equal values in ``keys`` begins (e.g. each scenario's part of an array laid out by
-    scenario)."""
-    return np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
-
-
 SCENE_FIELDS = ("idx", "x", "y", "psi", "v", "lane", "yielding")
 """The vehicle arrays of a :class:`Frame`, in the order of ``Traffic.observe``'s result."""
 

@@ -295,6 +295,15 @@ class _Registries:
         self.ctrl = _joined(ts, self.slots, "_ctrl")
         self.vmax = _joined(ts, self.slots, "_vmax_cmd")
 
+    def see(self, sc: Scene) -> None:
+        """The scenes of this step (``sc``: their cars laid end to end) and what every phase takes from them:
+        each car's position in the end-to-end registries (``g``), the scenes' layout as an array (``off``) and
+        each scenario's ego (x, y, v, ψ)."""
+        self.sc = sc
+        self.g = sc.idx + sc.layout.starts(self.slots)
+        self.off = np.asarray(sc.layout.off)
+        self.ego = np.array([(t.ego.x, t.ego.y, t.ego.v, t.ego.psi) for t in self.ts])
+
     def done(self) -> None:
         """The step's draws are made: gathered stream states go back to their scenarios."""
         if self._gathered:
@@ -465,13 +474,13 @@ def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], ste
         for t, i in zip(g_ts, members, strict=True):
             t.frame, t.ego = frames[i], egos[i]
         reg = _Registries(g_ts)
-        sc = Scene.joined(scene, [frames[i] for i in members])
+        reg.see(Scene.joined(scene, [frames[i] for i in members]))
         _lateral(reg, dt)
-        _cooperate(reg, sc, dt)
+        _cooperate(reg, dt)
         _stop_and_go(reg, [step_counts[i] * dt for i in members], dt)
         cfg = g_ts[0].cfg
         if cfg.lanes > 2 or cfg.escape_past_deadend:  # a 2-lane road has only the escape beyond the deadend
-            _random_lane_changes(reg, sc, dt)
+            _random_lane_changes(reg, dt)
         reg.done()
         for t, i in zip(g_ts, members, strict=True):
             if t.cfg.refill and step_counts[i] % _REFILL_EVERY == 0:
@@ -491,7 +500,7 @@ def _lateral(reg: _Registries, dt: float) -> None:
     _spread(ts, sl, "_lat_psi", lat_psi)
 
 
-def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
+def _cooperate(reg: _Registries, dt: float) -> None:
     """Decide and command who yields this step: to the ego (``Traffic._yield``) or to an intruding car.
 
     A driver whose leader is the ego or an intruding car of an adjacent lane (the authors' leader
@@ -503,18 +512,16 @@ def _cooperate(reg: _Registries, sc: Scene, dt: float) -> None:
     cfg, road, sim = t0.cfg, t0.road, t0.sim
     length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
     frames = [t.frame for t in ts]
+    sc, g, off, ego = reg.sc, reg.g, reg.off, reg.ego
     fs = sc.layout
     n = fs.bounds[-1]
     now = np.zeros(len(reg.alive), dtype=bool)
     ctrl = np.zeros(len(reg.alive), dtype=bool)
     if n:
         x, y, psi, v, lane = sc.x, sc.y, sc.psi, sc.v, sc.lane
-        g = sc.idx + fs.starts(reg.slots)  # positions in the end-to-end registries
         alive = reg.alive[g]
-        ego = np.array([(t.ego.x, t.ego.y, t.ego.v, t.ego.psi) for t in ts])
         # each scenario's draws from its own stream, in its own order: p_c per car, then per pair (drawn where
         # a car intrudes, else jumped over: ``kernels.pair_draws``)
-        off = np.asarray(fs.off)
         reach = drv.reach_constants(length, width)
         to_ego, gap, intruded = kernels.yielders(
             off, g, x, y, psi, lane, t0._lane_y, d["p_coop"], d["percept_m"], kernels.uniforms(reg.states, _COOP, off),
@@ -574,7 +581,7 @@ def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
         reg.ts[0].sim.set_max_speeds(reg.ids(ch), new[changed].tolist())
 
 
-def _random_lane_changes(reg: _Registries, sc: Scene, dt: float) -> None:
+def _random_lane_changes(reg: _Registries, dt: float) -> None:
     """The authors' lane changer (SPEC §3a), carried out by SUMO.
 
     Between the through lanes; and, for a target-lane car wholly past the lane end, to the right:
@@ -588,21 +595,20 @@ def _random_lane_changes(reg: _Registries, sc: Scene, dt: float) -> None:
     cfg, road, sim = t0.cfg, t0.road, t0.sim
     half = t0._half_len
     frames = [t.frame for t in ts]
+    sc, g, off = reg.sc, reg.g, reg.off
     fs = sc.layout
     n = fs.bounds[-1]
     if not n:
         return
     x = sc.x
-    g = sc.idx + fs.starts(reg.slots)
-    u = kernels.uniforms(reg.states, _LANE_CHANGE, np.asarray(fs.off))
-    ego_x, ego_v = np.array([(t.ego.x, t.ego.v) for t in ts]).T
+    u = kernels.uniforms(reg.states, _LANE_CHANGE, off)
     # only cars whose side-lane neighbours are surely in the frame (context radius) may change; the ego and
     # the authors' blocker (stopped, just past the lane end) of each scenario are there to be seen
     inner_m = t0.sumo_cfg.context_radius_m - 2.0 * cfg.lane_change_gap_m
     target = kernels.scene_lane_changes(
-        np.asarray(fs.off), g, x, sc.lane, sc.v, reg.alive, reg.ctrl, reg.vmax, u, cfg.lane_change_rate_per_s * dt,
-        ego_x, np.array([f.ego_lane for f in frames]), ego_v, inner_m, cfg.escape_past_deadend, road.target_lane, half,
-        road.deadend_x, cfg.lanes - 1, cfg.lane_change_gap_m, cfg.vehicle_length_m)
+        off, g, x, sc.lane, sc.v, reg.alive, reg.ctrl, reg.vmax, u, cfg.lane_change_rate_per_s * dt, reg.ego[:, 0],
+        np.array([f.ego_lane for f in frames]), reg.ego[:, 2], inner_m, cfg.escape_past_deadend, road.target_lane,
+        half, road.deadend_x, cfg.lanes - 1, cfg.lane_change_gap_m, cfg.vehicle_length_m)
     leave = target == 0
     if leave.any():
         gone = g[leave]

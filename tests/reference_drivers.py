@@ -1,6 +1,7 @@
 """The numpy formulation of the drivers layer's per-car rules as benchmark version 2 was first built (the
-``densesumo.drivers`` of commit cc3b0c3), kept as the reference that the compiled kernels
-(``densesumo.kernels``) must equal bit for bit on random scenes (``test_kernels.py``)."""
+``densesumo.drivers`` of commit cc3b0c3, with the batched distances of its ``geometry``), kept as the
+reference that the compiled kernels (``densesumo.kernels``) must equal bit for bit on random scenes
+(``test_kernels.py``)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,40 @@ import numpy as np
 
 from densesumo import geometry
 from densesumo.drivers import group_lanes
-from densesumo.state import run_starts
+
+
+def run_starts(keys: np.ndarray) -> np.ndarray:
+    """Where each run of equal values in ``keys`` begins (e.g. each scenario's part of an array laid out by
+    scenario)."""
+    return np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
+
+
+def circle_distance_each(
+    x0: np.ndarray, y0: np.ndarray, cos0: np.ndarray, sin0: np.ndarray, x: np.ndarray, y: np.ndarray,
+    psi: np.ndarray, length_m: float = 4.0, width_m: float = 1.8,
+) -> np.ndarray:
+    """:func:`circle_distance` for one reference car per car (centre x0, y0, heading cosine and sine),
+    elementwise: the value for car i is exactly what ``circle_distance`` gives for its reference alone."""
+    radius, offset = geometry.circle_layout(length_m, width_m)
+    k = np.array([-offset, 0.0, offset])
+    return geometry._to_circles(x0[:, None] + k * cos0[:, None], y0[:, None] + k * sin0[:, None], x, y, psi, k, radius)
+
+
+def pair_circle_distance(
+    x0: np.ndarray, y0: np.ndarray, psi0: np.ndarray, x1: np.ndarray, y1: np.ndarray, psi1: np.ndarray,
+    length_m: float = 4.0, width_m: float = 1.8,
+) -> np.ndarray:
+    """Distance between car ``i`` of the first arrays and car ``i`` of the second, elementwise."""
+    radius, offset = geometry.circle_layout(length_m, width_m)
+    k = np.array([-offset, 0.0, offset])
+    ax = x0[:, None] + k * np.cos(psi0)[:, None]  # (n, 3)
+    ay = y0[:, None] + k * np.sin(psi0)[:, None]
+    bx = x1[:, None] + k * np.cos(psi1)[:, None]
+    by = y1[:, None] + k * np.sin(psi1)[:, None]
+    dx = ax[:, :, None] - bx[:, None, :]
+    dy = ay[:, :, None] - by[:, None, :]
+    d2 = (dx * dx + dy * dy).reshape(len(x0), 9).min(axis=1)
+    return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
 
 
 def skip_draws(rng: np.random.Generator, count: int) -> None:
@@ -85,7 +119,7 @@ class LeaderDistance:
             if has.any():
                 i, jj = todo[has], j[has]
                 x, y, psi = self.x, self.y, self.psi
-                d[has] = geometry.pair_circle_distance(x[i], y[i], psi[i], x[jj], y[jj], psi[jj], self.length_m,
+                d[has] = pair_circle_distance(x[i], y[i], psi[i], x[jj], y[jj], psi[jj], self.length_m,
                                                        self.width_m)
             self._d[todo] = d
         return self._d[idx]
@@ -174,7 +208,7 @@ def intrusion_leaders(
     if not len(i):
         return none
     # (each watcher's candidates in ascending intruder order: a tie in distance goes to the later one)
-    d = geometry.pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
+    d = pair_circle_distance(x[i], y[i], psi[i], x[j], y[j], psi[j], length_m, width_m)
     best = np.full(n, np.inf)
     np.minimum.at(best, i, d)
     win = d <= best[i]
@@ -224,7 +258,7 @@ def yielders(
     if ego_cos_sin is None:
         d_ego[w] = geometry.circle_distance(ego_x, ego_y, ego_psi, x[w], y[w], psi[w], length_m, width_m)
     else:
-        d_ego[w] = geometry.circle_distance_each(ego_x[w], ego_y[w], ego_cos_sin[0][w], ego_cos_sin[1][w], x[w], y[w],
+        d_ego[w] = circle_distance_each(ego_x[w], ego_y[w], ego_cos_sin[0][w], ego_cos_sin[1][w], x[w], y[w],
                                                  psi[w], length_m, width_m)
     if lead_dist is None:
         lead_dist = LeaderDistance(x, y, psi, lane, length_m, width_m)
