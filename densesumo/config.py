@@ -112,6 +112,9 @@ class ScenarioConfig:
     lane_change_gap_m: float = 12.0
     """Authors' acceptance gap: the side lane's leader at least this far ahead (rear to rear) and its
     follower this far behind (front to front), i.e. ≈ 8 m bumper gaps for 4 m cars."""
+    ego_lane_changes: bool = False
+    """Cars of lane 0 (the ego's lane, which ends) may change into lane 1 by the same changer, as the authors'
+    could (their lane 0 went on: nothing kept its cars from leaving it)."""
     escape_past_deadend: bool = True
     """A target-lane car wholly past the lane end may change right, by the authors' changer, into the
     lane their blocker left empty beyond it; ours ends, so the car leaves the simulation (SPEC §13 and
@@ -141,6 +144,11 @@ class ScenarioConfig:
     authors trained with such an alignment rule (0.15 m, 10°) and evaluated without it (the default)."""
     success_heading_rad: float | None = None
     """If set, a success step must also have |heading| ≤ this."""
+    end_rule: Literal["paper", "strict"] = "paper"
+    """What ends a successful episode (``densesumo.episode``): ``paper`` — the centre in the target lane for
+    ``success_hold_s`` (aligned too where ``success_offset_m`` / ``success_heading_rad`` are set: training);
+    ``strict`` — aligned and wholly inside the target lane for ``success_hold_s`` (evaluation: every rule is
+    then decided from the one run)."""
 
     def __post_init__(self) -> None:
         _normalise(self)
@@ -183,6 +191,8 @@ class ScenarioConfig:
         _check_number("ego_front_slots", self.ego_front_slots, 1, 100, integer=True)
         _check_range("lateral_offset_m", self.lateral_offset_m, -1.5, 1.5)
         _check_range("heading_rad", self.heading_rad, -0.5, 0.5)
+        if not isinstance(self.ego_lane_changes, bool):
+            raise ValueError(f"ego_lane_changes={self.ego_lane_changes!r}: must be True or False")
         if not isinstance(self.escape_past_deadend, bool):
             raise ValueError(f"escape_past_deadend={self.escape_past_deadend!r}: must be True or False")
         if not isinstance(self.background_intrusion, bool):
@@ -196,6 +206,8 @@ class ScenarioConfig:
             _check_number("success_offset_m", self.success_offset_m, 0.0, 5.0)
         if self.success_heading_rad is not None:
             _check_number("success_heading_rad", self.success_heading_rad, 0.0, math.pi)
+        if self.end_rule not in ("paper", "strict"):
+            raise ValueError(f"end_rule={self.end_rule!r}: must be 'paper' or 'strict'")
 
     # derived, in steps of dt
     @property

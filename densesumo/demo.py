@@ -34,7 +34,7 @@ def merging_seed(rows_csv: Path, policy: str, tries: int = 30) -> int:
     from densesumo.evaluation.policy import make_policy, run_episode
 
     pol = make_policy(policy)
-    env = DenseMergeEnv(control=pol.control)
+    env = DenseMergeEnv(control=pol.control, end_rule="strict")
     try:
         for seed in eval_seeds(tries):
             if run_episode(pol, env, seed)["strict_success"]:

@@ -110,17 +110,22 @@ class DenseMergeEnv(gym.Env):
     - terminated, failure: ``collision`` (3-circle distance ≤ 0 to any vehicle), ``deadend`` (front bumper
       past the end of lane 0 while the centre is in lane 0), ``offroad`` (centre more than 1.5 m beyond
       the outer lane centres);
-    - terminated, success: the centre in the target lane for 25 consecutive steps (5 s);
+    - terminated, success: ``end_rule="paper"`` (default, training): the centre in the target lane for 25
+      consecutive steps (5 s), aligned too where ``success_offset_m`` / ``success_heading_rad`` are set;
+      ``end_rule="strict"`` (evaluation): 25 consecutive steps aligned (|offset| ≤ 0.5 m, |heading| ≤ 10°)
+      with the whole body in the target lane;
     - truncated: ``timeout`` — not in the target lane within 40 s (200 steps), or no success by 80 s.
-    The last step's ``info`` has ``outcome``; the three success rules (SPEC §7) ``strict_success`` (the
-    headline: success, and at that step aligned — |offset| ≤ 0.5 m, |heading| ≤ 10° — with the whole body
-    in the target lane), ``paper_success`` (= ``is_success``: the episode ended in success) and
-    ``relaxed_success`` (the centre entered the target lane before any failure; rates drop episodes of ≤ 5
-    steps); ``time_to_merge`` (s), ``time_to_success`` (s), ``min_distance`` (m), ``max_abs_jerk``,
-    ``max_abs_accel``, ``steps``, ``episode_seed``; and the courtesy figures ``max_yield_decel`` (m/s², the
-    hardest braking of a driver yielding to the ego), ``hard_brake`` (it exceeded 4.5 m/s²) and
-    ``n_yielders`` (drivers that yielded to the ego); for a collision ``collision_class`` and ``ego_at_fault``
-    (SPEC §12, ``densesumo.fault``), None otherwise.
+    The last step's ``info`` has ``outcome``; every success rule, decided from this one run
+    (``densesumo.episode``): ``strict_success`` (the headline), ``paper_success`` (25 steps with the centre in
+    the target lane, no failure before), ``authors_success`` (the authors' scoring: merged and 10 more steps
+    survived) and ``relaxed_success`` (the centre entered the target lane before any failure; rates drop
+    episodes of ≤ 5 steps); ``is_success`` (the end rule's success), ``time_to_merge``, ``time_to_success``,
+    ``time_to_paper_success``, ``time_to_strict_success`` (s), ``min_distance`` (m, the whole episode),
+    ``min_distance_paper`` (up to the paper rule's success), ``min_distance_merge`` (up to the merge),
+    ``max_abs_jerk``, ``max_abs_accel``, ``steps``, ``episode_seed``; and the courtesy figures
+    ``max_yield_decel`` (m/s², the hardest braking of a driver yielding to the ego), ``hard_brake`` (it
+    exceeded 4.5 m/s²) and ``n_yielders`` (drivers that yielded to the ego); for a collision
+    ``collision_class`` and ``ego_at_fault`` (``densesumo.fault``), None otherwise.
 
     ## Snapshot
     ``env.unwrapped.snapshot()`` returns a read-only :class:`~densesumo.snapshot.Snapshot` of every vehicle:
@@ -150,6 +155,10 @@ class DenseMergeEnv(gym.Env):
       scene at t = 0 (a reset needs no SUMO step); the traffic's first move is the ego's first step. Same
       distributions, other realizations of each seed; result folders of version 1 are not resumed. (The id
       stays v0: the vector env and the tools name it, and the version is recorded with every result.)
+    - v0, benchmark version 3 (2026-12-16): SUMO's ballistic position update (the authors' point-mass
+      kinematics: the dense start now kills as many episodes as theirs); ``end_rule="strict"`` runs an
+      episode until the strict rule ends it, deciding the paper, authors' and relaxed rules from the same
+      run (the evaluation's cells set it). Result folders of version 2 are not resumed.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}

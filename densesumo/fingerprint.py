@@ -1,4 +1,5 @@
-"""The difficulty fingerprint (SPEC §13): how often the traffic offers the ego a gap it does not fight for.
+"""The difficulty fingerprint (docs/benchmark.md, "Difficulty fingerprint"): how hard the traffic is,
+measured beside the authors' own traffic.
 
 A lane-keeping ego that never merges holds the centre of lane 0 and creeps up to 1 m behind whatever is
 ahead of it (the queue or the lane end). Over seeded episodes (3 lanes, N = 60, gap_min 0.5, mixed
@@ -8,10 +9,18 @@ drivers) we measure, reading only the env's public :meth:`~densesumo.env.DenseMe
   (between two cars' bodies, or beyond the last car) overlaps the ego's body along the road;
 - ``ever_free``: the share of episodes that get such an interval at least once;
 - ``median_gap_10s_m``: the median target-lane bumper gap within ±15 m of the ego at 10 s;
-- ``cars_ahead_t0``: target-lane cars whose centre is ahead of the ego's at t = 0.
+- ``cars_ahead_t0``: target-lane cars whose centre is ahead of the ego's at t = 0;
+- ``ceiling``: the dense-start ceiling (``densesumo.ceiling``): the share of seeds where braking as hard as
+  jerk control allows from t = 0 still collides.
 
-``densesumo fingerprint`` prints them beside the authors' figures (measured with a re-implementation of
-their simulator) and SPEC §13's tolerances.
+Each comes with its 95 % interval (Wilson for shares of episodes or seeds, the normal interval of the mean
+over episodes for ``free_share``). ``densesumo fingerprint`` prints them beside the authors' figures —
+measured with the same code on a re-implementation of their simulator (HighwayTraffic @ 4fb5a1d) on 600
+episodes (the ceiling: 1,200 seeds E1, 600 E2) — and exits 1 when a figure is outside the tolerance:
+``free_share`` within ±20 % of the authors', ``ever_free`` within ±0.10, the ceiling within ±1 point.
+Seed sets differ more than one expects (the authors' own E1 share was 0.060, 0.094 and 0.098 on three sets),
+so compare on ≥ 600 episodes and ≥ 1,000 seeds for the ceiling: the defaults. Everything runs on the batched
+core (:class:`~densesumo.rollout.SlotRollout`, K scenarios per SUMO).
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,24 +37,34 @@ import numpy as np
 
 from densesumo.errors import UserError
 from densesumo.snapshot import Snapshot
+from densesumo.stats import mean_interval, wilson
 
 FINGERPRINT_SEED_BASE = 1_700_000_000
 """Seeds of the fingerprint episodes: disjoint from training, tuning and evaluation (densesumo.seeds)."""
 FREE_GAP_M = 8.0
 STEPS = 200
+EXPERIMENTS = {"E1": 0.0, "E2": 0.5}
+"""Stop-and-go share of each experiment."""
 
 AUTHORS = {
-    "E1": {"free_share": 0.093, "ever_free": 0.49, "median_gap_10s_m": 4.0, "cars_ahead_t0": 5.7},
-    "E2": {"free_share": 0.299, "ever_free": 0.91, "median_gap_10s_m": 2.8, "cars_ahead_t0": None},
+    "E1": {"free_share": 0.098, "ever_free": 0.47, "median_gap_10s_m": 4.0, "cars_ahead_t0": 5.7, "ceiling": 0.050},
+    "E2": {"free_share": 0.305, "ever_free": 0.87, "median_gap_10s_m": 2.8, "cars_ahead_t0": None, "ceiling": 0.053},
 }
-BEFORE = {  # densesumo before the calibration (SPEC §13)
-    "E1": {"free_share": 0.364, "ever_free": 0.98, "median_gap_10s_m": 6.4, "cars_ahead_t0": 1.9},
-    "E2": {"free_share": 0.578, "ever_free": 0.99, "median_gap_10s_m": 7.5, "cars_ahead_t0": None},
+"""The authors' traffic with this module's measures: 600 episodes (median gap and cars ahead: 120), the
+ceiling on 1,200 seeds (E1) and 600 (E2)."""
+AUTHORS_N = {"E1": {"ever_free": 600, "ceiling": 1200}, "E2": {"ever_free": 600, "ceiling": 600}}
+BEFORE = {  # densesumo before the calibration (benchmark version 1, the first release)
+    "E1": {"free_share": 0.364, "ever_free": 0.98, "median_gap_10s_m": 6.4, "cars_ahead_t0": 1.9, "ceiling": None},
+    "E2": {"free_share": 0.578, "ever_free": 0.99, "median_gap_10s_m": 7.5, "cars_ahead_t0": None, "ceiling": None},
 }
-SHARE_TOLERANCE = 0.30
-"""free_share must be within ±30 % of the authors' figure."""
-EVER_TOLERANCE = 0.15
-"""ever_free must be within ±0.15 of the authors' figure."""
+SHARE_TOLERANCE = 0.20
+"""free_share must be within ±20 % of the authors' figure."""
+EVER_TOLERANCE = 0.10
+"""ever_free must be within ±0.10 of the authors' figure."""
+CEILING_TOLERANCE = 0.01
+"""The dense-start ceiling must be within ±1 point of the authors'."""
+DEFAULT_EPISODES = 600
+DEFAULT_CEILING_SEEDS = 1200
 
 
 class LaneKeeper:
@@ -109,112 +129,178 @@ class EpisodeFingerprint:
     cars_ahead_t0: int
 
 
-def run_episode(env, seed: int) -> EpisodeFingerprint:
-    """One episode of the lane keeper on ``env`` (control="direct"), measured from snapshots."""
-    keeper = LaneKeeper()
-    env.reset(seed=seed)
-    snap = env.unwrapped.snapshot()
-    ahead = int(np.sum((snap.vehicles.lane == snap.road.target_lane) & (snap.vehicles.x > snap.ego.x)))
-    free, gaps, outcome, steps = 0, [], None, 0
-    for step in range(1, STEPS + 1):
-        _, _, term, trunc, info = env.step(keeper.act(snap))
-        snap = env.unwrapped.snapshot()
-        steps = step
-        free += free_beside_ego(snap)
-        if step == round(10.0 / 0.2):
-            gaps = gaps_near_ego(snap).tolist()
-        if term or trunc:
-            outcome = info.get("outcome")
-            break
-    return EpisodeFingerprint(seed, free, steps, outcome, gaps, ahead)
+class FingerprintDriver:
+    """The lane keeper in every slot of a :class:`~densesumo.rollout.SlotRollout`, measuring from snapshots."""
+
+    def __init__(self, k: int) -> None:
+        self.keeper = LaneKeeper()
+        self._snap: list[Snapshot | None] = [None] * k
+        self._ep: list[EpisodeFingerprint | None] = [None] * k
+
+    def start(self, slot: int, seed: int, obs, env) -> None:
+        snap = env.snapshot()
+        ahead = int(np.sum((snap.vehicles.lane == snap.road.target_lane) & (snap.vehicles.x > snap.ego.x)))
+        self._snap[slot] = snap
+        self._ep[slot] = EpisodeFingerprint(seed, 0, 0, None, [], ahead)
+
+    def actions(self, obs, envs) -> np.ndarray:
+        return np.stack([self.keeper.act(s) for s in self._snap])
+
+    def observe(self, slot: int, obs, reward: float, done: bool, info: dict, env) -> bool:
+        snap = self._snap[slot] = env.snapshot()
+        ep = self._ep[slot]
+        ep.steps += 1
+        ep.free_steps += free_beside_ego(snap)
+        if ep.steps == round(10.0 / 0.2):
+            ep.gaps_10s_m = gaps_near_ego(snap).tolist()
+        if done:
+            ep.outcome = info.get("outcome")
+        return ep.steps >= STEPS
+
+    def finish(self, slot: int, seed: int, info: dict, env) -> EpisodeFingerprint:
+        return self._ep[slot]
 
 
 def summarise(episodes: list[EpisodeFingerprint]) -> dict[str, float]:
     gaps = [g for e in episodes for g in e.gaps_10s_m]
+    shares = [e.free_steps / STEPS for e in episodes]
+    ever = sum(e.free_steps > 0 for e in episodes)
     return {
-        "free_share": float(np.mean([e.free_steps / STEPS for e in episodes])),
-        "ever_free": float(np.mean([e.free_steps > 0 for e in episodes])),
+        "free_share": float(np.mean(shares)),
+        "free_share_ci95": list(mean_interval(shares)),
+        "ever_free": ever / len(episodes),
+        "ever_free_ci95": list(wilson(ever, len(episodes))),
         "median_gap_10s_m": float(np.median(gaps)) if gaps else math.nan,
         "cars_ahead_t0": float(np.mean([e.cars_ahead_t0 for e in episodes])),
         "episodes": len(episodes),
         "ended_early": int(sum(e.steps < STEPS for e in episodes)),
+        # per episode, in seed order: what a test replays to tell that a committed fingerprint is this code's
+        "free_steps": [e.free_steps for e in episodes],
     }
+
+
+def env_kwargs(experiment: str, drivers: str = "mixed") -> dict:
+    """The fingerprint's scenario: 3 lanes, N = 60, gap_min 0.5 m, ``experiment``'s stop-and-go share."""
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment {experiment!r}: E1 or E2")
+    return dict(lanes=3, n_vehicles=60, gap_min=0.5, drivers=drivers, stop_and_go=EXPERIMENTS[experiment])
 
 
 def measure(experiment: str, episodes: int, drivers: str = "mixed", seed_base: int = FINGERPRINT_SEED_BASE,
-            progress: bool = False) -> dict[str, float]:
-    """The fingerprint of ``experiment`` (E1 or E2) over ``episodes`` seeded episodes."""
-    from densesumo.env import DenseMergeEnv
+            ceiling_seeds: int = 0, k: int = 16, progress: bool = False) -> dict[str, float]:
+    """The fingerprint of ``experiment`` (E1 or E2) over ``episodes`` seeded episodes, and the dense-start
+    ceiling over ``ceiling_seeds`` seeds (0: not measured), on K slots of one SUMO."""
+    from densesumo.ceiling import dense_start_ceiling
+    from densesumo.rollout import SlotRollout
 
-    if experiment not in AUTHORS:
-        raise ValueError(f"experiment {experiment!r}: E1 or E2")
-    env = DenseMergeEnv(lanes=3, n_vehicles=60, gap_min=0.5, drivers=drivers,
-                        stop_and_go=0.5 if experiment == "E2" else 0.0, control="direct")
-    out = []
-    try:
-        for k in range(episodes):
-            out.append(run_episode(env, seed_base + k))
-            if progress and (k + 1) % 20 == 0:
-                print(f"  {experiment}: {k + 1}/{episodes} episodes", file=sys.stderr, flush=True)
-    finally:
-        env.close()
-    return summarise(out)
+    kwargs = env_kwargs(experiment, drivers)
+    seeds = [seed_base + i for i in range(episodes)]
+    k = max(1, min(k, episodes))
+    out, t0 = [], time.time()
+    with SlotRollout(k, control="direct", **kwargs) as roll:
+        for _, ep in roll.run(seeds, FingerprintDriver(k)):
+            out.append(ep)
+            if progress and len(out) % 100 == 0:
+                print(f"  {experiment}: {len(out)}/{episodes} episodes ({time.time() - t0:.0f} s)",
+                      file=sys.stderr, flush=True)
+    res = summarise(sorted(out, key=lambda e: e.seed))
+    if ceiling_seeds:
+        c = dense_start_ceiling([seed_base + i for i in range(ceiling_seeds)], k=k, **kwargs)
+        res.update(ceiling=c.share, ceiling_ci95=list(wilson(len(c.collided), c.episodes)),
+                   ceiling_seeds=c.episodes, ceiling_classes=c.classes, ceiling_lost=c.collided)
+    return res
 
 
 def within_tolerance(experiment: str, figures: dict[str, float]) -> dict[str, bool]:
+    """Which figures are within the tolerance (the module docstring); a figure not measured is left out."""
     a = AUTHORS[experiment]
-    return {
+    ok = {
         "free_share": abs(figures["free_share"] - a["free_share"]) <= SHARE_TOLERANCE * a["free_share"],
         "ever_free": abs(figures["ever_free"] - a["ever_free"]) <= EVER_TOLERANCE,
     }
+    if figures.get("ceiling") is not None and a["ceiling"] is not None:
+        ok["ceiling"] = abs(figures["ceiling"] - a["ceiling"]) <= CEILING_TOLERANCE + 1e-12
+    return ok
+
+
+ROWS = (("free_share", "share of 0–40 s with a free target-lane interval ≥ 8 m beside the ego", "{:.3f}", 1),
+        ("ever_free", "episodes that ever get such a gap", "{:.2f}", 1),
+        ("ceiling", "dense-start ceiling: seeds where full jerk-limited braking from t = 0 still collides",
+         "{:.1f} %", 100),
+        ("median_gap_10s_m", "median target-lane bumper gap within ±15 m at 10 s (m)", "{:.1f}", 1),
+        ("cars_ahead_t0", "target-lane cars ahead of the ego at t = 0", "{:.1f}", 1))
+
+
+def _fmt(fmt: str, scale: float, v) -> str:
+    return "" if v is None else fmt.format(scale * v)
 
 
 def table(results: dict[str, dict[str, float]]) -> str:
-    rows = [("free_share", "share of 0–40 s with a free target-lane interval ≥ 8 m beside the ego", "{:.3f}"),
-            ("ever_free", "episodes that ever get such a gap", "{:.2f}"),
-            ("median_gap_10s_m", "median target-lane bumper gap within ±15 m at 10 s (m)", "{:.1f}"),
-            ("cars_ahead_t0", "target-lane cars ahead of the ego at t = 0", "{:.1f}")]
+    """The fingerprint beside the authors' figures (markdown), each of ours with its 95 % interval."""
     exps = list(results)
-    head = "| measure | " + " | ".join(f"authors {e} | densesumo {e} | before {e}" for e in exps) + " |"
-    lines = [head, "|---|" + "---|---|---|" * len(exps)]
-    for key, label, fmt in rows:
+    head = "| measure | " + " | ".join(f"authors {e} | densesumo {e}" for e in exps) + " |"
+    lines = [head, "|---|" + "---|---|" * len(exps)]
+    for key, label, fmt, scale in ROWS:
         cells = []
         for e in exps:
-            a, b = AUTHORS[e][key], BEFORE[e][key]
-            ok = within_tolerance(e, results[e]).get(key)
+            r = results[e]
+            a = AUTHORS[e][key]
+            mine = _fmt(fmt, scale, r.get(key))
+            ci = r.get(f"{key}_ci95")
+            if mine and ci:
+                mine += f" [{_fmt(fmt, scale, ci[0]).removesuffix(' %')}–{_fmt(fmt, scale, ci[1])}]"
+            ok = within_tolerance(e, r).get(key)
             mark = "" if ok is None else (" ✓" if ok else " ✗")
-            cells += ["" if a is None else fmt.format(a), fmt.format(results[e][key]) + mark,
-                      "" if b is None else fmt.format(b)]
+            cells += [_fmt(fmt, scale, a), mine + mark if mine else ""]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    n = ", ".join(f"{e}: {results[e]['episodes']} episodes ({results[e]['ended_early']} ended early)" for e in exps)
-    lines.append(f"\n{n}. ✓/✗: within SPEC §13's tolerance (±30 % on the first row, ±0.15 on the second).")
+    n = "; ".join(f"{e}: {r['episodes']} episodes ({r['ended_early']} ended early)"
+                  + (f", the ceiling on {r['ceiling_seeds']} seeds" if r.get("ceiling_seeds") else "")
+                  for e, r in results.items())
+    lines.append(f"\n{n}; seeds {FINGERPRINT_SEED_BASE} + k. Brackets: 95 % intervals. ✓/✗: within the tolerance "
+                 f"(share ±{SHARE_TOLERANCE:.0%}, ever ±{EVER_TOLERANCE:.2f}, ceiling ±{100 * CEILING_TOLERANCE:.0f} "
+                 f"point of the authors').")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo fingerprint", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--episodes", type=int, default=120, help="seeded episodes per experiment (authors: 120)")
+    p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES, help="seeded episodes per experiment")
+    p.add_argument("--ceiling-seeds", type=int, default=DEFAULT_CEILING_SEEDS,
+                   help="seeds of the dense-start ceiling per experiment (0: skip it)")
     p.add_argument("--experiments", nargs="+", default=["E1", "E2"], choices=sorted(AUTHORS))
     p.add_argument("--drivers", default="mixed", choices=("cooperative", "mixed", "aggressive"))
+    p.add_argument("--slots", type=int, default=16, help="scenarios per SUMO (1–16)")
     p.add_argument("--json", type=Path, help="also write the figures to this JSON file (must not exist)")
     args = p.parse_args(argv)
     if args.episodes < 1:
         raise UserError(f"--episodes {args.episodes}: must be at least 1")
+    if args.ceiling_seeds < 0:
+        raise UserError(f"--ceiling-seeds {args.ceiling_seeds}: must be 0 or more")
+    if not 1 <= args.slots <= 16:
+        raise UserError(f"--slots {args.slots}: must be from 1 to 16")
     if args.json is not None and args.json.exists():
         raise UserError(f"--json {args.json}: exists already; choose a new file")
-    results = {}
+    results, t0 = {}, time.time()
     for e in args.experiments:
-        results[e] = measure(e, args.episodes, args.drivers, progress=True)
+        results[e] = measure(e, args.episodes, args.drivers, ceiling_seeds=args.ceiling_seeds, k=args.slots,
+                             progress=True)
     print(table(results))
+    wall = time.time() - t0
+    print(f"{wall:.0f} s")
     if args.json is not None:
-        args.json.write_text(json.dumps({"drivers": args.drivers, "results": results,
-                                         "authors": {e: AUTHORS[e] for e in results}}, indent=2) + "\n")
+        from densesumo import BENCHMARK_VERSION
+        from densesumo.atomic import write_text
+        from densesumo.provenance import git_commit
+
+        write_text(args.json, json.dumps({
+            "command": "densesumo fingerprint " + " ".join(sys.argv[1:] if argv is None else argv),
+            "benchmark_version": BENCHMARK_VERSION, "git_commit": git_commit(), "wall_s": round(wall, 1),
+            "drivers": args.drivers, "seed_base": FINGERPRINT_SEED_BASE, "results": results,
+            "authors": {e: AUTHORS[e] for e in results},
+            "within_tolerance": {e: within_tolerance(e, r) for e, r in results.items()}}, indent=2) + "\n")
     return 0 if all(all(within_tolerance(e, r).values()) for e, r in results.items()) else 1
 
 
 if __name__ == "__main__":
     sys.exit(main())
-
-
-

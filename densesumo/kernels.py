@@ -510,7 +510,8 @@ def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lan
 
 @njit(**_JIT)
 def scene_lane_changes(off, g, x, lane, v, alive, ctrl, vmax, u, p_attempt, ego_x, ego_lane, ego_v, inner_m, escape,
-                       target_lane, half_len_m, deadend_x, lane_hi, gap_m, length_m):  # pragma: no cover - compiled
+                       target_lane, half_len_m, deadend_x, lane_hi, gap_m, length_m,
+                       from_lane0):  # pragma: no cover - compiled
     """``traffic._random_lane_changes``' targets for K scenarios laid end to end (``off``; registry positions
     ``g`` into ``alive``, ``ctrl`` and ``vmax``): each car attempts with its draw ``u`` < ``p_attempt``, may
     move if within ``inner_m`` of its ego along the road, alive and not yielding, down to lane 0 if it may
@@ -530,7 +531,8 @@ def scene_lane_changes(off, g, x, lane, v, alive, ctrl, vmax, u, p_attempt, ego_
             v_des[i] = vmax[gi]
             attempt[i] = u[i] < p_attempt
             movable[i] = abs(x[i] - ego_x[s]) < inner_m and alive[gi] and not ctrl[gi]
-            lo[i] = 0 if escape and lane[i] == target_lane and x[i] - half_len_m > deadend_x else 1
+            lo[i] = 0 if (escape and lane[i] == target_lane and x[i] - half_len_m > deadend_x) or \
+                (from_lane0 and lane[i] == 0) else 1
         e, b = m + s, m + k + s
         xs[e], lanes[e], vs[e], keys[e] = ego_x[s], ego_lane[s], ego_v[s], s * GROUP_STRIDE + ego_lane[s] + 1
         xs[b], lanes[b], vs[b], keys[b] = deadend_x + half_len_m, 0, 0.0, s * GROUP_STRIDE + 1

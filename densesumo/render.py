@@ -94,8 +94,8 @@ def render_episode(policy_spec: str, seed: int, out, *, fps: int = 10, aligned: 
                    **env_kwargs) -> dict:
     """Play one episode of ``policy_spec`` and write it as a GIF (or MP4 with imageio-ffmpeg) to ``out``.
 
-    ``aligned`` ends the episode on the training success rule (aligned in the lane for 5 s) instead of
-    the paper's, to show the whole merge. Returns the last step's info.
+    ``aligned`` runs the episode until the strict rule ends it (5 s aligned in the target lane,
+    ``end_rule="strict"``) instead of the paper's, to show the whole merge. Returns the last step's info.
     """
     from pathlib import Path
 
@@ -110,9 +110,7 @@ def render_episode(policy_spec: str, seed: int, out, *, fps: int = 10, aligned: 
         raise UserError(f"{out}: must end in .gif or .mp4")
     policy = make_policy(policy_spec)
     if aligned:
-        from training.presets import ALIGNED
-
-        env_kwargs = {**ALIGNED, **env_kwargs}
+        env_kwargs = {"end_rule": "strict", **env_kwargs}
     env = DenseMergeEnv(control=policy.control, **env_kwargs)
     try:
         policy.reset(seed)

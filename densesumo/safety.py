@@ -151,10 +151,11 @@ class Shield:
         decel = np.where(leader, cfg.leader_decel_mps2, np.where(follower, cfg.follower_decel_mps2, 0.0))
         delay = np.where(follower, np.maximum(cfg.reaction_s - nb.behind_for_s, 0.0), 0.0)
         tb = np.maximum(t[None, :] - delay[:, None], 0.0)  # braking time up to the end of each step
-        # SUMO's default (Euler) update: a step's speed is set first, then the car moves speed · dt — a
-        # braking car covers less ground than the continuous formula says (0 m in the step it stops)
+        # SUMO's ballistic update (``sim.base_options``): a car moves by the mean of its speeds at the start
+        # and the end of the step × dt, v·dt/2 in the step it stops in
         v_steps = np.maximum(nb.v[:, None] - decel[:, None] * tb, 0.0)
-        x = nb.x[:, None] + np.cumsum(v_steps, axis=1) * self.dt
+        v_before = np.concatenate([nb.v[:, None], v_steps[:, :-1]], axis=1)
+        x = nb.x[:, None] + np.cumsum(0.5 * (v_before + v_steps), axis=1) * self.dt
         return (x, *self.lateral_motion(nb, v_steps))
 
     def lateral_motion(self, nb: Neighbours, v_steps: np.ndarray) -> tuple[np.ndarray, ...]:

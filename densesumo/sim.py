@@ -37,9 +37,16 @@ def sumo_version() -> str:
 
 
 def base_options(dt_s: float) -> list[str]:
-    """SUMO options of the benchmark (SPEC §3)."""
+    """SUMO options of the benchmark (SPEC §3).
+
+    ``--step-method.ballistic``: a car moves by the mean of its old and new speed × dt, as the authors' point
+    masses (x += v·dt + ½a·dt²); SUMO's default Euler update moves it by its new speed × dt, so a car that
+    brakes to a stop within a step does not move in it, where the authors' covers v·dt/2. Benchmark
+    version 3; measured: the dense-start ceiling 6.2 % → 5.1 % on 1,300 seeds (authors 5.0 %).
+    """
     return [
         "--step-length", f"{dt_s}",
+        "--step-method.ballistic", "true",
         "--time-to-teleport", "-1",
         "--collision.action", "warn",
         "--collision.mingap-factor", "0",

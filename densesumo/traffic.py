@@ -114,7 +114,7 @@ class Traffic:
         return (c.lanes, c.vehicle_length_m, c.vehicle_width_m, c.coop_range_m, c.background_intrusion,
                 c.emergency_decel_mps2, c.lateral_kp, c.lateral_kd, c.lateral_bias_m, c.lateral_accel_max_mps2,
                 c.stop_go_ramp_mps2, c.lane_change_rate_per_s, c.lane_change_gap_m, c.escape_past_deadend,
-                self.sumo_cfg.context_radius_m, self.road.lane_width_m)
+                c.ego_lane_changes, self.sumo_cfg.context_radius_m, self.road.lane_width_m)
 
     def reset(self, episode: Episode, cfg: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
         """Register and insert the episode's vehicles (SUMO has just been started, or, in a simulation shared
@@ -479,7 +479,7 @@ def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], ste
         _cooperate(reg, dt)
         _stop_and_go(reg, [step_counts[i] * dt for i in members], dt)
         cfg = g_ts[0].cfg
-        if cfg.lanes > 2 or cfg.escape_past_deadend:  # a 2-lane road has only the escape beyond the deadend
+        if cfg.lanes > 2 or cfg.escape_past_deadend or cfg.ego_lane_changes:  # on 2 lanes only lane 0 ↔ 1
             _random_lane_changes(reg, dt)
         reg.done()
         for t, i in zip(g_ts, members, strict=True):
@@ -608,7 +608,7 @@ def _random_lane_changes(reg: _Registries, dt: float) -> None:
     target = kernels.scene_lane_changes(
         off, g, x, sc.lane, sc.v, reg.alive, reg.ctrl, reg.vmax, u, cfg.lane_change_rate_per_s * dt, reg.ego[:, 0],
         np.array([f.ego_lane for f in frames]), reg.ego[:, 2], inner_m, cfg.escape_past_deadend, road.target_lane,
-        half, road.deadend_x, cfg.lanes - 1, cfg.lane_change_gap_m, cfg.vehicle_length_m)
+        half, road.deadend_x, cfg.lanes - 1, cfg.lane_change_gap_m, cfg.vehicle_length_m, cfg.ego_lane_changes)
     leave = target == 0
     if leave.any():
         gone = g[leave]

@@ -13,6 +13,7 @@ Autoreset is gymnasium's ``SAME_STEP`` mode: a slot whose episode ends in a step
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -99,10 +100,24 @@ class DenseMergeVecEnv(VectorEnv):
                 out = self._add_info(out, r, i)
         return out
 
-    def step_slots(self, actions) -> list[tuple[Any, float, bool, bool, dict, tuple[Any, dict] | None]]:
+    def step_slots(self, actions, next_seed: Callable[[int], int | None] | None = None
+                   ) -> list[tuple[Any, float, bool, bool, dict, tuple[Any, dict] | None]]:
         """One step of every slot, as a list of (observation, reward, terminated, truncated, info, final)
         per slot; a slot whose episode ended is reset at once: its observation and info are then the next
-        episode's first and ``final`` holds the ended episode's last (observation, info), else None."""
+        episode's first and ``final`` holds the ended episode's last (observation, info), else None.
+        ``next_seed(i)``: the seed of slot i's next episode (default: drawn from the slot's generator)."""
+        out = []
+        for i, (o, r, te, tr, info) in enumerate(self.advance(actions)):
+            final = None
+            if te or tr:
+                final = (o, info)
+                o, info = self.envs[i].reset(seed=None if next_seed is None else next_seed(i))
+            out.append((o, r, te, tr, info, final))
+        return out
+
+    def advance(self, actions) -> list[tuple[Any, float, bool, bool, dict]]:
+        """One step of every slot without the autoreset: (observation, reward, terminated, truncated, info)
+        per slot. A slot whose episode ended must be reset (``envs[i].reset``) before the next step."""
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions: expected shape {self.action_space.shape} (num_envs={self.num_envs}, "
@@ -116,15 +131,8 @@ class DenseMergeVecEnv(VectorEnv):
         frames = self.batch.finish_step()
         builder = self.envs[0]._obs  # every slot's observation in one pass (the slots share the road)
         grids, egos = builder.grids(frames, self.batch.scene), builder.ego_vectors(frames)
-        out = []
-        for env, frame, grid, ego in zip(self.envs, frames, grids, egos, strict=True):
-            o, r, te, tr, info = env.finish_step(frame, grid, ego)
-            final = None
-            if te or tr:
-                final = (o, info)
-                o, info = env.reset()
-            out.append((o, r, te, tr, info, final))
-        return out
+        return [env.finish_step(frame, grid, ego)
+                for env, frame, grid, ego in zip(self.envs, frames, grids, egos, strict=True)]
 
     def stack_obs(self, obs) -> dict[str, np.ndarray]:
         """The slots' observations as one batched observation of ``observation_space``."""

@@ -278,9 +278,9 @@ def test_every_outcome_is_reached_and_reported():
         e.close()
 
 
-def merge_alone(diagonal: bool):
+def merge_alone(diagonal: bool, end_rule: str = "strict"):
     """An empty road: cut across and park diagonally just over the line, or merge and straighten."""
-    e = DenseMergeEnv(control="direct", n_vehicles=1, refill=False)
+    e = DenseMergeEnv(control="direct", n_vehicles=1, refill=False, end_rule=end_rule)
     try:
         e.reset(seed=3)
         w = e.unwrapped.world
@@ -302,12 +302,18 @@ def merge_alone(diagonal: bool):
 
 
 def test_success_stopped_across_the_line_is_paper_but_not_strict():
+    # evaluation's end rule: the diagonal park runs on to the cap, the paper rule decided on the way
     info, ego = merge_alone(diagonal=True)
-    assert info["outcome"] == "success" and info["paper_success"] and info["relaxed_success"]
+    assert info["outcome"] == "timeout" and info["steps"] == 400
+    assert info["paper_success"] and info["authors_success"] and info["relaxed_success"]
     assert abs(ego.psi) > 0.3 and ego.v == 0.0
-    assert not info["strict_success"]
+    assert not info["strict_success"] and not info["is_success"]
     info, ego = merge_alone(diagonal=False)
-    assert info["paper_success"] and info["strict_success"]
+    assert info["outcome"] == "success" and info["paper_success"] and info["strict_success"]
+    assert info["time_to_strict_success"] == info["time_to_success"] >= info["time_to_paper_success"]
+    # training's end rule (the paper's): the diagonal park ends the episode in success
+    info, _ = merge_alone(diagonal=True, end_rule="paper")
+    assert info["outcome"] == "success" and info["paper_success"] and not info["strict_success"]
 
 
 def test_rgb_render_shows_the_red_ego():

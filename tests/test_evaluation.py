@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from densesumo import BENCHMARK_VERSION
 from densesumo.evaluation.experiments import Cell, custom, heatmap, paper_tables
 from densesumo.evaluation.report import summarize, wilson
 from densesumo.evaluation.runner import COLUMNS, plan_tasks, read_rows, run_local
@@ -48,17 +49,18 @@ def test_wilson_interval():
 
 @pytest.mark.slow
 def test_killed_run_resumes_to_the_same_rows(tmp_path):
+    more = ("--workers", "2", "--episodes", "16", "--slots", "2")  # chunks of 8 episodes, 2 slots per SUMO
     full = tmp_path / "full"
-    p = evaluate(full, "--workers", "2")
+    p = evaluate(full, *more)
     out, _ = p.communicate(timeout=300)
     assert p.returncode == 0, out
     expected = rows_without_wall(full / "episodes.csv")
-    assert len(expected) == 8  # 2 policies × 1 cell × 4 seeds
+    assert len(expected) == 32  # 2 policies × 1 cell × 16 seeds
     for name in ("summary.json", "report.md", "meta.json"):
         assert (full / name).is_file()
 
     part = tmp_path / "part"
-    p = evaluate(part, "--workers", "2")
+    p = evaluate(part, *more)
     deadline = time.time() + 120
     while time.time() < deadline:
         # read without repairing: the run is appending to the file
@@ -68,8 +70,8 @@ def test_killed_run_resumes_to_the_same_rows(tmp_path):
     os.killpg(p.pid, signal.SIGKILL)  # the run and its workers, mid-way
     p.wait()
     n_before = len(read_rows(part / "episodes.csv", repair=False))
-    assert 3 <= n_before < 8
-    p = evaluate(part, "--workers", "2")
+    assert 3 <= n_before < 32
+    p = evaluate(part, *more)
     out, _ = p.communicate(timeout=300)
     assert p.returncode == 0, out
     assert f"{n_before} already in" in out
@@ -175,12 +177,12 @@ def test_a_folder_of_another_benchmark_version_is_refused_untouched(tmp_path):
     args = ["--policies", "random", "--experiment", "custom", "--experiments", "E1", "--drivers", "mixed",
             "--n-vehicles", "20", "--gaps", "0.5", "--episodes", "1", "--workers", "1", "--no-renders", "--quiet",
             "--out", str(out)]
-    with pytest.raises(UserError, match="benchmark version 1, this densesumo runs version 2"):
+    with pytest.raises(UserError, match=f"benchmark version 1, this densesumo runs version {BENCHMARK_VERSION}"):
         main(args)
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"} == before  # the lock: see lock.py
     assert main([*args[:-1], str(tmp_path / "new")]) == 0  # a new folder is fine, and records its version
     runs = json.loads((tmp_path / "new" / "meta.json").read_text())["runs"]
-    assert runs[-1]["benchmark_version"] == 2
+    assert runs[-1]["benchmark_version"] == BENCHMARK_VERSION
 
 
 def test_validation_seeds_for_model_selection_stay_in_their_own_folder(tmp_path):
@@ -230,3 +232,22 @@ def test_bench_ab_refuses_a_bad_base_or_sizes(capsys):
     with pytest.raises(SystemExit):
         bench_ab.main(["--base", "HEAD", "--k", "16", "--steps", "8"])
     assert "need k ≥ 0, steps ≥ k" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_batched_runner_plays_each_seed_as_the_single_env_runner():
+    """K slots of one SUMO, one batched forward of the PPO actor per step: every row equals the single-env
+    runner's (wall time aside), for a shared batched policy and for per-slot policies with state."""
+    from densesumo.net import REPO_ROOT
+
+    cell = Cell("E2", "mixed", 30, 0.5)
+    specs = [f"ppo:{REPO_ROOT / 'models/paper-e1/model.zip'}", "rule", "shield:random"]
+    tasks = list(plan_tasks(specs, [cell], eval_seeds(5)))
+
+    def rows(slots):
+        out = []
+        run_local(tasks, 1, out.append, slots=slots)
+        return sorted(tuple((k, str(v)) for k, v in r.items() if k != "wall_s") for r in out)
+
+    single, batched = rows(1), rows(3)
+    assert single == batched and len(single) == len(tasks)

@@ -1,12 +1,18 @@
-"""The difficulty fingerprint (SPEC §13): the calibrated traffic is as hard as the authors'."""
+"""The difficulty fingerprint (docs/benchmark.md, "Difficulty fingerprint"): the traffic is as hard as the
+authors', and the committed figures are this code's."""
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from densesumo import BENCHMARK_VERSION
 from densesumo import fingerprint as fp
 from densesumo.snapshot import EgoSnapshot, RoadSnapshot, Snapshot
+
+COMMITTED = Path(__file__).resolve().parent.parent / "results" / "fingerprint.json"
 
 
 def scene(xs, ego_x=0.0):
@@ -38,12 +44,31 @@ def test_snapshot_arrays_are_read_only():
         s.vehicles.x[0] = 5.0
 
 
+def test_tolerances_of_the_revised_fingerprint():
+    figures = {"free_share": 0.098 * 1.19, "ever_free": 0.47 + 0.09, "ceiling": 0.059}
+    assert all(fp.within_tolerance("E1", figures).values())
+    assert not fp.within_tolerance("E1", {**figures, "free_share": 0.098 * 1.21})["free_share"]
+    assert not fp.within_tolerance("E1", {**figures, "ever_free": 0.58})["ever_free"]
+    assert not fp.within_tolerance("E1", {**figures, "ceiling": 0.0611})["ceiling"]
+    assert "ceiling" not in fp.within_tolerance("E1", {"free_share": 0.1, "ever_free": 0.5})
+
+
+def test_the_committed_fingerprint_is_of_this_version_and_within_tolerance():
+    doc = json.loads(COMMITTED.read_text())
+    assert doc["benchmark_version"] == BENCHMARK_VERSION
+    for e in ("E1", "E2"):
+        r = doc["results"][e]
+        assert r["episodes"] >= 600 and r["ceiling_seeds"] >= 1000 and len(r["free_steps"]) == r["episodes"]
+        assert all(fp.within_tolerance(e, r).values()), (e, fp.within_tolerance(e, r))
+        lo, hi = r["free_share_ci95"]
+        assert lo < r["free_share"] < hi
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("experiment", ["E1", "E2"])
-def test_fingerprint_within_spec_tolerances(experiment):
-    figures = fp.measure(experiment, episodes=60)
-    ok = fp.within_tolerance(experiment, figures)
-    assert ok["free_share"], (experiment, figures)
-    assert ok["ever_free"], (experiment, figures)
-    # and far from the easy traffic of the first version
-    assert figures["free_share"] < 0.7 * fp.BEFORE[experiment]["free_share"]
+def test_the_committed_fingerprint_replays(experiment):
+    """The first episodes and ceiling seeds of the committed fingerprint, measured again, are the same."""
+    r = json.loads(COMMITTED.read_text())["results"][experiment]
+    got = fp.measure(experiment, 32, ceiling_seeds=150, k=8)
+    assert got["free_steps"] == r["free_steps"][:32]
+    assert got["ceiling_lost"] == [s for s in r["ceiling_lost"] if s < fp.FINGERPRINT_SEED_BASE + 150]

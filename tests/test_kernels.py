@@ -9,7 +9,7 @@ import reference_drivers as ref
 from numba import njit
 
 from densesumo import drivers as drv
-from densesumo import geometry
+from densesumo import geometry, kernels
 from densesumo.state import lane_index
 from densesumo.world import min_distances
 
@@ -165,3 +165,20 @@ def test_min_distance_sees_a_car_two_lanes_over_nearer_than_one_ahead():
     cfg = type("Cfg", (), {"vehicle_length_m": 4.0, "vehicle_width_m": 1.8})
     d = min_distances([ego], [(np.array([7.0 + 2.222, 0.0]), np.array([0.0, 6.1]), np.zeros(2))], cfg)[0]
     assert d == pytest.approx(6.1 - 1.818)
+
+
+def test_lane_zero_cars_change_only_where_the_scenario_lets_them():
+    """``ego_lane_changes``: a lane-0 car (the ego's lane, which ends) with an attempt and free gaps beside it
+    changes into lane 1 by the authors' changer; by default lane-0 cars stay in their lane."""
+    x = np.array([500.0, 470.0, 530.0])  # the car in lane 0, and lane-1 cars 30 m behind and ahead of it
+    lane = np.array([0, 1, 1])
+    g = np.arange(3)
+    common = dict(off=np.array([0, 3]), g=g, x=x, lane=lane, v=np.full(3, 2.0), alive=np.ones(3, bool),
+                  ctrl=np.zeros(3, bool), vmax=np.full(3, 4.0), u=np.array([0.0, 1.0, 1.0]), p_attempt=0.5,
+                  ego_x=np.array([480.0]), ego_lane=np.array([0]), ego_v=np.array([1.0]), inner_m=41.0,
+                  escape=True, target_lane=1, half_len_m=2.0, deadend_x=999.0, lane_hi=2, gap_m=12.0,
+                  length_m=4.0)
+    assert kernels.scene_lane_changes(**common, from_lane0=False)[0] == -1
+    assert kernels.scene_lane_changes(**common, from_lane0=True)[0] == 1
+    near = dict(common, x=np.array([500.0, 495.0, 530.0]))  # a lane-1 car 5 m behind: no 12 m gap
+    assert kernels.scene_lane_changes(**near, from_lane0=True)[0] == -1

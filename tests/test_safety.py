@@ -151,7 +151,7 @@ def test_shield_at_d_assumes_a_harder_braking_leader():
 
 
 def test_neighbours_move_as_sumo_steps_them():
-    """The worst case steps the others as SUMO does (Euler: the new speed first, then speed × dt), so a
+    """The worst case steps the others as SUMO does (ballistic: the mean of the old and new speed × dt), so a
     braking leader covers what it really covers, and moves them across the road by the drivers layer's
     lateral PD; both checked against the traffic of a real episode."""
     from densesumo.env import DenseMergeEnv
@@ -166,7 +166,7 @@ def test_neighbours_move_as_sumo_steps_them():
             now = env.snapshot().vehicles
             common, i, j = np.intersect1d(prev.id, now.id, return_indices=True)
             # along the road (SUMO's part; the drivers layer adds only lateral motion)
-            np.testing.assert_allclose(now.x[j] - prev.x[i], now.speed[j] * 0.2, atol=1e-6)
+            np.testing.assert_allclose(now.x[j] - prev.x[i], (prev.speed[i] + now.speed[j]) / 2 * 0.2, atol=1e-6)
             checked += int(np.sum(now.speed[j] < prev.speed[i] - 0.05))  # braking cars among them
             prev = now
             # across: the next lateral position lies in the spread the shield predicts for it
@@ -181,7 +181,8 @@ def test_neighbours_move_as_sumo_steps_them():
         assert checked > 0
     finally:
         env.close()
-    # and the shield's leader: braking at 2.5 m/s² from 1 m/s, Euler steps of 0.2 s
+    # and the shield's leader: braking at 2.5 m/s² from 1 m/s, ballistic steps of 0.2 s (it stops in the
+    # second step, covering half its speed × dt there)
     cars = nb((510.0, Y0, 1.0))
     ox, _ = SHIELD.neighbour_paths(500.0, Y0, 0.0, cars)
-    np.testing.assert_allclose(ox[0, :4] - 510.0, np.cumsum([0.5, 0.0, 0.0, 0.0]) * 0.2)
+    np.testing.assert_allclose(ox[0, :4] - 510.0, np.cumsum([0.75, 0.25, 0.0, 0.0]) * 0.2)

@@ -141,6 +141,8 @@ def test_mixed_yields_between(make_world):
             n_seen = n_yield = 0
             for _ in range(30):
                 f = w.step((0.0, 0.0), "direct")
+                if f.outcome is not None:  # the still ego rear-ended by its lane-0 follower (seed 2)
+                    break
                 behind = (f.lane == 1) & (f.x < w.ego.x) & (f.x > w.ego.x - 50)
                 if behind.any():  # the first target-lane driver behind the ego decides each step anew
                     k = int(np.argmax(np.where(behind, f.x, -np.inf)))
@@ -353,3 +355,20 @@ def test_sumo_angles_are_read_only_where_sumo_can_turn_a_car(make_world):
             lat_psi = w.traffic.lateral(f.idx[sel])[1]
             turned = max(turned, float(np.abs(f.psi[sel] - lat_psi).max(initial=0.0)))
         assert turned > 0.01
+
+
+def test_ballistic_update_a_car_stopping_within_a_step_covers_half_its_speed_times_dt(make_world):
+    """The authors' point mass moves x += v·dt + ½a·dt²: a car braking from v to a stop in one step covers
+    v·dt/2 (SUMO's Euler update would leave it where it was); every other car the mean of its speeds × dt."""
+    with make_world(n_vehicles=60) as w:
+        w.reset(5)
+        before = w.read_all()
+        w.step((-4.0, 0.0), "direct")
+        after = w.read_all()
+    common, i, j = np.intersect1d(before["idx"], after["idx"], return_indices=True)
+    v0, v1 = before["v"][i], after["v"][j]
+    moved = after["x"][j] - before["x"][i]
+    stopped = (v0 > 0.5) & (v1 == 0.0)
+    assert stopped.sum() >= 3  # the dense start: cars placed inside their safe gap stop at once
+    np.testing.assert_allclose(moved[stopped], v0[stopped] * 0.2 / 2, atol=1e-9)
+    np.testing.assert_allclose(moved, (v0 + v1) / 2 * 0.2, atol=1e-9)

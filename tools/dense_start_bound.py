@@ -5,13 +5,10 @@
     python tools/dense_start_bound.py --bound results/dense-start-bound.json --against results/v2-check/episodes.csv
 
 For every paper-tables cell (E1/E2 × driver mix) and the evaluation seeds of ``densesumo evaluate``
-(2·10⁹ + k), the ego brakes as hard as its limits allow from step 0 (jerk −4 m/s³, no steering) and we
-record whether it is hit or hits something before it stands still (within 8 s). In such a seed the
-lane-0 car ahead, or the follower, closes the gap faster than any action can open it — the dense start
-(gaps 0.5–3.2 m, IDM braking up to 9 m/s², an ego at a = 0 whose braking builds at 4 m/s³) — so every
-policy that acts with jerk and steering rate has at most ``1 − share`` success there. (A policy could
-sometimes steer clear; braking is the strongest evasive action the first second allows, heading changes
-being limited to 0.4 rad/s.)
+(2·10⁹ + k): the dense-start ceiling (``densesumo.ceiling``), the seeds where braking as hard as jerk
+control allows from step 0 still collides before the ego stands still — lost to every policy that acts with
+jerk and steering rate. ``densesumo evaluate`` reports it per cell for the seeds it played; this tool prints
+it alone and splits a result folder's at-fault collisions by it.
 
 ``--against EPISODES.csv`` (with ``--bound`` the JSON written before) splits each policy's ego-at-fault
 collisions in a ``densesumo evaluate`` folder into those on such seeds and the rest.
@@ -22,40 +19,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections import Counter
 from pathlib import Path
-
-import numpy as np
 
 EXPERIMENTS = {"E1": 0.0, "E2": 0.5}
 DRIVERS = ("cooperative", "mixed", "aggressive")
 
 
 def bound(stop_and_go: float, drivers: str, seeds: list[int]) -> dict:
-    from densesumo.env import DenseMergeEnv
+    """The dense-start ceiling of ``seeds`` in the paper-tables cell (``densesumo.ceiling``, batched core)."""
+    from densesumo.ceiling import dense_start_ceiling
 
-    env = DenseMergeEnv(stop_and_go=stop_and_go, drivers=drivers)
-    brake = env.controls_to_action((env.ego_cfg.jerk_mps3[0], 0.0))
-    hit, classes, steps = [], Counter(), []
-    try:
-        for s in seeds:
-            env.reset(seed=s)
-            n = 0
-            while n < 40:  # 8 s
-                n += 1
-                _, _, term, trunc, info = env.step(brake)
-                if term or trunc:
-                    break
-                if env.state.ego.v <= 0.0:
-                    break
-            if info.get("outcome") == "collision":
-                hit.append(s)
-                classes[info.get("collision_class")] += 1
-                steps.append(n)
-    finally:
-        env.close()
-    return {"episodes": len(seeds), "collide": len(hit), "share": len(hit) / len(seeds), "seeds": hit,
-            "classes": dict(classes), "median_step": float(np.median(steps)) if steps else None}
+    return dense_start_ceiling(seeds, stop_and_go=stop_and_go, drivers=drivers).to_dict()
 
 
 def split_at_fault(bound_json: Path, episodes_csv: Path) -> None:

@@ -57,7 +57,8 @@ class TrainConfig:
 
 # Training success also asks for an aligned ego (authors: |t| ≤ 0.15 m, |φ| ≤ 10° in training): with the
 # lane-tag rule alone a policy learned to park diagonally across the lane line, its centre just inside
-# the target lane. We use |t| ≤ 0.5 m, |φ| ≤ 10°. Evaluation uses the paper's lane-tag rule.
+# the target lane. We use |t| ≤ 0.5 m, |φ| ≤ 10°. Evaluation runs until the strict rule ends an episode
+# and decides every rule from that run (``densesumo.episode``).
 ALIGNED = dict(success_offset_m=0.5, success_heading_rad=0.1745)
 
 PRESETS: dict[str, TrainConfig] = {

@@ -64,13 +64,15 @@ def build_vec_env(cfg: TrainConfig, seed: int):
 
 
 def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int]) -> dict[str, float]:
-    """Deterministic episodes on fixed evaluation seeds, in this process (one SUMO)."""
+    """Deterministic episodes on fixed seeds, in this process (one SUMO), run as evaluation runs them: until
+    the strict rule ends them (``end_rule="strict"``), every rule decided from the one run.
+    ``success_rate`` is the paper rule's, ``strict_success_rate`` the strict rule's."""
     import gymnasium as gym
 
     import densesumo  # noqa: F401
 
-    env = gym.make("densesumo/DenseMerge-v0", **env_kwargs)
-    outcomes, merge, strict = [], [], []
+    env = gym.make("densesumo/DenseMerge-v0", **{**env_kwargs, "end_rule": "strict"})
+    outcomes, merge, rules = [], [], {r: [] for r in ("paper", "strict", "authors")}
     try:
         for s in seeds:
             obs, _ = env.reset(seed=s)
@@ -80,17 +82,19 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int])
                 obs, _, term, trunc, info = env.step(action)
                 done = term or trunc
             outcomes.append(info["outcome"])
-            strict.append(bool(info["strict_success"]))
-            if info["outcome"] == "success":
+            for r, v in rules.items():
+                v.append(bool(info[f"{r}_success"]))
+            if info["paper_success"]:
                 merge.append(info["time_to_merge"])
     finally:
         env.close()
     n = len(outcomes)
-    res = {"success_rate": outcomes.count("success") / n, "n": n,
+    res = {"success_rate": sum(rules["paper"]) / n, "n": n,
            "time_to_merge": float(np.mean(merge)) if merge else float("nan")}
     for o in ("collision", "deadend", "offroad", "timeout"):
         res[o] = outcomes.count(o) / n
-    res["strict_success_rate"] = sum(strict) / n
+    res["strict_success_rate"] = sum(rules["strict"]) / n
+    res["authors_success_rate"] = sum(rules["authors"]) / n
     return res
 
 
@@ -226,7 +230,7 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
             n = self.model.num_timesteps
             if n >= self.next_eval:
                 self.next_eval += cfg.eval_every
-                # the paper's evaluation rule: no alignment requirement for success
+                # evaluation's rules (paper, strict, authors' from one run), not the training hold rule
                 env_kwargs = {k: v for k, v in cfg.env.items() if not k.startswith("success_")}
                 env_kwargs["drivers"] = cfg.eval_drivers
                 # validation seeds: disjoint from the evaluation seeds of the tables (model selection)

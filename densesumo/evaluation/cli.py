@@ -24,6 +24,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from densesumo import BENCHMARK_VERSION
+from densesumo.atomic import write_text
 from densesumo.env import scenario_from_kwargs
 from densesumo.errors import UserError
 from densesumo.evaluation import experiments as ex
@@ -74,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="evaluation (default: the tables' seeds) or validation (for model selection)")
     p.add_argument("--out", type=Path, required=True, help="output folder (resumed if it exists)")
     p.add_argument("--workers", type=int, default=2, help="processes for the local backend")
+    p.add_argument("--slots", type=int, default=16,
+                   help="scenarios per SUMO in each worker (1–16; 1: the single-env runner, one episode at a time)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--address", default=None, help="Ray cluster address (ray backend)")
     p.add_argument("--no-renders", action="store_true", help="skip the example scene images")
@@ -83,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--episodes {args.episodes}: must be at least 1")
     if args.workers < 1:
         raise UserError(f"--workers {args.workers}: must be at least 1")
+    if not 1 <= args.slots <= 16:
+        raise UserError(f"--slots {args.slots}: must be from 1 to 16")
     from densesumo.evaluation.policy import make_policy
 
     policies = list(dict.fromkeys(args.policies))  # a policy named twice runs once
@@ -121,7 +126,7 @@ def _run(args, cells, lock) -> int:
             raise UserError(f"--out {args.out} holds episodes of the {r.get('seed_set', 'evaluation')} seeds, not "
                             f"the {args.seed_set} seeds (--seed-set): evaluate into a new --out folder")
     runs.append(_meta(args, args.policies, cells))
-    meta_path.write_text(json.dumps({"runs": runs}, indent=2))
+    write_text(meta_path, json.dumps({"runs": runs}, indent=2))
     total = len(tasks) + sum(1 for r in done_rows if r["policy"] in args.policies)
     print(f"{len(cells)} cells × {len(args.policies)} policies × {args.episodes} episodes: "
           f"{len(done)} already in {csv_path}, {len(tasks)} to run on {args.workers} "
@@ -157,9 +162,9 @@ def _run(args, cells, lock) -> int:
 
     try:
         if args.backend == "ray":
-            run_ray(tasks, on_row, address=args.address, num_cpus=args.workers)
+            run_ray(tasks, on_row, address=args.address, num_cpus=args.workers, slots=args.slots)
         else:
-            run_local(tasks, args.workers, on_row)
+            run_local(tasks, args.workers, on_row, slots=args.slots)
     finally:
         writer.close()
         if bar is not None:
@@ -175,14 +180,37 @@ def _run(args, cells, lock) -> int:
     beyond = len(all_rows) - len(rows)
     on_disk = list(dict.fromkeys(r["policy"] for r in rows))
     order = [p for p in args.policies if p in on_disk] + [p for p in on_disk if p not in args.policies]
+    ceilings = cell_ceilings(args.out, cells, _seeds(args, args.episodes), args.slots)
     summary = write_report(args.out, rows, order, cells, runs[-1],
-                           None if args.no_renders else _seeds(args, 1)[0], beyond=beyond)
+                           None if args.no_renders else _seeds(args, 1)[0], beyond=beyond, ceilings=ceilings)
     print_table(summary, order)
     if beyond:
         print(f"note: {beyond} rows on disk are for seeds beyond the {args.episodes} requested episodes per cell; "
               f"they are not in the summary (rerun with a larger --episodes to include them)")
     print(f"report: {args.out / 'report.md'}")
     return 0
+
+
+def cell_ceilings(out: Path, cells: list[ex.Cell], seeds: list[int], slots: int) -> dict[str, dict]:
+    """Each cell's dense-start ceiling on ``seeds`` (``densesumo.ceiling``), kept in ``ceiling.json`` of the
+    folder: measured once per cell and seed, and again only for seeds it lacks."""
+    from densesumo.ceiling import dense_start_ceiling
+
+    path = out / "ceiling.json"
+    known: dict[str, dict] = json.loads(path.read_text()) if path.exists() else {}
+    changed = False
+    for c in cells:
+        have = known.get(c.id, {"measured": [], "seeds": []})
+        new = sorted(set(seeds) - set(have["measured"]))
+        if new:
+            print(f"dense-start ceiling of {c.id}: {len(new)} seeds", flush=True)
+            kw = {k: v for k, v in c.env_kwargs().items() if k != "end_rule"}
+            lost = dense_start_ceiling(new, k=max(1, min(slots, 16)), **kw).collided
+            have = {"measured": sorted({*have["measured"], *new}), "seeds": sorted({*have["seeds"], *lost})}
+            known[c.id], changed = have, True
+    if changed:
+        write_text(path, json.dumps(known) + "\n")
+    return known
 
 
 def print_table(summary: dict, policies: list[str]) -> None:

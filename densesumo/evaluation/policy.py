@@ -46,26 +46,35 @@ class Policy(Protocol):
 
 
 class PPOPolicy:
+    """A trained Beta policy, deterministic (the Beta mean), from its weights alone (``densesumo.actor``: the
+    model file's ``policy.pth`` read with ``weights_only=True``, so nothing in the file can run). One object
+    serves every slot of a batched runner: it holds no per-episode state, and :meth:`act_batch` computes all
+    slots' actions in one forward pass, each equal to the action of that observation alone."""
+
     control = "jerk"
+    shared = True
+    """One instance may act for every slot (no per-episode state)."""
 
     def __init__(self, path: str | Path) -> None:
-        from stable_baselines3 import PPO
+        from densesumo.actor import ModelFileError, load_actor
 
         path = Path(path)
         if not path.is_file():
             raise UserError(f"PPO model {path} not found: give the path of a model.zip, e.g. models/paper-e1/model.zip")
         try:
-            self.model = PPO.load(path, device="cpu")
-        except Exception as exc:  # a truncated zip, a pickle of something else, a foreign SB3 version
-            raise UserError(f"PPO model {path} could not be loaded ({type(exc).__name__}: {exc}); "
-                            f"is it a stable-baselines3 PPO model.zip?") from exc
+            self.actor = load_actor(path)
+        except ModelFileError as exc:
+            raise UserError(f"PPO model {exc}; is it a densesumo PPO model.zip?") from None
         self.name = f"ppo:{path}"
 
     def reset(self, seed: int) -> None:
         pass
 
     def act(self, obs, env) -> np.ndarray:
-        return self.model.predict(obs, deterministic=True)[0]
+        return self.actor.act(obs)
+
+    def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
+        return self.actor.act(obs)
 
 
 class MPCPolicy:

@@ -10,9 +10,11 @@ from typing import Any
 
 import numpy as np
 
+from densesumo.atomic import write_text
 from densesumo.episode import FAILURES, HARD_BRAKE_MPS2, RELAXED_MIN_STEPS
 from densesumo.evaluation.experiments import DRIVERS, HEATMAP_GAPS, HEATMAP_N
 from densesumo.fault import COLLISION_CLASSES
+from densesumo.stats import wilson
 
 # The paper's Tables II and III (3 lanes, N = 60): success %, M1 mean ± std (s), M2 mean ± std (m).
 PAPER = {
@@ -32,17 +34,6 @@ PAPER = {
 }
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score 95% interval of a binomial proportion."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
 def _f(v: str) -> float:
     return float(v) if v not in ("", None) else float("nan")
 
@@ -58,12 +49,35 @@ def _true(v: str) -> bool:
     return v == "True"
 
 
-def summarize(rows: list[dict[str, str]]) -> dict[str, Any]:
-    """Per (policy, cell): n, the three success rules with Wilson 95% intervals, M1/M2, courtesy, failures.
+RULE_COLUMNS = {"strict": ("strict_success", "min_distance"), "paper": ("paper_success", "min_distance_paper"),
+                "authors": ("authors_success", "min_distance_paper"),
+                "relaxed": ("relaxed_success", "min_distance_merge")}
+"""Per success rule: its column, and the column of its M2 (the minimum distance over the part of the episode
+the rule's own episodes had: ``densesumo.episode``)."""
 
-    ``success_rate`` is the strict rule (the headline, SPEC §7); ``paper_success_rate`` the paper's;
-    ``relaxed_success_rate`` the SGAN+MPC authors' (episodes of ≤ 5 steps dropped). M1 and M2 are over
-    strictly successful episodes.
+
+def _rule(rs: list[dict[str, str]], rule: str) -> dict[str, Any]:
+    """One rule's rate, Wilson interval, M1 (time to merge) and M2 over its own successes."""
+    col, m2col = RULE_COLUMNS[rule]
+    if rule == "relaxed":
+        rs = [r for r in rs if int(r["steps"]) >= RELAXED_MIN_STEPS]
+    succ = [r for r in rs if _true(r.get(col, ""))]
+    m1 = _mean_std([_f(r["time_to_merge"]) for r in succ])
+    m2 = _mean_std([_f(r.get(m2col) or r["min_distance"]) for r in succ])
+    n = len(rs)
+    return {"rate": len(succ) / n if n else float("nan"), "ci95": list(wilson(len(succ), n)), "n": n,
+            "successes": len(succ), "time_to_merge_s": {"mean": m1[0], "std": m1[1]},
+            "min_distance_m": {"mean": m2[0], "std": m2[1]}}
+
+
+def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = None) -> dict[str, Any]:
+    """Per (policy, cell): n, the four success rules with Wilson 95% intervals and their M1/M2, courtesy,
+    failures, and the cell's dense-start ceiling on these seeds (``ceilings``: cell id → ``Ceiling.to_dict``).
+
+    ``success_rate`` is the strict rule (the headline); ``paper_success_rate`` the paper's;
+    ``authors_success_rate`` the authors' scoring; ``relaxed_success_rate`` the SGAN+MPC authors' (episodes
+    of ≤ 5 steps dropped). ``rules`` has each rule's M1 and M2 over its own successes; the top-level M1/M2
+    are the strict rule's.
     """
     groups: dict[tuple[str, str], list[dict[str, str]]] = defaultdict(list)
     for r in rows:
@@ -71,27 +85,29 @@ def summarize(rows: list[dict[str, str]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for (policy, cell), rs in sorted(groups.items()):
         n = len(rs)
+        rules = {rule: _rule(rs, rule) for rule in RULE_COLUMNS}
         succ = [r for r in rs if _true(r["strict_success"])]
-        paper = sum(_true(r["paper_success"]) for r in rs)
-        long_enough = [r for r in rs if int(r["steps"]) >= RELAXED_MIN_STEPS]
-        relaxed = sum(_true(r["relaxed_success"]) for r in long_enough)
         m1 = _mean_std([_f(r["time_to_success"]) for r in succ])
-        m1_merge = _mean_std([_f(r["time_to_merge"]) for r in succ])
-        m2 = _mean_std([_f(r["min_distance"]) for r in succ])
         decel = _mean_std([_f(r["max_yield_decel"]) for r in rs])
         yielders = _mean_std([_f(r["n_yielders"]) for r in rs])
         first = rs[0]
+        ceiling = None
+        if ceilings and cell in ceilings:
+            lost = set(ceilings[cell]["seeds"])
+            ceiling = sum(int(r["seed"]) in lost for r in rs) / n
         out.setdefault(policy, {})[cell] = {
             "experiment": first["experiment"], "drivers": first["drivers"],
             "n_vehicles": int(first["n_vehicles"]), "gap_min_m": float(first["gap_min_m"]),
             "lanes": int(first["lanes"]), "n": n,
-            "success_rate": len(succ) / n, "success_ci95": list(wilson(len(succ), n)),
-            "paper_success_rate": paper / n, "paper_success_ci95": list(wilson(paper, n)),
-            "relaxed_success_rate": relaxed / len(long_enough) if long_enough else float("nan"),
-            "relaxed_n": len(long_enough),
+            "success_rate": rules["strict"]["rate"], "success_ci95": rules["strict"]["ci95"],
+            "paper_success_rate": rules["paper"]["rate"], "paper_success_ci95": rules["paper"]["ci95"],
+            "authors_success_rate": rules["authors"]["rate"], "authors_success_ci95": rules["authors"]["ci95"],
+            "relaxed_success_rate": rules["relaxed"]["rate"], "relaxed_n": rules["relaxed"]["n"],
+            "rules": rules,
+            "dense_start_ceiling": ceiling,
             "time_to_success_s": {"mean": m1[0], "std": m1[1]},
-            "time_to_merge_s": {"mean": m1_merge[0], "std": m1_merge[1]},
-            "min_distance_m": {"mean": m2[0], "std": m2[1]},
+            "time_to_merge_s": rules["strict"]["time_to_merge_s"],
+            "min_distance_m": rules["strict"]["min_distance_m"],
             "hard_brake_rate": sum(_true(r["hard_brake"]) for r in rs) / n,
             "at_fault_collision_rate": sum(_true(r["ego_at_fault"]) for r in rs) / n,
             "collision_classes": {c: sum(r["collision_class"] == c for r in rs) / n for c in COLLISION_CLASSES},
@@ -110,8 +126,25 @@ def _pm(mean, std, digits=2) -> str:
     return f"{mean:.{digits}f}" + (f" ± {std:.{digits}f}" if std is not None else "")
 
 
+RULE_NAMES = {"strict": "**strict**", "paper": "paper rule", "authors": "authors' scoring", "relaxed": "relaxed"}
+PAPER_RULE = {"PPO": "authors", "MPC": "relaxed", "SGAN": "relaxed"}
+"""The rule each of the paper's numbers was computed with: its RL agent by the authors' scoring
+(HighwayTraffic ``tests/results.py``), its baselines by the baselines' rule (``julia/test/results.py``: merged,
+episodes of ≤ 5 steps dropped — our relaxed rule)."""
+
+
+def _rule_cell(r: dict[str, Any], headline: bool) -> str:
+    rate = f"{100 * r['rate']:.1f}%"
+    lo, hi = r["ci95"]
+    m1, m2 = r["time_to_merge_s"], r["min_distance_m"]
+    return (f"{f'**{rate}**' if headline else rate} [{100 * lo:.0f}–{100 * hi:.0f}] · "
+            f"{_pm(m1['mean'], m1['std'])} s · {_pm(m2['mean'], m2['std'])} m")
+
+
 def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
-    """Tables II (E1) and III (E2): rows metric × drivers, columns policies, paper's numbers beside."""
+    """Tables II (E1) and III (E2): a row per success rule and drivers (rate [95 % interval] · M1 · M2 over the
+    rule's successes), columns policies, the paper's numbers beside on the row of the rule they used; then
+    the hard-brake episodes and the seeds' dense-start ceiling."""
     lines = []
     for exp, title in (("E1", "Table II — E1, no stop-and-go"), ("E2", "Table III — E2, stop-and-go")):
         cells = {}
@@ -124,58 +157,47 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
         papers = [k[1] for k in PAPER if k[0] == exp]
         head = [*(policy_label(p) for p in policies), *papers]
         lines += [f"### {title} (3 lanes, N = 60, gap_min 0.5 m)", "",
-                  "| metric | drivers | " + " | ".join(head) + " |",
+                  "Each cell: success rate [95 % interval] · M1 time to merge · M2 minimum distance, over that "
+                  "rule's successes.", "",
+                  "| rule | drivers | " + " | ".join(head) + " |",
                   "|---|---|" + "---|" * len(head)]
-        for metric in ("success", "paper", "relaxed", "M1", "M2", "hard"):
+        for metric in (*RULE_NAMES, "hard", "ceiling"):
             for d in DRIVERS:
                 row = []
                 for p in policies:
                     s = cells.get((p, d))
                     if s is None:
                         row.append("–")
-                    elif metric == "success":
-                        lo, hi = s["success_ci95"]
-                        row.append(f"**{100 * s['success_rate']:.1f}%** [{100 * lo:.0f}–{100 * hi:.0f}] (n={s['n']})")
-                    elif metric == "paper":
-                        row.append(f"{100 * s['paper_success_rate']:.1f}%")
-                    elif metric == "relaxed":
-                        row.append(f"{100 * s['relaxed_success_rate']:.1f}%")
                     elif metric == "hard":
                         row.append(f"{100 * s['hard_brake_rate']:.0f}%")
-                    elif metric == "M1":
-                        row.append(_pm(s["time_to_merge_s"]["mean"], s["time_to_merge_s"]["std"]))
+                    elif metric == "ceiling":
+                        c = s.get("dense_start_ceiling")
+                        row.append("–" if c is None else f"{100 * c:.1f}% (≤ {100 * (1 - c):.1f}% winnable)")
                     else:
-                        row.append(_pm(s["min_distance_m"]["mean"], s["min_distance_m"]["std"]))
+                        row.append(_rule_cell(s["rules"][metric], metric == "strict"))
                 for pk in papers:
                     v = PAPER[(exp, pk)][d]
-                    relaxed_col = "relaxed" in pk
-                    if metric == "M1":
-                        row.append(_pm(v[1], v[2]))
-                    elif metric == "M2":
-                        row.append(_pm(v[3], v[4]))
-                    elif metric == ("relaxed" if relaxed_col else "paper"):
-                        row.append(f"{v[0]}%")
-                    else:
-                        row.append("–")
-                name = {"success": "**success, strict**", "paper": "success, paper rule",
-                        "relaxed": "success, relaxed rule", "M1": "M1 time to merge (s)",
-                        "M2": "M2 min distance (m)",
-                        "hard": f"hard-brake episodes (> {HARD_BRAKE_MPS2:g} m/s²)"}[metric]
+                    rule = PAPER_RULE[pk.split("(")[0].split("+")[0].strip()]
+                    row.append(f"{v[0]}% · {_pm(v[1], v[2])} s · {_pm(v[3], v[4])} m" if metric == rule else "–")
+                name = RULE_NAMES.get(metric) or {
+                    "hard": f"hard-brake episodes (> {HARD_BRAKE_MPS2:g} m/s²)",
+                    "ceiling": "dense-start ceiling of these seeds"}[metric]
                 lines.append(f"| {name} | {d} | " + " | ".join(row) + " |")
         lines.append("")
     return "\n".join(lines)
 
 
 def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
-    lines = ["| policy | cell | n | strict | paper | relaxed | hard brake | yielders | "
+    lines = ["| policy | cell | n | strict | paper | authors' | relaxed | ceiling | hard brake | yielders | "
              + " | ".join(FAILURES) + " | ego at fault | shield interventions |",
-             "|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|"]
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
             y = s["yielders"]["mean"]
             lines.append(f"| {policy_label(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
-                         f"{100 * s['paper_success_rate']:.1f}% | {100 * s['relaxed_success_rate']:.1f}% | "
+                         f"{100 * s['paper_success_rate']:.1f}% | {100 * s['authors_success_rate']:.1f}% | "
+                         f"{100 * s['relaxed_success_rate']:.1f}% | {_pct(s.get('dense_start_ceiling'))} | "
                          f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
                          f"{fault_cell(s)} | {_pct(s['shield_intervention_rate'])} |")
     return "\n".join(lines)
@@ -206,6 +228,7 @@ def policy_label(policy: str) -> str:
 
 
 HEATMAP_RULES = (("success_rate", "strict", ""), ("paper_success_rate", "paper", "_paper"),
+                 ("authors_success_rate", "authors' scoring", "_authors"),
                  ("relaxed_success_rate", "relaxed", "_relaxed"))
 """(summary key, rule, file suffix) of the Fig. 4 figures: ``heatmap_E1.png`` is the strict rule."""
 
@@ -280,28 +303,33 @@ def scene_renders(cells, out_dir: Path, seed: int) -> list[Path]:
 
 
 def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str], cells, meta: dict,
-                 render_seed: int | None, beyond: int = 0) -> dict[str, Any]:
-    summary = summarize(rows)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+                 render_seed: int | None, beyond: int = 0, ceilings: dict[str, dict] | None = None) -> dict[str, Any]:
+    summary = summarize(rows, ceilings)
+    write_text(out_dir / "summary.json", json.dumps(summary, indent=2))
     figs = heatmaps(summary, policies, out_dir)
     scenes = scene_renders(cells, out_dir, render_seed) if render_seed is not None else []
     md = ["# densesumo evaluation report", "",
           f"Policies: {', '.join(f'`{p}`' for p in policies)}. Episodes: {len(rows)}. "
           f"Commit `{meta.get('git_commit', '?')}`, SUMO {meta.get('packages', {}).get('eclipse-sumo', '?')}.",
           "",
-          "Success rules (SPEC §7): **strict** (the headline) — in the target lane for 5 s without failure, "
-          "and at that step aligned (|offset| ≤ 0.5 m, |heading| ≤ 10°) with the whole body inside the lane; "
-          "**paper** — in the target lane for 5 s without failure (the paper's rule, which counts an ego "
-          "parked diagonally across the line); **relaxed** — the centre reached the target lane before any "
-          "failure (SGAN+MPC authors' rule; episodes of ≤ 5 steps dropped). M1 = time to merge (the first step "
-          "the ego's centre is in the target lane, as the authors' code measured it; `summary.json` also has "
-          "the time to success), M2 = minimum 3-circle distance, both over strictly successful "
-          "episodes, mean ± std. Brackets: Wilson 95% interval. Hard-brake episodes: a driver yielding to "
-          f"the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². Ego at fault (SPEC §12, nuPlan's classes): "
+          "Every rule is decided from one run (docs/benchmark.md, \"Episode end and success rules\"): an episode "
+          "runs until the strict rule ends it, a failure, or the 80 s cap. **strict** (the headline) — 5 s "
+          "aligned (|offset| ≤ 0.5 m, |heading| ≤ 10°) with the whole body inside the target lane, no failure "
+          "before; **paper** — 5 s with the centre in the target lane, no failure before (it counts an ego parked "
+          "diagonally across the line); **authors' scoring** — the centre reached the target lane and the "
+          "episode lasted 10 more steps (HighwayTraffic `tests/results.py`, what the paper's RL numbers were "
+          "computed with); **relaxed** — the centre reached the target lane before any failure (the baselines' "
+          "rule; episodes of ≤ 5 steps dropped). M1 = time to merge (the first step the ego's centre is in the "
+          "target lane), M2 = minimum 3-circle distance (up to the rule's own end of the episode), each over "
+          "that rule's successes, mean ± std. Brackets: Wilson 95% interval. The dense-start ceiling: the share "
+          "of these seeds where braking as hard as jerk control allows from t = 0 still collides "
+          "(`densesumo.ceiling`): no policy acting with jerk and steering rate wins those. Hard-brake "
+          f"episodes: a driver yielding to the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². Ego at fault "
+          "(docs/benchmark.md, \"Safety shield and fault attribution\"; nuPlan's classes): "
           "front collisions, collisions with a stopped vehicle, side collisions while the ego spans two lanes; "
           "not at fault: rear-ended, the ego stopped, a side collision within its own lane. "
           "The paper's numbers (its Tables II and III) are in the columns marked (paper), on the row of the "
-          "rule they used: paper for PPO and MPC, relaxed for SGAN+MPC.", "",
+          "rule they were computed with: the authors' scoring for PPO, relaxed for MPC and SGAN+MPC.", "",
           *([f"{beyond} further rows on disk are for seeds beyond the requested episode count and are not "
              "included here.", ""] if beyond else []),
           tables_markdown(summary, policies), "## Every cell", "", failure_markdown(summary, policies), ""]
@@ -309,5 +337,5 @@ def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str],
         md += [f"![{f.stem}]({f.name})", ""]
     for s in scenes:
         md += [f"![{s.stem}]({s.name})", ""]
-    (out_dir / "report.md").write_text("\n".join(md))
+    write_text(out_dir / "report.md", "\n".join(md))
     return summary

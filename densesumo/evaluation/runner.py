@@ -1,9 +1,13 @@
 """Run (policy, cell, seed) episodes and append each finished one to ``episodes.csv``.
 
+Episodes run in chunks of one (policy, cell) on the batched core: :class:`BatchRunner` plays a chunk's seeds on
+K slots of one SUMO (``densesumo.rollout``), one batched forward pass of a neural policy per step for all
+slots, and each seed's episode is the single-env runner's (:class:`EpisodeRunner`, ``--slots 1``) bit for bit.
+
 Backends:
 - ``local``: a pool of worker processes (one SUMO each, libsumo being one per process). A worker that
-  dies loses only its current episode, which is retried on a fresh worker (twice at most).
-- ``ray``: the same episodes as Ray tasks (``pip install 'densesumo[ray]'``).
+  dies loses only the episodes it had under way, which are retried on a fresh worker (twice at most).
+- ``ray``: the same chunks as Ray tasks, each on the batched core (``pip install 'densesumo[ray]'``).
 
 Rows are written by the parent process only, one line per finished episode, flushed at once; a rerun
 with the same output folder reads the rows already there and runs only the missing episodes, so
@@ -24,13 +28,16 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from densesumo.evaluation.experiments import Cell
 
 INFO_COLUMNS = ["outcome", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
                 "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "max_yield_decel",
                 "hard_brake", "n_yielders"]
-ADDED_COLUMNS = ["collision_class", "ego_at_fault", "shield_intervention_rate"]
-"""Columns added after the calibration release; a file without them is widened (empty cells), not refused."""
+ADDED_COLUMNS = ["collision_class", "ego_at_fault", "shield_intervention_rate", "authors_success",
+                 "time_to_paper_success", "time_to_strict_success", "min_distance_paper", "min_distance_merge"]
+"""Columns added after the first release (fault attribution; benchmark version 3: every rule from one run)."""
 COLUMNS = ["policy", "experiment", "cell", "lanes", "n_vehicles", "drivers", "stop_and_go", "gap_min_m",
            "seed", *INFO_COLUMNS, "wall_s", *ADDED_COLUMNS]
 KEY = ("policy", "cell", "seed")
@@ -48,7 +55,8 @@ class Task:
 
 
 class EpisodeRunner:
-    """Runs episodes in this process, keeping one env per (control, cell) and one object per policy."""
+    """The single-env runner (``--slots 1``): episodes one at a time in this process, keeping one env per
+    (control, cell) and one object per policy."""
 
     def __init__(self) -> None:
         self._env = None
@@ -82,18 +90,113 @@ class EpisodeRunner:
         env = self.env_for(policy.control, task.cell)
         t0 = time.perf_counter()
         info = run_episode(policy, env, task.seed)
-        row = {"policy": task.policy, **{k: v for k, v in task.cell.to_dict().items() if k in COLUMNS},
-               "seed": task.seed}
-        stats = policy.episode_stats() if hasattr(policy, "episode_stats") else {}
-        for k in (*INFO_COLUMNS, *ADDED_COLUMNS):
-            row[k] = stats[k] if k in stats else info.get(k)
-        row["wall_s"] = round(time.perf_counter() - t0, 4)
-        return row
+        return make_row(task.policy, task.cell, task.seed, info, policy, time.perf_counter() - t0)
+
+    def run_chunk(self, tasks: list[Task]) -> Iterator[dict[str, Any]]:
+        for t in tasks:
+            yield self.run(t)
 
     def close(self) -> None:
         if self._env is not None:
             self._env.close()
             self._env = None
+
+
+class PolicyDriver:
+    """A policy in every slot of a :class:`~densesumo.rollout.SlotRollout`, turning each ended episode into
+    its ``episodes.csv`` row. A policy that is ``shared`` (no per-episode state) acts for all slots, in one
+    call of its ``act_batch`` where it has one; any other gets an instance per slot."""
+
+    def __init__(self, spec: str, cell: Cell, policies: list[Any]) -> None:
+        self.spec, self.cell, self.policies = spec, cell, policies
+        self.shared = len(policies) == 1 and getattr(policies[0], "shared", False)
+        self._t0: dict[int, float] = {}
+
+    def _policy(self, slot: int):
+        return self.policies[0] if self.shared else self.policies[slot]
+
+    def start(self, slot: int, seed: int, obs, env) -> None:
+        self._policy(slot).reset(seed)
+        self._t0[slot] = time.perf_counter()
+
+    def actions(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
+        if self.shared and hasattr(self.policies[0], "act_batch"):
+            return self.policies[0].act_batch(obs, envs)
+        return np.stack([np.asarray(self._policy(i).act({k: v[i] for k, v in obs.items()}, env), dtype=np.float32)
+                         for i, env in enumerate(envs)])
+
+    def observe(self, slot: int, obs, reward: float, done: bool, info: dict, env) -> bool:
+        return False
+
+    def finish(self, slot: int, seed: int, info: dict, env) -> dict[str, Any]:
+        return make_row(self.spec, self.cell, seed, info, self._policy(slot), time.perf_counter() - self._t0[slot])
+
+
+def make_row(spec: str, cell: Cell, seed: int, info: dict, policy: Any, wall_s: float) -> dict[str, Any]:
+    """The ``episodes.csv`` row of an episode that ended with ``info``."""
+    row = {"policy": spec, **{k: v for k, v in cell.to_dict().items() if k in COLUMNS}, "seed": seed}
+    stats = policy.episode_stats() if hasattr(policy, "episode_stats") else {}
+    for k in (*INFO_COLUMNS, *ADDED_COLUMNS):
+        row[k] = stats[k] if k in stats else info.get(k)
+    row["wall_s"] = round(wall_s, 4)
+    return row
+
+
+class BatchRunner:
+    """Runs chunks of tasks (one policy, one cell each) on ``slots`` scenarios of one SUMO, keeping the last
+    rollout (one SUMO) and each policy's instances for the next chunk."""
+
+    def __init__(self, slots: int = 16) -> None:
+        self.slots = slots
+        self._roll = None
+        self._roll_key: tuple | None = None
+        self._policies: dict[str, list[Any]] = {}
+
+    def policies(self, spec: str, k: int) -> list[Any]:
+        from densesumo.evaluation.policy import make_policy
+
+        have = self._policies.setdefault(spec, [make_policy(spec)])
+        if getattr(have[0], "shared", False):
+            return have[:1]
+        while len(have) < k:
+            have.append(make_policy(spec))
+        return have[:k]
+
+    def rollout(self, control: str, cell: Cell, k: int):
+        from densesumo.rollout import SlotRollout
+
+        key = (control, cell, k)
+        if key != self._roll_key:
+            self.close()
+            self._roll = SlotRollout(k, control=control, **cell.env_kwargs())
+            self._roll_key = key
+        return self._roll
+
+    def run_chunk(self, tasks: list[Task]) -> Iterator[dict[str, Any]]:
+        """The rows of ``tasks`` (all of one policy and one cell), as each episode ends."""
+        if not tasks:
+            return
+        spec, cell = tasks[0].policy, tasks[0].cell
+        if any(t.policy != spec or t.cell != cell for t in tasks):
+            raise ValueError("a chunk holds tasks of one policy and one cell")
+        k = max(1, min(self.slots, len(tasks)))
+        policies = self.policies(spec, k)
+        roll = self.rollout(policies[0].control, cell, k)
+        for _, row in roll.run([t.seed for t in tasks], PolicyDriver(spec, cell, policies)):
+            yield row
+
+    def close(self) -> None:
+        if self._roll is not None:
+            self._roll.close()
+            self._roll, self._roll_key = None, None
+
+
+def chunks(tasks: list[Task], size: int) -> list[list[Task]]:
+    """``tasks`` in chunks of at most ``size`` of one (policy, cell) each, in the tasks' order."""
+    groups: dict[tuple[str, Cell], list[Task]] = {}
+    for t in tasks:
+        groups.setdefault((t.policy, t.cell), []).append(t)
+    return [g[i:i + size] for g in groups.values() for i in range(0, len(g), size)]
 
 
 # --- the output file ------------------------------------------------------------------------------
@@ -160,104 +263,125 @@ def _fmt(v: Any) -> Any:
 
 
 # --- backends -------------------------------------------------------------------------------------
-def _worker(conn) -> None:
-    runner = EpisodeRunner()
+def make_runner(slots: int) -> EpisodeRunner | BatchRunner:
+    """The batched runner on ``slots`` scenarios per SUMO, or the single-env runner for ``slots == 1``."""
+    return EpisodeRunner() if slots <= 1 else BatchRunner(slots)
+
+
+def _worker(conn, slots: int) -> None:
+    runner = make_runner(slots)
     try:
         while True:
-            task = conn.recv()
-            if task is None:
+            chunk = conn.recv()
+            if chunk is None:
                 break
             try:
-                conn.send(("ok", runner.run(task)))
+                for row in runner.run_chunk(chunk):
+                    conn.send(("row", row))
+                conn.send(("done", None))
             except Exception:  # a bad policy spec, a SUMO error: report it, do not die
                 conn.send(("error", traceback.format_exc()))
-    except (EOFError, KeyboardInterrupt):
+    except (EOFError, KeyboardInterrupt, BrokenPipeError):
         pass
     finally:
         runner.close()
 
 
 def run_local(tasks: list[Task], workers: int, on_row: Callable[[dict], None], max_retries: int = 2,
-              on_event: Callable[[str], None] = print) -> None:
-    """Run ``tasks`` on ``workers`` processes; ``on_row`` gets each finished row in the parent."""
+              on_event: Callable[[str], None] = print, slots: int = 16, chunk: int | None = None) -> None:
+    """Run ``tasks`` on ``workers`` processes, in chunks of one (policy, cell) of ``chunk`` tasks (default: four
+    waves of ``slots``) on ``slots`` scenarios per SUMO; ``on_row`` gets each finished row in the parent as
+    the episode ends. A worker that dies loses the chunk's episodes under way: they run again on a fresh worker."""
+    size = chunk or max(1, 4 * slots)
     if workers <= 1:
-        runner = EpisodeRunner()
+        runner = make_runner(slots)
         try:
-            for t in tasks:
-                on_row(runner.run(t))
+            for c in chunks(tasks, size):
+                for row in runner.run_chunk(c):
+                    on_row(row)
         finally:
             runner.close()
         return
     ctx = mp.get_context("forkserver")
-    pending = list(reversed(tasks))
+    pending = list(reversed(chunks(tasks, size)))
     retries: dict[tuple, int] = {}
-    slots: list[dict] = []
+    procs: list[dict] = []
 
     def spawn() -> dict:
         parent, child = ctx.Pipe()
-        p = ctx.Process(target=_worker, args=(child,), daemon=True)
+        p = ctx.Process(target=_worker, args=(child, slots), daemon=True)
         p.start()
         child.close()
-        return {"proc": p, "conn": parent, "task": None}
+        return {"proc": p, "conn": parent, "chunk": None, "left": set()}
 
-    def feed(slot: dict) -> None:
+    def feed(w: dict) -> None:
         if pending:
-            slot["task"] = pending.pop()
-            slot["conn"].send(slot["task"])
+            w["chunk"] = pending.pop()
+            w["left"] = {t.key for t in w["chunk"]}
+            w["conn"].send(w["chunk"])
         else:
-            slot["task"] = None
+            w["chunk"] = None
 
     try:
-        for _ in range(min(workers, len(tasks))):
-            s = spawn()
-            slots.append(s)
-            feed(s)
-        while any(s["task"] is not None for s in slots):
-            busy = [s for s in slots if s["task"] is not None]
-            ready = wait([s["conn"] for s in busy] + [s["proc"].sentinel for s in busy])
-            for s in busy:
-                if s["conn"] in ready:
+        for _ in range(min(workers, len(pending))):
+            w = spawn()
+            procs.append(w)
+            feed(w)
+        while any(w["chunk"] is not None for w in procs):
+            busy = [w for w in procs if w["chunk"] is not None]
+            ready = wait([w["conn"] for w in busy] + [w["proc"].sentinel for w in busy])
+            for w in busy:
+                died = False
+                if w["conn"] in ready:
                     try:
-                        status, payload = s["conn"].recv()
+                        while True:  # every message already there
+                            status, payload = w["conn"].recv()
+                            if status == "row":
+                                on_row(payload)
+                                w["left"].discard((payload["policy"], payload["cell"], str(payload["seed"])))
+                            elif status == "done":
+                                feed(w)
+                                break
+                            else:
+                                raise RuntimeError(f"chunk {w['chunk'][0].key}… failed:\n{payload}")
+                            if not w["conn"].poll():
+                                break
                     except (EOFError, ConnectionResetError):
-                        status, payload = "died", None
-                    if status == "ok":
-                        on_row(payload)
-                        feed(s)
-                        continue
-                    if status == "error":
-                        raise RuntimeError(f"episode {s['task'].key} failed:\n{payload}")
-                elif s["proc"].sentinel not in ready:
+                        died = True
+                elif w["proc"].sentinel in ready:
+                    died = not w["conn"].poll()
+                if not died:
                     continue
-                # the worker died with a task in hand: retry it on a fresh worker
-                task = s["task"]
-                n = retries.get(task.key, 0) + 1
-                retries[task.key] = n
-                on_event(f"worker {s['proc'].pid} died (exit {s['proc'].exitcode}) during {task.key}; "
-                         f"retry {n}/{max_retries}")
+                # the worker died with episodes under way: run those again on a fresh worker
+                left = [t for t in w["chunk"] if t.key in w["left"]]
+                key = w["chunk"][0].key
+                n = retries.get(key, 0) + 1
+                retries[key] = n
+                on_event(f"worker {w['proc'].pid} died (exit {w['proc'].exitcode}) with {len(left)} episodes of "
+                         f"{key[0]} / {key[1]} under way; retry {n}/{max_retries}")
                 if n > max_retries:
-                    raise RuntimeError(f"episode {task.key} killed its worker {n} times; giving up")
-                s["conn"].close()
-                s["proc"].join(timeout=1)
-                pending.append(task)
-                new = spawn()
-                s.update(new)
-                feed(s)
+                    raise RuntimeError(f"episodes {key}… killed their worker {n} times; giving up")
+                w["conn"].close()
+                w["proc"].join(timeout=1)
+                if left:
+                    pending.append(left)
+                w.update(spawn())
+                feed(w)
     finally:
-        for s in slots:
+        for w in procs:
             try:
-                s["conn"].send(None)
+                w["conn"].send(None)
             except (OSError, BrokenPipeError):
                 pass
-        for s in slots:
-            s["proc"].join(timeout=5)
-            if s["proc"].is_alive():
-                s["proc"].kill()
+        for w in procs:
+            w["proc"].join(timeout=5)
+            if w["proc"].is_alive():
+                w["proc"].kill()
 
 
 def run_ray(tasks: list[Task], on_row: Callable[[dict], None], address: str | None = None,
-            num_cpus: int | None = None, chunk: int = 10) -> None:
-    """The same episodes as Ray tasks, one chunk of tasks per Ray task (one SUMO per Ray worker)."""
+            num_cpus: int | None = None, slots: int = 16, chunk: int | None = None) -> None:
+    """The same chunks as Ray tasks, each on the batched core (one SUMO of ``slots`` scenarios per Ray task)."""
     try:
         import ray
     except ImportError as exc:
@@ -268,13 +392,13 @@ def run_ray(tasks: list[Task], on_row: Callable[[dict], None], address: str | No
 
     @ray.remote(max_retries=2)
     def run_chunk(chunk_tasks: list[Task]) -> list[dict]:
-        runner = EpisodeRunner()
+        runner = make_runner(slots)
         try:
-            return [runner.run(t) for t in chunk_tasks]
+            return list(runner.run_chunk(chunk_tasks))
         finally:
             runner.close()
 
-    refs = [run_chunk.remote(tasks[i:i + chunk]) for i in range(0, len(tasks), chunk)]
+    refs = [run_chunk.remote(c) for c in chunks(tasks, chunk or max(1, 4 * slots))]
     while refs:
         done, refs = ray.wait(refs, num_returns=1)
         for row in ray.get(done[0]):

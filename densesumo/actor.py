@@ -1,0 +1,117 @@
+"""The trained Beta policy's deterministic actor, for evaluation: weights only, float64, batch-invariant.
+
+:class:`BetaActor` is the actor half of :class:`~densesumo.policies.BetaPolicy` (its grid extractor, its
+MLP and the Beta head) rebuilt from the weights alone, and it computes the deterministic action (the Beta
+mean mapped onto ``Box(-1, 1)``) in float64 before rounding to the float32 the env takes.
+
+- **Nothing in a model file runs.** :func:`load_actor` reads only ``policy.pth`` of a stable-baselines3
+  ``model.zip`` (or a bare state-dict ``.pt``) with ``torch.load(weights_only=True)``, which refuses any
+  pickled object, and takes the layer sizes from the tensors' shapes; the zip's ``data`` entry (where SB3
+  keeps pickled objects) is never read.
+- **A batch acts as its rows would alone.** CPU kernels sum in an order that depends on the batch size, so a
+  float32 forward of 16 observations differs from 16 forwards of one in the last bits (measured: up to
+  6·10⁻⁷), and an episode played in a batch would drift from the same episode played alone. In float64 those
+  differences are ~10⁻¹⁶ and vanish in the rounding to float32 (``tests/test_actor.py``: no action of thousands
+  differs), so the batched evaluation runner plays each seed as the single-env runner does.
+"""
+
+from __future__ import annotations
+
+import io
+import pickle
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from torch import nn
+
+PREFIXES = ("pi_features_extractor.grid_net.", "mlp_extractor.policy_net.", "action_net.")
+
+
+class ModelFileError(ValueError):
+    """A model file that is not a densesumo Beta policy's weights; the message says what is wrong."""
+
+
+class BetaActor(nn.Module):
+    """Grid extractor → ego vector concatenated → MLP → (α, β) = 1 + softplus(·) → mean, in float64."""
+
+    def __init__(self, state: dict[str, th.Tensor]) -> None:
+        super().__init__()
+        g = "pi_features_extractor.grid_net."
+        try:
+            conv_w = state[g + "0.weight"]
+            lin = sorted({int(k[len(g):].split(".")[0]) for k in state if k.startswith(g)} - {0})
+            mlp = sorted({int(k.split(".")[2]) for k in state if k.startswith("mlp_extractor.policy_net.")})
+            head = state["action_net.weight"]
+        except (KeyError, ValueError, IndexError) as exc:
+            raise ModelFileError(f"not the weights of a densesumo Beta policy (missing {exc})") from None
+        out_c, in_c, kh, kw = conv_w.shape
+        self.conv = nn.Conv2d(in_c, out_c, kernel_size=(kh, kw), stride=(1, 4))
+        self.grid = nn.ModuleList(nn.Linear(state[f"{g}{i}.weight"].shape[1], state[f"{g}{i}.weight"].shape[0])
+                                  for i in lin)
+        self.mlp = nn.ModuleList(nn.Linear(state[f"mlp_extractor.policy_net.{i}.weight"].shape[1],
+                                           state[f"mlp_extractor.policy_net.{i}.weight"].shape[0]) for i in mlp)
+        self.head = nn.Linear(head.shape[1], head.shape[0])
+        mine = {"conv.weight": g + "0.weight", "conv.bias": g + "0.bias", "head.weight": "action_net.weight",
+                "head.bias": "action_net.bias"}
+        mine.update({f"grid.{j}.{p}": f"{g}{i}.{p}" for j, i in enumerate(lin) for p in ("weight", "bias")})
+        mine.update({f"mlp.{j}.{p}": f"mlp_extractor.policy_net.{i}.{p}" for j, i in enumerate(mlp)
+                     for p in ("weight", "bias")})
+        try:
+            self.load_state_dict({k: state[v] for k, v in mine.items()})
+        except (KeyError, RuntimeError) as exc:
+            raise ModelFileError(f"the weights do not fit a densesumo Beta policy ({exc})") from None
+        self.double().eval()
+
+    @th.no_grad()
+    def forward(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
+        x = th.relu(self.conv(grid)).flatten(1)
+        for layer in self.grid:
+            x = th.relu(layer(x))
+        x = th.cat([x, ego], dim=-1)
+        for layer in self.mlp:
+            x = th.relu(layer(x))
+        alpha, beta = th.chunk(1.0 + nn.functional.softplus(self.head(x)), 2, dim=-1)
+        return 2.0 * alpha / (alpha + beta) - 1.0
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The deterministic action (float32) of one observation, or of a batch (a leading batch axis)."""
+        grid = np.asarray(obs["grid"], dtype=np.float64)
+        single = grid.ndim == 3
+        ego = np.asarray(obs["ego"], dtype=np.float64)
+        if single:
+            grid, ego = grid[None], ego[None]
+        a = self(th.from_numpy(grid), th.from_numpy(ego)).numpy().astype(np.float32)
+        return a[0] if single else a
+
+
+def load_state(path: str | Path) -> dict[str, th.Tensor]:
+    """The policy's weights from a SB3 ``model.zip`` (its ``policy.pth``) or a state-dict file, weights only."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: no such file")
+    try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as z:
+                if "policy.pth" not in z.namelist():
+                    raise ModelFileError(f"{path}: a zip without policy.pth, not a stable-baselines3 model")
+                blob = z.read("policy.pth")
+        else:
+            blob = path.read_bytes()
+        state = th.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
+    except ModelFileError:
+        raise
+    except pickle.UnpicklingError:  # a pickled object (refused by weights_only), or not a torch file at all
+        raise ModelFileError(f"{path}: could not be loaded as weights only: it is not a torch state dict or it "
+                             f"holds pickled objects, which densesumo never loads") from None
+    except Exception as exc:  # a torn zip, a truncated file
+        raise ModelFileError(f"{path}: could not be loaded ({type(exc).__name__}: {exc})") from None
+    if not isinstance(state, dict) or not all(isinstance(v, th.Tensor) for v in state.values()):
+        raise ModelFileError(f"{path}: holds no state dict of tensors")
+    return state
+
+
+def load_actor(path: str | Path) -> BetaActor:
+    """The deterministic actor of the Beta policy saved at ``path`` (see the module docstring)."""
+    return BetaActor(load_state(path))

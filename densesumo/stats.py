@@ -1,0 +1,31 @@
+"""Intervals for the figures densesumo reports: shares of episodes (Wilson) and means over episodes."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+Z95 = 1.96
+
+
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score 95 % interval of a binomial proportion k / n ((nan, nan) for n = 0)."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mean_interval(values: Sequence[float], z: float = Z95) -> tuple[float, float]:
+    """Normal 95 % interval of the mean of ``values`` (independent episodes)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size < 2:
+        return (math.nan, math.nan)
+    half = z * float(v.std(ddof=1)) / math.sqrt(v.size)
+    m = float(v.mean())
+    return (m - half, m + half)
