@@ -44,8 +44,10 @@ class TrainConfig:
     normalize_obs: bool = False
     """Off: the grid and the ego vector are already scaled to about [−1, 1] (the authors had none)."""
     checkpoint_every: int = 200_000
-    eval_every: int = 200_000
-    eval_episodes: int = 20
+    eval_every: int = 500_000
+    """Validation every this many steps (on the batched core: ``eval_episodes`` seeds in seconds)."""
+    eval_episodes: int = 100
+    """Validation seeds (1.8·10⁹ + k), never the evaluation seeds: 100 give ±9-point intervals, 20 gave ±20."""
     eval_drivers: str = "mixed"
     device: str = "cpu"
     init_from: str = ""

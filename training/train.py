@@ -63,39 +63,48 @@ def build_vec_env(cfg: TrainConfig, seed: int):
     return RestartingSubprocVecEnv(fns, start_method="forkserver")
 
 
-def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int]) -> dict[str, float]:
-    """Deterministic episodes on fixed seeds, in this process (one SUMO), run as evaluation runs them: until
-    the strict rule ends them (``end_rule="strict"``), every rule decided from the one run.
+def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int], slots: int = 16) -> dict[str, float]:
+    """Deterministic episodes of ``model``'s policy (the Beta mean) on fixed seeds, in this process: on the
+    batched core (``densesumo.evaluation.runner.BatchRunner``'s way, K slots of one SUMO), each episode run as
+    evaluation runs it, until the strict rule ends it, every rule decided from the one run.
     ``success_rate`` is the paper rule's, ``strict_success_rate`` the strict rule's."""
-    import gymnasium as gym
+    from densesumo.actor import BetaActor
+    from densesumo.rollout import SlotRollout
 
-    import densesumo  # noqa: F401
-
-    env = gym.make("densesumo/DenseMerge-v0", **{**env_kwargs, "end_rule": "strict"})
-    outcomes, merge, rules = [], [], {r: [] for r in ("paper", "strict", "authors")}
-    try:
-        for s in seeds:
-            obs, _ = env.reset(seed=s)
-            done = False
-            while not done:
-                action, _ = model.predict(obs, deterministic=True)
-                obs, _, term, trunc, info = env.step(action)
-                done = term or trunc
-            outcomes.append(info["outcome"])
-            for r, v in rules.items():
-                v.append(bool(info[f"{r}_success"]))
-            if info["paper_success"]:
-                merge.append(info["time_to_merge"])
-    finally:
-        env.close()
-    n = len(outcomes)
-    res = {"success_rate": sum(rules["paper"]) / n, "n": n,
-           "time_to_merge": float(np.mean(merge)) if merge else float("nan")}
+    actor = BetaActor({k: v.detach().cpu() for k, v in model.policy.state_dict().items()})
+    k = max(1, min(slots, len(seeds)))
+    infos = []
+    with SlotRollout(k, **{**env_kwargs, "end_rule": "strict", "control": "jerk"}) as roll:
+        for _, info in roll.run(seeds, _ActorDriver(actor)):
+            infos.append(info)
+    n = len(infos)
+    res = {"success_rate": sum(bool(i["paper_success"]) for i in infos) / n, "n": n}
+    merge = [i["time_to_merge"] for i in infos if i["paper_success"]]
+    res["time_to_merge"] = float(np.mean(merge)) if merge else float("nan")
     for o in ("collision", "deadend", "offroad", "timeout"):
-        res[o] = outcomes.count(o) / n
-    res["strict_success_rate"] = sum(rules["strict"]) / n
-    res["authors_success_rate"] = sum(rules["authors"]) / n
+        res[o] = sum(i["outcome"] == o for i in infos) / n
+    res["strict_success_rate"] = sum(bool(i["strict_success"]) for i in infos) / n
+    res["authors_success_rate"] = sum(bool(i["authors_success"]) for i in infos) / n
     return res
+
+
+class _ActorDriver:
+    """The deterministic actor in every slot (one batched forward pass per step)."""
+
+    def __init__(self, actor) -> None:
+        self.actor = actor
+
+    def start(self, slot, seed, obs, env) -> None:
+        pass
+
+    def actions(self, obs, envs):
+        return self.actor.act(obs)
+
+    def observe(self, slot, obs, reward, done, info, env) -> bool:
+        return False
+
+    def finish(self, slot, seed, info, env) -> dict:
+        return info
 
 
 def _append_row(path: Path, row: dict[str, Any]) -> None:
