@@ -11,8 +11,9 @@ BENCHMARK_VERSION = 3
 """Which episodes a seed gives. A result folder or recording made with another version holds other episodes
 and is never resumed with this one (``densesumo evaluate``, ``densesumo record`` refuse it).
 
-- 1: the calibrated benchmark (SPEC §13), until 2026-12-15: the first frame came after one SUMO step in which
-  the traffic moved and the ego was held in place; folders without a version are version 1.
+- 1: the calibrated benchmark (docs/benchmark.md, "Difficulty fingerprint"), until 2026-12-15: the first frame
+  came after one SUMO step in which the traffic moved and the ego was held in place; folders without a version
+  are version 1.
 - 2: the first frame is the scene as placed, at t = 0; the traffic's first move is the ego's first step
   (issue 10: a reset needs no SUMO step). Same distributions, other realizations.
 - 3: SUMO's ballistic position update (a car moves by the mean of its old and new speed × dt, as the authors'

@@ -6,7 +6,7 @@
 ``simulationStep`` per step for all of them. A slot that ends is reset between two steps (a reset places
 the scene and needs no SUMO step); its episode is the single env's episode of the same seed, bit for bit,
 whatever the other slots do and whenever they reset (``tests/test_batch.py``): SUMO draws no random
-numbers with these vTypes (``notes/perf.md``), every Python draw comes from the slot's own episode
+numbers with these vTypes (``docs/performance.md``), every Python draw comes from the slot's own episode
 streams, the copies cannot see each other, and every position is moved into the copy's own frame exactly
 (offsets are whole metres).
 

@@ -21,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
         "plot-training": "training.plot",
         "sweep-mpc": "densesumo.evaluation.sweep",
         "fingerprint": "densesumo.fingerprint",
-        "record": "densesumo.prediction.dataset",
+        "record": "densesumo.evaluation.record",
         "train-predictor": "densesumo.prediction.train",
     }
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:

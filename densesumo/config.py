@@ -59,7 +59,8 @@ def _check_range(name: str, value: Any, lo: float, hi: float) -> None:
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """One episode's distribution: paper Table I plus the authors' unstated numbers (SPEC §2–§3).
+    """One episode's distribution: paper Table I plus the authors' unstated numbers (docs/benchmark.md, "Scenario",
+    "Background drivers").
 
     Ranges are ``(low, high)`` of a uniform draw, per vehicle unless said otherwise.
     """
@@ -91,7 +92,7 @@ class ScenarioConfig:
     idm_accel_mps2: tuple[float, float] = (2.5, 3.5)
     idm_decel_mps2: tuple[float, float] = (1.5, 2.5)
     emergency_decel_mps2: float = 9.0
-    # stop-and-go (SPEC §3)
+    # stop-and-go (docs/benchmark.md, "Background drivers")
     stop_go_cycle_s: tuple[float, float] = (12.5, 17.5)
     stop_go_stop_s: tuple[float, float] = (7.0, 9.0)
     stop_and_go_phase: Literal["go", "random"] = "go"
@@ -99,7 +100,7 @@ class ScenarioConfig:
     random point of its cycle."""
     stop_go_ramp_mps2: float = 1.5
     """Rate limit on the commanded desired speed: a step change makes SUMO brake at emergency decel."""
-    # cooperation (SPEC §3)
+    # cooperation (docs/benchmark.md, "Background drivers")
     coop_range_m: float = 50.0
     """Drivers whose centre is behind the ego's centre and within this distance consider yielding."""
     background_intrusion: bool = True
@@ -108,7 +109,8 @@ class ScenarioConfig:
     # random lane changes between the through lanes (3 lanes only)
     lane_change_rate_per_s: float = 0.022
     """Random lane-change attempts per vehicle and second (authors: p = 0.04 every 9th draw at 5 Hz ≈
-    0.022/s); an attempt is carried out only where the authors' changer accepts it (SPEC §3a)."""
+    0.022/s); an attempt is carried out only where the authors' changer accepts it (docs/benchmark.md, "Background
+    drivers")."""
     lane_change_gap_m: float = 12.0
     """Authors' acceptance gap: the side lane's leader at least this far ahead (rear to rear) and its
     follower this far behind (front to front), i.e. ≈ 8 m bumper gaps for 4 m cars."""
@@ -117,7 +119,8 @@ class ScenarioConfig:
     could (their lane 0 went on: nothing kept its cars from leaving it)."""
     escape_past_deadend: bool = True
     """A target-lane car wholly past the lane end may change right, by the authors' changer, into the
-    lane their blocker left empty beyond it; ours ends, so the car leaves the simulation (SPEC §13 and
+    lane their blocker left empty beyond it; ours ends, so the car leaves the simulation (docs/benchmark.md,
+    "Difficulty fingerprint" and
     README: without it the E2 traffic is harder than the authors')."""
     lateral_kp: float = 3.0
     """Authors' lateral PD of the background cars: a_lat = −kp·(t + bias·U) − kd·v_t, |a_lat| ≤ max."""
@@ -134,7 +137,8 @@ class ScenarioConfig:
     heading_rad: tuple[float, float] = (-0.1, 0.1)
     """Initial heading relative to the lane, the ego and every background car (authors)."""
     refill: bool = True
-    """Keep the through lanes dense: spawn vehicles at each lane's upstream platoon end (SPEC §2)."""
+    """Keep the through lanes dense: spawn vehicles at each lane's upstream platoon end (docs/benchmark.md,
+    "Scenario")."""
     timeout_s: float = 40.0
     success_hold_s: float = 5.0
     max_episode_s: float = 80.0
@@ -258,7 +262,7 @@ class EgoConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Reward constants (paper §III-E, values from the authors' code; SPEC §6)."""
+    """Reward constants (paper §III-E, values from the authors' code; docs/benchmark.md, "Reward")."""
 
     form: Literal["potential", "per_step"] = "potential"
     """``potential``: r = Φ_t − Φ_{t−1} − costs (authors); ``per_step``: r = Φ_t − costs (paper's equation)."""
@@ -289,7 +293,7 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class ObservationConfig:
-    """Occupancy grid (paper §III-D): F one-metre cells ahead and behind the ego (SPEC §5)."""
+    """Occupancy grid (paper §III-D): F one-metre cells ahead and behind the ego (docs/benchmark.md, "Observation")."""
 
     fov_cells: int = 50
     cell_m: float = 1.0
@@ -308,7 +312,8 @@ class ObservationConfig:
 
 @dataclass(frozen=True)
 class SumoConfig:
-    """How SUMO is run (SPEC §3). No sublane model: it costs 4–10x and does not help (SUMO #7496)."""
+    """How SUMO is run (docs/benchmark.md, "Background drivers"). No sublane model: it costs 4–10x and does not help
+    (SUMO #7496)."""
 
     net_dir: str = ""
     """Folder with ``merge_<L>lane.net.xml``; empty = the nets shipped in ``sumo_nets/``."""

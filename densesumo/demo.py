@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         return rc
     gif = out / "ppo_merge.gif"
     if not gif.exists():
-        from densesumo.render import render_episode
+        from densesumo.evaluation.video import render_episode
 
         seed = merging_seed(out / "episodes.csv", ppo)
         info = render_episode(ppo, seed, gif, aligned=True)

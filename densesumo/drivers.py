@@ -1,4 +1,5 @@
-"""Background-driver logic that SUMO does not have (SPEC §3), over the vehicles of one scenario or of K laid
+"""Background-driver logic that SUMO does not have (docs/benchmark.md, "Background drivers"), over the vehicles of
+one scenario or of K laid
 end to end (the per-car loops compiled in :mod:`densesumo.kernels`, the same doubles as numpy's formulas).
 
 - Stop-and-go: a per-vehicle telegraph desired speed (v_des, then 0 for the stop period of each

@@ -1,4 +1,4 @@
-"""The ego: a kinematic bicycle with jerk and steering-rate controls (paper §III-B, SPEC §4).
+"""The ego: a kinematic bicycle with jerk and steering-rate controls (paper §III-B, docs/benchmark.md, "Ego").
 
 Pure Python/numpy, no SUMO. The reference point is the centre of the body (l_f = l_r = 1.5 m from
 it). Within one step δ is constant, so the centre moves on an exact circular arc of radius
@@ -64,7 +64,7 @@ def step_jerk(state: EgoState, jerk: float, steer_rate: float, dt: float, cfg: E
 
 
 def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: EgoConfig) -> EgoState:
-    """Baselines' control (SPEC §10): acceleration and steering angle, within the same limits.
+    """Baselines' control (docs/benchmark.md, "Baselines"): acceleration and steering angle, within the same limits.
 
     The jerk and steering rate that this implies are recorded (for comfort metrics and the
     observation), clipped to nothing: a direct controller may exceed the jerk bounds.

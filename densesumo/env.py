@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from densesumo.config import EgoConfig, ObservationConfig, RewardConfig, ScenarioConfig, SumoConfig
-from densesumo.evaluation.experiments import HEATMAP_GAPS, HEATMAP_N
+from densesumo.experiments import HEATMAP_GAPS, HEATMAP_N, STOP_AND_GO
 from densesumo.observation import EGO_HIGH, EGO_LOW, ObservationBuilder
 from densesumo.reward import potential, step_reward
 from densesumo.seeds import TRAIN_SEED_LIMIT
@@ -47,11 +47,12 @@ class DenseMergeEnv(gym.Env):
     its front bumper (the *deadend*), among the front-most 11 cars of its lane in a dense platoon (about
     six target-lane cars start ahead of it). It must merge into lane 1 (the target lane) by negotiating a
     gap: the driver whose nearest leader the intruding ego is yields with probability p_c once it sees the
-    ego reaching into its lane, always if the ego overlaps its footprint (SPEC §3, the authors' rules).
+    ego reaching into its lane, always if the ego overlaps its footprint (docs/benchmark.md, "Background drivers",
+    the authors' rules).
     SUMO drives the others (IDM; their random lane changes are the authors' gap-accepted ones); their
     lateral offsets and headings follow the authors' lateral PD on top of SUMO. The ego is a kinematic
     bicycle model synced into SUMO every 0.2 s. ``densesumo fingerprint`` measures that this traffic is as
-    hard as the authors' (SPEC §13).
+    hard as the authors' (docs/benchmark.md, "Difficulty fingerprint").
 
     ## Action space
     - ``control="jerk"`` (default, the paper's): ``Box(-1, 1, (2,))``, mapped linearly onto jerk
@@ -304,7 +305,8 @@ class DenseMergeEnv(gym.Env):
         if self.curriculum == "fig4":
             n = int(rng.integers(FIG4_N[0], FIG4_N[1] + 1))
             gap = float(rng.uniform(*FIG4_GAP_M))
-            return self.scenario.replace(n_vehicles=n, gap_min_m=gap, stop_and_go=float(rng.integers(0, 2)) * 0.5)
+            experiment = "E2" if rng.integers(0, 2) else "E1"
+            return self.scenario.replace(n_vehicles=n, gap_min_m=gap, stop_and_go=STOP_AND_GO[experiment])
         n_max = self.scenario.n_vehicles
         n = int(rng.integers(min(10, n_max), n_max + 1))
         return self.scenario.replace(n_vehicles=n, gap_min_m=float(rng.uniform(2.0, 6.4)))

@@ -1,4 +1,5 @@
-"""Episode end and metrics (SPEC §7), as a small state machine with no SUMO in it.
+"""Episode end and metrics (docs/benchmark.md, "Episode end and success rules"), as a small state machine with no
+SUMO in it.
 
 Every success rule is decided from one trajectory. An evaluation episode (``end_rule="strict"``) runs on
 until the strict rule ends it, a failure, or the cap; a training episode (``end_rule="paper"``, the
@@ -43,7 +44,8 @@ AUTHORS_AFTER_MERGE_STEPS = 10
 AUTHORS_EPISODE_STEPS = 200
 """The authors' evaluation episodes lasted at most 200 steps (``enjoy.py --max-steps 200``)."""
 HARD_BRAKE_MPS2 = 4.5
-"""A yielding driver braking harder than this is beyond the drivers' comfortable range (SPEC §7)."""
+"""A yielding driver braking harder than this is beyond the drivers' comfortable range (docs/benchmark.md, "Episode
+end and success rules")."""
 
 
 def strictly_inside(offset_m: float, heading_rad: float, half_extent_y_m: float, lane_width_m: float) -> bool:
@@ -70,7 +72,8 @@ def success_flags(cfg: ScenarioConfig, y: float, psi: float, lane: int, road) ->
 
 
 def road_failures(x: float, y: float, psi: float, lane: int, road, half_length_m: float) -> tuple[bool, bool]:
-    """(deadend, offroad) for the ego at centre (x, y), heading ``psi``, in ``lane`` (SPEC §7): the front
+    """(deadend, offroad) for the ego at centre (x, y), heading ``psi``, in ``lane`` (docs/benchmark.md, "Episode end
+    and success rules"): the front
     bumper past the lane end while the centre is still in lane 0; the centre more than 1.5 m beyond the
     outer lane centres (lane 1 is the outer lane past the lane end)."""
     deadend = lane == 0 and x + half_length_m * math.cos(psi) > road.deadend_x

@@ -1,4 +1,5 @@
-"""Who is at fault in a collision (SPEC §12, nuPlan's classes). Pure geometry, no SUMO.
+"""Who is at fault in a collision (docs/benchmark.md, "Safety shield and fault attribution", nuPlan's classes). Pure
+geometry, no SUMO.
 
 At the collision step the ego and the vehicle it touched are classified, in this order:
 

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from densesumo.errors import UserError
+from densesumo.experiments import TABLE_GAP_M, TABLE_N, stop_and_go
 from densesumo.snapshot import Snapshot
 from densesumo.stats import mean_interval, wilson
 
@@ -43,8 +44,6 @@ FINGERPRINT_SEED_BASE = 1_700_000_000
 """Seeds of the fingerprint episodes: disjoint from training, tuning and evaluation (densesumo.seeds)."""
 FREE_GAP_M = 8.0
 STEPS = 200
-EXPERIMENTS = {"E1": 0.0, "E2": 0.5}
-"""Stop-and-go share of each experiment."""
 
 AUTHORS = {
     "E1": {"free_share": 0.098, "ever_free": 0.47, "median_gap_10s_m": 4.0, "cars_ahead_t0": 5.7, "ceiling": 0.050},
@@ -181,9 +180,7 @@ def summarise(episodes: list[EpisodeFingerprint]) -> dict[str, float]:
 
 def env_kwargs(experiment: str, drivers: str = "mixed") -> dict:
     """The fingerprint's scenario: 3 lanes, N = 60, gap_min 0.5 m, ``experiment``'s stop-and-go share."""
-    if experiment not in EXPERIMENTS:
-        raise ValueError(f"experiment {experiment!r}: E1 or E2")
-    return dict(lanes=3, n_vehicles=60, gap_min=0.5, drivers=drivers, stop_and_go=EXPERIMENTS[experiment])
+    return dict(lanes=3, n_vehicles=TABLE_N, gap_min=TABLE_GAP_M, drivers=drivers, stop_and_go=stop_and_go(experiment))
 
 
 def measure(experiment: str, episodes: int, drivers: str = "mixed", seed_base: int = FINGERPRINT_SEED_BASE,

@@ -1,4 +1,4 @@
-"""Vehicle geometry: the authors' 3-circle collision distance and body extents (SPEC §4).
+"""Vehicle geometry: the authors' 3-circle collision distance and body extents (docs/benchmark.md, "Ego").
 
 Each car is covered by 3 circles of radius r = 1.01·w/2 at 0 and ±(1.01·l/2 − r) along its heading
 (0.909 m and ±1.111 m for a 4.0 × 1.8 m car). The distance between two cars is the smallest centre

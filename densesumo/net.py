@@ -1,4 +1,4 @@
-"""Road geometry read from a built SUMO net (sumolib); nothing here is hard-coded (SPEC §1).
+"""Road geometry read from a built SUMO net (sumolib); nothing here is hard-coded (docs/benchmark.md, "Road network").
 
 Road lanes are numbered as on the approach edge: 0 is the rightmost lane (it ends: the deadend), L−1
 the leftmost. On the exit edge SUMO numbers the same lanes from 0 again, so ``exit_k`` is road lane k+1.

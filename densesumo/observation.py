@@ -1,4 +1,5 @@
-"""The paper's observation (§III-D, SPEC §5): a 4 × 3 × (2F+1) occupancy grid and a 9-value ego vector.
+"""The paper's observation (§III-D, docs/benchmark.md, "Observation"): a 4 × 3 × (2F+1) occupancy grid and a 9-value
+ego vector.
 
 Grid axes: channel × lane column × longitudinal cell.
 - channels: 0 occupancy, 1 relative speed (Δv / 5, clipped to [−1, 1]), 2 lateral displacement

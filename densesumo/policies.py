@@ -1,4 +1,4 @@
-"""A Beta-distribution actor-critic for stable-baselines3 PPO (paper §III-C, Fig. 2; SPEC §9).
+"""A Beta-distribution actor-critic for stable-baselines3 PPO (paper §III-C, Fig. 2; docs/benchmark.md, "PPO").
 
 - :class:`GridEgoExtractor`: Conv2d(4→32, kernel 3 lanes × 9 cells, stride 4 along the road) on the
   (4, 3, 101) grid → 32 × 24 = 768 → Linear 64 → Linear 64, with the 9-value ego vector concatenated.

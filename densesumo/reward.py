@@ -1,4 +1,4 @@
-"""Reward (paper §III-E, constants from the authors' code; SPEC §6).
+"""Reward (paper §III-E, constants from the authors' code; docs/benchmark.md, "Reward").
 
 Potential Φ = −2.5·|v − 5| − 10·|t| − 1.0·|φ|·I{lane} + (I{lane} ? 1 + d : −(1 − d)), with t the lateral
 offset from the target-lane centre (m), φ the heading (rad), d the ego vector's deadend distance

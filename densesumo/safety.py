@@ -1,4 +1,5 @@
-"""A safety shield for any policy (SPEC §12): admit an action only if the ego can still stop safely after it.
+"""A safety shield for any policy (docs/benchmark.md, "Safety shield and fault attribution"): admit an action only if
+the ego can still stop safely after it.
 
 An action is *admissible* when, after taking it for one step, a **fallback** — jerk-limited braking to a
 stop (jerk −4 m/s³ down to −4 m/s²) while steering back towards the centre of the lane that holds the
@@ -64,7 +65,8 @@ class ShieldConfig:
     lateral_kd: float = 2.0
     lateral_bias_m: float = 0.2
     lateral_accel_max_mps2: float = 1.034
-    """The background cars' lateral PD (``ScenarioConfig.lateral_*``, SPEC §3c): the others' lateral motion
+    """The background cars' lateral PD (``ScenarioConfig.lateral_*``, docs/benchmark.md, "Background drivers"): the
+    others' lateral motion
     is predicted with it, over both ends of its random bias (U = 0 and U = 1), and the check allows for
     the spread between the two."""
 

@@ -1,4 +1,4 @@
-"""Sample one episode from a seed (SPEC §2): placement, drivers, the ego's start.
+"""Sample one episode from a seed (docs/benchmark.md, "Scenario"): placement, drivers, the ego's start.
 
 Everything random about an episode comes from one integer seed: a ``numpy.random.SeedSequence``
 spawns the placement stream, the run-time stream (per-step p_c draws, lane changes, refills) and
@@ -134,7 +134,7 @@ MAX_LATERAL_REDRAWS = 100
 
 
 def sample_episode(seed: int, cfg: ScenarioConfig, road: RoadGeometry) -> Episode:
-    """Lay out the platoon and the ego for ``seed`` (SPEC §2).
+    """Lay out the platoon and the ego for ``seed`` (docs/benchmark.md, "Scenario").
 
     Slots are filled round-robin over the lanes; each lane is laid from a common rear origin forwards
     with centre spacings (l + gap_min)·U[1, 1.6] (authors). The ego takes one of the front-most

@@ -37,7 +37,7 @@ def sumo_version() -> str:
 
 
 def base_options(dt_s: float) -> list[str]:
-    """SUMO options of the benchmark (SPEC §3).
+    """SUMO options of the benchmark (docs/benchmark.md, "Background drivers").
 
     ``--step-method.ballistic``: a car moves by the mean of its old and new speed × dt, as the authors' point
     masses (x += v·dt + ½a·dt²); SUMO's default Euler update moves it by its new speed × dt, so a car that
@@ -124,7 +124,8 @@ class SumoSim:
         """Insert a background vehicle with its front bumper at ``pos_m`` on ``lane_id``, forced."""
         # the SWIG functions themselves (a reset adds every car: libsumo's wrappers would cost a third more)
         _lib.vehicle_add(vid, route, typeID=type_id, departSpeed=f"{speed:.6f}")
-        # add + moveTo forces insertion even at gaps SUMO would deem unsafe (dense start, SPEC §3)
+        # add + moveTo forces insertion even at gaps SUMO would deem unsafe (dense start, docs/benchmark.md,
+        # "Background drivers")
         _lib.vehicle_moveTo(vid, lane_id, pos_m)
         _lib.vehicle_setMaxSpeed(vid, max_speed)
         _lib.vehicle_setAccel(vid, accel)
@@ -205,7 +206,7 @@ class SumoSim:
         what SUMO reports on these straight roads whenever lane changes are instantaneous (no
         ``--lanechange.duration``, no sublane model; measured: 236,490 of 236,490 reads).
 
-        Per-vehicle getters in a fixed order: the cheapest full read measured (``notes/perf.md``), cheaper
+        Per-vehicle getters in a fixed order: the cheapest full read measured (``docs/performance.md``), cheaper
         than a context subscription, which SUMO pays twice — inside ``simulationStep`` (1.2–1.3× slower
         with it on) and again converting its result dicts.
         """

@@ -1,6 +1,6 @@
 """The state every part of densesumo passes around, with no SUMO in it: the ego, one step's frame, the control.
 
-- :class:`EgoState` — the bicycle ego (SPEC §4);
+- :class:`EgoState` — the bicycle ego (docs/benchmark.md, "Ego");
 - :class:`Frame` — what the co-simulation hands on after a step: the ego and the vehicles near it, as numpy
   arrays (``densesumo.world`` fills it; observation, reward, baselines and the shield read it);
 - :class:`Control` — how an action drives the ego: ``jerk`` (the paper's jerk and steering rate),

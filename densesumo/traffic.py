@@ -2,7 +2,7 @@
 
 :class:`Traffic` owns, for the SUMO simulation it is given, every background vehicle of the episode (its
 registry index, SUMO id, driver model and the drivers layer's own state: lateral offset and heading, who
-yields, the commanded desired speed) and does, each step (SPEC §3):
+yields, the commanded desired speed) and does, each step (docs/benchmark.md, "Background drivers"):
 
 - the authors' lateral PD for every car (SUMO keeps them on the lane centres);
 - cooperation: who yields to the ego or to an intruding car (``drivers.yielders`` /
@@ -49,7 +49,8 @@ _COOP, _LANE_CHANGE, _LATERAL = range(3)
 
 
 class Courtesy:
-    """How hard the background drivers braked while yielding to the ego (SPEC §7 courtesy figures)."""
+    """How hard the background drivers braked while yielding to the ego (docs/benchmark.md, "Episode end and success
+    rules" courtesy figures)."""
 
     def __init__(self) -> None:
         self.max_decel_mps2 = 0.0
@@ -582,7 +583,7 @@ def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
 
 
 def _random_lane_changes(reg: _Registries, dt: float) -> None:
-    """The authors' lane changer (SPEC §3a), carried out by SUMO.
+    """The authors' lane changer (docs/benchmark.md, "Background drivers"), carried out by SUMO.
 
     Between the through lanes; and, for a target-lane car wholly past the lane end, to the right:
     the authors' deadend was a parked car in a lane that went on, so the lane beyond it stayed empty

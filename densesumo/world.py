@@ -1,4 +1,5 @@
-"""The co-simulation of one episode: SUMO traffic + our drivers layer + the bicycle ego (SPEC §2–§4).
+"""The co-simulation of one episode: SUMO traffic + our drivers layer + the bicycle ego (docs/benchmark.md,
+"Scenario", "Background drivers", "Ego").
 
 :class:`World` is what the Gymnasium env, the baselines and the tests drive. It never exposes libsumo:
 each step returns a :class:`~densesumo.state.Frame` of numpy arrays. It owns the SUMO simulation

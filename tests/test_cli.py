@@ -83,7 +83,7 @@ def test_summary_is_rebuilt_from_every_row_for_the_requested_episodes(tmp_path, 
 
 def test_render_episode_refuses_a_zero_frame_rate(tmp_path):
     from densesumo.errors import UserError
-    from densesumo.render import render_episode
+    from densesumo.evaluation.video import render_episode
 
     with pytest.raises(UserError, match="fps 0"):
         render_episode("random", 1, tmp_path / "e.gif", fps=0)

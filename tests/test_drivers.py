@@ -1,4 +1,5 @@
-"""The drivers layer (SPEC §3): leader selection, lateral PD, the authors' lane changer."""
+"""The drivers layer (docs/benchmark.md, "Background drivers"): leader selection, lateral PD, the authors' lane
+changer."""
 
 import numpy as np
 import pytest

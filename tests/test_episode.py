@@ -1,4 +1,4 @@
-"""Episode end rules (SPEC §7) on the tracker alone."""
+"""Episode end rules (docs/benchmark.md, "Episode end and success rules") on the tracker alone."""
 
 from densesumo.config import ScenarioConfig
 from densesumo.episode import EpisodeTracker

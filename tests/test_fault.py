@@ -1,4 +1,5 @@
-"""Collision fault attribution (SPEC §12, nuPlan's classes), on crafted two-car scenes."""
+"""Collision fault attribution (docs/benchmark.md, "Safety shield and fault attribution", nuPlan's classes), on
+crafted two-car scenes."""
 
 import pytest
 

@@ -1,4 +1,5 @@
-"""Trajectory recordings (``densesumo record``), prediction samples and the predictor (SPEC §11)."""
+"""Trajectory recordings (``densesumo record``), prediction samples and the predictor (docs/benchmark.md,
+"Baselines")."""
 
 import json
 import shutil
@@ -8,6 +9,7 @@ import pytest
 import torch
 
 from densesumo.errors import UserError
+from densesumo.evaluation import record as rc
 from densesumo.prediction import dataset as ds
 from densesumo.prediction import samples as sm
 from densesumo.prediction.model import Predictor, PredictorConfig, load, save
@@ -16,13 +18,13 @@ CELL = "E1/mixed/N30/gap0.5/L3"
 
 
 def small(episodes=3, shard_size=1, policies=("probe",), cells=(CELL,)):
-    return ds.RecordConfig(episodes, tuple(policies), tuple(cells), shard_size)
+    return rc.RecordConfig(episodes, tuple(policies), tuple(cells), shard_size)
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec") / "r"
-    ds.record(small(3, 1, ("probe", "random")), out, workers=1, log=lambda s: None)
+    rc.record(small(3, 1, ("probe", "random")), out, workers=1, log=lambda s: None)
     return out
 
 
@@ -35,7 +37,7 @@ def test_record_load_round_trip_is_exact(recording):
     # replay episode 1 (random policy, control jerk) directly: every recorded number is what the snapshot said
     seed, spec, cell = small(3, 1, ("probe", "random")).episode_plan(1)
     pol = make_policy(spec)
-    env = DenseMergeEnv(control=pol.control, **ds.parse_cell(cell).env_kwargs())
+    env = DenseMergeEnv(control=pol.control, **rc.parse_cell(cell).env_kwargs())
     try:
         pol.reset(seed)
         obs, _ = env.reset(seed=seed)
@@ -76,7 +78,7 @@ def test_a_resumed_recording_writes_the_same_shards(recording, tmp_path):
     (out / ds.shard_name(2)).write_bytes(b"PK\x03\x04 torn")
     (out / (ds.shard_name(1) + ".tmp")).write_bytes(b"partial")
     logs = []
-    ds.record(small(3, 1, ("probe", "random")), out, workers=1, log=logs.append)
+    rc.record(small(3, 1, ("probe", "random")), out, workers=1, log=logs.append)
     assert any("recording it again" in s for s in logs)
     for i in range(3):
         assert ds.sha256(out / ds.shard_name(i)) == ds.sha256(recording / ds.shard_name(i))
@@ -91,11 +93,11 @@ def test_a_recording_with_other_settings_is_refused_not_mixed(recording, tmp_pat
     out = tmp_path / "r"
     shutil.copytree(recording, out)
     with pytest.raises(UserError, match="other settings.*policies"):
-        ds.record(small(3, 1, ("probe",)), out, log=lambda s: None)
+        rc.record(small(3, 1, ("probe",)), out, log=lambda s: None)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "results.csv").write_text("mine")
     with pytest.raises(UserError, match="no manifest"):
-        ds.record(small(1), tmp_path / "other", log=lambda s: None)
+        rc.record(small(1), tmp_path / "other", log=lambda s: None)
     assert (tmp_path / "other" / "results.csv").read_text() == "mine"
     # a recording of another benchmark version (other episodes for the same seeds) is not continued
     old = tmp_path / "v1"
@@ -105,7 +107,7 @@ def test_a_recording_with_other_settings_is_refused_not_mixed(recording, tmp_pat
     (old / "manifest.json").write_text(json.dumps(manifest))
     before = sorted(p.name for p in old.iterdir())
     with pytest.raises(UserError, match="benchmark version 1"):
-        ds.record(small(1), old, log=lambda s: None)
+        rc.record(small(1), old, log=lambda s: None)
     assert sorted(p.name for p in old.iterdir()) == before
 
 

@@ -1,4 +1,5 @@
-"""The safety shield (SPEC §12) on crafted scenes, its invariant, and against SUMO traffic."""
+"""The safety shield (docs/benchmark.md, "Safety shield and fault attribution") on crafted scenes, its invariant, and
+against SUMO traffic."""
 
 import numpy as np
 import pytest

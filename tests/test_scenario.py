@@ -47,7 +47,8 @@ def test_placement_follows_the_spec(lanes, n):
 
 
 def test_several_target_lane_cars_start_ahead_of_the_ego():
-    """SPEC §2/§13: the authors' placement has 5.7 target-lane cars ahead of the ego on average."""
+    """docs/benchmark.md, "Scenario"/§13: the authors' placement has 5.7 target-lane cars ahead of the ego on
+    average."""
     road = load_geometry(3)
     ahead = [np.sum((ep.lane == 1) & (ep.x > ep.ego.x))
              for ep in (sample_episode(s, ScenarioConfig(), road) for s in range(200))]

@@ -1,4 +1,5 @@
-"""The SGAN+MPC controller (SPEC §11) on crafted scenes: no SUMO, the world stepped by the test."""
+"""The SGAN+MPC controller (docs/benchmark.md, "Baselines") on crafted scenes: no SUMO, the world stepped by the
+test."""
 
 import numpy as np
 import pytest

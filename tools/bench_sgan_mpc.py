@@ -27,10 +27,11 @@ def main() -> None:
 
     from densesumo.env import DenseMergeEnv
     from densesumo.evaluation.policy import make_policy
+    from densesumo.experiments import stop_and_go
     from densesumo.seeds import eval_seeds
 
     torch.set_num_threads(1)
-    env = DenseMergeEnv(control="jerk", drivers="mixed", stop_and_go=0.5 if a.experiment == "E2" else 0.0)
+    env = DenseMergeEnv(control="jerk", drivers="mixed", stop_and_go=stop_and_go(a.experiment))
     print(f"{a.episodes} episodes, {a.experiment} mixed N = 60; ms per decision (CPU of this thread / wall)")
     print(f"{'policy':<22} {'decisions':>9} {'median':>13} {'p95':>13} {'max':>13}  lane keeping (median)")
     try:

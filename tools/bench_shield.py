@@ -28,13 +28,14 @@ def main() -> None:
 
     from densesumo.env import DenseMergeEnv
     from densesumo.evaluation.policy import ShieldPolicy, make_policy
+    from densesumo.experiments import stop_and_go
     from densesumo.seeds import eval_seeds
 
     torch.set_num_threads(1)
     pol = make_policy(a.policy)
     if not isinstance(pol, ShieldPolicy):
         raise SystemExit(f"--policy {a.policy!r}: expected shield:SPEC or shield@D:SPEC")
-    env = DenseMergeEnv(control=pol.control, drivers="mixed", stop_and_go=0.5 if a.experiment == "E2" else 0.0)
+    env = DenseMergeEnv(control=pol.control, drivers="mixed", stop_and_go=stop_and_go(a.experiment))
     shield_ms, rates = [], []
     try:
         for seed in eval_seeds(a.episodes):

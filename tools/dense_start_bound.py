@@ -21,8 +21,7 @@ import json
 import sys
 from pathlib import Path
 
-EXPERIMENTS = {"E1": 0.0, "E2": 0.5}
-DRIVERS = ("cooperative", "mixed", "aggressive")
+from densesumo.experiments import DRIVERS, STOP_AND_GO
 
 
 def bound(stop_and_go: float, drivers: str, seeds: list[int]) -> dict:
@@ -68,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = eval_seeds(args.episodes)
     out = {}
     print("| cell | episodes | full braking from step 0 still collides | classes |\n|---|---|---|---|")
-    for exp, sg in EXPERIMENTS.items():
+    for exp, sg in STOP_AND_GO.items():
         for d in DRIVERS:
             r = bound(sg, d, seeds)
             out[f"{exp} {d}"] = r

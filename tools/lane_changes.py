@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Random lane changes of the background drivers, per vehicle-minute (SPEC §3).
+"""Random lane changes of the background drivers, per vehicle-minute (docs/benchmark.md, "Background drivers").
 
     python tools/lane_changes.py --episodes 50
 

@@ -3,7 +3,8 @@
 
 Edge ``approach`` (L lanes) is followed by edge ``exit`` (L-1 lanes). netconvert matches lanes from the
 left at a lane drop, so lane 0 (rightmost) of ``approach`` gets no outgoing connection: it is the
-deadend the ego must merge out of (SPEC §1). The output is deterministic for the same arguments.
+deadend the ego must merge out of (docs/benchmark.md, "Road network"). The output is deterministic for the same
+arguments.
 
 ``--copies K`` writes K unconnected copies of the road into one net, ``--copy-spacing`` metres apart
 across it (copy k at y − k·spacing), so that one SUMO simulation can run K independent scenarios (issue

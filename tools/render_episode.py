@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out.exists() and not args.force:
         p.error(f"{args.out} exists: choose another --out or pass --force")
     from densesumo.errors import UserError
-    from densesumo.render import render_episode
+    from densesumo.evaluation.video import render_episode
 
     try:
         info = render_episode(args.policy, args.seed, args.out, fps=args.fps, aligned=args.aligned,

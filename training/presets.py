@@ -1,9 +1,12 @@
-"""Training presets (SPEC §9: the authors' PPO hyperparameters)."""
+"""Training presets (docs/benchmark.md, "PPO": the authors' PPO hyperparameters)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from typing import Any
+
+from densesumo.episode import STRICT_HEADING_RAD, STRICT_OFFSET_M
+from densesumo.experiments import TABLE_GAP_M, TABLE_N, stop_and_go
 
 
 @dataclass(frozen=True)
@@ -61,16 +64,20 @@ class TrainConfig:
 # lane-tag rule alone a policy learned to park diagonally across the lane line, its centre just inside
 # the target lane. We use |t| ≤ 0.5 m, |φ| ≤ 10°. Evaluation runs until the strict rule ends an episode
 # and decides every rule from that run (``densesumo.episode``).
-ALIGNED = dict(success_offset_m=0.5, success_heading_rad=0.1745)
+ALIGNED = dict(success_offset_m=STRICT_OFFSET_M, success_heading_rad=STRICT_HEADING_RAD)
+
+
+
+def _paper(experiment: str) -> dict[str, Any]:
+    """The env of a paper experiment's cell (mixed drivers, 3 lanes, N = 60, gap_min 0.5 m), aligned success."""
+    return dict(lanes=3, n_vehicles=TABLE_N, drivers="mixed", stop_and_go=stop_and_go(experiment),
+                gap_min=TABLE_GAP_M, **ALIGNED)
+
 
 PRESETS: dict[str, TrainConfig] = {
-    "paper-e1": TrainConfig(preset="paper-e1", env=dict(lanes=3, n_vehicles=60, drivers="mixed",
-                                                         stop_and_go=0.0, gap_min=0.5, **ALIGNED)),
-    "paper-e2": TrainConfig(preset="paper-e2", env=dict(lanes=3, n_vehicles=60, drivers="mixed",
-                                                         stop_and_go=0.5, gap_min=0.5, **ALIGNED)),
-    "curriculum": TrainConfig(preset="curriculum", curriculum="fig4",
-                              env=dict(lanes=3, n_vehicles=60, drivers="mixed", stop_and_go=0.0, gap_min=0.5,
-                                       **ALIGNED)),
+    "paper-e1": TrainConfig(preset="paper-e1", env=_paper("E1")),
+    "paper-e2": TrainConfig(preset="paper-e2", env=_paper("E2")),
+    "curriculum": TrainConfig(preset="curriculum", curriculum="fig4", env=_paper("E1")),
     "smoke": TrainConfig(preset="smoke", env=dict(lanes=3, n_vehicles=15, drivers="cooperative",
                                                   stop_and_go=0.0, gap_min=0.5),
                          total_steps=1024, n_envs=2, n_steps=256, checkpoint_every=512, eval_every=512,

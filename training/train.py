@@ -1,4 +1,4 @@
-"""``densesumo train``: PPO with the Beta policy on DenseMerge-v0 (SPEC §9).
+"""``densesumo train``: PPO with the Beta policy on DenseMerge-v0 (docs/benchmark.md, "PPO").
 
     densesumo train --preset paper-e1                    # new run in runs/paper-e1-<time>/
     densesumo train --resume runs/paper-e1-20261214-1800 # continue from its latest checkpoint

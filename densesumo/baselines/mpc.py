@@ -1,4 +1,5 @@
-"""MPC(s, c_f, c_m): the paper's trajectory-generation baseline (§IV-A; Howard & Kelly 2007; SPEC §10).
+"""MPC(s, c_f, c_m): the paper's trajectory-generation baseline (§IV-A; Howard & Kelly 2007; docs/benchmark.md,
+"Baselines").
 
 Each call plans a 6 s trajectory (30 steps of 0.2 s) of the ego's own bicycle model to a goal state
 on the target-lane centre line ``s`` vehicle lengths ahead, heading 0, speed 0 (authors' code).
@@ -253,7 +254,8 @@ class MPCController:
         return float(plan.knots[0]), float(plan.knots[4])
 
 
-# --- the authors' MPC, as their baseline ran it (a reported check, SPEC §10, notes/authors-code.md §8) ---
+# --- the authors' MPC, as their baseline ran it (a reported check: docs/benchmark.md, "Baselines";
+# HighwayTraffic julia/src/envs/HighwayBaselines.jl) ---
 def point_mass_rollout(x0: float, y0: float, psi0: float, v0: float, accel: np.ndarray, lat_accel: np.ndarray,
                        dt: float, v_max: float = 15.0) -> tuple[np.ndarray, ...]:
     """Batch of the authors' baseline-ego rollouts: a point mass along and across the road whose

@@ -6,7 +6,8 @@ merge; each step it asks MOBIL's safety question of the target lane — would th
 ego as its leader, have to brake harder than ``safe_decel``, and would the ego itself behind the new
 leader? — and the lane change being mandatory (its lane ends), it needs no incentive beyond that. Once
 the gap is accepted it steers into the target lane over a few seconds, so its body enters the lane
-gradually and the drivers there see it (SPEC §3): a cooperative follower yields as soon as it perceives
+gradually and the drivers there see it (docs/benchmark.md, "Background drivers"): a cooperative follower yields as
+soon as it perceives
 the ego, an aggressive one only when the ego's body overlaps its own. While its centre is still in the
 old lane it re-checks the gap every step and aborts (steers back to the edge) if the follower now has
 to brake harder than ``abort_decel``.

@@ -1,4 +1,5 @@
-"""A simple scripted gap-seeking merge (SPEC §3 sanity check; the demo's ego before a policy exists).
+"""A simple scripted gap-seeking merge (docs/benchmark.md, "Background drivers" sanity check; the demo's ego before a
+policy exists).
 
 It noses the ego ``nose_m`` into the target lane and waits there, creeping towards the deadend. Once the
 target-lane follower has stopped closing in (it yields) and there is room in front, it steers to the

@@ -1,4 +1,5 @@
-"""SGAN+MPC (Bae et al., ACC 2020; SPEC §11): a Monte-Carlo MPC whose constraints come from a learned,
+"""SGAN+MPC (Bae et al., ACC 2020; docs/benchmark.md, "Baselines"): a Monte-Carlo MPC whose constraints come from a
+learned,
 cooperation-aware prediction of the neighbours.
 
 Every step (0.2 s):

@@ -1,13 +1,16 @@
-"""The paper's experiments as grids of cells (SPEC §8). A cell is one scenario configuration."""
+"""The paper's experiments as grids of cells (docs/benchmark.md, "Experiments"). A cell is one scenario
+configuration."""
 
 from __future__ import annotations
 
 import itertools
 from dataclasses import asdict, dataclass
 
-DRIVERS = ("cooperative", "mixed", "aggressive")
-HEATMAP_N = (15, 30, 45, 60, 75, 90)
-HEATMAP_GAPS = (0.5, 2.0, 4.0, 6.0, 8.0)
+from densesumo.experiments import DRIVERS, HEATMAP_GAPS, HEATMAP_N, TABLE_GAP_M, TABLE_N
+from densesumo.experiments import EXPERIMENTS as NAMES
+from densesumo.experiments import stop_and_go as _stop_and_go
+
+__all__ = ["DRIVERS", "EXPERIMENTS", "HEATMAP_GAPS", "HEATMAP_N", "Cell", "custom", "heatmap", "paper_tables"]
 
 
 @dataclass(frozen=True)
@@ -21,7 +24,7 @@ class Cell:
 
     @property
     def stop_and_go(self) -> float:
-        return 0.5 if self.experiment == "E2" else 0.0
+        return _stop_and_go(self.experiment)
 
     @property
     def id(self) -> str:
@@ -39,18 +42,17 @@ class Cell:
 
 def paper_tables(lanes: int = 3) -> list[Cell]:
     """Tables II and III: E1 and E2 × cooperative / mixed / aggressive, N = 60, gap_min 0.5."""
-    return [Cell(e, d, 60, 0.5, lanes) for e in ("E1", "E2") for d in DRIVERS]
+    return [Cell(e, d, TABLE_N, TABLE_GAP_M, lanes) for e in NAMES for d in DRIVERS]
 
 
 def heatmap(lanes: int = 3) -> list[Cell]:
     """Fig. 4: mixed drivers, N × gap_min, E1 and E2 (60 cells)."""
-    return [Cell(e, "mixed", n, g, lanes) for e in ("E1", "E2") for n in HEATMAP_N for g in HEATMAP_GAPS]
+    return [Cell(e, "mixed", n, g, lanes) for e in NAMES for n in HEATMAP_N for g in HEATMAP_GAPS]
 
 
 def custom(experiments, drivers, n_vehicles, gaps, lanes: int = 3) -> list[Cell]:
     for e in experiments:
-        if e not in ("E1", "E2"):
-            raise ValueError(f"experiment {e!r}: E1 or E2")
+        _stop_and_go(e)  # E1 or E2
     for d in drivers:
         if d not in DRIVERS:
             raise ValueError(f"drivers {d!r}: one of {', '.join(DRIVERS)}")

@@ -19,7 +19,8 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
   ``models/predictor/predictor.pt``; ``sgan-mpc:PATH`` for another), and its bounds ``sgan-mpc:cv``
   (constant-velocity predictions) and ``sgan-mpc:perfect`` (the drivers' true models, privileged);
 - ``shield:SPEC`` — any of these (jerk or direct control) behind the safety shield (``densesumo.safety``);
-  ``shield@D:SPEC`` assumes leaders may brake at D m/s² instead of SPEC §12's 2.5 (``shield@9:…``: the IDM's
+  ``shield@D:SPEC`` assumes leaders may brake at D m/s² instead of docs/benchmark.md, "Safety shield and fault
+  attribution"'s 2.5 (``shield@9:…``: the IDM's
   emergency deceleration, what a dense-start leader does).
 """
 

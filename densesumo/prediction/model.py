@@ -1,7 +1,8 @@
 """The interaction-aware predictor: a GRU encoder–decoder with grid pooling, conditioned on the ego's plan.
 
 Social-GAN's generator family (Gupta et al. 2018, as the authors' SGAN+MPC used it: embedding 64, encoder
-32, decoder 64, the ego one of the agents), with two changes SPEC §11 asks for: grid pooling instead of
+32, decoder 64, the ego one of the agents), with two changes docs/benchmark.md, "Baselines" asks for: grid pooling
+instead of
 max pooling over relative positions, and K modes trained with a best-of-K loss plus a mode classifier
 instead of a GAN (the authors' own discriminator ended at chance).
 

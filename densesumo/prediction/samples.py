@@ -1,4 +1,4 @@
-"""Prediction samples from recorded episodes, and the features the predictor sees (SPEC §11).
+"""Prediction samples from recorded episodes, and the features the predictor sees (docs/benchmark.md, "Baselines").
 
 A *scene* is one episode at one step t0: the ego and the vehicles within ``SCENE_RANGE_M`` of it along the
 road that have ``HISTORY`` frames of history (slot 0 is the ego, then the others by distance along x);
