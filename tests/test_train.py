@@ -60,6 +60,8 @@ def _ckpts(run):
 def test_resume_drops_the_killed_segment_and_skips_a_torn_checkpoint(tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "2048"]) == 0
+    # a checkpoint every 512 steps, the newest three kept
+    assert [int(p.stem.split("_")[1]) for p in _ckpts(run)] == [1024, 1536, 2048]
     last = int(_ckpts(run)[-1].stem.split("_")[1])
     # a run killed after its last checkpoint: rows logged past it, and a checkpoint torn while it was written
     header = (run / "eval.csv").read_text().splitlines()[0].split(",")

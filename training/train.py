@@ -127,6 +127,10 @@ def _append_row(path: Path, row: dict[str, Any]) -> None:
         csv.DictWriter(f, header, restval="").writerow(row)
 
 
+KEEP_CHECKPOINTS = 3
+"""Checkpoints a run keeps on disk, newest first; only the newest is committed for an unfinished run."""
+
+
 def _checkpoints(run_dir: Path) -> list[tuple[Path, Path, int]]:
     """(model, normaliser, steps) of every checkpoint, newest first."""
     found = []
@@ -258,6 +262,10 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
                 venv = self.model.get_vec_normalize_env()
                 if venv is not None:
                     venv.save(str(ck / f"vecnormalize_{n}_steps.pkl"))
+                # the newest few are enough to resume (a torn newest one falls back to the one before)
+                for model, norm, _ in _checkpoints(run_dir)[KEEP_CHECKPOINTS:]:
+                    model.unlink(missing_ok=True)
+                    norm.unlink(missing_ok=True)
             return True
 
     return RunCallback()
