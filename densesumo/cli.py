@@ -24,8 +24,14 @@ def main(argv: list[str] | None = None) -> int:
         "record": "densesumo.evaluation.record",
         "train-predictor": "densesumo.prediction.train",
     }
+    if argv and argv[0] in ("-V", "--version"):
+        from densesumo import BENCHMARK_VERSION, __version__
+
+        print(f"densesumo {__version__} (benchmark version {BENCHMARK_VERSION})")
+        return 0
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
-        print("usage: densesumo [--debug] {" + ",".join(commands) + "} [options]   (densesumo COMMAND --help)")
+        print("usage: densesumo [--debug] [--version] {" + ",".join(commands) + "} [options]   "
+              "(densesumo COMMAND --help)")
         return 0 if not argv or argv[0] in ("-h", "--help") else 2
     import importlib
 

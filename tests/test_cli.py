@@ -45,6 +45,27 @@ def test_user_errors_are_one_line(tmp_path, capsys):
     assert not (tmp_path / "out" / "episodes.csv").exists()
 
 
+@pytest.mark.parametrize("bad, match", [
+    (["--n-vehicles", "0"], "n_vehicles=0"), (["--n-vehicles", "100000"], "n_vehicles=100000"),
+    (["--gaps", "-1"], "gap_min_m=-1.0"), (["--gaps", "nan"], "gap_min_m=nan"), (["--gaps", "inf"], "gap_min_m=inf"),
+    (["--experiments", "E3"], "experiment 'E3'"), (["--drivers", "foo"], "drivers 'foo'"),
+])
+def test_a_bad_scenario_argument_is_one_line_before_anything_is_written(tmp_path, capsys, bad, match):
+    out = tmp_path / "out"
+    user_error(capsys, ["evaluate", "--policies", "random", "--experiment", "custom", "--out", str(out), *bad],
+               match)
+    assert not out.exists()  # no folder, no lock, no file
+
+
+def test_version_and_record_workers(tmp_path, capsys):
+    assert main(["--version"]) == 0
+    assert "benchmark version" in capsys.readouterr().out
+    user_error(capsys, ["record", "--out", str(tmp_path / "r"), "--workers", "0"], "--workers 0")
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    user_error(capsys, ["record", "--out", str(a_file)], "is a file")
+
+
 def test_debug_shows_the_traceback(tmp_path):
     with pytest.raises(ValueError, match="unknown policy"):
         main(["--debug", "evaluate", "--policies", "nonsense", "--out", str(tmp_path), *SMALL])

@@ -55,15 +55,26 @@ def _meta(args, policies, cells) -> dict:
 
 
 def build_cells(args) -> list[ex.Cell]:
-    if args.experiment == "custom":
-        return ex.custom(args.experiments, args.drivers, args.n_vehicles, args.gaps, args.lanes)
-    return ex.EXPERIMENTS[args.experiment](args.lanes)
+    """The cells to run, each one's scenario validated (a bad --n-vehicles, --gaps, --experiments or --drivers
+    is a one-line user error here, before any folder or file is made)."""
+    try:
+        if args.experiment == "custom":
+            cells = ex.custom(args.experiments, args.drivers, args.n_vehicles, args.gaps, args.lanes)
+        else:
+            cells = ex.EXPERIMENTS[args.experiment](args.lanes)
+        for c in cells:
+            scenario_from_kwargs(**c.env_kwargs())
+    except ValueError as exc:
+        raise UserError(f"{exc}") from None
+    return cells
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policies", nargs="+", required=True, help="ppo:PATH, mpc:S,CF,CM, rule, random, scripted")
+    p.add_argument("--policies", nargs="+", required=True,
+                   help="ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, probe, random, scripted, "
+                        "sgan-mpc[:cv|:perfect|:PATH], shield:SPEC, shield@D:SPEC (docs/api.md, \"Policy specs\")")
     p.add_argument("--experiment", choices=["paper-tables", "heatmap", "custom"], default="paper-tables")
     p.add_argument("--experiments", nargs="+", default=["E1", "E2"], help="custom grid: E1 and/or E2")
     p.add_argument("--drivers", nargs="+", default=["mixed"], help="custom grid: driver modes")

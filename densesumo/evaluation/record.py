@@ -250,6 +250,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--shard-size", type=int, default=20, help="episodes per shard")
     p.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
     args = p.parse_args(argv)
+    if args.workers < 1:
+        raise UserError(f"--workers {args.workers}: must be at least 1")
+    if args.out.exists() and not args.out.is_dir():
+        raise UserError(f"--out {args.out}: is a file, not a folder; choose a folder")
     cfg = RecordConfig(args.episodes, tuple(args.policies), tuple(args.cells or default_cells()), args.shard_size)
     for spec in cfg.policies:  # fail here, not in a worker: a missing model, a typo
         from densesumo.evaluation.policy import make_policy
