@@ -109,3 +109,37 @@ def test_render_episode_refuses_a_zero_frame_rate(tmp_path):
     with pytest.raises(UserError, match="fps 0"):
         render_episode("random", 1, tmp_path / "e.gif", fps=0)
     assert not (tmp_path / "e.gif").exists()
+
+
+def test_every_folder_a_command_writes_is_locked(tmp_path, capsys):
+    """train (new and --resume), record and sweep-mpc refuse a folder another run holds, in one line naming
+    its pid, and write nothing into it."""
+    import dataclasses
+    import os
+
+    from training.presets import PRESETS
+
+    run = tmp_path / "run"
+    run.mkdir()
+    with FolderLock(run):
+        err = user_error(capsys, ["train", "--preset", "smoke", "--run-dir", str(run)], "another densesumo train")
+        assert f"pid {os.getpid()}" in err and "--run-dir" in err
+        assert [p.name for p in run.iterdir()] == [".lock"]
+        (run / "config.json").write_text(json.dumps({"config": dataclasses.asdict(PRESETS["smoke"])}))
+        user_error(capsys, ["train", "--resume", str(run)], "another densesumo train")
+    for cmd, name in ((["record", "--episodes", "1", "--policies", "random"], "record"),
+                      (["sweep-mpc", "--episodes", "1", "--variants", "3,0.25,2"], "sweep-mpc")):
+        out = tmp_path / name
+        out.mkdir()
+        with FolderLock(out):
+            user_error(capsys, [*cmd, "--out", str(out)], f"another densesumo {name}")
+        assert [p.name for p in out.iterdir()] == [".lock"]
+
+
+def test_train_refuses_a_bad_seed_or_a_file_as_its_folder_before_writing(tmp_path, capsys):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    user_error(capsys, ["train", "--preset", "smoke", "--run-dir", str(a_file)], "is a file")
+    run = tmp_path / "run"
+    user_error(capsys, ["train", "--preset", "smoke", "--seed", "-5", "--run-dir", str(run)], "--seed -5")
+    assert not run.exists()

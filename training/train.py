@@ -25,7 +25,9 @@ from typing import Any
 import numpy as np
 
 from densesumo import BENCHMARK_VERSION
+from densesumo.atomic import write_text
 from densesumo.errors import UserError
+from densesumo.evaluation.lock import FolderLock
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
 
@@ -286,7 +288,22 @@ def _checkpoint_on_sigterm():
 
 def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool | None = None,
           fresh_normalizer: bool = False) -> Path:
-    """Train (or resume) into ``run_dir``; returns the final model path."""
+    """Train (or resume) into ``run_dir``, holding its lock; returns the final model path."""
+    if cfg.init_from and not resume:
+        why = _model_problem(Path(cfg.init_from)) if Path(cfg.init_from).is_file() else "no such file"
+        if why is not None:  # checked before the run folder exists, so a bad file leaves nothing behind
+            raise UserError(f"--init-from {cfg.init_from}: not a readable model.zip ({why})")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"--run-dir {run_dir}: is a file, not a folder; choose a folder")
+    if not resume and run_dir.exists() and any(p.name != ".lock" for p in run_dir.iterdir()):
+        raise FileExistsError(f"run folder {run_dir} exists and is not empty: choose another --run-dir "
+                              f"or --resume it")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with FolderLock(run_dir, "densesumo train", "--run-dir"):  # a second train of this folder is refused
+        return _train(cfg, run_dir, resume, progress, fresh_normalizer)
+
+
+def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None, fresh_normalizer: bool) -> Path:
     import torch as th
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
@@ -295,24 +312,16 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     from densesumo.policies import BetaPolicy, count_parameters
 
     th.set_num_threads(1)
-    if cfg.init_from and not resume:
-        why = _model_problem(Path(cfg.init_from)) if Path(cfg.init_from).is_file() else "no such file"
-        if why is not None:  # checked before the run folder exists, so a bad file leaves nothing behind
-            raise UserError(f"--init-from {cfg.init_from}: not a readable model.zip ({why})")
     if resume:
         found = resume_point(run_dir, fresh_normalizer)
         # the killed segment's rows past the checkpoint are redone: drop them from the logs
         _trim_csv(run_dir / "progress.csv", "time/total_timesteps", found[2])
         _trim_csv(run_dir / "eval.csv", "timesteps", found[2])
     else:
-        if run_dir.exists() and any(run_dir.iterdir()):
-            raise FileExistsError(f"run folder {run_dir} exists and is not empty: choose another --run-dir "
-                                  f"or --resume it")
-        run_dir.mkdir(parents=True, exist_ok=True)
         meta = {"config": dataclasses.asdict(cfg), "benchmark_version": BENCHMARK_VERSION, "git_commit": git_commit(),
                 "packages": package_versions(),
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": sys.argv}
-        (run_dir / "config.json").write_text(json.dumps(meta, indent=2))
+        write_text(run_dir / "config.json", json.dumps(meta, indent=2))
 
     segment = len(list(run_dir.glob("*monitor.csv")))
     seed = cfg.seed + 7919 * segment  # a resumed segment gets fresh training episodes
@@ -459,6 +468,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes"):
         if getattr(cfg, name) < 1:
             raise UserError(f"--{name.replace('_', '-')} {getattr(cfg, name)}: must be at least 1")
+    if not 0 <= cfg.seed < 2**31:
+        raise UserError(f"--seed {cfg.seed}: must be from 0 to 2**31 - 1")
     _check_split(cfg)
     run_dir = args.run_dir or REPO / "runs" / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     try:

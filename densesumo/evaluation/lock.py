@@ -1,6 +1,7 @@
-"""An exclusive lock on an evaluation folder: two runs appending to one ``episodes.csv`` would count
-every episode twice. The lock is an OS advisory lock (``fcntl.flock``) on ``<folder>/.lock``; it goes
-with the process, so a killed run never leaves a stale lock behind. The file holds the holder's pid."""
+"""An exclusive lock on a folder a command writes (an evaluation's ``--out``, a training run, a recording, an
+MPC sweep): two runs appending to one ``episodes.csv`` would count every episode twice. The lock is an OS
+advisory lock (``fcntl.flock``) on ``<folder>/.lock``; it goes with the process, so a killed run never leaves
+a stale lock behind. The file holds the holder's pid."""
 
 from __future__ import annotations
 
@@ -12,8 +13,12 @@ from densesumo.errors import UserError
 
 
 class FolderLock:
-    def __init__(self, folder: Path) -> None:
+    """The lock of ``folder`` for ``command``; a second holder is refused with one line naming the first's pid
+    and the option that chose the folder."""
+
+    def __init__(self, folder: Path, command: str = "densesumo evaluate", option: str = "--out") -> None:
         self.path = Path(folder) / ".lock"
+        self.command, self.option = command, option
         self._fd: int | None = None
 
     def acquire(self) -> FolderLock:
@@ -23,8 +28,8 @@ class FolderLock:
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
             os.close(fd)
-            raise UserError(f"{self.path.parent} is being written by another densesumo evaluate (pid {holder}); "
-                            f"wait for it to finish or choose another --out") from None
+            raise UserError(f"{self.path.parent} is being written by another {self.command} (pid {holder}); "
+                            f"wait for it to finish or choose another {self.option}") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd

@@ -23,6 +23,7 @@ import numpy as np
 from densesumo import BENCHMARK_VERSION
 from densesumo.errors import UserError
 from densesumo.evaluation.experiments import DRIVERS, Cell, paper_tables
+from densesumo.evaluation.lock import FolderLock
 from densesumo.prediction.dataset import (
     ACTION_COLUMNS,
     DT_S,
@@ -179,13 +180,20 @@ def _work(args: tuple[dict, int, str], recorder: _Recorder | None = None) -> tup
 
 
 def record(cfg: RecordConfig, out: Path, workers: int = 1, log=print) -> dict:
-    """Record (or finish recording) ``cfg`` into ``out``; returns the manifest."""
+    """Record (or finish recording) ``cfg`` into ``out``, holding its lock; returns the manifest."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: is a file, not a folder; choose a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out, "densesumo record", "--out"):
+        return _record(cfg, out, workers, log)
+
+
+def _record(cfg: RecordConfig, out: Path, workers: int, log) -> dict:
     from densesumo.provenance import check_benchmark_version, git_commit, package_versions
 
-    out.mkdir(parents=True, exist_ok=True)
     manifest = _read_manifest(out)
     if manifest is None:
-        if any(out.iterdir()):
+        if any(p.name != ".lock" for p in out.iterdir()):
             raise UserError(f"{out} exists and holds files but no manifest.json: record into a new --out folder")
         manifest = {"schema": SCHEMA, "benchmark_version": BENCHMARK_VERSION, "config": cfg.to_dict(), "dt_s": DT_S,
                     "seeds": f"{cfg.seed_base} + k for episode k < {cfg.episodes}", "commit": git_commit(),

@@ -19,6 +19,7 @@ from densesumo import BENCHMARK_VERSION
 from densesumo.baselines.mpc import ALL_VARIANTS, parse_variant
 from densesumo.errors import UserError
 from densesumo.evaluation.experiments import DRIVERS, Cell
+from densesumo.evaluation.lock import FolderLock
 from densesumo.evaluation.report import summarize
 from densesumo.evaluation.runner import RowWriter, plan_tasks, read_rows, run_local
 from densesumo.provenance import check_benchmark_version
@@ -43,7 +44,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.drivers not in DRIVERS:
         raise UserError(f"--drivers {args.drivers!r}: one of {', '.join(DRIVERS)}")
     cells = [Cell("E1", args.drivers, 60, 0.5), Cell("E2", args.drivers, 60, 0.5)]
+    if args.out.exists() and not args.out.is_dir():
+        raise UserError(f"--out {args.out}: is a file, not a folder; choose a folder")
     args.out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(args.out, "densesumo sweep-mpc", "--out"):  # two sweeps into one folder would count twice
+        return _sweep(args, cells)
+
+
+def _sweep(args, cells) -> int:
     path = args.out / "episodes.csv"
     version = args.out / "benchmark.json"
     done_rows = read_rows(path)
