@@ -251,3 +251,42 @@ def test_the_batched_runner_plays_each_seed_as_the_single_env_runner():
 
     single, batched = rows(1), rows(3)
     assert single == batched and len(single) == len(tasks)
+
+
+def test_a_failure_during_the_repair_of_a_torn_file_loses_no_row(tmp_path, monkeypatch):
+    """The repair of a torn last line writes a new file and renames it over the old one: a failure (or a kill)
+    while it writes leaves the old file as it was, every row in it; the next repair succeeds."""
+    from densesumo import atomic
+
+    path = tmp_path / "episodes.csv"
+    base = {k: "1" for k in COLUMNS}
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS)
+        w.writeheader()
+        w.writerows(dict(base, seed=str(k)) for k in range(3000))
+        f.write("p,E1,E1/mix")  # torn by a killed run
+    before = path.read_bytes()
+
+    def killed(*args):
+        raise OSError("killed while repairing")
+
+    monkeypatch.setattr(atomic.os, "replace", killed)
+    with pytest.raises(OSError, match="killed"):
+        read_rows(path)
+    assert path.read_bytes() == before and list(tmp_path.iterdir()) == [path]  # untouched, no temp file left
+    monkeypatch.undo()
+    rows = read_rows(path)
+    assert [r["seed"] for r in rows] == [str(k) for k in range(3000)]
+    assert path.read_text().endswith("\n") and len(read_rows(path)) == 3000
+
+
+def test_a_torn_meta_json_is_a_one_line_error_not_a_traceback(tmp_path):
+    from densesumo.errors import UserError
+    from densesumo.evaluation.cli import main
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "meta.json").write_text('{"runs": [{"comm')
+    with pytest.raises(UserError, match="not a densesumo meta.json"):
+        main([*ARGS, "--out", str(out)])
+    assert (out / "meta.json").read_text() == '{"runs": [{"comm'

@@ -130,7 +130,11 @@ def _run(args, cells, lock) -> int:
     done = {(r["policy"], r["cell"], r["seed"]) for r in done_rows}
     tasks = [t for t in plan_tasks(args.policies, cells, _seeds(args, args.episodes)) if t.key not in done]
     meta_path = args.out / "meta.json"
-    runs = json.loads(meta_path.read_text())["runs"] if meta_path.exists() else []
+    try:
+        runs = json.loads(meta_path.read_text())["runs"] if meta_path.exists() else []
+    except (ValueError, KeyError, TypeError):
+        raise UserError(f"{meta_path} is not a densesumo meta.json (torn or edited?); its episodes.csv is kept "
+                        f"as it is: evaluate into a new --out folder") from None
     for r in runs:
         check_benchmark_version(r.get("benchmark_version"), f"--out {args.out}", "evaluate into a new --out folder")
         if r.get("seed_set", "evaluation") != args.seed_set:

@@ -17,6 +17,7 @@ nothing is lost or written twice.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import multiprocessing as mp
 import os
@@ -30,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from densesumo.atomic import write_text
 from densesumo.evaluation.experiments import Cell
 
 INFO_COLUMNS = ["outcome", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
@@ -229,10 +231,12 @@ def read_rows(path: Path, repair: bool = True) -> list[dict[str, str]]:
     if older:  # the columns added since: empty for these rows, which are kept as they are
         complete = [{**r, **{k: "" for k in COLUMNS if k not in r}} for r in complete]
     if repair and (older or len(good) != len(lines) or len(complete) != len(rows)):
-        with path.open("w", newline="") as f:
-            w = csv.DictWriter(f, COLUMNS)
-            w.writeheader()
-            w.writerows(complete)
+        # a new file beside it, then one rename: a kill during the repair leaves the old file whole
+        buf = io.StringIO(newline="")
+        w = csv.DictWriter(buf, COLUMNS)
+        w.writeheader()
+        w.writerows(complete)
+        write_text(path, buf.getvalue())
     return complete
 
 
