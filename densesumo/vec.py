@@ -105,10 +105,11 @@ def reap_worker(process, remote) -> None:
 def close_workers(remotes, processes, waiting: bool) -> None:
     """Close the live workers of a subprocess vector env; dead ones are only reaped (no respawn on the way
     out). ``waiting``: a step was sent and not received yet."""
-    if waiting:
-        for remote in remotes:
+    if waiting:  # a step under way: take its replies, but only those still to come (an interrupt may have come
+        for remote in remotes:  # after some were received: a blocking recv would then wait for ever)
             try:
-                remote.recv()
+                if remote.poll(10):
+                    remote.recv()
             except _DEAD:
                 pass
     for remote in remotes:

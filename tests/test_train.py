@@ -162,8 +162,10 @@ def test_fig2_shows_the_mean_and_range_over_seeds(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path):
-    """A session that ends (SIGTERM to the run's process group) loses at most the rollout under way."""
+@pytest.mark.parametrize("group", [True, False], ids=["process-group", "main-process-only"])
+def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path, group):
+    """A session that ends (SIGTERM to the run's process group) loses at most the rollout under way; a SIGTERM to
+    the training process alone (its workers still running, a step maybe half received) ends it too."""
     import os
     import signal
     import subprocess
@@ -180,7 +182,10 @@ def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path):
         while time.time() < deadline and len((run / "progress.csv").read_text().splitlines()
                                              if (run / "progress.csv").exists() else []) < 3:
             time.sleep(0.5)
-        os.killpg(proc.pid, signal.SIGTERM)
+        if group:
+            os.killpg(proc.pid, signal.SIGTERM)
+        else:
+            os.kill(proc.pid, signal.SIGTERM)
         out, _ = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -190,3 +195,15 @@ def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path):
     steps = int(ck.stem.split("_")[1])
     assert steps > 0 and (run / "checkpoints" / f"vecnormalize_{steps}_steps.pkl").is_file()
     assert main(["--resume", str(run), "--total-steps", str(steps + 512)]) == 0
+
+
+def test_init_from_finds_the_normaliser_saved_with_the_model(tmp_path):
+    from training.train import _normaliser_beside
+
+    (tmp_path / "model.zip").write_bytes(b"")
+    assert _normaliser_beside(tmp_path / "model.zip") is None
+    (tmp_path / "vecnormalize.pkl").write_bytes(b"")
+    assert _normaliser_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.pkl"
+    (tmp_path / "vecnormalize_1024_steps.pkl").write_bytes(b"")
+    assert _normaliser_beside(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize_1024_steps.pkl"
+    assert _normaliser_beside(tmp_path / "model_2048_steps.zip") is None

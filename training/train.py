@@ -129,6 +129,16 @@ def _append_row(path: Path, row: dict[str, Any]) -> None:
         csv.DictWriter(f, header, restval="").writerow(row)
 
 
+def _normaliser_beside(model: Path) -> Path | None:
+    """The reward normaliser saved with ``model``: ``vecnormalize.pkl`` beside a final ``model.zip``, or
+    ``vecnormalize_<N>_steps.pkl`` beside a checkpoint ``model_<N>_steps.zip``; None if there is none. (Our
+    own files, trusted: a pickle; docs/training.md.)"""
+    name = model.name.replace("model_", "vecnormalize_").replace(".zip", ".pkl") if model.name.startswith(
+        "model_") else "vecnormalize.pkl"
+    path = model.parent / name
+    return path if path.is_file() else None
+
+
 KEEP_CHECKPOINTS = 3
 """Checkpoints a run keeps on disk, newest first; only the newest is committed for an unfinished run."""
 
@@ -342,8 +352,17 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
             {"from_steps": steps, "checkpoint": model_path.name, "benchmark_version": BENCHMARK_VERSION,
              "backend": cfg.backend, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
     else:
-        venv = VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward,
-                            gamma=cfg.gamma, clip_reward=10.0)
+        start_norm = _normaliser_beside(Path(cfg.init_from)) if cfg.init_from else None
+        if start_norm is not None:
+            # the reward scale the initial policy's critic was trained on: a fresh normaliser would rescale the
+            # returns under a critic whose updates are clipped to 0.1 (clip_range_vf), and the early updates
+            # would pull the policy with mis-scaled advantages
+            venv = VecNormalize.load(str(start_norm), venv)
+            venv.training, venv.norm_reward, venv.norm_obs = True, cfg.normalize_reward, cfg.normalize_obs
+            print(f"reward normaliser from {start_norm}")
+        else:
+            venv = VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward,
+                                gamma=cfg.gamma, clip_reward=10.0)
         model = PPO(
             BetaPolicy, venv, learning_rate=schedule, n_steps=cfg.n_steps, batch_size=batch,
             n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
