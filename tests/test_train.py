@@ -207,3 +207,67 @@ def test_init_from_finds_the_normaliser_saved_with_the_model(tmp_path):
     (tmp_path / "vecnormalize_1024_steps.pkl").write_bytes(b"")
     assert _normaliser_beside(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize_1024_steps.pkl"
     assert _normaliser_beside(tmp_path / "model_2048_steps.zip") is None
+
+
+class _Payload:
+    """Runs a shell command when unpickled (what a crafted model or normaliser file could do)."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import os
+
+        return os.system, (f"touch {self.marker}",)
+
+
+def test_a_crafted_normaliser_is_refused_before_anything_in_it_runs(tmp_path):
+    import pickle
+
+    from densesumo.errors import UserError
+    from training.safe_load import load_normaliser
+
+    marker = tmp_path / "ran"
+    evil = tmp_path / "vecnormalize.pkl"
+    evil.write_bytes(pickle.dumps(_Payload(marker)))
+    with pytest.raises(UserError, match="not a reward normaliser"):
+        load_normaliser(evil, None)
+    assert not marker.exists()
+
+
+@pytest.mark.slow
+def test_resume_never_unpickles_the_model_files_data(tmp_path, capsys):
+    """A checkpoint whose ``data`` carries a pickled payload: in a value densesumo replaces (clip_range) it is never
+    deserialized and the run resumes; in any other serialized value the resume is refused; no payload runs."""
+    import base64
+    import json
+    import zipfile
+
+    import cloudpickle
+
+    run = tmp_path / "run"
+    assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "1024"]) == 0
+    ck = _ckpts(run)[-1]
+    marker = tmp_path / "ran"
+    blob = {":type:": "<class 'x'>", ":serialized:": base64.b64encode(cloudpickle.dumps(_Payload(marker))).decode()}
+
+    def rewrite(key):
+        with zipfile.ZipFile(ck) as z:
+            entries = {n: z.read(n) for n in z.namelist()}
+        data = json.loads(entries["data"])
+        data[key] = blob
+        entries["data"] = json.dumps(data).encode()
+        with zipfile.ZipFile(ck, "w") as z:
+            for n, b in entries.items():
+                z.writestr(n, b)
+
+    rewrite("clip_range")
+    assert main(["--resume", str(run), "--total-steps", "1536"]) == 0
+    assert not marker.exists()
+    ck = _ckpts(run)[-1]
+    rewrite("evil")
+    capsys.readouterr()
+    from densesumo.cli import main as cli
+
+    assert cli(["train", "--resume", str(run), "--total-steps", "4096"]) == 2
+    assert "pickled 'evil'" in capsys.readouterr().err and not marker.exists()

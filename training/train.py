@@ -30,6 +30,7 @@ from densesumo.errors import UserError
 from densesumo.evaluation.lock import FolderLock
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
+from training.safe_load import load_normaliser, ppo_custom_objects
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -343,10 +344,12 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     batch = cfg.n_envs * cfg.n_steps // cfg.n_minibatches
     if resume:
         model_path, norm_path, steps = found
-        venv = VecNormalize.load(str(norm_path), venv) if norm_path is not None else VecNormalize(
+        venv = load_normaliser(norm_path, venv) if norm_path is not None else VecNormalize(
             venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma, clip_reward=10.0)
-        model = PPO.load(model_path, env=venv, device=cfg.device,
-                         custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
+        known = {"learning_rate": schedule, "lr_schedule": schedule, "policy_class": BetaPolicy,
+                 "observation_space": venv.observation_space, "action_space": venv.action_space,
+                 "clip_range": cfg.clip_range, "clip_range_vf": cfg.clip_range_vf}
+        model = PPO.load(model_path, env=venv, device=cfg.device, custom_objects=ppo_custom_objects(model_path, known))
         print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
         (run_dir / f"resume{segment}.json").write_text(json.dumps(
             {"from_steps": steps, "checkpoint": model_path.name, "benchmark_version": BENCHMARK_VERSION,
@@ -357,7 +360,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
             # the reward scale the initial policy's critic was trained on: a fresh normaliser would rescale the
             # returns under a critic whose updates are clipped to 0.1 (clip_range_vf), and the early updates
             # would pull the policy with mis-scaled advantages
-            venv = VecNormalize.load(str(start_norm), venv)
+            venv = load_normaliser(start_norm, venv)
             venv.training, venv.norm_reward, venv.norm_obs = True, cfg.normalize_reward, cfg.normalize_obs
             print(f"reward normaliser from {start_norm}")
         else:
