@@ -7,6 +7,7 @@ anywhere on the command line shows its traceback instead.
 
 from __future__ import annotations
 
+import signal
 import sys
 
 
@@ -35,9 +36,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if not argv or argv[0] in ("-h", "--help") else 2
     import importlib
 
-    from densesumo.errors import UserError
+    from densesumo.errors import Stopped, UserError
 
     module = importlib.import_module(commands[argv[0]])
+    previous = signal.signal(signal.SIGTERM, _stop)  # a SIGTERM unwinds like Ctrl-C: workers stopped, files whole
     try:
         return int(module.main(argv[1:]) or 0)
     except UserError as exc:
@@ -45,6 +47,23 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"densesumo {argv[0]}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        if debug:
+            raise
+        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+        name = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
+        print(f"densesumo {argv[0]}: stopped by {name}; what was finished is kept (run it again to continue)",
+              file=sys.stderr)
+        return 128 + int(signum)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _stop(signum, frame):
+    from densesumo.errors import Stopped
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one unwinding at a time
+    raise Stopped(signum)
 
 
 if __name__ == "__main__":

@@ -290,3 +290,29 @@ def test_a_torn_meta_json_is_a_one_line_error_not_a_traceback(tmp_path):
     with pytest.raises(UserError, match="not a densesumo meta.json"):
         main([*ARGS, "--out", str(out)])
     assert (out / "meta.json").read_text() == '{"runs": [{"comm'
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_a_stopped_evaluation_says_so_in_one_line_and_leaves_nothing_behind(tmp_path, how):
+    """Ctrl-C (SIGINT to the process group, as a terminal sends it) exits 130, SIGTERM to the command alone 143:
+    one line, no traceback, the workers gone, no multiprocessing folder left in the temp directory, and the rows
+    finished so far resumable."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    out = tmp_path / "out"
+    p = evaluate(out, "--workers", "2", "--episodes", "40", "--slots", "2", env={**os.environ, "TMPDIR": str(tmp)})
+    deadline = time.time() + 120
+    while time.time() < deadline and not (
+            (out / "episodes.csv").exists() and len(read_rows(out / "episodes.csv", repair=False)) >= 2):
+        time.sleep(0.1)
+    if how == "ctrl-c":
+        os.killpg(p.pid, signal.SIGINT)
+    else:
+        os.kill(p.pid, signal.SIGTERM)
+    text, _ = p.communicate(timeout=120)
+    assert p.returncode == (130 if how == "ctrl-c" else 143), text[-2000:]
+    assert "Traceback" not in text and "BrokenPipe" not in text, text[-2000:]
+    assert text.strip().splitlines()[-1].startswith("densesumo evaluate: stopped by")
+    assert not list(tmp.glob("pymp-*"))
+    assert 2 <= len(read_rows(out / "episodes.csv")) < 80

@@ -173,7 +173,7 @@ def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path, group):
     import time
 
     run = tmp_path / "run"
-    code = ("import sys; from training.train import main; sys.exit(main(['--preset', 'smoke', '--run-dir', "
+    code = ("import sys; from densesumo.cli import main; sys.exit(main(['train', '--preset', 'smoke', '--run-dir', "
             f"{str(run)!r}, '--total-steps', '1000000', '--checkpoint-every', '100000']))")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
@@ -191,6 +191,7 @@ def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path, group):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert "interrupted: checkpoint at" in out, out[-2000:]
+    assert proc.returncode == 143 and "stopped by SIGTERM" in out and "Traceback" not in out, out[-2000:]
     (ck,) = _ckpts(run)  # no periodic checkpoint before 100k steps: this one is the SIGTERM's
     steps = int(ck.stem.split("_")[1])
     assert steps > 0 and (run / "checkpoints" / f"vecnormalize_{steps}_steps.pkl").is_file()

@@ -26,7 +26,7 @@ import numpy as np
 
 from densesumo import BENCHMARK_VERSION
 from densesumo.atomic import write_text
-from densesumo.errors import UserError
+from densesumo.errors import Stopped, UserError
 from densesumo.evaluation.lock import FolderLock
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
@@ -292,7 +292,7 @@ def _checkpoint_on_sigterm():
 
     def stop(signum, frame):
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not tear the checkpoint being written
-        raise KeyboardInterrupt
+        raise Stopped(signum)
 
     return signal.signal(signal.SIGTERM, stop)
 
@@ -384,14 +384,14 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     model.set_logger(logger)
     remaining = cfg.total_steps - model.num_timesteps
     t0, n0 = time.time(), model.num_timesteps
-    interrupted = False
+    interrupted: KeyboardInterrupt | None = None
     previous = _checkpoint_on_sigterm()
     try:
         if remaining > 0:
             model.learn(remaining, callback=make_callback(cfg, run_dir), reset_num_timesteps=False,
                         progress_bar=on_tty)
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was learnt as a checkpoint, resumable
-        interrupted = True
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was learnt as a checkpoint, resumable
+        interrupted = exc
         ck = run_dir / "checkpoints"
         ck.mkdir(exist_ok=True)
         model.save(ck / f"model_{model.num_timesteps}_steps.zip")
@@ -404,8 +404,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
         rate = (model.num_timesteps - n0) / max(time.time() - t0, 1e-9)
         print(f"{model.num_timesteps} steps, {rate:.0f} env steps/s this segment")
         venv.close()
-    if interrupted:
-        return run_dir / "checkpoints" / f"model_{model.num_timesteps}_steps.zip"
+    if interrupted is not None:
+        raise interrupted  # after the checkpoint: the command exits 130 (Ctrl-C) or 143 (SIGTERM)
     model.save(run_dir / "model.zip")
     norm = model.get_vec_normalize_env()
     if norm is not None:
