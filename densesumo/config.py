@@ -239,6 +239,21 @@ class ScenarioConfig:
         return dataclasses.asdict(self)
 
 
+FIXED_FIELDS = ("lanes", "vehicle_length_m", "vehicle_width_m", "dt_s", "idm_delta", "emergency_decel_mps2")
+"""What an env fixes when it is made and a per-episode scenario (``reset(options={"scenario": ...})``, a
+curriculum) may not change: the road (lanes), the vehicle model every layer shares (SUMO's vTypes, the
+geometry, the observation), SUMO's step and the vTypes' IDM δ grid and emergency deceleration."""
+
+
+def check_episode_scenario(fixed: ScenarioConfig, episode: ScenarioConfig) -> None:
+    """Refuse a per-episode scenario that changes one of :data:`FIXED_FIELDS` of the env's ``fixed`` one."""
+    for name in FIXED_FIELDS:
+        a, b = getattr(fixed, name), getattr(episode, name)
+        if a != b:
+            raise ValueError(f"{name}={b!r}: a per-episode scenario must keep {name} (the env was made with "
+                             f"{a!r}); make another env for it")
+
+
 @dataclass(frozen=True)
 class EgoConfig:
     """Kinematic bicycle ego (paper §III-B; authors' limits)."""

@@ -31,7 +31,7 @@ from time import perf_counter
 import numpy as np
 
 from densesumo import geometry, kernels
-from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig
+from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig, check_episode_scenario
 from densesumo.ego import step_direct, step_jerk
 from densesumo.episode import EpisodeTracker, road_failures, success_flags
 from densesumo.fault import collision_class
@@ -88,8 +88,7 @@ class World:
         (``s<copy>e<n>.``).
         """
         if scenario is not None and scenario != self.cfg:
-            if scenario.lanes != self.cfg.lanes or scenario.idm_delta != self.cfg.idm_delta:
-                raise ValueError("a per-episode scenario must keep lanes and idm_delta")
+            check_episode_scenario(self.cfg, scenario)
             self.cfg = scenario
             self.tracker = EpisodeTracker(scenario)
         ep = sample_episode(seed, self.cfg, self.road)

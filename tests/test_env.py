@@ -436,3 +436,18 @@ def test_shield_in_the_loop_and_the_courtesy_term_cost_what_they_say():
         e.close()
     with pytest.raises(ValueError, match="shield"):
         DenseMergeEnv(shield=True, control="sumo")
+
+
+@pytest.mark.parametrize("field, value", [("vehicle_length_m", 8.0), ("vehicle_width_m", 2.5), ("dt_s", 0.1),
+                                          ("lanes", 2), ("emergency_decel_mps2", 7.0)])
+def test_a_per_episode_scenario_cannot_change_what_the_env_fixed(field, value):
+    """An 8 m car in one episode while SUMO's vTypes, the geometry and the observation keep 4 m was accepted
+    silently; now the reset refuses it, naming the field, and the env goes on with its own."""
+    e = DenseMergeEnv(n_vehicles=20)
+    try:
+        with pytest.raises(ValueError, match=f"{field}=.*must keep {field}"):
+            e.reset(seed=1, options={"scenario": {field: value}})
+        _, info = e.reset(seed=1, options={"scenario": {"n_vehicles": 12}})  # what may vary still does
+        assert info["n_vehicles"] == 12 and e.unwrapped.world.cfg.vehicle_length_m == 4.0
+    finally:
+        e.close()
