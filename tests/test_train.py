@@ -8,8 +8,11 @@ import numpy as np
 import pytest
 
 from densesumo.errors import UserError
+from densesumo.net import REPO_ROOT
 from training.presets import PRESETS
 from training.train import main, train
+
+ROOT_MODELS = REPO_ROOT / "models"
 
 
 @pytest.mark.slow
@@ -272,3 +275,29 @@ def test_resume_never_unpickles_the_model_files_data(tmp_path, capsys):
 
     assert cli(["train", "--resume", str(run), "--total-steps", "4096"]) == 2
     assert "pickled 'evil'" in capsys.readouterr().err and not marker.exists()
+
+
+def test_resume_skips_a_checkpoint_with_corrupt_data_or_a_crafted_normaliser(tmp_path, capsys):
+    """The newest checkpoint's normaliser carries a payload, the next one's data entry is corrupt: both are
+    skipped (the payload never runs) and the resume point is the intact one before them."""
+    import pickle
+    import shutil
+    import zipfile
+
+    from training.train import resume_point
+
+    ck = tmp_path / "checkpoints"
+    ck.mkdir()
+    norm = ROOT_MODELS / "paper-e1" / "vecnormalize.pkl"
+    for steps, data in ((1024, b"{}"), (2048, b"{corrupt"), (3072, b"{}")):
+        with zipfile.ZipFile(ck / f"model_{steps}_steps.zip", "w") as z:
+            z.writestr("data", data)
+            z.writestr("policy.pth", b"weights")
+        shutil.copy(norm, ck / f"vecnormalize_{steps}_steps.pkl")
+    marker = tmp_path / "ran"
+    (ck / "vecnormalize_3072_steps.pkl").write_bytes(pickle.dumps(_Payload(marker)))
+    model, got_norm, steps = resume_point(tmp_path)
+    assert steps == 1024 and model.name == "model_1024_steps.zip" and got_norm is not None
+    out = capsys.readouterr().out
+    assert "vecnormalize_3072_steps.pkl is unreadable" in out and "corrupt data entry" in out
+    assert not marker.exists()

@@ -70,14 +70,21 @@ class _AllowList(pickle.Unpickler):
 
 def load_normaliser(path: Path, venv):
     """The ``VecNormalize`` saved at ``path``, over ``venv``; a :class:`UserError` for anything else."""
+    norm = read_normaliser(path)
+    norm.set_venv(venv)
+    return norm
+
+
+def read_normaliser(path: Path):
+    """The ``VecNormalize`` saved at ``path``, without its env (allow-listed unpickling); a :class:`UserError`
+    for anything else."""
     try:
         with open(path, "rb") as f:
             norm = _AllowList(f).load()
-    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError) as exc:
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError) as exc:
         raise UserError(f"{path}: not a reward normaliser densesumo loads ({exc})") from None
     from stable_baselines3.common.vec_env import VecNormalize
 
     if not isinstance(norm, VecNormalize):
         raise UserError(f"{path}: holds a {type(norm).__name__}, not a reward normaliser")
-    norm.set_venv(venv)
     return norm

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import io
 import json
 import signal
 import sys
@@ -30,7 +31,7 @@ from densesumo.errors import Stopped, UserError
 from densesumo.evaluation.lock import FolderLock
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
-from training.safe_load import load_normaliser, ppo_custom_objects
+from training.safe_load import load_normaliser, ppo_custom_objects, read_normaliser
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -162,21 +163,21 @@ def _model_problem(model: Path) -> str | None:
 
     try:
         with zipfile.ZipFile(model) as z:
-            if z.testzip() is not None or "policy.pth" not in z.namelist():
+            if z.testzip() is not None or "policy.pth" not in z.namelist() or "data" not in z.namelist():
                 return f"{model.name} is damaged"
+            json.loads(z.read("data"))  # only parsed: its pickled values are never loaded (training/safe_load.py)
     except (OSError, zipfile.BadZipFile) as exc:
         return f"{model.name} is unreadable ({exc})"
+    except ValueError as exc:
+        return f"{model.name} has a corrupt data entry ({exc})"
     return None
 
 
 def _normaliser_problem(norm: Path) -> str | None:
-    import pickle
-
     try:
-        with norm.open("rb") as f:
-            pickle.load(f)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a torn file
-        return f"{norm.name} is unreadable ({type(exc).__name__})"
+        read_normaliser(norm)  # allow-listed: a crafted file is refused, not run
+    except UserError as exc:
+        return f"{norm.name} is unreadable ({exc})"
     return None
 
 
@@ -210,8 +211,9 @@ def _trim_csv(path: Path, step_column: str, max_step: int) -> None:
         return
     k = rows[0].index(step_column)
     keep = [r for r in rows[1:] if len(r) == len(rows[0]) and r[k] and float(r[k]) <= max_step]
-    with path.open("w", newline="") as f:
-        csv.writer(f).writerows([rows[0], *keep])
+    buf = io.StringIO(newline="")
+    csv.writer(buf).writerows([rows[0], *keep])
+    write_text(path, buf.getvalue())  # a kill mid-trim leaves the old log whole
 
 
 def _appending_csv(path: Path):
