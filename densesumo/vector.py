@@ -41,7 +41,12 @@ class DenseMergeVecEnv(VectorEnv):
         self.observation_space = batch_space(probe.observation_space, num_envs)
         self.action_space = batch_space(probe.action_space, num_envs)
 
+    def _check_open(self) -> None:
+        if self.closed:
+            raise RuntimeError("this DenseMergeVecEnv is closed (its SUMO has ended): make a new one")
+
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        self._check_open()
         seeds = [None if seed is None else seed + i for i in range(self.num_envs)] if not isinstance(seed, list) \
             else seed
         if len(seeds) != self.num_envs:
@@ -55,6 +60,7 @@ class DenseMergeVecEnv(VectorEnv):
         return self.stack_obs(obs), infos
 
     def step(self, actions):
+        self._check_open()
         out = self.step_slots(actions)
         obs, rewards, terms, truncs, infos, finals = zip(*out, strict=True)
         batched = self.batch_infos(list(infos))
@@ -118,6 +124,7 @@ class DenseMergeVecEnv(VectorEnv):
     def advance(self, actions) -> list[tuple[Any, float, bool, bool, dict]]:
         """One step of every slot without the autoreset: (observation, reward, terminated, truncated, info)
         per slot. A slot whose episode ended must be reset (``envs[i].reset``) before the next step."""
+        self._check_open()
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions: expected shape {self.action_space.shape} (num_envs={self.num_envs}, "

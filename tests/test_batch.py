@@ -243,3 +243,18 @@ def test_each_slots_largest_element(sizes):
     parts = [rng.normal(size=n) for n in sizes]
     got = Slots(sizes).max(np.concatenate(parts))
     assert got.tolist() == [p.max() if len(p) else -np.inf for p in parts]
+
+
+def test_a_closed_vector_env_says_so():
+    import gymnasium as gym
+    import pytest
+
+    import densesumo
+
+    v = gym.make_vec(densesumo.VEC_ENV_ID, num_envs=2, n_vehicles=10)
+    v.reset(seed=0)
+    v.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        v.step(np.zeros((2, 2), dtype=np.float32))
+    with pytest.raises(RuntimeError, match="closed"):
+        v.reset(seed=1)
