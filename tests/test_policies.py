@@ -80,3 +80,11 @@ def test_save_load_round_trip_gives_the_same_actions(model, tmp_path):
         assert isinstance(loaded.policy, BetaPolicy)
     finally:
         env.close()
+
+
+def test_a_shipped_model_named_relative_to_the_checkout_loads_from_any_folder(tmp_path, monkeypatch):
+    from densesumo.evaluation.policy import make_policy
+
+    monkeypatch.chdir(tmp_path)
+    p = make_policy("ppo:models/paper-e1/model.zip")  # densesumo record's default policies name it so
+    assert p.name == "ppo:models/paper-e1/model.zip"

@@ -59,14 +59,17 @@ class PPOPolicy:
     def __init__(self, path: str | Path) -> None:
         from densesumo.actor import ModelFileError, load_actor
 
-        path = Path(path)
+        spec = Path(path)
+        path = spec
+        if not path.is_file() and not path.is_absolute() and (REPO_ROOT / path).is_file():
+            path = REPO_ROOT / path  # a shipped model named relative to the checkout, from any working directory
         if not path.is_file():
             raise UserError(f"PPO model {path} not found: give the path of a model.zip, e.g. models/paper-e1/model.zip")
         try:
             self.actor = load_actor(path)
         except ModelFileError as exc:
             raise UserError(f"PPO model {exc}; is it a densesumo PPO model.zip?") from None
-        self.name = f"ppo:{path}"
+        self.name = f"ppo:{spec}"
 
     def reset(self, seed: int) -> None:
         pass
