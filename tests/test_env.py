@@ -64,11 +64,12 @@ def test_passes_gymnasium_and_sb3_env_checkers(env):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    # skip_render_check: the checker builds a second env and resets it while the first one's SUMO
-    # runs, which libsumo (one simulation per process) refuses by design; rendering is tested below.
+    # the render check makes a second env (with render_mode="rgb_array") and resets it while the first one's
+    # SUMO runs: it gets its own SUMO over TraCI (densesumo.sim)
+    env.reset(seed=0)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
+        check_env(env.unwrapped)
     assert [str(w.message) for w in caught] == []
     # SB3's checker takes any 3-D Box for an image. The grid is float32 on purpose (a uint8 grid would
     # be rescaled by SB3 as pixels) and BetaPolicy has its own extractor: these four are expected.

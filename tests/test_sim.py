@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from densesumo.baselines.scripted import GapSeeker
-from densesumo.config import SumoConfig
-from densesumo.sim import SumoError
+from densesumo.config import ScenarioConfig, SumoConfig
 from densesumo.world import World
 
 ALL = SumoConfig(context_radius_m=5000.0)
@@ -48,14 +47,35 @@ def test_same_seed_replays_bit_identically(make_world):
     assert json.loads(out.stdout.strip().splitlines()[-1]) == a
 
 
-def test_second_simulation_in_one_process_is_refused(make_world):
-    with make_world() as w1:
+def test_a_second_simulation_in_one_process_runs_over_traci_and_replays_the_same_episode(make_world):
+    """libsumo holds one simulation per process: a second one gets its own SUMO over TraCI, the same episode."""
+    with make_world(n_vehicles=60, stop_and_go=0.5) as w1:
         w1.reset(0)
-        w2 = World()
-        with pytest.raises(SumoError, match="one simulation per process"):
-            w2.reset(0)
-        w2.close()
-        w1.step()  # the first is untouched
+        assert w1.sim.backend == "libsumo"
+        w2 = World(ScenarioConfig(n_vehicles=60, stop_and_go=0.5))
+        try:
+            over_traci = trajectory_hash(w2, 11, steps=60)
+            assert w2.sim.backend == "traci"
+            w1.step()  # the first is untouched
+        finally:
+            w2.close()
+        assert w2.sim.backend is None
+        assert trajectory_hash(w1, 11, steps=60) == over_traci
+
+
+def test_closing_an_env_right_after_its_reset_leaves_the_next_simulation_sound():
+    """libsumo kept the ego placed by a reset until the next step: closing before it made the next simulation of
+    the process step a freed vehicle (exit 139 on 5 of 6 seeds). Run in a fresh process, as a crash would be."""
+    code = ("from densesumo.env import DenseMergeEnv\n"
+            "for seed in (1, 2, 4):\n"
+            "    e = DenseMergeEnv(control='jerk'); e.reset(seed=seed); e.close()\n"
+            "    e = DenseMergeEnv(control='sumo'); e.reset(seed=seed)\n"
+            "    for _ in range(5): e.step(e.action_space.sample())\n"
+            "    e.close()\n"
+            "print('sound')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "sound"
 
 
 CRAFTED = dict(lateral_offset_m=(0.0, 0.0), heading_rad=(0.0, 0.0), gap_min_m=2.0)
