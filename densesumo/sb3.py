@@ -86,8 +86,8 @@ def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
                 break
             else:
                 raise NotImplementedError(f"{cmd!r} is not a BatchedVecEnv worker command")
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # Ctrl-C, or the trainer is gone (killed): stop quietly, no orphan traceback
     finally:
         venv.close()
         remote.close()

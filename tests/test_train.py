@@ -19,7 +19,7 @@ ROOT_MODELS = REPO_ROOT / "models"
 def test_smoke_training_runs_saves_resumes_and_acts(tmp_path):
     run = tmp_path / "run"
     assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "2048"]) == 0
-    for name in ("config.json", "progress.csv", "monitor.csv", "eval.csv", "model.zip", "vecnormalize.pkl"):
+    for name in ("config.json", "progress.csv", "monitor.csv", "eval.csv", "model.zip", "vecnormalize.json"):
         assert (run / name).is_file(), name
     assert list(run.glob("events.out.tfevents.*"))
     meta = json.loads((run / "config.json").read_text())
@@ -71,7 +71,7 @@ def test_resume_drops_the_killed_segment_and_skips_a_torn_checkpoint(tmp_path, c
     with (run / "eval.csv").open("a") as f:
         f.write(",".join([str(last + 512)] + ["0.5"] * (len(header) - 1)) + "\n")
     (run / "checkpoints" / f"model_{last + 1024}_steps.zip").write_bytes(b"PK\x03\x04torn")
-    (run / "checkpoints" / f"vecnormalize_{last + 1024}_steps.pkl").write_bytes(b"torn")
+    (run / "checkpoints" / f"vecnormalize_{last + 1024}_steps.json").write_bytes(b"torn")
     assert main(["--resume", str(run), "--total-steps", str(last + 512)]) == 0
     out = capsys.readouterr().out
     assert f"model_{last + 1024}_steps.zip is unreadable" in out and f"from model_{last}_steps.zip" in out
@@ -85,7 +85,7 @@ def test_resume_drops_the_killed_segment_and_skips_a_torn_checkpoint(tmp_path, c
     # a checkpoint without its normaliser is refused unless told
     (run / "checkpoints" / f"model_{last + 1024}_steps.zip").unlink()
     newest = _ckpts(run)[-1]
-    (run / "checkpoints" / newest.name.replace("model_", "vecnormalize_").replace(".zip", ".pkl")).unlink()
+    (run / "checkpoints" / newest.name.replace("model_", "vecnormalize_").replace(".zip", ".json")).unlink()
     with pytest.raises(UserError, match="--fresh-normalizer"):
         main(["--resume", str(run), "--total-steps", str(last + 1024)])
     assert main(["--resume", str(run), "--total-steps", str(last + 1024), "--fresh-normalizer"]) == 0
@@ -197,7 +197,7 @@ def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path, group):
     assert proc.returncode == 143 and "stopped by SIGTERM" in out and "Traceback" not in out, out[-2000:]
     (ck,) = _ckpts(run)  # no periodic checkpoint before 100k steps: this one is the SIGTERM's
     steps = int(ck.stem.split("_")[1])
-    assert steps > 0 and (run / "checkpoints" / f"vecnormalize_{steps}_steps.pkl").is_file()
+    assert steps > 0 and (run / "checkpoints" / f"vecnormalize_{steps}_steps.json").is_file()
     assert main(["--resume", str(run), "--total-steps", str(steps + 512)]) == 0
 
 
@@ -206,10 +206,12 @@ def test_init_from_finds_the_normaliser_saved_with_the_model(tmp_path):
 
     (tmp_path / "model.zip").write_bytes(b"")
     assert _normaliser_beside(tmp_path / "model.zip") is None
-    (tmp_path / "vecnormalize.pkl").write_bytes(b"")
+    (tmp_path / "vecnormalize.pkl").write_bytes(b"")  # SB3's pickle, of a run before the JSON format
     assert _normaliser_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.pkl"
-    (tmp_path / "vecnormalize_1024_steps.pkl").write_bytes(b"")
-    assert _normaliser_beside(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize_1024_steps.pkl"
+    (tmp_path / "vecnormalize.json").write_bytes(b"")  # the JSON first
+    assert _normaliser_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.json"
+    (tmp_path / "vecnormalize_1024_steps.json").write_bytes(b"")
+    assert _normaliser_beside(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize_1024_steps.json"
     assert _normaliser_beside(tmp_path / "model_2048_steps.zip") is None
 
 
@@ -288,12 +290,13 @@ def test_resume_skips_a_checkpoint_with_corrupt_data_or_a_crafted_normaliser(tmp
 
     ck = tmp_path / "checkpoints"
     ck.mkdir()
-    norm = ROOT_MODELS / "paper-e1" / "vecnormalize.pkl"
+    norm = ROOT_MODELS / "paper-e1" / "vecnormalize.json"
     for steps, data in ((1024, b"{}"), (2048, b"{corrupt"), (3072, b"{}")):
         with zipfile.ZipFile(ck / f"model_{steps}_steps.zip", "w") as z:
             z.writestr("data", data)
             z.writestr("policy.pth", b"weights")
-        shutil.copy(norm, ck / f"vecnormalize_{steps}_steps.pkl")
+        shutil.copy(norm, ck / f"vecnormalize_{steps}_steps.json")
+    (ck / "vecnormalize_3072_steps.json").unlink()  # the newest: SB3's pickle format, crafted
     marker = tmp_path / "ran"
     (ck / "vecnormalize_3072_steps.pkl").write_bytes(pickle.dumps(_Payload(marker)))
     model, got_norm, steps = resume_point(tmp_path)
@@ -301,3 +304,60 @@ def test_resume_skips_a_checkpoint_with_corrupt_data_or_a_crafted_normaliser(tmp
     out = capsys.readouterr().out
     assert "vecnormalize_3072_steps.pkl is unreadable" in out and "corrupt data entry" in out
     assert not marker.exists()
+
+
+def _norm_venv():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from densesumo.env import DenseMergeEnv
+
+    return DummyVecEnv([DenseMergeEnv])  # its spaces only: never reset
+
+
+def test_the_json_normaliser_is_the_pickled_one_exactly(tmp_path):
+    """A normaliser written as JSON reads back with every statistic bit-equal and normalises rewards identically;
+    a pickle converted by the tool gives the same."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from training.safe_load import load_normaliser, save_normaliser
+
+    norm = VecNormalize(_norm_venv(), norm_obs=False, norm_reward=True, gamma=0.995, clip_reward=10.0)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        norm.ret_rms.update(rng.normal(3.0, 20.0, size=(1,)) * np.pi)
+    save_normaliser(norm, tmp_path / "vecnormalize.json")
+    back = load_normaliser(tmp_path / "vecnormalize.json", _norm_venv())
+    assert (back.ret_rms.mean, back.ret_rms.var, back.ret_rms.count) == (
+        norm.ret_rms.mean, norm.ret_rms.var, norm.ret_rms.count)
+    assert (back.gamma, back.clip_reward, back.norm_obs, back.norm_reward, back.training) == (0.995, 10.0, False,
+                                                                                               True, True)
+    r = rng.normal(0, 30, size=64)
+    assert np.array_equal(back.normalize_reward(r), norm.normalize_reward(r))
+    norm.save(str(tmp_path / "sb3.pkl"))  # SB3's own pickle, converted by the tool
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, str(REPO_ROOT / "tools" / "convert_normaliser.py"), str(tmp_path / "sb3.pkl")],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "sb3.json").read_text()) == json.loads((tmp_path / "vecnormalize.json").read_text())
+
+
+@pytest.mark.parametrize("text, why", [
+    ("{", "Expecting"), ('{"format": "other"}', "not densesumo-normaliser/1"),
+    ('{"format": "densesumo-normaliser/1"}', "norm_obs"),
+])
+def test_a_bad_json_normaliser_is_one_clear_error(tmp_path, text, why):
+    from densesumo.errors import UserError
+    from training.safe_load import load_normaliser
+
+    (tmp_path / "n.json").write_text(text)
+    with pytest.raises(UserError, match=why):
+        load_normaliser(tmp_path / "n.json", None)
+
+
+def test_shipped_models_carry_no_pickle():
+    """Every shipped model's normaliser is JSON; no .pkl ships."""
+    assert not list(ROOT_MODELS.rglob("*.pkl"))
+    for model in ROOT_MODELS.rglob("model.zip"):
+        assert (model.parent / "vecnormalize.json").is_file(), model

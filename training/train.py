@@ -6,7 +6,7 @@
 
 A run folder holds config.json (every setting, the seed, the git commit, package versions), TensorBoard
 events, progress.csv, monitor.csv (resume<k>.monitor.csv for each resumed segment), eval.csv, checkpoints/ and at the
-end model.zip + vecnormalize.pkl. An existing run folder is never overwritten.
+end model.zip + vecnormalize.json. An existing run folder is never overwritten.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ from densesumo.errors import Stopped, UserError
 from densesumo.evaluation.lock import FolderLock
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
-from training.safe_load import load_normaliser, ppo_custom_objects, read_normaliser
+from training.safe_load import (NORMALISER_SUFFIXES, check_normaliser, load_normaliser, ppo_custom_objects,
+                                save_normaliser)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -132,13 +133,15 @@ def _append_row(path: Path, row: dict[str, Any]) -> None:
 
 
 def _normaliser_beside(model: Path) -> Path | None:
-    """The reward normaliser saved with ``model``: ``vecnormalize.pkl`` beside a final ``model.zip``, or
-    ``vecnormalize_<N>_steps.pkl`` beside a checkpoint ``model_<N>_steps.zip``; None if there is none. (Our
-    own files, trusted: a pickle; docs/training.md.)"""
-    name = model.name.replace("model_", "vecnormalize_").replace(".zip", ".pkl") if model.name.startswith(
-        "model_") else "vecnormalize.pkl"
-    path = model.parent / name
-    return path if path.is_file() else None
+    """The reward normaliser saved with ``model``: ``vecnormalize.json`` beside a final ``model.zip``, or
+    ``vecnormalize_<N>_steps.json`` beside a checkpoint ``model_<N>_steps.zip`` (or ``.pkl``, SB3's pickle of
+    runs before the JSON format, read allow-listed); None if there is none."""
+    stem = model.stem.replace("model_", "vecnormalize_") if model.name.startswith("model_") else "vecnormalize"
+    for suffix in NORMALISER_SUFFIXES:
+        path = model.parent / f"{stem}{suffix}"
+        if path.is_file():
+            return path
+    return None
 
 
 KEEP_CHECKPOINTS = 3
@@ -153,7 +156,8 @@ def _checkpoints(run_dir: Path) -> list[tuple[Path, Path, int]]:
             steps = int(model.stem.split("_")[1])
         except (IndexError, ValueError):
             continue
-        found.append((model, run_dir / "checkpoints" / f"vecnormalize_{steps}_steps.pkl", steps))
+        norm = _normaliser_beside(model) or run_dir / "checkpoints" / f"vecnormalize_{steps}_steps.json"
+        found.append((model, norm, steps))
     return sorted(found, key=lambda c: -c[2])
 
 
@@ -175,7 +179,7 @@ def _model_problem(model: Path) -> str | None:
 
 def _normaliser_problem(norm: Path) -> str | None:
     try:
-        read_normaliser(norm)  # allow-listed: a crafted file is refused, not run
+        check_normaliser(norm)  # JSON, or an allow-listed pickle: a crafted file is refused, not run
     except UserError as exc:
         return f"{norm.name} is unreadable ({exc})"
     return None
@@ -276,11 +280,12 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
                 self.model.save(ck / f"model_{n}_steps.zip")
                 venv = self.model.get_vec_normalize_env()
                 if venv is not None:
-                    venv.save(str(ck / f"vecnormalize_{n}_steps.pkl"))
+                    save_normaliser(venv, ck / f"vecnormalize_{n}_steps.json")
                 # the newest few are enough to resume (a torn newest one falls back to the one before)
-                for model, norm, _ in _checkpoints(run_dir)[KEEP_CHECKPOINTS:]:
+                for model, _, steps in _checkpoints(run_dir)[KEEP_CHECKPOINTS:]:
                     model.unlink(missing_ok=True)
-                    norm.unlink(missing_ok=True)
+                    for suffix in NORMALISER_SUFFIXES:
+                        (ck / f"vecnormalize_{steps}_steps{suffix}").unlink(missing_ok=True)
             return True
 
     return RunCallback()
@@ -398,7 +403,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
         ck.mkdir(exist_ok=True)
         model.save(ck / f"model_{model.num_timesteps}_steps.zip")
         if model.get_vec_normalize_env() is not None:
-            model.get_vec_normalize_env().save(str(ck / f"vecnormalize_{model.num_timesteps}_steps.pkl"))
+            save_normaliser(model.get_vec_normalize_env(), ck / f"vecnormalize_{model.num_timesteps}_steps.json")
         print(f"interrupted: checkpoint at {model.num_timesteps} steps; continue with --resume {run_dir}")
     finally:
         if previous is not None:
@@ -411,7 +416,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     model.save(run_dir / "model.zip")
     norm = model.get_vec_normalize_env()
     if norm is not None:
-        norm.save(str(run_dir / "vecnormalize.pkl"))
+        save_normaliser(norm, run_dir / "vecnormalize.json")
     return run_dir / "model.zip"
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections import defaultdict
@@ -73,8 +74,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policies", nargs="+", required=True,
-                   help="ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, probe, random, scripted, "
-                        "sgan-mpc[:cv|:perfect|:PATH], shield:SPEC, shield@D:SPEC (docs/api.md, \"Policy specs\")")
+                   help="ppo:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, probe, random, "
+                        "scripted, sgan-mpc[:cv|:perfect|:PATH], shield:SPEC, shield@D:SPEC (docs/api.md, "
+                        "\"Policy specs\")")
+    p.add_argument("--trust-model-files", action="store_true",
+                   help="let sb3:PATH unpickle a stable-baselines3 model file from elsewhere, which can run code: "
+                        "only for a file you trust (docs/training.md, \"What a model file may contain\")")
     p.add_argument("--experiment", choices=["paper-tables", "heatmap", "custom"], default="paper-tables")
     p.add_argument("--experiments", nargs="+", default=["E1", "E2"], help="custom grid: E1 and/or E2")
     p.add_argument("--drivers", nargs="+", default=["mixed"], help="custom grid: driver modes")
@@ -99,8 +104,10 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--workers {args.workers}: must be at least 1")
     if not 1 <= args.slots <= 16:
         raise UserError(f"--slots {args.slots}: must be from 1 to 16")
-    from densesumo.evaluation.policy import make_policy
+    from densesumo.evaluation.policy import TRUST_MODEL_FILES, make_policy
 
+    if args.trust_model_files:
+        os.environ[TRUST_MODEL_FILES] = "1"  # inherited by the workers
     policies = list(dict.fromkeys(args.policies))  # a policy named twice runs once
     if len(policies) < len(args.policies):
         print(f"note: each policy runs once: {' '.join(policies)}", flush=True)

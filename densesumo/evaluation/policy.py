@@ -6,6 +6,10 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 ``road`` a model-based policy may read. :func:`make_policy` builds one from a spec string:
 
 - ``ppo:PATH`` — a trained stable-baselines3 PPO model (.zip), deterministic (the Beta mean);
+- ``sb3:PATH`` — any stable-baselines3 PPO model.zip made elsewhere (SB3's ``PPO.load`` and
+  ``predict(deterministic=True)``); loading it unpickles the objects in the zip's ``data`` entry, which can run
+  code, so it is refused unless the command was given ``--trust-model-files`` (docs/training.md, "What a model
+  file may contain");
 - ``mpc:S,CF,CM`` — MPC(s, c_f, c_m), e.g. ``mpc:3,0.5,2``;
 - ``mpc-paper:S,CF,CM`` — the same MPC as the authors' baseline planned it (their point-mass ego, the
   deadend left out of the collision check);
@@ -29,12 +33,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Protocol
 
+import os
+
 import numpy as np
 
 from densesumo.errors import UserError
 from densesumo.net import REPO_ROOT
 
 DEFAULT_PREDICTOR = REPO_ROOT / "models" / "predictor" / "predictor.pt"
+TRUST_MODEL_FILES = "DENSESUMO_TRUST_MODEL_FILES"
+"""Set to 1 by ``--trust-model-files`` (and inherited by the command's workers): ``sb3:PATH`` may unpickle."""
 
 
 class Policy(Protocol):
@@ -60,11 +68,7 @@ class PPOPolicy:
         from densesumo.actor import ModelFileError, load_actor
 
         spec = Path(path)
-        path = spec
-        if not path.is_file() and not path.is_absolute() and (REPO_ROOT / path).is_file():
-            path = REPO_ROOT / path  # a shipped model named relative to the checkout, from any working directory
-        if not path.is_file():
-            raise UserError(f"PPO model {path} not found: give the path of a model.zip, e.g. models/paper-e1/model.zip")
+        path = _model_path(spec)
         try:
             self.actor = load_actor(path)
         except ModelFileError as exc:
@@ -79,6 +83,43 @@ class PPOPolicy:
 
     def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
         return self.actor.act(obs)
+
+
+def _model_path(path: str | Path) -> Path:
+    path = Path(path)
+    if not path.is_file() and not path.is_absolute() and (REPO_ROOT / path).is_file():
+        path = REPO_ROOT / path  # a shipped model named relative to the checkout, from any working directory
+    if not path.is_file():
+        raise UserError(f"PPO model {path} not found: give the path of a model.zip, e.g. models/paper-e1/model.zip")
+    return path
+
+
+class SB3Policy:
+    """A stable-baselines3 PPO model from elsewhere, through SB3 itself (``PPO.load``, deterministic
+    ``predict``): its file is trusted, as SB3 unpickles what its ``data`` entry holds."""
+
+    control = "jerk"
+
+    def __init__(self, path: str | Path) -> None:
+        if os.environ.get(TRUST_MODEL_FILES) != "1":
+            raise UserError(f"policy sb3:{path} unpickles the objects in a stable-baselines3 model file, which can "
+                            f"run code: pass --trust-model-files if you trust the file, or use ppo:{path} for a "
+                            f"densesumo PPO model (weights only)")
+        from stable_baselines3 import PPO
+
+        try:
+            self.model = PPO.load(_model_path(path), device="cpu")
+        except UserError:
+            raise
+        except Exception as exc:  # whatever the file held
+            raise UserError(f"sb3:{path}: stable-baselines3 could not load it ({type(exc).__name__}: {exc})") from None
+        self.name = f"sb3:{path}"
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, obs, env) -> np.ndarray:
+        return self.model.predict(obs, deterministic=True)[0]
 
 
 class MPCPolicy:
@@ -285,6 +326,8 @@ def make_policy(spec: str) -> Policy:
         return ShieldPolicy(make_policy(inner), leader_decel_mps2=decel)
     if spec.startswith("ppo:"):
         return PPOPolicy(spec[4:])
+    if spec.startswith("sb3:"):
+        return SB3Policy(spec[4:])
     if spec.startswith(("mpc:", "mpc-paper:")):
         return MPCPolicy(spec)
     if spec == "sgan-mpc" or spec.startswith("sgan-mpc:"):
@@ -293,5 +336,5 @@ def make_policy(spec: str) -> Policy:
               "scripted": ScriptedPolicy}
     if spec in simple:
         return simple[spec]()
-    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, sgan-mpc[:cv|:perfect|"
+    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, sgan-mpc[:cv|:perfect|"
                     ":PATH], rule, rule:sumo, probe, random, scripted, shield:SPEC or shield@D:SPEC")

@@ -257,7 +257,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="scenario cells, cycled over shards (default: the six paper-tables cells)")
     p.add_argument("--shard-size", type=int, default=20, help="episodes per shard")
     p.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    p.add_argument("--trust-model-files", action="store_true",
+                   help="let sb3:PATH unpickle a stable-baselines3 model file from elsewhere (densesumo evaluate)")
     args = p.parse_args(argv)
+    if args.trust_model_files:
+        from densesumo.evaluation.policy import TRUST_MODEL_FILES
+
+        os.environ[TRUST_MODEL_FILES] = "1"  # inherited by the workers
     if args.workers < 1:
         raise UserError(f"--workers {args.workers}: must be at least 1")
     if args.out.exists() and not args.out.is_dir():

@@ -392,6 +392,10 @@ def run_ray(tasks: list[Task], on_row: Callable[[dict], None], address: str | No
         raise RuntimeError("the ray backend needs Ray: pip install 'densesumo[ray]'") from exc
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": num_cpus}
+        from densesumo.evaluation.policy import TRUST_MODEL_FILES
+
+        if os.environ.get(TRUST_MODEL_FILES) == "1":  # --trust-model-files reaches the cluster's workers too
+            kwargs["runtime_env"] = {"env_vars": {TRUST_MODEL_FILES: "1"}}
         ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
 
     @ray.remote(max_retries=2)
