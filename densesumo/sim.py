@@ -92,8 +92,9 @@ def base_options(dt_s: float) -> list[str]:
 
 
 class SumoSim:
-    """One SUMO simulation, restarted per episode with ``load`` (same process, new seed): in libsumo, or over
-    TraCI when this process's libsumo already runs another one (the module docstring)."""
+    """One SUMO simulation: in libsumo, or over TraCI when this process's libsumo already runs another one (the
+    module docstring). The worlds start it once and run every episode in it (``World.reset``); :meth:`start` on
+    a running one reloads it."""
 
     _labels = 0
 

@@ -55,7 +55,10 @@ class World:
         """``shared_sim``/``names``: one scenario slot of a simulation that runs several
         (:class:`~densesumo.batch.BatchWorld`) — the simulation is started once by its owner, episodes
         are begun and stepped in phases around its one ``simulationStep``; otherwise this world owns its
-        simulation and reloads it every episode."""
+        simulation, starts it at its first episode and steps it itself. Either way, an episode begins by
+        removing the last one's vehicles, never by reloading SUMO: each reload keeps ≈ 1.3 kB that SUMO
+        never frees (+4.0 MB over 3,000 loads, closing and starting it again no better;
+        ``python tools/mem_env.py --bare``), so a long run's memory would grow without bound."""
         if ego_mode not in EGO_MODES:
             raise ValueError(f"ego_mode={ego_mode!r}: must be one of {', '.join(EGO_MODES)}")
         self.cfg = scenario or ScenarioConfig()
@@ -67,7 +70,7 @@ class World:
         self.sim = shared_sim or SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
         self.names = names
         self._episodes = 0
-        """Episodes begun in a shared simulation (their vehicle ids get a fresh prefix each)."""
+        """Episodes begun (their vehicle ids get a fresh prefix each)."""
         self.traffic = Traffic(self.sim, self.cfg, self.road, self.sumo_cfg, names)
         self.tracker = EpisodeTracker(self.cfg)
         self._half_len = self.cfg.vehicle_length_m / 2.0
@@ -83,22 +86,21 @@ class World:
         ``scenario`` replaces the configuration from this episode on (same lanes and IDM δ range). The
         first frame is the scene as placed, at t = 0, before anyone has moved (SUMO places forced
         insertions at once): a reset needs no SUMO step of its own, so a scenario slot of a shared
-        simulation can start its next episode between two steps of the others. In a shared simulation
-        the previous episode's vehicles are removed first and the new episode's ids get a fresh prefix
-        (``s<copy>e<n>.``).
+        simulation can start its next episode between two steps of the others. The previous episode's
+        vehicles are removed first and the new episode's ids get a fresh prefix (``s<copy>e<n>.``).
         """
         if scenario is not None and scenario != self.cfg:
             check_episode_scenario(self.cfg, scenario)
             self.cfg = scenario
             self.tracker = EpisodeTracker(scenario)
         ep = sample_episode(seed, self.cfg, self.road)
-        if self.shared:
-            if self.episode is not None:  # leave nothing of the last episode in the simulation
-                self.sim.remove_vehicles([*self.traffic.alive_ids(), self.names.ego])
-            self._episodes += 1
-            self.names = SumoNames(self.names.copy, prefix=f"s{self.names.copy.index}e{self._episodes}.")
-        else:
-            self.sim.start(self.road.path, ep.sumo_seed, self.cfg.dt_s, self.sumo_cfg.extra_args)
+        if not self.sim.running:  # (SUMO draws no random numbers here: its --seed changes nothing; batch.py)
+            self.sim.start(self.road.path, 0, self.cfg.dt_s, self.sumo_cfg.extra_args)
+            self.episode = None
+        if self.episode is not None:  # leave nothing of the last episode in the simulation
+            self.sim.remove_vehicles([*self.traffic.alive_ids(), self.names.ego])
+        self._episodes += 1
+        self.names = SumoNames(self.names.copy, prefix=f"s{self.names.copy.index}e{self._episodes}.")
         self.episode = ep
         self.traffic.reset(ep, self.cfg, self.names)
         self.ego = ep.ego

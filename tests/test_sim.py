@@ -47,6 +47,22 @@ def test_same_seed_replays_bit_identically(make_world):
     assert json.loads(out.stdout.strip().splitlines()[-1]) == a
 
 
+def test_a_world_starts_sumo_once_and_each_episode_replays_after_any_others(make_world, monkeypatch):
+    """No SUMO reload per episode (each keeps memory SUMO never frees: docs/performance.md, "Memory"): a world's
+    episodes follow one another in one simulation, and a seed plays the same after other episodes as fresh."""
+    from densesumo.sim import SumoSim
+
+    starts = []
+    start = SumoSim.start
+    monkeypatch.setattr(SumoSim, "start", lambda self, *a, **kw: (starts.append(a), start(self, *a, **kw))[1])
+    with make_world(n_vehicles=60, stop_and_go=0.5) as w:
+        fresh = trajectory_hash(w, 21, steps=80)
+        for seed in (3, 4, 5):
+            trajectory_hash(w, seed, steps=80)
+        assert trajectory_hash(w, 21, steps=80) == fresh
+    assert len(starts) == 1
+
+
 def test_a_second_simulation_in_one_process_runs_over_traci_and_replays_the_same_episode(make_world):
     """libsumo holds one simulation per process: a second one gets its own SUMO over TraCI, the same episode."""
     with make_world(n_vehicles=60, stop_and_go=0.5) as w1:

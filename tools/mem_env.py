@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """One env's memory over many episodes: RSS should stay flat (within ±5 MB after warm-up, issue 13).
 
-    python tools/mem_env.py --episodes 5000 --steps 50
+    python tools/mem_env.py --episodes 5000 --steps 50          # the single env
+    python tools/mem_env.py --slots 16 --episodes 5000 --steps 50   # the batched core
+    python tools/mem_env.py --bare --episodes 3000 --steps 10 [--restart-every 250]
 
-Each episode is a full reset (libsumo load + insertion) followed by ``--steps`` random steps.
-``--bare`` runs the same number of libsumo loads, insertions and steps without densesumo (what SUMO
-itself keeps per load).
+Each episode is a reset followed by ``--steps`` random steps. ``--bare`` runs as many libsumo loads, insertions
+and steps without densesumo (what SUMO itself keeps per load), ``--restart-every`` closing and starting libsumo
+afresh instead of loading every that many episodes (docs/performance.md, "Memory").
 """
 
 from __future__ import annotations
@@ -29,9 +31,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--n", type=int, default=60)
     p.add_argument("--bare", action="store_true", help="libsumo alone: load, add the cars, step")
+    p.add_argument("--slots", type=int, default=0,
+                   help="the batched core instead: K scenarios on one SUMO (densesumo/DenseMergeVec-v0, autoreset)")
+    p.add_argument("--restart-every", type=int, default=0,
+                   help="--bare: close and start libsumo afresh every this many episodes instead of loading")
     args = p.parse_args(argv)
     if args.bare:
         return bare(args)
+    if args.slots:
+        return batched(args)
     from densesumo.env import DenseMergeEnv
 
     env = DenseMergeEnv(n_vehicles=args.n)
@@ -57,6 +65,30 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if flat else 1
 
 
+def batched(args) -> int:
+    """K slots of one SUMO, random actions, each episode cut at ``--steps`` steps (its timeout)."""
+    from densesumo.vector import DenseMergeVecEnv
+
+    venv = DenseMergeVecEnv(args.slots, n_vehicles=args.n, timeout_s=0.2 * args.steps)
+    rng = np.random.default_rng(0)
+    venv.reset(seed=0)
+    episodes, base, shown = 0, None, 0
+    print(f"episode  rss_MB  growth_MB  ({args.slots} slots on one SUMO)")
+    while episodes < args.episodes:
+        _, _, term, trunc, _ = venv.step(rng.uniform(-1, 1, (args.slots, 2)).astype(np.float32))
+        episodes += int(np.sum(term | trunc))
+        if base is None and episodes >= 10 * args.slots:
+            base, start = rss_mb(), episodes
+        if base is not None and episodes // 500 > shown:
+            shown = episodes // 500
+            now = rss_mb()
+            print(f"{episodes:7d}  {now:6.1f}  {now - base:+9.1f}", flush=True)
+    growth = rss_mb() - base
+    venv.close()
+    print(f"growth over episodes {start}..{episodes}: {growth:+.1f} MB ({'flat' if abs(growth) <= 5 else 'NOT flat'})")
+    return 0 if abs(growth) <= 5.0 else 1
+
+
 def bare(args) -> int:
     import os
     import tempfile
@@ -76,7 +108,11 @@ def bare(args) -> int:
     base = None
     print("episode  rss_MB  growth_MB  (libsumo alone)")
     for ep in range(1, args.episodes + 1):
-        traci.load([*opts, "--seed", str(ep)])
+        if args.restart_every and ep % args.restart_every == 0:
+            traci.close()
+            traci.start(["sumo", *opts, "--seed", str(ep)])
+        else:
+            traci.load([*opts, "--seed", str(ep)])
         traci.route.add("r", ["approach", "exit"])
         for i in range(args.n - 1):
             traci.vehicle.add(f"v{i}", "r", typeID="bg0", departSpeed="1.5")
