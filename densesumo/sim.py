@@ -17,7 +17,6 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
 from itertools import chain
-
 from types import SimpleNamespace
 
 import libsumo
@@ -233,8 +232,9 @@ class SumoSim:
 
     def ego_sumo_state(self, vid: str = EGO_ID) -> tuple[float, float, float, float, float]:
         """(x_front, y_front, angle_deg, speed, accel) of a SUMO-driven ego."""
-        x, y = self._api.vehicle.getPosition(vid)
-        return (x, y, self._api.vehicle.getAngle(vid), self._api.vehicle.getSpeed(vid), self._api.vehicle.getAcceleration(vid))
+        vehicle = self._api.vehicle
+        x, y = vehicle.getPosition(vid)
+        return x, y, vehicle.getAngle(vid), vehicle.getSpeed(vid), vehicle.getAcceleration(vid)
 
     def set_speeds(self, ids: Iterable[str], speeds: Iterable[float]) -> None:
         set_speed = self._f.vehicle_setSpeed

@@ -337,8 +337,8 @@ def test_the_json_normaliser_is_the_pickled_one_exactly(tmp_path):
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, str(REPO_ROOT / "tools" / "convert_normaliser.py"), str(tmp_path / "sb3.pkl")],
-                         capture_output=True, text=True)
+    tool = REPO_ROOT / "tools" / "convert_normaliser.py"
+    out = subprocess.run([sys.executable, str(tool), str(tmp_path / "sb3.pkl")], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert json.loads((tmp_path / "sb3.json").read_text()) == json.loads((tmp_path / "vecnormalize.json").read_text())
 
@@ -361,3 +361,28 @@ def test_shipped_models_carry_no_pickle():
     assert not list(ROOT_MODELS.rglob("*.pkl"))
     for model in ROOT_MODELS.rglob("model.zip"):
         assert (model.parent / "vecnormalize.json").is_file(), model
+
+
+def test_widening_a_log_header_is_atomic(tmp_path, monkeypatch):
+    """A log whose header gains a column is rewritten whole: a failure mid-write (here: the disk refuses the
+    flush) leaves every earlier row in place."""
+    import os
+
+    from training.train import _append_row
+
+    log = tmp_path / "eval.csv"
+    for k in range(5):
+        _append_row(log, {"timesteps": k, "success_rate": 0.5})
+    before = log.read_text()
+
+    def refuse(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", refuse)
+    with pytest.raises(OSError, match="disk full"):
+        _append_row(log, {"timesteps": 5, "success_rate": 0.5, "strict_success_rate": 0.4})
+    assert log.read_text() == before
+    monkeypatch.undo()
+    _append_row(log, {"timesteps": 5, "success_rate": 0.5, "strict_success_rate": 0.4})
+    rows = list(csv.DictReader(log.open()))
+    assert [r["timesteps"] for r in rows] == ["0", "1", "2", "3", "4", "5"] and rows[-1]["strict_success_rate"] == "0.4"

@@ -12,8 +12,8 @@ from densesumo.errors import UserError
 from densesumo.net import REPO_ROOT
 
 SHIPPED = REPO_ROOT / "models" / "paper-e1" / "model.zip"
-SMALL = ["--experiment", "custom", "--experiments", "E1", "--n-vehicles", "10", "--episodes", "1", "--workers", "1", "--slots", "1",
-         "--no-renders", "--quiet"]
+SMALL = ["--experiment", "custom", "--experiments", "E1", "--n-vehicles", "10", "--episodes", "1", "--workers", "1",
+         "--slots", "1", "--no-renders", "--quiet"]
 
 
 class Payload:

@@ -31,8 +31,13 @@ from densesumo.errors import Stopped, UserError
 from densesumo.evaluation.lock import FolderLock
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
-from training.safe_load import (NORMALISER_SUFFIXES, check_normaliser, load_normaliser, ppo_custom_objects,
-                                save_normaliser)
+from training.safe_load import (
+    NORMALISER_SUFFIXES,
+    check_normaliser,
+    load_normaliser,
+    ppo_custom_objects,
+    save_normaliser,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -123,11 +128,12 @@ def _append_row(path: Path, row: dict[str, Any]) -> None:
             if old != header:
                 rows = list(reader)
                 header = old + [k for k in row if k not in old]
-    if rows or not path.exists():
-        with path.open("w", newline="") as f:
-            w = csv.DictWriter(f, header, restval="")
-            w.writeheader()
-            w.writerows(rows)
+    if rows or not path.exists():  # a new or widened header: the whole file, replaced atomically
+        buf = io.StringIO(newline="")
+        w = csv.DictWriter(buf, header, restval="")
+        w.writeheader()
+        w.writerows(rows)
+        write_text(path, buf.getvalue())
     with path.open("a", newline="") as f:
         csv.DictWriter(f, header, restval="").writerow(row)
 
@@ -358,7 +364,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
                  "clip_range": cfg.clip_range, "clip_range_vf": cfg.clip_range_vf}
         model = PPO.load(model_path, env=venv, device=cfg.device, custom_objects=ppo_custom_objects(model_path, known))
         print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
-        (run_dir / f"resume{segment}.json").write_text(json.dumps(
+        write_text(run_dir / f"resume{segment}.json", json.dumps(
             {"from_steps": steps, "checkpoint": model_path.name, "benchmark_version": BENCHMARK_VERSION,
              "backend": cfg.backend, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
     else:

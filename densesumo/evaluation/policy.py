@@ -30,10 +30,9 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Protocol
-
-import os
 
 import numpy as np
 
@@ -336,5 +335,6 @@ def make_policy(spec: str) -> Policy:
               "scripted": ScriptedPolicy}
     if spec in simple:
         return simple[spec]()
-    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, sgan-mpc[:cv|:perfect|"
-                    ":PATH], rule, rule:sumo, probe, random, scripted, shield:SPEC or shield@D:SPEC")
+    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, "
+                    "sgan-mpc[:cv|:perfect|:PATH], rule, rule:sumo, probe, random, scripted, shield:SPEC or "
+                    "shield@D:SPEC")

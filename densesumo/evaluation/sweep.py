@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import sys
 from pathlib import Path
 
 from densesumo import BENCHMARK_VERSION
+from densesumo.atomic import write_text
 from densesumo.baselines.mpc import ALL_VARIANTS, parse_variant
 from densesumo.errors import UserError
 from densesumo.evaluation.experiments import DRIVERS, Cell
@@ -58,7 +60,7 @@ def _sweep(args, cells) -> int:
     if done_rows:
         check_benchmark_version(json.loads(version.read_text())["benchmark_version"] if version.exists() else None,
                                 f"--out {args.out}", "sweep into a new --out folder")
-    version.write_text(json.dumps({"benchmark_version": BENCHMARK_VERSION}) + "\n")
+    write_text(version, json.dumps({"benchmark_version": BENCHMARK_VERSION}) + "\n")
     done = {(r["policy"], r["cell"], r["seed"]) for r in done_rows}
     tasks = [t for t in plan_tasks(args.variants, cells, tuning_seeds(args.episodes)) if t.key not in done]
     print(f"{len(args.variants)} variants × 2 experiments × {args.episodes} tuning episodes: "
@@ -86,10 +88,11 @@ def _sweep(args, cells) -> int:
                           "time_to_merge_s": s["time_to_merge_s"]["mean"],
                           "min_distance_m": s["min_distance_m"]["mean"]})
     table.sort(key=lambda r: (r["experiment"], -r["success_rate"], -r["relaxed_success_rate"], r["variant"]))
-    with (args.out / "sweep.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, list(table[0]))
-        w.writeheader()
-        w.writerows(table)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, list(table[0]))
+    w.writeheader()
+    w.writerows(table)
+    write_text(args.out / "sweep.csv", buf.getvalue())
     md = ["# MPC sweep (tuning seeds, mixed drivers, 3 lanes, N = 60)", ""]
     best = {}
     for exp in ("E1", "E2"):
@@ -103,7 +106,7 @@ def _sweep(args, cells) -> int:
             md.append(f"| {r['variant']} | {r['n']} | {100 * r['success_rate']:.0f}% | "
                       f"{100 * r['relaxed_success_rate']:.0f}% | {m1} | {m2} |")
         md.append("")
-    (args.out / "sweep.md").write_text("\n".join(md))
+    write_text(args.out / "sweep.md", "\n".join(md))
     for exp, b in best.items():
         print(f"{exp}: top two {b}")
     return 0

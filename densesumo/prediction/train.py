@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from densesumo.atomic import write_text
 from densesumo.drivers import idm_accel
 from densesumo.errors import UserError
 from densesumo.prediction import dataset
@@ -170,13 +171,13 @@ def train(data: Path, run_dir: Path, epochs: int = 30, batch_scenes: int = 64, l
         if prog.exists():  # rows logged past the checkpoint (killed between the two writes) are redone
             lines = prog.read_text().splitlines(keepends=True)
             keep = lines[:1] + [ln for ln in lines[1:] if ln.endswith("\n") and int(ln.split(",")[0]) <= start]
-            prog.write_text("".join(keep))
+            write_text(prog, "".join(keep))
         log(f"resumed {run_dir} after epoch {start} (best held-out minADE {best:.4f} m)")
     meta = {"data": str(data), "recording": rec.manifest["config"], "epochs": epochs, "batch_scenes": batch_scenes,
             "lr": lr, "seed": seed, "holdout_every": holdout_every, "mode_weight": mode_weight,
             "yield_weight": yield_weight, "model": cfg.__dict__,
             "parameters": model.n_parameters}
-    (run_dir / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
+    write_text(run_dir / "config.json", json.dumps(meta, indent=1) + "\n")
     from torch.utils.tensorboard import SummaryWriter
 
     tb = SummaryWriter(str(run_dir / "tb"))
@@ -234,8 +235,8 @@ def train(data: Path, run_dir: Path, epochs: int = 30, batch_scenes: int = 64, l
     final = load(run_dir / "predictor.pt")
     rep = evaluate(final, held_s)
     rep["wall_s_this_session"] = round(time.perf_counter() - t_start, 1)
-    (run_dir / "report.json").write_text(json.dumps(rep, indent=1) + "\n")
-    (run_dir / "report.md").write_text(report_markdown(rep) + "\n")
+    write_text(run_dir / "report.json", json.dumps(rep, indent=1) + "\n")
+    write_text(run_dir / "report.md", report_markdown(rep) + "\n")
     log(report_markdown(rep))
     return rep
 
