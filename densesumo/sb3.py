@@ -1,15 +1,16 @@
-"""A stable-baselines3 ``VecEnv`` over batched SUMO workers: ``densesumo train --backend batched``.
+"""stable-baselines3 vector envs over batched SUMO workers: ``densesumo train --backend batched`` and ``ray``.
 
-:class:`BatchedVecEnv` runs ``n_envs`` scenarios as ``processes`` worker processes × ``n_envs / processes``
-scenarios each; a worker holds one :class:`~densesumo.vector.DenseMergeVecEnv` (its scenarios on road
-copies of one SUMO, one ``simulationStep`` for all of them). One pipe round trip per worker and step,
-instead of one per scenario as with SB3's ``SubprocVecEnv``, and one process per core.
+Both run ``n_envs`` scenarios as ``workers × n_envs / workers``: a worker (a :class:`SlotServer`) holds one
+:class:`~densesumo.vector.DenseMergeVecEnv` — its scenarios on road copies of one SUMO, one ``simulationStep``
+for all of them — and is asked one round trip per step for all its scenarios. :class:`BatchedVecEnv` keeps
+its workers in local processes over pipes (one per core); :class:`RayVecEnv` in Ray actors, on this machine
+or a cluster. With the same layout (workers × scenarios) and seeds the two play the same episodes.
 
 SB3's conventions hold: a scenario whose episode ends is reset in the same step (a reset needs no SUMO
 step), ``infos[i]["terminal_observation"]`` is its last observation and ``"TimeLimit.truncated"`` says
-whether it ended by timeout. As with :class:`~densesumo.vec.RestartingSubprocVecEnv`, a worker that dies
-(killed, or SUMO crashes) is replaced: its scenarios' episodes are reported lost (``done``, reward 0,
-``info["lost_episode"]``) and counted in ``lost_episodes``; the run goes on.
+whether it ended by timeout. A worker that dies (killed, SUMO crashes, its node goes away) is replaced: its
+scenarios' episodes are reported lost (``done``, reward 0, ``info["lost_episode"]``) and counted in
+``lost_episodes``; the run goes on. A Ray cluster that stops answering raises :class:`BackendLost`.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv, VecEnvStepReturn
 
 from densesumo.batch import NET_COPIES
+from densesumo.errors import UserError
 from densesumo.vec import close_workers, reap_worker, receive_steps, send_steps
 
 
@@ -45,138 +47,172 @@ def split_envs(n_envs: int, processes: int = 0) -> tuple[int, int]:
     return (max(under) if under else min(fits)), n_envs // (max(under) if under else min(fits))
 
 
+class BackendLost(UserError):
+    """The workers' cluster went away (a Ray head that stopped answering): training stops with its checkpoint."""
+
+
+class SlotServer:
+    """One worker: ``k`` scenarios on one SUMO (a ``DenseMergeVecEnv``), answering in SB3's terms. Runs in a
+    worker process (:class:`BatchedVecEnv`) or as a Ray actor (:class:`RayVecEnv`)."""
+
+    def __init__(self, k: int, env_kwargs: dict[str, Any]) -> None:
+        from densesumo.vector import DenseMergeVecEnv
+
+        self.venv = DenseMergeVecEnv(num_envs=k, **env_kwargs)
+
+    def step(self, actions):
+        obs, rews, dones, infos = [], [], [], []
+        for o, r, te, tr, info, final in self.venv.step_slots(actions):
+            if final is not None:
+                info = {**final[1], "terminal_observation": final[0],
+                        "TimeLimit.truncated": bool(tr and not te), "reset_info": info}
+            obs.append(o)
+            rews.append(r)
+            dones.append(te or tr)
+            infos.append(info)
+        return self.venv.stack_obs(obs), np.array(rews), np.array(dones), infos
+
+    def reset(self, seeds, options):
+        obs, infos = [], []
+        for env, s, opt in zip(self.venv.envs, seeds, options, strict=True):
+            o, info = env.reset(seed=s, options=opt or None)
+            obs.append(o)
+            infos.append(info)
+        return self.venv.stack_obs(obs), infos
+
+    def get_attr(self, name: str) -> list:
+        return [getattr(env, name) for env in self.venv.envs]
+
+    def set_attr(self, name: str, value: Any, positions) -> None:
+        for p in positions:
+            setattr(self.venv.envs[p], name, value)
+
+    def env_method(self, name: str, args, kwargs) -> list:
+        return [getattr(env, name)(*args, **kwargs) for env in self.venv.envs]
+
+    def spaces(self):
+        return self.venv.single_observation_space, self.venv.single_action_space
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def close(self) -> None:
+        self.venv.close()
+
+
 def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
     parent_remote.close()
-    venv = make_fn.var()
+    server = make_fn.var()
     try:
         while True:
             cmd, data = remote.recv()
-            if cmd == "step":
-                obs, rews, dones, infos = [], [], [], []
-                for o, r, te, tr, info, final in venv.step_slots(data):
-                    if final is not None:
-                        info = {**final[1], "terminal_observation": final[0],
-                                "TimeLimit.truncated": bool(tr and not te), "reset_info": info}
-                    obs.append(o)
-                    rews.append(r)
-                    dones.append(te or tr)
-                    infos.append(info)
-                remote.send((venv.stack_obs(obs), np.array(rews), np.array(dones), infos))
-            elif cmd == "reset":
-                seeds, options = data
-                obs, infos = [], []
-                for env, s, opt in zip(venv.envs, seeds, options, strict=True):
-                    o, info = env.reset(seed=s, options=opt or None)
-                    obs.append(o)
-                    infos.append(info)
-                remote.send((venv.stack_obs(obs), infos))
-            elif cmd == "get_attr":
-                remote.send([getattr(env, data) for env in venv.envs])
-            elif cmd == "set_attr":
-                name, value, positions = data
-                for p in positions:
-                    setattr(venv.envs[p], name, value)
-                remote.send(None)
-            elif cmd == "env_method":
-                name, args, kwargs = data
-                remote.send([getattr(env, name)(*args, **kwargs) for env in venv.envs])
-            elif cmd == "spaces":
-                remote.send((venv.single_observation_space, venv.single_action_space))
-            elif cmd == "close":
+            if cmd == "close":
                 break
+            if cmd == "step":  # (vec.send_steps' message)
+                remote.send(server.step(data))
+            elif cmd in _COMMANDS:
+                remote.send(getattr(server, cmd)(*data))
             else:
-                raise NotImplementedError(f"{cmd!r} is not a BatchedVecEnv worker command")
+                raise NotImplementedError(f"{cmd!r} is not a SlotServer command")
     except (KeyboardInterrupt, EOFError, BrokenPipeError, ConnectionResetError):
         pass  # Ctrl-C, or the trainer is gone (killed): stop quietly, no orphan traceback
     finally:
-        venv.close()
+        server.close()
         remote.close()
 
 
-class _MakeBatch:
-    """Picklable factory of one worker's DenseMergeVecEnv."""
+_COMMANDS = ("reset", "get_attr", "set_attr", "env_method", "spaces", "pid")
+
+
+class _MakeServer:
+    """Picklable factory of one worker's SlotServer."""
 
     def __init__(self, k: int, env_kwargs: dict[str, Any]) -> None:
         self.k, self.env_kwargs = k, dict(env_kwargs)
 
-    def __call__(self):
-        from densesumo.vector import DenseMergeVecEnv
-
-        return DenseMergeVecEnv(num_envs=self.k, **self.env_kwargs)
+    def __call__(self) -> SlotServer:
+        return SlotServer(self.k, self.env_kwargs)
 
 
-class BatchedVecEnv(VecEnv):
-    """``n_envs`` merge scenarios for stable-baselines3, ``processes`` SUMO processes × ``n_envs/processes``
-    scenarios (0 = one process per core: :func:`split_envs`). ``env_kwargs``: those of ``DenseMerge-v0``."""
+class _SlotVecEnv(VecEnv):
+    """The VecEnv of ``workers`` SlotServers; a subclass says how a worker is started, asked and stopped."""
 
-    def __init__(self, n_envs: int, env_kwargs: dict[str, Any] | None = None, processes: int = 0,
-                 start_method: str = "forkserver") -> None:
+    def __init__(self, n_envs: int, env_kwargs: dict[str, Any] | None, workers: int) -> None:
         from densesumo.env import DenseMergeEnv
 
         self.env_kwargs = dict(env_kwargs or {})
         DenseMergeEnv(**self.env_kwargs)  # bad arguments fail here, in this process, with the env's own message
-        self.processes, self.per_process = split_envs(n_envs, processes)
-        self._ctx = mp.get_context(start_method)
-        self._make = _MakeBatch(self.per_process, self.env_kwargs)
-        self.remotes: list = [None] * self.processes
-        self.procs: list = [None] * self.processes
-        for w in range(self.processes):
-            self._spawn(w)
-        self.remotes[0].send(("spaces", None))
-        obs_space, act_space = self.remotes[0].recv()
-        super().__init__(n_envs, obs_space, act_space)
+        self.processes, self.per_process = split_envs(n_envs, workers)
         self.lost_episodes = 0
         self.waiting = False
         self.closed = False
-        self._sent: list[bool] = []
+        for w in range(self.processes):
+            self._start(w)
+        obs_space, act_space = self._call(0, "spaces")
+        super().__init__(n_envs, obs_space, act_space)
 
-    def _spawn(self, w: int) -> None:
-        remote, work_remote = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_worker, args=(work_remote, remote, CloudpickleWrapper(self._make)),
-                                 daemon=True)
-        proc.start()
-        work_remote.close()
-        self.remotes[w], self.procs[w] = remote, proc
+    # --- the transport (a subclass) -------------------------------------------------------------
+    def _start(self, w: int) -> None:
+        raise NotImplementedError
 
+    def _replace(self, w: int) -> None:
+        """Worker ``w`` is dead: start a fresh one in its place."""
+        raise NotImplementedError
+
+    def _call(self, w: int, cmd: str, *args):
+        raise NotImplementedError
+
+    def _send_steps(self, chunks: list) -> None:
+        raise NotImplementedError
+
+    def _receive_steps(self, lost) -> list:
+        """Each worker's step; ``lost(w)`` for a dead worker ``w``."""
+        raise NotImplementedError
+
+    def _stop_workers(self) -> None:
+        raise NotImplementedError
+
+    # --- the VecEnv interface ----------------------------------------------------------------------
     def _respawn(self, w: int):
-        """Replace worker ``w`` by a fresh process; return its scenarios' first observations and infos."""
-        reap_worker(self.procs[w], self.remotes[w])
-        self._spawn(w)
-        self.remotes[w].send(("reset", ([None] * self.per_process, [None] * self.per_process)))
-        return self.remotes[w].recv()
+        """Replace worker ``w``; return its scenarios' first observations and infos."""
+        self._replace(w)
+        return self._call(w, "reset", [None] * self.per_process, [None] * self.per_process)
 
     def _chunks(self, x) -> list:
         k = self.per_process
         return [x[w * k:(w + 1) * k] for w in range(self.processes)]
 
-    # --- the VecEnv interface ----------------------------------------------------------------------
     def reset(self):
         seeds = [None if s is None else int(s) for s in self._seeds]  # VecEnv.seed(s) sets s + i for env i
-        for remote, s, o in zip(self.remotes, self._chunks(seeds), self._chunks(self._options), strict=True):
-            remote.send(("reset", (s, o)))
-        results = [remote.recv() for remote in self.remotes]
+        results = self._call_all("reset", list(zip(self._chunks(seeds), self._chunks(self._options), strict=True)))
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [info for _, infos in results for info in infos]
         return {k: np.concatenate([obs[k] for obs, _ in results]) for k in results[0][0]}
 
+    def _call_all(self, cmd: str, args: list[tuple]) -> list:
+        return [self._call(w, cmd, *a) for w, a in enumerate(args)]
+
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions)
         if actions.shape[0] != self.num_envs:
             raise ValueError(f"actions: {actions.shape[0]} rows for {self.num_envs} envs")
-        self._sent = send_steps(self.remotes, self._chunks(actions))
+        self._send_steps(self._chunks(actions))
         self.waiting = True
 
     def step_wait(self) -> VecEnvStepReturn:
         def lost(w: int):
             self.lost_episodes += self.per_process
             obs, reset_infos = self._respawn(w)
-            infos = [{"lost_episode": True, "TimeLimit.truncated": False,
+            # (is_success, time_to_merge: what the monitors log of every finished episode)
+            infos = [{"lost_episode": True, "TimeLimit.truncated": False, "is_success": False, "time_to_merge": None,
                       "terminal_observation": {k: v[i] for k, v in obs.items()}, "reset_info": reset_infos[i]}
                      for i in range(self.per_process)]
+            print(f"note: worker {w} died and was replaced; its {self.per_process} episodes under way are lost "
+                  f"({self.lost_episodes} so far)", flush=True)
             return obs, np.zeros(self.per_process), np.ones(self.per_process, dtype=bool), infos
 
-        results = receive_steps(self.remotes, self._sent, lost)
+        results = self._receive_steps(lost)
         self.waiting = False
         obs = {k: np.concatenate([r[0][k] for r in results]) for k in results[0][0]}
         rews = np.concatenate([r[1] for r in results])
@@ -188,7 +224,7 @@ class BatchedVecEnv(VecEnv):
     def close(self) -> None:
         if self.closed:
             return
-        close_workers(self.remotes, self.procs, self.waiting)
+        self._stop_workers()
         self.closed = True
 
     def _targets(self, indices) -> list[tuple[int, list[int]]]:
@@ -201,23 +237,213 @@ class BatchedVecEnv(VecEnv):
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         out = []
         for w, pos in self._targets(indices):
-            self.remotes[w].send(("get_attr", attr_name))
-            vals = self.remotes[w].recv()
+            vals = self._call(w, "get_attr", attr_name)
             out.extend(vals[p] for p in pos)
         return out
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
         for w, pos in self._targets(indices):
-            self.remotes[w].send(("set_attr", (attr_name, value, pos)))
-            self.remotes[w].recv()
+            self._call(w, "set_attr", attr_name, value, pos)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
         out = []
         for w, pos in self._targets(indices):
-            self.remotes[w].send(("env_method", (method_name, method_args, method_kwargs)))
-            vals = self.remotes[w].recv()
+            vals = self._call(w, "env_method", method_name, method_args, method_kwargs)
             out.extend(vals[p] for p in pos)
         return out
 
+    def worker_pids(self) -> list[int]:
+        """The process id of each worker (a Ray actor's, on its node)."""
+        return [self._call(w, "pid") for w in range(self.processes)]
+
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [False] * len(self._get_indices(indices))
+
+
+class BatchedVecEnv(_SlotVecEnv):
+    """``n_envs`` merge scenarios for stable-baselines3, ``processes`` local SUMO processes × ``n_envs/processes``
+    scenarios (0 = one process per core: :func:`split_envs`), over pipes. ``env_kwargs``: those of
+    ``DenseMerge-v0``."""
+
+    def __init__(self, n_envs: int, env_kwargs: dict[str, Any] | None = None, processes: int = 0,
+                 start_method: str = "forkserver") -> None:
+        self._ctx = mp.get_context(start_method)
+        self.remotes: list = []
+        self.procs: list = []
+        self._sent: list[bool] = []
+        super().__init__(n_envs, env_kwargs, processes)
+
+    def _start(self, w: int) -> None:
+        remote, work_remote = self._ctx.Pipe()
+        make = CloudpickleWrapper(_MakeServer(self.per_process, self.env_kwargs))
+        proc = self._ctx.Process(target=_worker, args=(work_remote, remote, make), daemon=True)
+        proc.start()
+        work_remote.close()
+        if w < len(self.remotes):
+            self.remotes[w], self.procs[w] = remote, proc
+        else:
+            self.remotes.append(remote)
+            self.procs.append(proc)
+
+    def _replace(self, w: int) -> None:
+        reap_worker(self.procs[w], self.remotes[w])
+        self._start(w)
+
+    def _call(self, w: int, cmd: str, *args):
+        self.remotes[w].send((cmd, args))
+        return self.remotes[w].recv()
+
+    def _call_all(self, cmd: str, args: list[tuple]) -> list:
+        for remote, a in zip(self.remotes, args, strict=True):  # every worker at work at once
+            remote.send((cmd, a))
+        return [remote.recv() for remote in self.remotes]
+
+    def _send_steps(self, chunks: list) -> None:
+        self._sent = send_steps(self.remotes, chunks)
+
+    def _receive_steps(self, lost) -> list:
+        return receive_steps(self.remotes, self._sent, lost)
+
+    def _stop_workers(self) -> None:
+        close_workers(self.remotes, self.procs, self.waiting)
+
+
+class RayVecEnv(_SlotVecEnv):
+    """``n_envs`` merge scenarios for stable-baselines3 in ``actors`` Ray actors × ``n_envs/actors`` scenarios
+    (0 = as many as this machine has cores: :func:`split_envs`), each actor a :class:`SlotServer` asked one
+    round trip per step. ``address``: a running cluster (``auto``, ``HOST:PORT``); none starts Ray on this
+    machine. ``timeout_s``: a step that does not come back in this long means the cluster is gone
+    (:class:`BackendLost`)."""
+
+    def __init__(self, n_envs: int, env_kwargs: dict[str, Any] | None = None, actors: int = 0,
+                 address: str | None = None, timeout_s: float = 300.0) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise UserError("--backend ray needs Ray: pip install 'densesumo[ray]'") from None
+        self._ray = ray
+        self._owns_ray = not ray.is_initialized()
+        if self._owns_ray:
+            try:
+                ray.init(address=address or None, include_dashboard=False, log_to_driver=False,
+                         namespace=RAY_NAMESPACE)
+            except ConnectionError as exc:
+                raise UserError(f"--address {address}: no Ray cluster answers there ({exc})") from None
+        self._server = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(SlotServer)
+        self.timeout_s = float(timeout_s)
+        self.actors: list = []
+        self._refs: list = []
+        self._tag = f"{os.getpid()}-{id(self):x}"
+        self._started = 0
+        self._respawned: dict[int, tuple] = {}
+        """Workers replaced between two steps: their new actors' first observations, for the next step."""
+        super().__init__(n_envs, env_kwargs, actors)
+
+    def _start(self, w: int) -> None:
+        # named (namespace RAY_NAMESPACE), so another driver can find the actors: ray.util.list_named_actors()
+        self._started += 1
+        name = f"densesumo-train-{self._tag}-w{w}-{self._started}"
+        actor = self._server.options(name=name).remote(self.per_process, self.env_kwargs)
+        if w < len(self.actors):
+            self.actors[w] = actor
+        else:
+            self.actors.append(actor)
+
+    def _replace(self, w: int) -> None:
+        try:
+            self._ray.kill(self.actors[w], no_restart=True)
+        except Exception:  # already gone
+            pass
+        self._start(w)
+
+    def _get(self, refs):
+        from ray.exceptions import GetTimeoutError, RayActorError
+
+        try:
+            return self._ray.get(refs, timeout=self.timeout_s)
+        except RayActorError:
+            raise
+        except GetTimeoutError:
+            raise BackendLost(f"the Ray cluster did not answer a step in {self.timeout_s:.0f} s: training stops "
+                              f"with its checkpoint (resume with --resume, on any backend)") from None
+        except Exception as exc:  # the head or the connection to it is gone
+            if type(exc).__module__.startswith("ray"):
+                raise BackendLost(f"the Ray cluster went away ({type(exc).__name__}): training stops with its "
+                                  f"checkpoint (resume with --resume, on any backend)") from None
+            raise
+
+    def _call(self, w: int, cmd: str, *args):
+        return self._call_all_of([w], cmd, [args])[0]
+
+    def _call_all(self, cmd: str, args: list[tuple]) -> list:
+        return self._call_all_of(range(self.processes), cmd, args)
+
+    def _call_all_of(self, workers, cmd: str, args: list[tuple]) -> list:
+        from ray.exceptions import RayActorError
+
+        workers = list(workers)
+        refs = [getattr(self.actors[w], cmd).remote(*a) for w, a in zip(workers, args, strict=True)]
+        out = []
+        for w, a, ref in zip(workers, args, refs, strict=True):
+            try:
+                out.append(self._get(ref))
+                continue
+            except RayActorError:
+                pass
+            # died between two steps: replaced now; unless this is a reset, its episodes under way are reported
+            # lost at the next step (_respawned), and the call goes to the new actor
+            if cmd == "reset":
+                self._replace(w)
+            else:
+                self._respawned[w] = self._respawn(w)
+            try:
+                out.append(self._get(getattr(self.actors[w], cmd).remote(*a)))
+            except RayActorError:
+                raise BackendLost(f"Ray actor {w} died twice during {cmd!r}") from None
+        return out
+
+    def _send_steps(self, chunks: list) -> None:
+        self._refs = [None if w in self._respawned else a.step.remote(c)
+                      for w, (a, c) in enumerate(zip(self.actors, chunks, strict=True))]
+
+    def _receive_steps(self, lost) -> list:
+        from ray.exceptions import RayActorError
+
+        refs, self._refs = self._refs, []
+        if None not in refs:
+            try:
+                return self._get(refs)  # every actor's step in one wait (the usual case)
+            except RayActorError:
+                pass
+        out = []
+        for w, ref in enumerate(refs):
+            try:
+                if ref is None:  # replaced since the last step: its episodes are lost, its new ones begun
+                    raise RayActorError()
+                out.append(self._get(ref))
+            except RayActorError:
+                out.append(lost(w))
+        return out
+
+    def _respawn(self, w: int):
+        if w in self._respawned:
+            return self._respawned.pop(w)
+        return super()._respawn(w)
+
+    def _stop_workers(self) -> None:
+        for a in self.actors:
+            try:
+                a.close.remote()
+            except Exception:  # the cluster is gone
+                pass
+        for a in self.actors:
+            try:
+                self._ray.kill(a, no_restart=True)
+            except Exception:
+                pass
+        if self._owns_ray:  # started here for this env: nothing of it outlives the run
+            self._ray.shutdown()
+
+
+RAY_NAMESPACE = "densesumo"
+"""The Ray namespace of the training actors (so another driver can find one by name: the actor-kill test)."""

@@ -69,18 +69,21 @@ def test_each_env_plays_the_single_envs_episodes_in_sb3s_conventions():
 
 @pytest.mark.slow
 def test_a_killed_worker_loses_its_episodes_and_the_run_goes_on():
-    venv = BatchedVecEnv(4, KWARGS, processes=2)
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    inner = BatchedVecEnv(4, KWARGS, processes=2)
+    venv = VecMonitor(inner, info_keywords=("is_success", "time_to_merge"))  # as densesumo train logs episodes
     try:
         venv.reset()
         actions = np.zeros((4, 2), dtype=np.float32)
         venv.step(actions)
-        victim = venv.procs[1]
+        victim = inner.procs[1]
         os.kill(victim.pid, signal.SIGKILL)
         victim.join(timeout=10)
         obs, rewards, dones, infos = venv.step(actions)
         assert list(dones[2:]) == [True, True] and all(i.get("lost_episode") for i in infos[2:])
         assert rewards[2] == 0.0 and not any(i.get("lost_episode") for i in infos[:2])
-        assert venv.lost_episodes == 2 and venv.procs[1].pid != victim.pid
+        assert inner.lost_episodes == 2 and inner.procs[1].pid != victim.pid
         for _ in range(3):
             obs, rewards, dones, infos = venv.step(actions)
         assert obs["grid"].shape == (4, 4, 3, 101) and not any(i.get("lost_episode") for i in infos)

@@ -28,6 +28,8 @@ class TrainConfig:
     """``batched``: ``processes`` SUMO processes × ``n_envs / processes`` scenarios each (``densesumo.sb3``);
     ``subproc``: one process per env (SB3's ``SubprocVecEnv``, the backend before issue 10)."""
     processes: int = 0
+    address: str = ""
+    """The Ray cluster of the ``ray`` backend (``auto``, ``HOST:PORT``); empty: Ray started on this machine."""
     """Worker processes of the batched backend; 0 = one per core (``densesumo.sb3.split_envs``)."""
     n_steps: int = 128
     n_minibatches: int = 4

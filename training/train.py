@@ -53,7 +53,7 @@ def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool | str, rank: int, s
     return _make
 
 
-BACKENDS = ("batched", "subproc")
+BACKENDS = ("batched", "ray", "subproc")
 
 
 def build_vec_env(cfg: TrainConfig, seed: int):
@@ -61,6 +61,11 @@ def build_vec_env(cfg: TrainConfig, seed: int):
         from densesumo.sb3 import BatchedVecEnv
 
         return BatchedVecEnv(cfg.n_envs, dict(cfg.env, curriculum=cfg.curriculum), processes=cfg.processes)
+    if cfg.backend == "ray":
+        from densesumo.sb3 import RayVecEnv
+
+        return RayVecEnv(cfg.n_envs, dict(cfg.env, curriculum=cfg.curriculum), actors=cfg.processes,
+                         address=cfg.address or None)
     if cfg.backend != "subproc":
         raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)}")
     from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -334,6 +339,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from densesumo.policies import BetaPolicy, count_parameters
+    from densesumo.sb3 import BackendLost
 
     th.set_num_threads(1)
     if resume:
@@ -397,14 +403,14 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     model.set_logger(logger)
     remaining = cfg.total_steps - model.num_timesteps
     t0, n0 = time.time(), model.num_timesteps
-    interrupted: KeyboardInterrupt | None = None
+    interrupted: BaseException | None = None
     previous = _checkpoint_on_sigterm()
     try:
         if remaining > 0:
             model.learn(remaining, callback=make_callback(cfg, run_dir), reset_num_timesteps=False,
                         progress_bar=on_tty)
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was learnt as a checkpoint, resumable
-        interrupted = exc
+    except (KeyboardInterrupt, BackendLost) as exc:  # Ctrl-C, SIGTERM, a Ray cluster gone: keep what was learnt
+        interrupted = exc                               # as a checkpoint, resumable
         ck = run_dir / "checkpoints"
         ck.mkdir(exist_ok=True)
         model.save(ck / f"model_{model.num_timesteps}_steps.zip")
@@ -418,7 +424,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
         print(f"{model.num_timesteps} steps, {rate:.0f} env steps/s this segment")
         venv.close()
     if interrupted is not None:
-        raise interrupted  # after the checkpoint: the command exits 130 (Ctrl-C) or 143 (SIGTERM)
+        raise interrupted  # after the checkpoint: exit 130 (Ctrl-C), 143 (SIGTERM) or 2 (the Ray cluster gone)
     model.save(run_dir / "model.zip")
     norm = model.get_vec_normalize_env()
     if norm is not None:
@@ -428,13 +434,14 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
 
 def _check_split(cfg: TrainConfig) -> None:
     """Refuse a batched split that cannot be made (before the run folder exists)."""
-    if cfg.backend == "batched":
+    if cfg.backend in ("batched", "ray"):
         from densesumo.sb3 import split_envs
 
         try:
             split_envs(cfg.n_envs, cfg.processes)
         except ValueError as exc:
-            raise UserError(f"--processes/--n-envs: {exc}") from None
+            what = "--actors" if cfg.backend == "ray" else "--processes"
+            raise UserError(f"{what}/--n-envs: {exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -447,9 +454,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-envs", type=int, help="scenarios stepped in parallel (default 8)")
     p.add_argument("--backend", choices=BACKENDS,
                    help="batched (default): a few SUMO processes, each stepping several scenarios in one "
-                        "simulation; subproc: one process per scenario (SB3 SubprocVecEnv)")
+                        "simulation; ray: the same workers as Ray actors, on this machine or a cluster "
+                        "(docs/training.md); subproc: one process per scenario (SB3 SubprocVecEnv)")
     p.add_argument("--processes", type=int,
                    help="worker processes of the batched backend (default: one per core; must divide --n-envs)")
+    p.add_argument("--actors", type=int,
+                   help="Ray actors of the ray backend, each one SUMO of --n-envs/--actors scenarios (default: one "
+                        "per core of this machine; must divide --n-envs)")
+    p.add_argument("--address", help="the Ray cluster of the ray backend: auto or HOST:PORT (default: start Ray here)")
     p.add_argument("--seed", type=int)
     p.add_argument("--curriculum", nargs="?", const="authors", choices=["authors", "fig4"],
                    help="resample the scenario each reset: 'authors' (the default of the bare flag: N ~ U{10..60}, "
@@ -477,9 +489,11 @@ def main(argv: list[str] | None = None) -> int:
             raise UserError(f"--resume {args.resume}: config.json is not a densesumo run config ({exc})") from None
         if args.total_steps:
             cfg = cfg.replace(total_steps=args.total_steps)
-        if args.backend or args.processes is not None:
+        if args.backend or args.processes is not None or args.actors is not None or args.address is not None:
+            workers = args.actors if args.actors is not None else args.processes  # (the same field)
             cfg = cfg.replace(backend=args.backend or cfg.backend,
-                              processes=cfg.processes if args.processes is None else args.processes)
+                              processes=cfg.processes if workers is None else workers,
+                              address=cfg.address if args.address is None else args.address)
         _check_split(cfg)
         train(cfg, args.resume, resume=True, fresh_normalizer=args.fresh_normalizer)
         return 0
@@ -487,7 +501,8 @@ def main(argv: list[str] | None = None) -> int:
     overrides = {k: v for k, v in dict(total_steps=args.total_steps, n_envs=args.n_envs, seed=args.seed,
                                        checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
                                        eval_episodes=args.eval_episodes, init_from=args.init_from,
-                                       backend=args.backend, processes=args.processes).items()
+                                       backend=args.backend, address=args.address,
+                                       processes=args.actors if args.actors is not None else args.processes).items()
                  if v is not None}
     if args.curriculum:
         overrides["curriculum"] = args.curriculum

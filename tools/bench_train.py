@@ -1,0 +1,64 @@
+#!/usr/bin/env python3
+"""Training throughput of the backends, side by side: env steps/s of ``densesumo train`` (update included).
+
+    python tools/bench_train.py --backends batched ray --steps 16384 --repeats 3
+
+Each run is ``densesumo train --preset PRESET --total-steps STEPS`` in a fresh process and a temporary run
+folder, without validation or periodic checkpoints, and reports the rate ``densesumo train`` prints for the
+segment (SB3's learning loop from its first step to its last: rollouts and PPO updates; not the start-up of
+the workers or of Ray). The backends run alternately, so a drift of this VM's speed hits each alike; the
+median of each and its ratio to the first backend's are printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+RATE = re.compile(r"(\d+) steps, (\d+) env steps/s this segment")
+
+
+def run(backend: str, preset: str, steps: int, extra: list[str]) -> float:
+    with tempfile.TemporaryDirectory(prefix="densesumo_bench_train_") as tmp:
+        cmd = [sys.executable, "-m", "densesumo", "train", "--preset", preset, "--total-steps", str(steps),
+               "--eval-every", str(10**9), "--checkpoint-every", str(10**9), "--backend", backend,
+               "--run-dir", str(Path(tmp) / "run"), *extra]
+        out = subprocess.run(cmd, capture_output=True, text=True)
+        m = RATE.findall(out.stdout)
+        if out.returncode != 0 or not m:
+            tail = out.stdout[-1500:] + out.stderr[-1500:]
+            sys.exit(f"bench_train: {backend} failed (exit {out.returncode}):\n{tail}")
+        return float(m[-1][1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--backends", nargs="+", default=["batched", "ray"], choices=["batched", "ray", "subproc"])
+    p.add_argument("--preset", default="paper-e1")
+    p.add_argument("--steps", type=int, default=16384)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--workers", type=int, default=2, help="--processes / --actors of each backend")
+    args = p.parse_args(argv)
+    rates: dict[str, list[float]] = {b: [] for b in args.backends}
+    for r in range(args.repeats):
+        for b in args.backends:
+            extra = {"batched": ["--processes", str(args.workers)], "ray": ["--actors", str(args.workers)]}.get(b, [])
+            rates[b].append(run(b, args.preset, args.steps, extra))
+            print(f"round {r + 1}: {b} {rates[b][-1]:.0f} env steps/s", flush=True)
+    first = statistics.median(rates[args.backends[0]])
+    print(f"\n{args.preset}, {args.steps} steps a run, {args.repeats} runs each, alternating")
+    print("| backend | env steps/s (each run) | median | median / " + args.backends[0] + " |")
+    print("|---|---|---|---|")
+    for b, rs in rates.items():
+        med = statistics.median(rs)
+        print(f"| `--backend {b}` | {' · '.join(f'{x:.0f}' for x in rs)} | {med:.0f} | {med / first:.2f}× |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
