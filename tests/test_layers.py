@@ -46,7 +46,7 @@ def layer(name: str) -> int:
         return 3
     if short.startswith("evaluation"):
         return 4
-    if short in ("cli", "demo"):
+    if short in ("cli", "demo", "__main__"):
         return 5
     raise AssertionError(f"{name}: no layer; add it to tests/test_layers.py")
 
