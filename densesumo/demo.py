@@ -14,9 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-from densesumo.net import REPO_ROOT
+from densesumo.paths import output_root, shipped
 
-SHIPPED_E1 = REPO_ROOT / "models" / "paper-e1" / "model.zip"
+SHIPPED_E1 = shipped("models/paper-e1/model.zip")
 
 
 def merging_seed(rows_csv: Path, policy: str, tries: int = 30) -> int:
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
-    out = args.out or REPO_ROOT / "results" / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = args.out or output_root() / "results" / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     if SHIPPED_E1.is_file():
         ppo = f"ppo:{SHIPPED_E1}"
     else:

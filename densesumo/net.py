@@ -12,8 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from densesumo.paths import data_root
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_NET_DIR = REPO_ROOT / "sumo_nets"
+"""The folder above the package (the checkout, when running from one; ``densesumo.paths``)."""
+DEFAULT_NET_DIR = data_root() / "sumo_nets"
 APPROACH, EXIT = "approach", "exit"
 
 

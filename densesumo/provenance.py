@@ -9,16 +9,19 @@ import platform
 import subprocess
 from importlib import metadata
 
-from densesumo.net import REPO_ROOT
+from densesumo.paths import CHECKOUT
 
 PACKAGES = ("densesumo", "eclipse-sumo", "libsumo", "sumolib", "gymnasium", "stable-baselines3", "torch", "numpy")
 
 
 def git_commit() -> str:
-    """HEAD of the checkout, with ``-dirty`` if tracked files differ from it ("unknown" outside git)."""
+    """HEAD of the checkout, with ``-dirty`` if tracked files differ from it ("unknown" outside git, or for an
+    installed package: then the package version in ``package_versions`` says what ran)."""
+    if CHECKOUT is None:
+        return "unknown"
     try:
-        out = subprocess.run(["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
-        dirty = subprocess.run(["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--untracked-files=no"],
+        out = subprocess.run(["git", "-C", str(CHECKOUT), "rev-parse", "HEAD"], capture_output=True, text=True)
+        dirty = subprocess.run(["git", "-C", str(CHECKOUT), "status", "--porcelain", "--untracked-files=no"],
                                capture_output=True, text=True).stdout.strip()
     except OSError:
         return "unknown"

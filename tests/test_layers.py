@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS = {
     0: ("densesumo", "errors", "stats", "atomic", "seeds", "provenance", "config", "experiments", "geometry",
-        "kernels", "state", "snapshot", "fault", "ego", "net"),
+        "kernels", "state", "snapshot", "fault", "ego", "net", "paths"),
     1: ("scenario", "drivers", "episode", "reward", "observation", "render", "sim", "traffic", "world", "batch",
         "safety"),
     2: ("env", "vector", "rollout", "ceiling", "fingerprint", "golden", "actor", "policies", "sb3", "vec"),

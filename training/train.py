@@ -29,6 +29,7 @@ from densesumo import BENCHMARK_VERSION
 from densesumo.atomic import write_text
 from densesumo.errors import Stopped, UserError
 from densesumo.evaluation.lock import FolderLock
+from densesumo.paths import output_root, shipped
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
 from training.safe_load import (
@@ -38,8 +39,6 @@ from training.safe_load import (
     ppo_custom_objects,
     save_normaliser,
 )
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool | str, rank: int, seed: int):
@@ -444,6 +443,14 @@ def _check_split(cfg: TrainConfig) -> None:
             raise UserError(f"{what}/--n-envs: {exc}") from None
 
 
+def _model_file(path: str | None) -> str | None:
+    """``--init-from``: a shipped model may be named as in the repository (``models/paper-e1/model.zip``) from any
+    working directory (``densesumo.paths``)."""
+    if path and not Path(path).is_file() and not Path(path).is_absolute() and shipped(path).is_file():
+        return str(shipped(path))
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -500,7 +507,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = PRESETS[args.preset]
     overrides = {k: v for k, v in dict(total_steps=args.total_steps, n_envs=args.n_envs, seed=args.seed,
                                        checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
-                                       eval_episodes=args.eval_episodes, init_from=args.init_from,
+                                       eval_episodes=args.eval_episodes, init_from=_model_file(args.init_from),
                                        backend=args.backend, address=args.address,
                                        processes=args.actors if args.actors is not None else args.processes).items()
                  if v is not None}
@@ -521,7 +528,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 <= cfg.seed < 2**31:
         raise UserError(f"--seed {cfg.seed}: must be from 0 to 2**31 - 1")
     _check_split(cfg)
-    run_dir = args.run_dir or REPO / "runs" / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir = args.run_dir or output_root() / "runs" / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         path = train(cfg, run_dir)
     except FileExistsError as exc:

@@ -37,9 +37,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from densesumo.errors import UserError
-from densesumo.net import REPO_ROOT
+from densesumo.paths import shipped
 
-DEFAULT_PREDICTOR = REPO_ROOT / "models" / "predictor" / "predictor.pt"
+DEFAULT_PREDICTOR = shipped("models/predictor/predictor.pt")
 TRUST_MODEL_FILES = "DENSESUMO_TRUST_MODEL_FILES"
 """Set to 1 by ``--trust-model-files`` (and inherited by the command's workers): ``sb3:PATH`` may unpickle."""
 
@@ -86,8 +86,8 @@ class PPOPolicy:
 
 def _model_path(path: str | Path) -> Path:
     path = Path(path)
-    if not path.is_file() and not path.is_absolute() and (REPO_ROOT / path).is_file():
-        path = REPO_ROOT / path  # a shipped model named relative to the checkout, from any working directory
+    if not path.is_file() and not path.is_absolute() and shipped(path).is_file():
+        path = shipped(path)  # a shipped model named as in the repository, from any working directory
     if not path.is_file():
         raise UserError(f"PPO model {path} not found: give the path of a model.zip, e.g. models/paper-e1/model.zip")
     return path
