@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,68 @@ from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, Ve
 
 from densesumo.batch import NET_COPIES
 from densesumo.errors import UserError
-from densesumo.vec import close_workers, reap_worker, receive_steps, send_steps
+
+_DEAD = (EOFError, ConnectionResetError, BrokenPipeError)
+"""What a pipe to a dead worker raises."""
+
+
+def send_steps(remotes, actions) -> list[bool]:
+    """Send each worker its ``("step", action)``; False where the worker is dead (``receive_steps`` replaces it)."""
+    sent = []
+    for remote, action in zip(remotes, actions, strict=True):
+        try:
+            remote.send(("step", action))
+            sent.append(True)
+        except _DEAD:
+            sent.append(False)
+    return sent
+
+
+def receive_steps(remotes, sent: list[bool], lost: Callable[[int], object]) -> list:
+    """Each worker's reply to ``send_steps``; for a dead worker ``i``, ``lost(i)`` (which replaces it)."""
+    results = []
+    for i, remote in enumerate(remotes):
+        try:
+            if not sent[i]:
+                raise EOFError
+            results.append(remote.recv())
+        except _DEAD:
+            results.append(lost(i))
+    return results
+
+
+def reap_worker(process, remote) -> None:
+    """Make sure a worker being replaced is gone, and close its pipe."""
+    if process.is_alive():
+        process.kill()
+    process.join(timeout=5)
+    try:
+        remote.close()
+    except OSError:
+        pass
+
+
+def close_workers(remotes, processes, waiting: bool) -> None:
+    """Close the live workers of a subprocess vector env; dead ones are only reaped (no respawn on the way
+    out). ``waiting``: a step was sent and not received yet."""
+    if waiting:  # a step under way: take its replies, but only those still to come (an interrupt may have come
+        for remote in remotes:  # after some were received: a blocking recv would then wait for ever)
+            try:
+                if remote.poll(10):
+                    remote.recv()
+            except _DEAD:
+                pass
+    for remote in remotes:
+        try:
+            remote.send(("close", None))
+        except _DEAD:
+            pass
+    for process in processes:
+        process.join(timeout=10)
+        if process.is_alive():
+            process.kill()
+    for remote in remotes:
+        remote.close()
 
 
 def split_envs(n_envs: int, processes: int = 0) -> tuple[int, int]:

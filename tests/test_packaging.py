@@ -23,9 +23,16 @@ def test_the_package_list_names_every_package():
 
 @pytest.mark.slow
 def test_a_built_wheel_runs_the_demo_from_another_folder(tmp_path):
-    wheel_dir = tmp_path / "wheel"
+    import shutil
+
+    src, wheel_dir = tmp_path / "src", tmp_path / "wheel"  # a copy: no build/ of an earlier build can leak in
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO_ROOT / name, src / name)
+    for name in ("densesumo", "training", "sumo_nets", "models"):
+        shutil.copytree(REPO_ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
-                    str(wheel_dir), str(REPO_ROOT)], check=True, capture_output=True)
+                    str(wheel_dir), str(src)], check=True, capture_output=True)
     (wheel,) = wheel_dir.glob("densesumo-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "densesumo/data/sumo_nets/merge_3lane_x16.net.xml" in names

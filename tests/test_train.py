@@ -110,15 +110,20 @@ def test_user_errors_of_train_leave_nothing_behind(tmp_path):
 
 
 @pytest.mark.slow
-def test_both_backends_train_and_the_batched_policy_evaluates(tmp_path):
-    """The subprocess backend still trains; a policy trained on the batched one (the default) is evaluated by
-    ``densesumo evaluate`` like any other."""
+def test_a_batched_policy_evaluates_and_a_subproc_run_resumes_batched(tmp_path):
+    """A policy trained on the batched backend is evaluated by ``densesumo evaluate`` like any other; a run of
+    the removed one-process-per-env backend is refused with what to do."""
     from densesumo.evaluation.cli import main as evaluate
 
-    sub, bat = tmp_path / "subproc", tmp_path / "batched"
-    assert main(["--preset", "smoke", "--run-dir", str(sub), "--total-steps", "512", "--backend", "subproc"]) == 0
+    bat = tmp_path / "batched"
     assert main(["--preset", "smoke", "--run-dir", str(bat), "--total-steps", "512", "--processes", "1"]) == 0
-    assert json.loads((sub / "config.json").read_text())["config"]["backend"] == "subproc"
+    old = tmp_path / "old"
+    old.mkdir()
+    meta = json.loads((bat / "config.json").read_text())
+    meta["config"]["backend"] = "subproc"
+    (old / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(UserError, match="--backend batched"):
+        main(["--resume", str(old)])
     cfg = json.loads((bat / "config.json").read_text())["config"]
     assert (cfg["backend"], cfg["processes"]) == ("batched", 1)
     out = tmp_path / "eval"

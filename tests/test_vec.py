@@ -1,8 +1,5 @@
-"""Vector envs: SB3 SubprocVecEnv / gymnasium AsyncVectorEnv with spawn and forkserver; a killed
-worker is replaced and its episode reported lost."""
-
-import os
-import signal
+"""The env in gymnasium's own AsyncVectorEnv (spawn and forkserver): each worker plays the single env's episode.
+(densesumo's vector envs: tests/test_batch.py, tests/test_sb3.py, tests/test_train_ray.py.)"""
 
 import gymnasium as gym
 import numpy as np
@@ -49,51 +46,3 @@ def test_gymnasium_async_vector_env(method):
                     break
         finally:
             env.close()
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("method", ["spawn", "forkserver"])
-def test_sb3_subproc_vec_env_restarts_a_killed_worker(method):
-    from densesumo.vec import RestartingSubprocVecEnv
-
-    venv = RestartingSubprocVecEnv([make(), make()], start_method=method)
-    try:
-        venv.seed(3)
-        venv.reset()
-        actions = np.zeros((2, 2), dtype=np.float32)
-        venv.step(actions)
-        victim = venv.processes[1]
-        os.kill(victim.pid, signal.SIGKILL)
-        victim.join(timeout=10)
-        obs, rewards, dones, infos = venv.step(actions)
-        assert dones[1] and infos[1].get("lost_episode") and rewards[1] == 0.0
-        assert not infos[0].get("lost_episode")
-        assert venv.lost_episodes == 1 and venv.processes[1].pid != victim.pid
-        for _ in range(3):  # the run goes on, on both workers
-            obs, rewards, dones, infos = venv.step(actions)
-        assert obs["grid"].shape == (2, 4, 3, 101) and not any(i.get("lost_episode") for i in infos)
-    finally:
-        venv.close()
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("method", ["spawn", "forkserver"])
-def test_gymnasium_async_vector_env_restarts_a_killed_worker(method):
-    from densesumo.vec import RestartingAsyncVectorEnv
-
-    venv = RestartingAsyncVectorEnv([make(), make()], context=method)
-    try:
-        venv.reset(seed=[1, 2])
-        actions = np.zeros((2, 2), dtype=np.float32)
-        venv.step(actions)
-        victim = venv.processes[0]
-        os.kill(victim.pid, signal.SIGKILL)
-        victim.join(timeout=10)
-        obs, r, term, trunc, info = venv.step(actions)
-        assert trunc[0] and r[0] == 0.0 and info["lost_episode"][0] and not info["_lost_episode"][1]
-        assert venv.lost_episodes == 1 and venv.processes[0].pid != victim.pid
-        for _ in range(3):
-            obs, r, term, trunc, info = venv.step(actions)
-        assert obs["grid"].shape == (2, 4, 3, 101) and np.isfinite(r).all()
-    finally:
-        venv.close()

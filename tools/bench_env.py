@@ -2,7 +2,7 @@
 """Env speed: the env step against the bare SUMO floor, K scenarios per SUMO, and PPO's fps (issues 3, 10).
 
     python tools/bench_env.py                          # N = 15, 60, 100; 2000 steps each
-    python tools/bench_env.py --n 60 --vector 1 4 16 --floor 1 16 --ppo 16384
+    python tools/bench_env.py --n 60 --vector 1 4 16 --floor 1 16
 
 For each N, in one process and one run (this VM is noisy: compare the ratio, not absolute numbers):
 - ``sumo``: the ego's moveToXY + setSpeed sync, simulationStep and the getters of every vehicle of the
@@ -15,8 +15,8 @@ and a per-step breakdown of the env step. Episodes are reset as they end (resets
 for the step alone, + the K ego syncs, + the getters of all vehicles. ``--vector 1 4 16``: ``DenseMergeVec-v0``
 at N = 60, µs per scenario-step with random actions over ``--steps`` steps of every slot (so that each slot
 lives through several episodes: autoresets included at their own rate), beside the single env and the
-floor. ``--ppo STEPS``: SB3 PPO with the paper-e1 preset for STEPS steps with ``--backend subproc`` and
-``batched``, side by side (SB3's own ``time/fps``, the update included). ``--phases 16``: the vector env's
+floor. (Training throughput, the PPO update
+included: ``tools/bench_train.py``.) ``--phases 16``: the vector env's
 step at K = 16 phase by phase (each phase's function wrapped with a timer; the read includes the getters,
 the drivers' phases are timed inside the drivers layer). ``--net-copies 32 --vector 16 32``
 times K = 32 on a 32-copy net (``tools/make_net.py --lanes 3 --copies 32`` first; not committed: K = 16 is
@@ -308,31 +308,6 @@ def bench_interleaved(k: int, rounds: int, block: int, seed: int = 0) -> dict[st
     return out
 
 
-def bench_ppo(steps: int, repeats: int = 1) -> dict[str, list[float]]:
-    """SB3 PPO fps with the paper-e1 preset for each backend (SB3's time/fps over the whole run), ``repeats``
-    times, alternating the order (the VM's speed drifts)."""
-    import contextlib
-    import csv
-    import io
-    import tempfile
-    from pathlib import Path
-
-    from training.presets import PRESETS
-    from training.train import train
-
-    fps: dict[str, list[float]] = {"subproc": [], "batched": []}
-    for r in range(repeats):
-        for backend in ("subproc", "batched") if r % 2 == 0 else ("batched", "subproc"):
-            with tempfile.TemporaryDirectory(prefix="bench_ppo_") as tmp:
-                cfg = PRESETS["paper-e1"].replace(total_steps=steps, backend=backend, checkpoint_every=10 ** 9,
-                                                  eval_every=10 ** 9)
-                with contextlib.redirect_stdout(io.StringIO()):  # SB3's tables: the fps is read from the csv
-                    train(cfg, Path(tmp) / "run", progress=False)
-                rows = list(csv.DictReader((Path(tmp) / "run" / "progress.csv").open()))
-                fps[backend].append(float(rows[-1]["time/fps"]))
-    return fps
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n", type=int, nargs="+", default=[15, 60, 100], help="vehicles (N)")
@@ -344,8 +319,6 @@ def main(argv: list[str] | None = None) -> int:
                         "e.g. 32 to time K = 32")
     p.add_argument("--phases", type=int, default=None, metavar="K",
                    help="also time each phase of the vector env's step at K scenarios")
-    p.add_argument("--ppo", type=int, default=0, metavar="STEPS", help="also time PPO training, both backends")
-    p.add_argument("--ppo-repeats", type=int, default=1, help="PPO runs per backend (alternating order)")
     p.add_argument("--interleave", type=int, nargs="*", default=None, metavar="K",
                    help="the env against its floor in alternating blocks on one SUMO (0: the single env, K ≥ 1: "
                         "the vector env with K slots); --rounds blocks of --block scenario-steps each")
@@ -403,14 +376,6 @@ def main(argv: list[str] | None = None) -> int:
               f"| µs per scenario-step |\n|---|---|")
         for label, us in phases.items():
             print(f"| {label} | {us:.1f} |")
-    if args.ppo:
-        fps = bench_ppo(args.ppo, args.ppo_repeats)
-        print(f"\n| PPO, paper-e1 preset, {args.ppo} steps | fps (each run) |\n|---|---|")
-        for backend, f in fps.items():
-            print(f"| --backend {backend} | {' · '.join(f'{v:.0f}' for v in f)} |")
-        ratios = [b / s for b, s in zip(fps["batched"], fps["subproc"], strict=True)]
-        print(f"| batched / subproc, each pair | {' · '.join(f'{r:.2f}×' for r in ratios)} "
-              f"(median {float(np.median(ratios)):.2f}×) |")
     return 0
 
 

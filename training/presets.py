@@ -26,7 +26,7 @@ class TrainConfig:
     n_envs: int = 8
     backend: str = "batched"
     """``batched``: ``processes`` SUMO processes × ``n_envs / processes`` scenarios each (``densesumo.sb3``);
-    ``subproc``: one process per env (SB3's ``SubprocVecEnv``, the backend before issue 10)."""
+    ``ray``: the same workers as Ray actors (``densesumo.sb3.RayVecEnv``)."""
     processes: int = 0
     address: str = ""
     """The Ray cluster of the ``ray`` backend (``auto``, ``HOST:PORT``); empty: Ray started on this machine."""

@@ -40,22 +40,10 @@ from training.safe_load import (
     save_normaliser,
 )
 
-
-def make_env_fn(env_kwargs: dict[str, Any], curriculum: bool | str, rank: int, seed: int):
-    def _make():
-        import gymnasium as gym
-
-        import densesumo  # noqa: F401  (registers the env inside the worker)
-
-        return gym.make("densesumo/DenseMerge-v0", curriculum=curriculum, **env_kwargs)
-
-    return _make
+BACKENDS = ("batched", "ray")
 
 
-BACKENDS = ("batched", "ray", "subproc")
-
-
-def build_vec_env(cfg: TrainConfig, seed: int):
+def build_vec_env(cfg: TrainConfig):
     if cfg.backend == "batched":
         from densesumo.sb3 import BatchedVecEnv
 
@@ -65,16 +53,7 @@ def build_vec_env(cfg: TrainConfig, seed: int):
 
         return RayVecEnv(cfg.n_envs, dict(cfg.env, curriculum=cfg.curriculum), actors=cfg.processes,
                          address=cfg.address or None)
-    if cfg.backend != "subproc":
-        raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)}")
-    from stable_baselines3.common.vec_env import SubprocVecEnv
-
-    from densesumo.vec import RestartingSubprocVecEnv
-
-    fns = [make_env_fn(cfg.env, cfg.curriculum, i, seed) for i in range(cfg.n_envs)]
-    if cfg.n_envs == 1:
-        return SubprocVecEnv(fns, start_method="forkserver")
-    return RestartingSubprocVecEnv(fns, start_method="forkserver")
+    raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)}")
 
 
 def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int], slots: int = 16) -> dict[str, float]:
@@ -353,8 +332,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
         write_text(run_dir / "config.json", json.dumps(meta, indent=2))
 
     segment = len(list(run_dir.glob("*monitor.csv")))
-    seed = cfg.seed + 7919 * segment  # a resumed segment gets fresh training episodes
-    venv = build_vec_env(cfg, seed)
+    venv = build_vec_env(cfg)
+    venv.seed(cfg.seed + 7919 * segment)  # a resumed segment gets fresh training episodes, the same on a rerun
     venv = VecMonitor(venv, str(run_dir / ("monitor.csv" if segment == 0 else f"resume{segment}.monitor.csv")),
                       info_keywords=("is_success", "time_to_merge"))
     lr = cfg.learning_rate
@@ -432,7 +411,10 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
 
 
 def _check_split(cfg: TrainConfig) -> None:
-    """Refuse a batched split that cannot be made (before the run folder exists)."""
+    """Refuse a backend or a split that cannot be made (before the run folder exists)."""
+    if cfg.backend not in BACKENDS:
+        raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)} (the one-process-per-env "
+                        f"'subproc' backend is gone: resume such a run with --backend batched)")
     if cfg.backend in ("batched", "ray"):
         from densesumo.sb3 import split_envs
 
@@ -462,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backend", choices=BACKENDS,
                    help="batched (default): a few SUMO processes, each stepping several scenarios in one "
                         "simulation; ray: the same workers as Ray actors, on this machine or a cluster "
-                        "(docs/training.md); subproc: one process per scenario (SB3 SubprocVecEnv)")
+                        "(docs/training.md)")
     p.add_argument("--processes", type=int,
                    help="worker processes of the batched backend (default: one per core; must divide --n-envs)")
     p.add_argument("--actors", type=int,
