@@ -63,13 +63,8 @@ class ObservationBuilder:
         g = np.zeros((k, *self.grid_shape), dtype=np.float32)
         road, cfg = self.road, self.cfg
         sc = Scene.joined(scene, frames)
-        if k == 1:
-            e = frames[0].ego
-            ego_x, ego_y, ego_v, ego_psi = (np.array([a]) for a in (e.x, e.y, e.v, e.psi))
-            ego_lane, off = np.array([frames[0].ego_lane]), np.array([0, len(sc.x)])
-        else:
-            ego_x, ego_y, ego_v, ego_psi = np.array([(fr.ego.x, fr.ego.y, fr.ego.v, fr.ego.psi) for fr in frames]).T
-            ego_lane, off = np.array([fr.ego_lane for fr in frames]), sc.layout.off
+        ego_x, ego_y, ego_v, ego_psi = np.array([(fr.ego.x, fr.ego.y, fr.ego.v, fr.ego.psi) for fr in frames]).T
+        ego_lane, off = np.array([fr.ego_lane for fr in frames]), sc.layout.off
         kernels.fill_grids(g, off, sc.x, sc.y, sc.v, sc.psi, sc.lane, ego_x, ego_y, ego_v, ego_psi, ego_lane,
                            road.lanes, cfg.fov_cells, cfg.cell_m, cfg.fov_cells * cfg.cell_m + self._len,
                            self._max_span, self._len, self._wid, road.approach_start_x, road.exit_end_x,

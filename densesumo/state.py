@@ -87,36 +87,47 @@ class Frame:
     outcome: str | None
 
 
+_LAYOUTS: dict[tuple[int, ...], Slots] = {}
+
+
 class Slots:
     """The arrays of K scenarios laid end to end: where each one's part starts (``off``), and each element's
-    scenario (``of``; None for one scenario). The batched phases of ``traffic``, ``world`` and ``observation``
-    use it."""
+    scenario (``of``). The batched phases of ``traffic``, ``world`` and ``observation`` use it; the single env
+    is the case K = 1."""
 
-    def __init__(self, sizes: list[int]) -> None:
+    def __new__(cls, sizes: list[int]) -> Slots:
+        # a layout is immutable and the same few recur every step (the registries, the reads): made once each
+        key = tuple(sizes)
+        hit = _LAYOUTS.get(key)
+        if hit is None:
+            if len(_LAYOUTS) > 4096:
+                _LAYOUTS.clear()
+            hit = _LAYOUTS[key] = super().__new__(cls)
+            hit._init(key)
+        return hit
+
+    def _init(self, sizes: tuple[int, ...]) -> None:
         self.k = len(sizes)
-        if self.k == 1:  # one scenario (the single env): nothing to lay out
-            self.off, self.of = (0, sizes[0]), None
-            self.bounds = [0, sizes[0]]
-        else:
-            self.off = np.zeros(self.k + 1, dtype=np.int64)
-            self.off[1:] = np.cumsum(sizes)
-            self.of = np.repeat(np.arange(self.k), sizes)
-            self._full = 0 not in sizes
-            self.bounds = self.off.tolist()
+        self.off = np.zeros(self.k + 1, dtype=np.int64)
+        self.off[1:] = np.cumsum(sizes)
+        self.of = np.repeat(np.arange(self.k), sizes)
+        self.off.flags.writeable = self.of.flags.writeable = False  # shared by every user of this layout
+        self._full = 0 not in sizes
+        self.bounds = self.off.tolist()
         """``off`` as Python ints (for slicing)."""
 
     def cat(self, parts: list[np.ndarray]) -> np.ndarray:
-        return parts[0] if self.k == 1 else np.concatenate(parts)
+        """The parts end to end (one part: itself, not a copy — writes into it are writes into the part, as
+        into the views :meth:`split` hands out)."""
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     def split(self, a: np.ndarray) -> list[np.ndarray]:
-        if self.k == 1:
-            return [a]
         b = self.bounds
         return [a[b[i]:b[i + 1]] for i in range(self.k)]
 
     def max(self, a: np.ndarray) -> np.ndarray:
         """Each scenario's largest element of ``a`` (−inf where a scenario has none)."""
-        if self.k > 1 and self._full:  # the usual case: every scenario has elements
+        if self._full:  # the usual case: every scenario has elements
             return np.maximum.reduceat(a, self.off[:-1])
         out = np.full(self.k, -np.inf)
         if len(a):
@@ -126,16 +137,16 @@ class Slots:
         return out
 
     def per_element(self, values: list):
-        """One value per scenario, repeated over its elements (one scenario: the value itself)."""
-        return values[0] if self.k == 1 else np.asarray(values)[self.of]
+        """One value per scenario, repeated over its elements."""
+        return np.asarray(values)[self.of]
 
-    def starts(self, base: Slots) -> np.ndarray | int:
+    def starts(self, base: Slots) -> np.ndarray:
         """For each element, where its scenario's part of ``base`` (a layout of the same scenarios) starts."""
-        return 0 if self.k == 1 else base.off[self.of]
+        return base.off[self.of]
 
     def having(self, mask: np.ndarray) -> list[int]:
         """The scenarios with an element in ``mask``."""
-        return ([0] if mask.any() else []) if self.k == 1 else np.unique(self.of[mask]).tolist()
+        return np.unique(self.of[mask]).tolist()
 
 
 SCENE_FIELDS = ("idx", "x", "y", "psi", "v", "lane", "yielding")
@@ -162,9 +173,6 @@ class Scene:
 
     @classmethod
     def of(cls, frames: list[Frame]) -> Scene:
-        if len(frames) == 1:  # one scenario (the single env): its arrays as they are
-            f = frames[0]
-            return cls(Slots([len(f.idx)]), *(getattr(f, a) for a in SCENE_FIELDS), frames=[f])
         layout = Slots([len(f.idx) for f in frames])
         return cls(layout, *(layout.cat([getattr(f, a) for f in frames]) for a in SCENE_FIELDS), frames=list(frames))
 
@@ -178,7 +186,5 @@ class Scene:
 
     def parts(self) -> list[tuple]:
         """Each scenario's (idx, x, y, psi, v, lane, yielding)."""
-        if self.layout.k == 1:
-            return [tuple(getattr(self, a) for a in SCENE_FIELDS)]
         split = self.layout.split
         return list(zip(*(split(getattr(self, a)) for a in SCENE_FIELDS), strict=True))

@@ -315,9 +315,6 @@ class _Registries:
     def ids(self, g: np.ndarray) -> list[str]:
         """SUMO ids of registry positions ``g`` (of the end-to-end registries)."""
         ts = self.ts
-        if len(ts) == 1:
-            ids = ts[0]._ids
-            return [ids[i] for i in g.tolist()]
         slot = self.slots.of[g]
         local = g - self.slots.off[slot]
         return [ts[s]._ids[i] for s, i in zip(slot.tolist(), local.tolist(), strict=True)]
@@ -337,8 +334,6 @@ def _joined(ts: list[Traffic], slots: Slots, name: str) -> np.ndarray:
     """The scenarios' registry arrays ``name`` laid end to end (``slots``: their registries' layout): the kept
     array they are views of, else joined anew and each scenario handed its view of it — so that writes into
     the joined array are writes into theirs."""
-    if len(ts) == 1:
-        return getattr(ts[0], name)
     kept = _kept(ts, name)
     return kept if kept is not None else _spread(ts, slots, name, slots.cat([getattr(t, name) for t in ts]))
 
@@ -346,9 +341,6 @@ def _joined(ts: list[Traffic], slots: Slots, name: str) -> np.ndarray:
 def _spread(ts: list[Traffic], slots: Slots, name: str, a: np.ndarray) -> np.ndarray:
     """Make ``a`` (registries laid end to end) the scenarios' registry arrays ``name``: copied into the kept
     array they are views of, else split into views of ``a``. Returns the array they are views of now."""
-    if len(ts) == 1:
-        setattr(ts[0], name, a)
-        return a
     kept = _kept(ts, name)
     if kept is not None and kept.shape == a.shape and kept.dtype == a.dtype:
         kept[:] = a
@@ -381,9 +373,6 @@ def read_scene(ts: list[Traffic], egos: list[EgoState], arrivals: bool = True) -
             i = None if t is None else t._index.get(vid)
             if i is not None:
                 t._gone(i)
-    if len(ts) == 1:
-        one = _observe_one(t0, egos[0])
-        return Scene(Slots([len(one[0])]), *one)
     lay = _ReadLayout.of(ts)
     rs, reg = lay.read, lay.registries
     pos, v, angle = sim.read_vehicles(lay.ids, angles=t0._read_angles)
@@ -442,19 +431,6 @@ class _ReadLayout:
         if hit is None or hit[0] != key:
             hit = ts[0]._read_cache = (key, cls(ts))
         return hit[1]
-
-
-def _observe_one(t: Traffic, ego: EgoState) -> tuple:
-    """:func:`observe_slots` of one scenario."""
-    alive, ids = t._live_ids()
-    pos, v, angle = t.sim.read_vehicles(ids, angles=t._read_angles)
-    per_slot = np.array([(t.names.copy.y_offset_m, t._half_len, *ego.front(t._half_len))])
-    near, x, y_lane, lane, psi_sumo = _near_cars(pos, angle, np.zeros(len(ids), dtype=np.int64), per_slot, t)
-    idx, v = alive[near], v[near]
-    psi = t._lat_psi[idx] if psi_sumo is None else psi_sumo + t._lat_psi[idx]
-    y = y_lane + t._lat_t[idx]
-    t._v_last[idx] = v
-    return idx, x, y, psi, v, lane, t._yield[idx]
 
 
 def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], step_counts: list[int],
@@ -542,7 +518,7 @@ def _cooperate(reg: _Registries, dt: float) -> None:
         if follow.any():
             yg = g[follow]
             vf = v[follow]
-            v_lead = np.full(len(vf), ego[0, 2]) if fs.k == 1 else ego[fs.of[follow], 2]
+            v_lead = ego[fs.of[follow], 2]
             if to_other is not None:
                 v_lead = np.where(to_other[follow], v[np.maximum(other[follow], 0)], v_lead)
             # headway = body distance to the leader, as the authors' leader selection measures it
@@ -571,7 +547,7 @@ def _stop_and_go(reg: _Registries, t_s: list[float], dt: float) -> None:
     if not len(sg):
         return
     t = reg.slots.per_element(t_s)
-    t = t if reg.slots.k == 1 else t[sg]
+    t = t[sg]
     target = drv.desired_speed(t, d["v_des"][sg], d["stop_go"][sg], d["cycle_s"][sg], d["stop_s"][sg], d["phase_s"][sg])
     old = reg.vmax[sg]
     new = drv.ramp(old, target, reg.ts[0].cfg.stop_go_ramp_mps2 * dt)
