@@ -38,25 +38,32 @@ def run(backend: str, preset: str, steps: int, extra: list[str]) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--backends", nargs="+", default=["batched", "ray"], choices=["batched", "ray", "subproc"])
+    p.add_argument("--backends", nargs="+", default=["batched", "ray"], choices=["batched", "ray"])
     p.add_argument("--preset", default="paper-e1")
     p.add_argument("--steps", type=int, default=16384)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--workers", type=int, default=2, help="--processes / --actors of each backend")
+    p.add_argument("--variants", nargs="*", default=[], metavar="NAME=ARGS",
+                   help="extra sides of the batched backend, e.g. 'threads2=--update-threads 2'")
     args = p.parse_args(argv)
-    rates: dict[str, list[float]] = {b: [] for b in args.backends}
+    sides = {b: (b, {"batched": ["--processes", str(args.workers)], "ray": ["--actors", str(args.workers)]}[b])
+             for b in args.backends}
+    for v in args.variants:
+        name, _, more = v.partition("=")
+        sides[name] = ("batched", ["--processes", str(args.workers), *more.split()])
+    rates: dict[str, list[float]] = {name: [] for name in sides}
     for r in range(args.repeats):
-        for b in args.backends:
-            extra = {"batched": ["--processes", str(args.workers)], "ray": ["--actors", str(args.workers)]}.get(b, [])
-            rates[b].append(run(b, args.preset, args.steps, extra))
-            print(f"round {r + 1}: {b} {rates[b][-1]:.0f} env steps/s", flush=True)
-    first = statistics.median(rates[args.backends[0]])
+        for name, (backend, extra) in sides.items():
+            rates[name].append(run(backend, args.preset, args.steps, extra))
+            print(f"round {r + 1}: {name} {rates[name][-1]:.0f} env steps/s", flush=True)
+    first_name = next(iter(sides))
+    first = statistics.median(rates[first_name])
     print(f"\n{args.preset}, {args.steps} steps a run, {args.repeats} runs each, alternating")
-    print("| backend | env steps/s (each run) | median | median / " + args.backends[0] + " |")
+    print("| side | env steps/s (each run) | median | median / " + first_name + " |")
     print("|---|---|---|---|")
     for b, rs in rates.items():
         med = statistics.median(rs)
-        print(f"| `--backend {b}` | {' · '.join(f'{x:.0f}' for x in rs)} | {med:.0f} | {med / first:.2f}× |")
+        print(f"| {b} | {' · '.join(f'{x:.0f}' for x in rs)} | {med:.0f} | {med / first:.2f}× |")
     return 0
 
 

@@ -55,6 +55,9 @@ class TrainConfig:
     """Validation seeds (1.8·10⁹ + k), never the evaluation seeds: 100 give ±9-point intervals, 20 gave ±20."""
     eval_drivers: str = "mixed"
     device: str = "cpu"
+    update_threads: int = 1
+    """torch threads of the PPO update (the rollout's forward passes always use one: the env workers hold the
+    cores then; during the update they wait)."""
     init_from: str = ""
     """Optional model .zip to start from (e.g. E2 fine-tuned from the E1 policy)."""
 

@@ -230,6 +230,7 @@ def _appending_csv(path: Path):
 
 
 def make_callback(cfg: TrainConfig, run_dir: Path):
+    import torch as th
     from stable_baselines3.common.callbacks import BaseCallback
 
     from densesumo.seeds import validation_seeds
@@ -241,6 +242,14 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
             super().__init__()
             self.next_ckpt = self.next_eval = 0
             self.t0 = time.time()
+
+        def _on_rollout_start(self) -> None:
+            if cfg.update_threads > 1:
+                th.set_num_threads(1)  # collecting: the env workers use the cores
+
+        def _on_rollout_end(self) -> None:
+            if cfg.update_threads > 1:
+                th.set_num_threads(cfg.update_threads)  # the PPO update: the env workers wait
 
         def _on_training_start(self) -> None:
             n = self.model.num_timesteps
@@ -465,6 +474,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--courtesy-cost", type=float,
                    help="penalise a yielding driver's braking beyond its comfortable deceleration (per m/s²; "
                         "0 = off, the paper presets)")
+    p.add_argument("--update-threads", type=int,
+                   help="torch threads of the PPO update (default 1; the rollout always uses one)")
     p.add_argument("--fresh-normalizer", action="store_true",
                    help="with --resume: start a new reward normaliser if the checkpoint has none")
     args = p.parse_args(argv)
@@ -491,6 +502,7 @@ def main(argv: list[str] | None = None) -> int:
                                        checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
                                        eval_episodes=args.eval_episodes, init_from=_model_file(args.init_from),
                                        backend=args.backend, address=args.address,
+                                       update_threads=args.update_threads,
                                        processes=args.actors if args.actors is not None else args.processes).items()
                  if v is not None}
     if args.curriculum:
@@ -504,7 +516,7 @@ def main(argv: list[str] | None = None) -> int:
         env["courtesy_cost"] = args.courtesy_cost
     overrides["env"] = env
     cfg = cfg.replace(**overrides)
-    for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes"):
+    for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes", "update_threads"):
         if getattr(cfg, name) < 1:
             raise UserError(f"--{name.replace('_', '-')} {getattr(cfg, name)}: must be at least 1")
     if not 0 <= cfg.seed < 2**31:
