@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from densesumo.config import DRIVER_MODES
 from densesumo.errors import UserError
 from densesumo.experiments import TABLE_GAP_M, TABLE_N, stop_and_go
 from densesumo.snapshot import Snapshot
@@ -266,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ceiling-seeds", type=int, default=DEFAULT_CEILING_SEEDS,
                    help="seeds of the dense-start ceiling per experiment (0: skip it)")
     p.add_argument("--experiments", nargs="+", default=["E1", "E2"], choices=sorted(AUTHORS))
-    p.add_argument("--drivers", default="mixed", choices=("cooperative", "mixed", "aggressive"))
+    p.add_argument("--drivers", default="mixed", choices=DRIVER_MODES)
     p.add_argument("--slots", type=int, default=16, help="scenarios per SUMO (1–16)")
     p.add_argument("--json", type=Path, help="also write the figures to this JSON file (must not exist)")
     args = p.parse_args(argv)

@@ -15,16 +15,18 @@ from typing import Any
 
 import numpy as np
 
+from densesumo.experiments import STOP_AND_GO
+
 SEEDS = (101, 102, 103, 104)
 MAX_STEPS = 120
 """Steps per episode at most: enough for merges, collisions and stop-and-go phases."""
 
 CASES: dict[str, dict[str, Any]] = {
-    "single-e1-direct": dict(stop_and_go=0.0, control="direct"),
-    "single-e2-direct": dict(stop_and_go=0.5, drivers="aggressive", control="direct"),
-    "single-e1-jerk": dict(stop_and_go=0.0, control="jerk"),
-    "single-e2-jerk-2lanes": dict(lanes=2, stop_and_go=0.5, control="jerk"),
-    "single-e1-lanechange-duration": dict(stop_and_go=0.0, control="direct", lane_change_rate_per_s=0.2,
+    "single-e1-direct": dict(stop_and_go=STOP_AND_GO["E1"], control="direct"),
+    "single-e2-direct": dict(stop_and_go=STOP_AND_GO["E2"], drivers="aggressive", control="direct"),
+    "single-e1-jerk": dict(stop_and_go=STOP_AND_GO["E1"], control="jerk"),
+    "single-e2-jerk-2lanes": dict(lanes=2, stop_and_go=STOP_AND_GO["E2"], control="jerk"),
+    "single-e1-lanechange-duration": dict(stop_and_go=STOP_AND_GO["E1"], control="direct", lane_change_rate_per_s=0.2,
                                           sumo_extra_args=("--lanechange.duration", "3")),
 }
 VECTOR_OF = {"vector-e2-jerk-2lanes": "single-e2-jerk-2lanes", "vector-e1-lanechange-duration":
