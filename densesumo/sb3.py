@@ -374,25 +374,31 @@ class RayVecEnv(_SlotVecEnv):
     """``n_envs`` merge scenarios for stable-baselines3 in ``actors`` Ray actors × ``n_envs/actors`` scenarios
     (0 = as many as this machine has cores: :func:`split_envs`), each actor a :class:`SlotServer` asked one
     round trip per step. ``address``: a running cluster (``auto``, ``HOST:PORT``); none starts Ray on this
-    machine. ``timeout_s``: a step that does not come back in this long means the cluster is gone
-    (:class:`BackendLost`)."""
+    machine. ``timeout_s`` (default ``$DENSESUMO_RAY_TIMEOUT_S`` or 120): a step that does not come back in this
+    long means the cluster is gone (:class:`BackendLost`)."""
 
     def __init__(self, n_envs: int, env_kwargs: dict[str, Any] | None = None, actors: int = 0,
-                 address: str | None = None, timeout_s: float = 300.0) -> None:
+                 address: str | None = None, timeout_s: float | None = None) -> None:
         try:
             import ray
         except ImportError:
             raise UserError("--backend ray needs Ray: pip install 'densesumo[ray]'") from None
         self._ray = ray
         self._owns_ray = not ray.is_initialized()
+        # Ray ends this whole process 60 s after it loses its cluster's head (GCS), before any call returns an
+        # error: give it longer than a step's timeout, so that the run can stop with its checkpoint instead
+        os.environ.setdefault("RAY_gcs_rpc_server_reconnect_timeout_s", "86400")
+        if timeout_s is None:
+            timeout_s = float(os.environ.get(RAY_TIMEOUT_VARIABLE, "120"))
         if self._owns_ray:
             try:
-                ray.init(address=address or None, include_dashboard=False, log_to_driver=False,
+                ray.init(address=address or "local", include_dashboard=False, log_to_driver=False,
                          namespace=RAY_NAMESPACE)
             except ConnectionError as exc:
                 raise UserError(f"--address {address}: no Ray cluster answers there ({exc})") from None
         self._server = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(SlotServer)
         self.timeout_s = float(timeout_s)
+        self._wait_s = max(self.timeout_s, 600.0)  # until the actors are up: starting them can take a while
         self.actors: list = []
         self._refs: list = []
         self._tag = f"{os.getpid()}-{id(self):x}"
@@ -400,6 +406,7 @@ class RayVecEnv(_SlotVecEnv):
         self._respawned: dict[int, tuple] = {}
         """Workers replaced between two steps: their new actors' first observations, for the next step."""
         super().__init__(n_envs, env_kwargs, actors)
+        self._wait_s = self.timeout_s
 
     def _start(self, w: int) -> None:
         # named (namespace RAY_NAMESPACE), so another driver can find the actors: ray.util.list_named_actors()
@@ -422,11 +429,11 @@ class RayVecEnv(_SlotVecEnv):
         from ray.exceptions import GetTimeoutError, RayActorError
 
         try:
-            return self._ray.get(refs, timeout=self.timeout_s)
+            return self._ray.get(refs, timeout=self._wait_s)
         except RayActorError:
             raise
         except GetTimeoutError:
-            raise BackendLost(f"the Ray cluster did not answer a step in {self.timeout_s:.0f} s: training stops "
+            raise BackendLost(f"the Ray cluster did not answer a step in {self._wait_s:.0f} s: training stops "
                               f"with its checkpoint (resume with --resume, on any backend)") from None
         except Exception as exc:  # the head or the connection to it is gone
             if type(exc).__module__.startswith("ray"):
@@ -507,5 +514,7 @@ class RayVecEnv(_SlotVecEnv):
             self._ray.shutdown()
 
 
+RAY_TIMEOUT_VARIABLE = "DENSESUMO_RAY_TIMEOUT_S"
+"""Seconds a Ray step (or call) may take before the cluster counts as gone (default 120)."""
 RAY_NAMESPACE = "densesumo"
 """The Ray namespace of the training actors (so another driver can find one by name: the actor-kill test)."""

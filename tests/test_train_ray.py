@@ -17,7 +17,8 @@ pytestmark = pytest.mark.slow
 def cluster():
     from densesumo.sb3 import RAY_NAMESPACE
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, namespace=RAY_NAMESPACE)
+    # address="local": a new cluster on this machine, whatever `ray start` left behind
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, namespace=RAY_NAMESPACE)
     yield
     ray.shutdown()
 

@@ -391,7 +391,8 @@ def run_ray(tasks: list[Task], on_row: Callable[[dict], None], address: str | No
     except ImportError as exc:
         raise RuntimeError("the ray backend needs Ray: pip install 'densesumo[ray]'") from exc
     if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": num_cpus}
+        # no address: a new cluster on this machine ("local"), not one a `ray start` may have left running
+        kwargs: dict[str, Any] = {"address": address} if address else {"address": "local", "num_cpus": num_cpus}
         from densesumo.evaluation.policy import TRUST_MODEL_FILES
 
         if os.environ.get(TRUST_MODEL_FILES) == "1":  # --trust-model-files reaches the cluster's workers too
