@@ -66,3 +66,57 @@ def test_an_actor_killed_mid_run_is_replaced_and_the_run_goes_on(cluster, tmp_pa
     assert killed, "no actor was found to kill"
     assert "worker 0 died and was replaced" in out or "worker 1 died and was replaced" in out, out[-2000:]
     assert (run / "model.zip").is_file()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_head_that_goes_away_ends_the_run_with_its_checkpoint(tmp_path):
+    """`ray start --head` on this machine, a run on it through --address; the head is stopped mid-run: the run
+    ends with a checkpoint and one line (exit 2), and resumes on the batched backend."""
+    import os
+    import re
+    import shutil
+    import socket
+    import subprocess
+    import sys
+
+    ray_bin = shutil.which("ray", path=os.path.dirname(sys.executable)) or shutil.which("ray")
+    port = _free_port()
+    head = subprocess.Popen([ray_bin, "start", "--head", "--port", str(port), "--num-cpus", "2",
+                             "--include-dashboard", "false", "--block"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run = tmp_path / "run"
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline:  # the head answers on its port
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.5)
+        env = {**os.environ, "DENSESUMO_RAY_TIMEOUT_S": "20"}
+        train = subprocess.Popen([sys.executable, "-m", "densesumo", "train", "--preset", "smoke", "--total-steps",
+                                  "200000", "--backend", "ray", "--actors", "2", "--address", f"127.0.0.1:{port}",
+                                  "--run-dir", str(run)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True)
+        deadline = time.time() + 240
+        while time.time() < deadline and not list((run / "checkpoints").glob("model_*.zip")):
+            time.sleep(1)
+        assert list((run / "checkpoints").glob("model_*.zip")), "the run made no checkpoint on the cluster"
+        before = {p.name for p in (run / "checkpoints").glob("model_*.zip")}
+    finally:
+        head.terminate()  # the head goes away (with --block, its processes with it)
+        head.wait(timeout=60)
+    out, err = train.communicate(timeout=300)
+    assert train.returncode == 2, (out[-1500:], err[-1500:])
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("densesumo train:")]
+    assert len(lines) == 1 and "Ray cluster" in lines[0], err[-1500:]
+    steps = int(re.findall(r"interrupted: checkpoint at (\d+) steps", out)[-1])
+    assert f"model_{steps}_steps.zip" not in before and (run / "checkpoints" / f"model_{steps}_steps.zip").is_file()
+    assert main(["--resume", str(run), "--backend", "batched", "--total-steps", str(steps + 512)]) == 0
