@@ -497,7 +497,11 @@ class RayVecEnv(_SlotVecEnv):
     def _respawn(self, w: int):
         if w in self._respawned:
             return self._respawned.pop(w)
-        return super()._respawn(w)
+        self._wait_s = max(self.timeout_s, 600.0)  # a new actor's first answer: it has to start
+        try:
+            return super()._respawn(w)
+        finally:
+            self._wait_s = self.timeout_s
 
     def _stop_workers(self) -> None:
         for a in self.actors:
