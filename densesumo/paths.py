@@ -45,3 +45,12 @@ def output_root() -> Path:
 def shipped(relative: str | os.PathLike) -> Path:
     """A shipped file (``models/paper-e1/model.zip``, ``sumo_nets/…``) by its path in the repository."""
     return data_root() / relative
+
+
+def locate(path: str | os.PathLike) -> Path:
+    """``path`` as given if it is a file (or absolute); else the shipped file of that repository path
+    (``models/paper-e1/model.zip`` from any working directory) if there is one; else ``path`` as given."""
+    path = Path(path)
+    if not path.is_file() and not path.is_absolute() and shipped(path).is_file():
+        return shipped(path)
+    return path

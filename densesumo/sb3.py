@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+from abc import abstractmethod
 from collections.abc import Callable
 from typing import Any
 
@@ -155,9 +156,6 @@ class SlotServer:
     def spaces(self):
         return self.venv.single_observation_space, self.venv.single_action_space
 
-    def pid(self) -> int:
-        return os.getpid()
-
     def close(self) -> None:
         self.venv.close()
 
@@ -175,7 +173,7 @@ def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
             elif cmd in _COMMANDS:
                 remote.send(getattr(server, cmd)(*data))
             else:
-                raise NotImplementedError(f"{cmd!r} is not a SlotServer command")
+                raise ValueError(f"{cmd!r} is not a SlotServer command")  # a bug of the caller
     except (KeyboardInterrupt, EOFError, BrokenPipeError, ConnectionResetError):
         pass  # Ctrl-C, or the trainer is gone (killed): stop quietly, no orphan traceback
     finally:
@@ -183,7 +181,7 @@ def _worker(remote, parent_remote, make_fn: CloudpickleWrapper) -> None:
         remote.close()
 
 
-_COMMANDS = ("reset", "get_attr", "set_attr", "env_method", "spaces", "pid")
+_COMMANDS = ("reset", "get_attr", "set_attr", "env_method", "spaces")
 
 
 class _MakeServer:
@@ -214,25 +212,33 @@ class _SlotVecEnv(VecEnv):
         super().__init__(n_envs, obs_space, act_space)
 
     # --- the transport (a subclass) -------------------------------------------------------------
+    @abstractmethod
     def _start(self, w: int) -> None:
-        raise NotImplementedError
+        """Start worker ``w``."""
 
+    @abstractmethod
     def _replace(self, w: int) -> None:
         """Worker ``w`` is dead: start a fresh one in its place."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _call(self, w: int, cmd: str, *args):
-        raise NotImplementedError
+        """Worker ``w``'s answer to the SlotServer method ``cmd``."""
 
+    @abstractmethod
+    def _call_all(self, cmd: str, args: list[tuple]) -> list:
+        """Every worker's answer to ``cmd`` (with its own ``args``), the workers at work at once."""
+
+    @abstractmethod
     def _send_steps(self, chunks: list) -> None:
-        raise NotImplementedError
+        """Send each worker its actions."""
 
+    @abstractmethod
     def _receive_steps(self, lost) -> list:
         """Each worker's step; ``lost(w)`` for a dead worker ``w``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _stop_workers(self) -> None:
-        raise NotImplementedError
+        """Stop every worker (a step may be under way: ``waiting``)."""
 
     # --- the VecEnv interface ----------------------------------------------------------------------
     def _respawn(self, w: int):
@@ -251,9 +257,6 @@ class _SlotVecEnv(VecEnv):
         self._reset_options()
         self.reset_infos = [info for _, infos in results for info in infos]
         return {k: np.concatenate([obs[k] for obs, _ in results]) for k in results[0][0]}
-
-    def _call_all(self, cmd: str, args: list[tuple]) -> list:
-        return [self._call(w, cmd, *a) for w, a in enumerate(args)]
 
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions)
@@ -313,10 +316,6 @@ class _SlotVecEnv(VecEnv):
             vals = self._call(w, "env_method", method_name, method_args, method_kwargs)
             out.extend(vals[p] for p in pos)
         return out
-
-    def worker_pids(self) -> list[int]:
-        """The process id of each worker (a Ray actor's, on its node)."""
-        return [self._call(w, "pid") for w in range(self.processes)]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [False] * len(self._get_indices(indices))

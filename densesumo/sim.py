@@ -21,6 +21,7 @@ from types import SimpleNamespace
 
 import libsumo
 import numpy as np
+import traci
 from libsumo import _libsumo as _lib
 
 from densesumo.config import EgoConfig, ScenarioConfig
@@ -135,20 +136,13 @@ class SumoSim:
             self._placed = False
             self._api.route.add("r_through", ["approach", "exit"])
             self._api.route.add("r_approach", ["approach"])
-        except (libsumo.TraCIException, OSError) as exc:
-            self._release()
-            raise SumoError(f"SUMO failed to start with {args}: {exc}") from exc
-        except Exception as exc:  # a TraCI connection's own exceptions (FatalTraCIError, TraCIException)
-            if not type(exc).__module__.startswith("traci"):
-                raise
+        except (libsumo.TraCIException, traci.TraCIException, traci.FatalTraCIError, OSError) as exc:
             self._release()
             raise SumoError(f"SUMO failed to start with {args}: {exc}") from exc
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
 
     def _start_traci(self, args: list[str]) -> None:
-        import traci
-
         SumoSim._labels += 1
         label = f"densesumo-{os.getpid()}-{SumoSim._labels}"
         with contextlib.redirect_stdout(io.StringIO()):  # traci prints "Retrying in 1 seconds" while SUMO starts

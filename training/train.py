@@ -29,7 +29,7 @@ from densesumo import BENCHMARK_VERSION
 from densesumo.atomic import write_text
 from densesumo.errors import Stopped, UserError
 from densesumo.evaluation.lock import FolderLock
-from densesumo.paths import output_root, shipped
+from densesumo.paths import locate, output_root
 from densesumo.provenance import git_commit, package_versions
 from training.presets import PRESETS, TrainConfig
 from training.safe_load import (
@@ -131,6 +131,19 @@ def _normaliser_beside(model: Path) -> Path | None:
         if path.is_file():
             return path
     return None
+
+
+def save_checkpoint(model, run_dir: Path, final: bool = False) -> Path:
+    """Save ``model`` and its reward normaliser: ``checkpoints/model_<N>_steps.zip`` +
+    ``vecnormalize_<N>_steps.json``, or (``final``) ``model.zip`` + ``vecnormalize.json``; returns the model's
+    path."""
+    folder, name = (run_dir, "") if final else (run_dir / "checkpoints", f"_{model.num_timesteps}_steps")
+    folder.mkdir(exist_ok=True)
+    model.save(folder / f"model{name}.zip")
+    norm = model.get_vec_normalize_env()
+    if norm is not None:
+        save_normaliser(norm, folder / f"vecnormalize{name}.json")
+    return folder / f"model{name}.zip"
 
 
 KEEP_CHECKPOINTS = 3
@@ -273,12 +286,7 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
                       f"offroad {res['offroad']:.0%}, timeout {res['timeout']:.0%})", flush=True)
             if n >= self.next_ckpt:
                 self.next_ckpt += cfg.checkpoint_every
-                ck = run_dir / "checkpoints"
-                ck.mkdir(exist_ok=True)
-                self.model.save(ck / f"model_{n}_steps.zip")
-                venv = self.model.get_vec_normalize_env()
-                if venv is not None:
-                    save_normaliser(venv, ck / f"vecnormalize_{n}_steps.json")
+                ck = save_checkpoint(self.model, run_dir).parent
                 # the newest few are enough to resume (a torn newest one falls back to the one before)
                 for model, _, steps in _checkpoints(run_dir)[KEEP_CHECKPOINTS:]:
                     model.unlink(missing_ok=True)
@@ -398,11 +406,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
                         progress_bar=on_tty)
     except (KeyboardInterrupt, BackendLost) as exc:  # Ctrl-C, SIGTERM, a Ray cluster gone: keep what was learnt
         interrupted = exc                               # as a checkpoint, resumable
-        ck = run_dir / "checkpoints"
-        ck.mkdir(exist_ok=True)
-        model.save(ck / f"model_{model.num_timesteps}_steps.zip")
-        if model.get_vec_normalize_env() is not None:
-            save_normaliser(model.get_vec_normalize_env(), ck / f"vecnormalize_{model.num_timesteps}_steps.json")
+        save_checkpoint(model, run_dir)
         print(f"interrupted: checkpoint at {model.num_timesteps} steps; continue with --resume {run_dir}")
     finally:
         if previous is not None:
@@ -412,11 +416,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
         venv.close()
     if interrupted is not None:
         raise interrupted  # after the checkpoint: exit 130 (Ctrl-C), 143 (SIGTERM) or 2 (the Ray cluster gone)
-    model.save(run_dir / "model.zip")
-    norm = model.get_vec_normalize_env()
-    if norm is not None:
-        save_normaliser(norm, run_dir / "vecnormalize.json")
-    return run_dir / "model.zip"
+    return save_checkpoint(model, run_dir, final=True)
 
 
 def _check_split(cfg: TrainConfig) -> None:
@@ -432,14 +432,6 @@ def _check_split(cfg: TrainConfig) -> None:
         except ValueError as exc:
             what = "--actors" if cfg.backend == "ray" else "--processes"
             raise UserError(f"{what}/--n-envs: {exc}") from None
-
-
-def _model_file(path: str | None) -> str | None:
-    """``--init-from``: a shipped model may be named as in the repository (``models/paper-e1/model.zip``) from any
-    working directory (``densesumo.paths``)."""
-    if path and not Path(path).is_file() and not Path(path).is_absolute() and shipped(path).is_file():
-        return str(shipped(path))
-    return path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -500,7 +492,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = PRESETS[args.preset]
     overrides = {k: v for k, v in dict(total_steps=args.total_steps, n_envs=args.n_envs, seed=args.seed,
                                        checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
-                                       eval_episodes=args.eval_episodes, init_from=_model_file(args.init_from),
+                                       eval_episodes=args.eval_episodes,
+                                       init_from=args.init_from and str(locate(args.init_from)),
                                        backend=args.backend, address=args.address,
                                        update_threads=args.update_threads,
                                        processes=args.actors if args.actors is not None else args.processes).items()

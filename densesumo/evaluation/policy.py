@@ -37,7 +37,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from densesumo.errors import UserError
-from densesumo.paths import shipped
+from densesumo.paths import locate, shipped
 
 DEFAULT_PREDICTOR = shipped("models/predictor/predictor.pt")
 TRUST_MODEL_FILES = "DENSESUMO_TRUST_MODEL_FILES"
@@ -85,9 +85,7 @@ class PPOPolicy:
 
 
 def _model_path(path: str | Path) -> Path:
-    path = Path(path)
-    if not path.is_file() and not path.is_absolute() and shipped(path).is_file():
-        path = shipped(path)  # a shipped model named as in the repository, from any working directory
+    path = locate(path)  # a shipped model named as in the repository, from any working directory
     if not path.is_file():
         raise UserError(f"PPO model {path} not found: give the path of a model.zip, e.g. models/paper-e1/model.zip")
     return path
