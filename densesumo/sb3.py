@@ -496,11 +496,9 @@ class RayVecEnv(_SlotVecEnv):
     def _respawn(self, w: int):
         if w in self._respawned:
             return self._respawned.pop(w)
-        self._wait_s = max(self.timeout_s, 600.0)  # a new actor's first answer: it has to start
-        try:
-            return super()._respawn(w)
-        finally:
-            self._wait_s = self.timeout_s
+        # (within a step's timeout, not the start-up's: with the head gone no replacement can start, and the run
+        # must end with its checkpoint)
+        return super()._respawn(w)
 
     def _stop_workers(self) -> None:
         for a in self.actors:
