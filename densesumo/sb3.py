@@ -462,6 +462,7 @@ class RayVecEnv(_SlotVecEnv):
             # lost at the next step (_respawned), and the call goes to the new actor
             if cmd == "reset":
                 self._replace(w)
+                print(f"note: worker {w} died and was replaced (at a reset: no episode was under way)", flush=True)
             else:
                 self._respawned[w] = self._respawn(w)
             try:

@@ -45,20 +45,26 @@ def test_an_actor_killed_mid_run_is_replaced_and_the_run_goes_on(cluster, tmp_pa
     from ray.util import list_named_actors
 
     killed = []
+    run = tmp_path / "run"
+
+    def stepping() -> bool:
+        """An episode has finished: the actors are up and stepping (not still starting or resetting)."""
+        try:
+            return len((run / "monitor.csv").read_text().splitlines()) > 2  # SB3's header line, the csv header
+        except FileNotFoundError:
+            return False
 
     def kill_one():
-        deadline = time.time() + 120
+        deadline = time.time() + 240
         while time.time() < deadline and not killed:
             names = [n for n in list_named_actors() if n.startswith("densesumo-train-")]
-            if len(names) == 2:
-                time.sleep(3.0)  # mid-run: the actors are stepping
+            if len(names) == 2 and stepping():
                 ray.kill(ray.get_actor(names[0]))
                 killed.append(names[0])
             time.sleep(0.2)
 
     t = threading.Thread(target=kill_one, daemon=True)
     t.start()
-    run = tmp_path / "run"
     assert main(["--preset", "smoke", "--run-dir", str(run), "--backend", "ray", "--actors", "2",
                  "--total-steps", "6144"]) == 0
     t.join(timeout=5)
