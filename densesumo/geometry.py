@@ -45,17 +45,28 @@ def _to_circles(ex: np.ndarray, ey: np.ndarray, x: np.ndarray, y: np.ndarray, ps
     return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
 
 
+def body_half_y(psi: float, length_m: float, width_m: float) -> float:
+    """:func:`half_extent_y` of one heading, in Python floats (a tenth of numpy's cost; the same doubles:
+    :func:`wrap_angle`). Plain arithmetic, so that the compiled kernels use this very function."""
+    return 0.5 * length_m * abs(math.sin(psi)) + 0.5 * width_m * abs(math.cos(psi))
+
+
+def body_half_x(psi: float, length_m: float, width_m: float) -> float:
+    """:func:`half_extent_x` of one heading (as :func:`body_half_y`)."""
+    return 0.5 * length_m * abs(math.cos(psi)) + 0.5 * width_m * abs(math.sin(psi))
+
+
 def half_extent_y(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
     """Half of a rectangular body's extent across the road (along y) at heading ``psi``."""
-    if isinstance(psi, float):  # one heading: the same operations in Python floats, a tenth of the cost (wrap_angle)
-        return 0.5 * length_m * abs(math.sin(psi)) + 0.5 * width_m * abs(math.cos(psi))
+    if isinstance(psi, float):
+        return body_half_y(psi, length_m, width_m)
     return 0.5 * length_m * np.abs(np.sin(psi)) + 0.5 * width_m * np.abs(np.cos(psi))
 
 
 def half_extent_x(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
     """Half of a rectangular body's extent along the road (along x) at heading ``psi``."""
-    if isinstance(psi, float):  # (as half_extent_y)
-        return 0.5 * length_m * abs(math.cos(psi)) + 0.5 * width_m * abs(math.sin(psi))
+    if isinstance(psi, float):
+        return body_half_x(psi, length_m, width_m)
     return 0.5 * length_m * np.abs(np.cos(psi)) + 0.5 * width_m * np.abs(np.sin(psi))
 
 

@@ -22,7 +22,16 @@ import math
 import numpy as np
 from numba import njit
 
+from densesumo import geometry, state
+
 _JIT = {"cache": True, "nogil": True}
+
+# the one definition of each (geometry, state), compiled: the kernels' arithmetic is theirs, not a copy. (numba's
+# cache follows this file only: after changing one of them, clear __pycache__/kernels.*.nbi|nbc or touch this file)
+_circle_layout = njit(**_JIT)(geometry.circle_layout)
+_body_half_x = njit(**_JIT)(geometry.body_half_x)
+_body_half_y = njit(**_JIT)(geometry.body_half_y)
+_lane_index = njit(**_JIT)(state.lane_index)
 
 GROUP_STRIDE = 64
 """Lane keys of cars of several scenarios at once: ``scenario · GROUP_STRIDE + lane + 1`` (lanes −1 … 62)."""
@@ -167,7 +176,7 @@ def near_cars(pos, slot, per_slot, radius_m, lane0_y, lane_width_m):  # pragma: 
         s = slot[i]
         x[j] = pos[i, 0] - per_slot[s, 1]
         y[j] = pos[i, 1] - per_slot[s, 0]
-        lane[j] = math.floor((y[j] - lane0_y) / lane_width_m + 0.5)
+        lane[j] = _lane_index(y[j], lane0_y, lane_width_m)
     return keep[:c], x, y, lane
 
 
@@ -347,8 +356,7 @@ def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_wi
     Returns (yields to its ego, body distance to the ego (inf: not a candidate), scenario intruded).
     """
     n, k = x.shape[0], ego.shape[0]
-    radius = 1.01 * width_m / 2.0
-    offset = 1.01 * length_m / 2.0 - radius
+    radius, offset = _circle_layout(length_m, width_m)
     half_w = 0.5 * width_m
     yields = np.zeros(n, dtype=np.bool_)
     d_ego = np.full(n, np.inf)
@@ -356,11 +364,11 @@ def yielders(off, g, x, y, psi, lane, lane_y, p_coop, percept_m, u, ego, lane_wi
     for s in range(k):
         lo, hi = off[s], off[s + 1]
         intruded[s] = _slot_intruded(lo, hi, g, y, psi, lane, lane_y, percept_m, lane_width_m, reach_e, reach_a)
-        # the ego as one scenario alone computes it (state.lane_index, geometry.half_extent_y: the same doubles)
+        # the ego as one scenario alone computes it (state.lane_index, geometry.body_half_y: the same functions)
         ex, ey, ep = ego[s, 0], ego[s, 1], ego[s, 3]
         ec, es = math.cos(ep), math.sin(ep)
-        el = math.floor((ey - lane_y[0]) / lane_width_m + 0.5)
-        h = 0.5 * length_m * abs(es) + 0.5 * width_m * abs(ec)
+        el = _lane_index(ey, lane_y[0], lane_width_m)
+        h = _body_half_y(ep, length_m, width_m)
         ey_lo, ey_hi = ey - h, ey + h
         for i in range(lo, hi):
             lc = _lane_centre(lane_y, lane[i])
@@ -402,8 +410,7 @@ def intrusion_leaders(off, drawn, u, u_off, x, y, psi, lane, lane_y, p_coop, per
     Returns, per car, the intruder it follows (−1: none) and the body distance to it (inf: none).
     """
     n = x.shape[0]
-    radius = 1.01 * width_m / 2.0
-    offset = 1.01 * length_m / 2.0 - radius
+    radius, offset = _circle_layout(length_m, width_m)
     leader = np.full(n, -1, dtype=np.int64)
     dist_out = np.full(n, np.inf)
     lane_c, reach = np.empty(n), np.empty(n)
@@ -478,7 +485,7 @@ def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lan
         j_start = math.ceil(f + (start_x - ex) / cell_m)
         j_end = math.floor(f + (end_x - ex) / cell_m)
         j_dead = math.floor(f + (deadend_x - ex) / cell_m)
-        body = math.floor((0.5 * length_m * abs(math.cos(ep)) + 0.5 * width_m * abs(math.sin(ep))) / cell_m)
+        body = math.floor(_body_half_x(ep, length_m, width_m) / cell_m)
         for c in range(3):
             ln = el + 1 - c
             valid = 0 <= ln < lanes
@@ -493,7 +500,7 @@ def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lan
             if not (0 <= col <= 2 and abs(dx) <= reach_m):
                 continue
             p = psi[i]
-            ohx = 0.5 * length_m * abs(math.cos(p)) + 0.5 * width_m * abs(math.sin(p))
+            ohx = _body_half_x(p, length_m, width_m)
             lo = max(math.ceil(f + (dx - ohx) / cell_m), 0)
             hi = min(math.floor(f + (dx + ohx) / cell_m), n_cells - 1, lo + max_span - 1)
             if hi < lo:
