@@ -45,11 +45,13 @@ class BatchWorld:
         if not (isinstance(k, int | np.integer) and 1 <= k <= NET_COPIES):
             raise ValueError(f"k={k!r}: from 1 to {NET_COPIES} scenarios per SUMO (the copies of the net)")
         self.cfg = scenario or ScenarioConfig()
+        self.model = self.cfg.world_model
+        """Fixed with this simulation (every slot's ``World.model``)."""
         self.ego_cfg = ego or EgoConfig()
         self.sumo_cfg = sumo or SumoConfig()
-        copies = load_copies(self.cfg.lanes, NET_COPIES, self.sumo_cfg.net_dir)[:k]
-        self.sim = SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
-        self.sim.start(str(net_path(self.cfg.lanes, self.sumo_cfg.net_dir, NET_COPIES)), 0, self.cfg.dt_s,
+        copies = load_copies(self.model.lanes, NET_COPIES, self.sumo_cfg.net_dir)[:k]
+        self.sim = SumoSim(vtypes_xml(self.model, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
+        self.sim.start(str(net_path(self.model.lanes, self.sumo_cfg.net_dir, NET_COPIES)), 0, self.model.dt_s,
                        self.sumo_cfg.extra_args)
         self.slots: list[World] = []
         for c in copies:
@@ -90,7 +92,7 @@ class BatchWorld:
         slots = self.slots
         scene = read_scene([w.traffic for w in slots], [w.ego for w in slots])
         observed = scene.parts()
-        dists = min_distances([w.ego for w in slots], [o[1:4] for o in observed], self.cfg, scene=scene)
+        dists = min_distances([w.ego for w in slots], [o[1:4] for o in observed], self.model, scene=scene)
         scene.frames = [w.finish_step(o, d) for w, o, d in zip(slots, observed, dists, strict=True)]
         self.scene = scene
         return list(scene.frames)  # the caller's list: the scene keeps its own
@@ -100,7 +102,7 @@ class BatchWorld:
         what follows the egos' moves (``World.move_ego``) and precedes SUMO's step."""
         slots = self.slots
         step_slots([w.traffic for w in slots], [w.frame for w in slots], [w.ego for w in slots],
-                   [w.step_count for w in slots], self.cfg.dt_s, scene=self.scene)
+                   [w.step_count for w in slots], self.model.dt_s, scene=self.scene)
         for w in slots:
             w.sync_ego()
 

@@ -62,7 +62,9 @@ class ScenarioConfig:
     """One episode's distribution: paper Table I plus the authors' unstated numbers (docs/benchmark.md, "Scenario",
     "Background drivers").
 
-    Ranges are ``(low, high)`` of a uniform draw, per vehicle unless said otherwise.
+    Ranges are ``(low, high)`` of a uniform draw, per vehicle unless said otherwise. The fields of
+    :class:`WorldModel` (lanes, the vehicle size, dt, IDM δ, the emergency deceleration) are fixed with the env
+    that is made with this scenario (:attr:`world_model`); the others may vary per episode.
     """
 
     lanes: int = 3
@@ -232,6 +234,11 @@ class ScenarioConfig:
         l = self.vehicle_length_m
         return self.gap_min_m, 1.6 * (l + self.gap_min_m) - l
 
+    @property
+    def world_model(self) -> WorldModel:
+        """The :class:`WorldModel` an env made with this scenario fixes (its fields: :data:`FIXED_FIELDS`)."""
+        return WorldModel(**{name: getattr(self, name) for name in FIXED_FIELDS})
+
     def replace(self, **changes: Any) -> ScenarioConfig:
         return dataclasses.replace(self, **changes)
 
@@ -239,16 +246,31 @@ class ScenarioConfig:
         return dataclasses.asdict(self)
 
 
-FIXED_FIELDS = ("lanes", "vehicle_length_m", "vehicle_width_m", "dt_s", "idm_delta", "emergency_decel_mps2")
-"""What an env fixes when it is made and a per-episode scenario (``reset(options={"scenario": ...})``, a
-curriculum) may not change: the road (lanes), the vehicle model every layer shares (SUMO's vTypes, the
-geometry, the observation), SUMO's step and the vTypes' IDM δ grid and emergency deceleration."""
+@dataclass(frozen=True)
+class WorldModel:
+    """What an env fixes when it is made and no episode may change: the road (lanes), the vehicle model every
+    layer shares (SUMO's vTypes, the collision circles, the observation's bodies), SUMO's step, and the vTypes'
+    IDM δ grid and emergency deceleration. The world, the traffic, the observation and SUMO's vTypes take
+    theirs from :attr:`ScenarioConfig.world_model` when they are made and read these values from it only; a
+    per-episode scenario (``reset(options={"scenario": ...})``, a curriculum) varies the rest of a
+    :class:`ScenarioConfig` and is refused (:func:`check_episode_scenario`) if it differs here."""
+
+    lanes: int
+    vehicle_length_m: float
+    vehicle_width_m: float
+    dt_s: float
+    idm_delta: tuple[float, float]
+    emergency_decel_mps2: float
 
 
-def check_episode_scenario(fixed: ScenarioConfig, episode: ScenarioConfig) -> None:
-    """Refuse a per-episode scenario that changes one of :data:`FIXED_FIELDS` of the env's ``fixed`` one."""
+FIXED_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(WorldModel))
+"""The :class:`ScenarioConfig` fields that make its :class:`WorldModel`."""
+
+
+def check_episode_scenario(model: WorldModel, episode: ScenarioConfig) -> None:
+    """Refuse a per-episode scenario whose world model differs from the env's ``model``."""
     for name in FIXED_FIELDS:
-        a, b = getattr(fixed, name), getattr(episode, name)
+        a, b = getattr(model, name), getattr(episode, name)
         if a != b:
             raise ValueError(f"{name}={b!r}: a per-episode scenario must keep {name} (the env was made with "
                              f"{a!r}); make another env for it")

@@ -44,7 +44,8 @@ class ObservationBuilder:
         self.n_cells = 2 * f + 1
         self.cell_dx = (np.arange(self.n_cells) - f) * self.cfg.cell_m  # cell centres, relative to the ego
         self.grid_shape = (4, 3, self.n_cells)
-        self._len, self._wid = scenario.vehicle_length_m, scenario.vehicle_width_m
+        model = scenario.world_model  # (fixed with the env: the bodies every frame is drawn with)
+        self._len, self._wid = model.vehicle_length_m, model.vehicle_width_m
         self._accel_scale = max(abs(v) for v in ego.accel_mps2)
         self._steer_scale = max(abs(v) for v in ego.steer_rad)
         self._jerk_scale = max(abs(v) for v in ego.jerk_mps3)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from densesumo import geometry
-from densesumo.config import ScenarioConfig
+from densesumo.config import ScenarioConfig, WorldModel
 from densesumo.ego import EgoState
 from densesumo.net import RoadGeometry
 
@@ -22,9 +22,9 @@ IDM_DELTA_STEP = 0.05
 """SUMO takes IDM's δ only per vType, so δ is drawn on this grid; one vType per grid value."""
 
 
-def delta_grid(cfg: ScenarioConfig) -> np.ndarray:
+def delta_grid(model: WorldModel | ScenarioConfig) -> np.ndarray:
     """The IDM δ of each background vType (read-only: one array per δ range, kept; every refill asks)."""
-    return _delta_grid(*cfg.idm_delta)
+    return _delta_grid(*model.idm_delta)
 
 
 @functools.lru_cache(maxsize=16)

@@ -24,7 +24,7 @@ import numpy as np
 import traci
 from libsumo import _libsumo as _lib
 
-from densesumo.config import EgoConfig, ScenarioConfig
+from densesumo.config import EgoConfig, WorldModel
 from densesumo.scenario import delta_grid
 
 EGO_ID = "ego"
@@ -321,7 +321,7 @@ class SumoSim:
         return self._api.vehicle.getLaneID(vid)
 
 
-def vtypes_xml(cfg: ScenarioConfig, ego: EgoConfig, sumo_ego: bool = False) -> str:
+def vtypes_xml(model: WorldModel, ego: EgoConfig, sumo_ego: bool = False) -> str:
     """vTypes: one IDM type per δ grid value (SUMO sets δ per type only), the ego types.
 
     With a SUMO-driven ego (``sumo_ego``) the background drivers' own LC2013 cooperative speed
@@ -329,13 +329,13 @@ def vtypes_xml(cfg: ScenarioConfig, ego: EgoConfig, sumo_ego: bool = False) -> s
     ego's strategic lane-change wish whatever their p_c, a cooperation channel the bicycle ego never
     gets. (With the bicycle ego nobody has such a wish, so the setting changes nothing there.)
     """
-    l, w = cfg.vehicle_length_m, cfg.vehicle_width_m
+    l, w = model.vehicle_length_m, model.vehicle_width_m
     extra = ' lcCooperativeSpeed="0"' if sumo_ego else ""
     lines = ["<additional>"]
-    for k, delta in enumerate(delta_grid(cfg)):
+    for k, delta in enumerate(delta_grid(model)):
         lines.append(
             f'  <vType id="bg{k}" carFollowModel="IDM" delta="{delta:.4f}" length="{l}" width="{w}" '
-            f'emergencyDecel="{cfg.emergency_decel_mps2}" speedDev="0" speedFactor="1" '
+            f'emergencyDecel="{model.emergency_decel_mps2}" speedDev="0" speedFactor="1" '
             f'maxSpeed="50" laneChangeModel="LC2013"{extra} color="0,200,0"/>'
         )
     brake = -ego.accel_mps2[0]

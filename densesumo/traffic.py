@@ -91,9 +91,11 @@ class Traffic:
         self.sim, self.cfg, self.road, self.sumo_cfg = sim, cfg, road, sumo_cfg
         self.names = names
         """SUMO ids and road copy of this scenario (``road`` holds its geometry in the copy's own frame)."""
-        self._half_len = cfg.vehicle_length_m / 2.0
+        self.model = cfg.world_model
+        """Fixed with the traffic (``config.WorldModel``): lanes, vehicle size, δ grid, emergency deceleration."""
+        self._half_len = self.model.vehicle_length_m / 2.0
         self._lane_y = np.asarray(road.lane_center_y)
-        self._delta_values = delta_grid(cfg)
+        self._delta_values = delta_grid(self.model)
         self._read_angles = any(a.startswith(("--lanechange.duration", "--lateral-resolution"))
                                 for a in sumo_cfg.extra_args)
         """Headings other than +x exist only with continuous lane changes or the sublane model."""
@@ -111,9 +113,9 @@ class Traffic:
 
     def _settings(self) -> tuple:
         """What scenarios passed to :func:`step_slots` in one group must share."""
-        c = self.cfg
-        return (c.lanes, c.vehicle_length_m, c.vehicle_width_m, c.coop_range_m, c.background_intrusion,
-                c.emergency_decel_mps2, c.lateral_kp, c.lateral_kd, c.lateral_bias_m, c.lateral_accel_max_mps2,
+        c, m = self.cfg, self.model
+        return (m.lanes, m.vehicle_length_m, m.vehicle_width_m, c.coop_range_m, c.background_intrusion,
+                m.emergency_decel_mps2, c.lateral_kp, c.lateral_kd, c.lateral_bias_m, c.lateral_accel_max_mps2,
                 c.stop_go_ramp_mps2, c.lane_change_rate_per_s, c.lane_change_gap_m, c.escape_past_deadend,
                 c.ego_lane_changes, self.sumo_cfg.context_radius_m, self.road.lane_width_m)
 
@@ -147,7 +149,8 @@ class Traffic:
         self._v_last = np.zeros(0)
         self._insert(self._register(ep.drivers), ep.x, ep.lane, ep.speed)
         self._v_last[:] = ep.speed
-        self._next_spacing = self.cfg.vehicle_length_m + ep.refill_rng.uniform(*self.cfg.gap_range_m, self.cfg.lanes)
+        self._next_spacing = self.model.vehicle_length_m + ep.refill_rng.uniform(*self.cfg.gap_range_m,
+                                                                                  self.model.lanes)
         self.courtesy = Courtesy()
         self.lane_changes = 0
         self.escapes = 0
@@ -235,7 +238,7 @@ class Traffic:
             through = k > 0
             self.sim.add_vehicle(
                 vid, f"bg{delta_idx}", names.route_through if through else names.route_approach, lane_id, pos,
-                v, max_speed=v_des, accel=accel, decel=decel, emergency_decel=self.cfg.emergency_decel_mps2,
+                v, max_speed=v_des, accel=accel, decel=decel, emergency_decel=self.model.emergency_decel_mps2,
                 min_gap=min_gap, tau=headway, lc_mode=_LC_THROUGH if through else _LC_NONE, speed_mode=_SPEED_MODE_BG,
             )
             if not through:  # wait at the deadend rather than leave the network there
@@ -244,7 +247,7 @@ class Traffic:
     def _refill(self) -> None:
         """Keep the through lanes dense: add a vehicle behind each lane's last one at its spawn line."""
         ep, cfg = self.episode, self.cfg
-        for k in range(1, cfg.lanes):
+        for k in range(1, self.model.lanes):
             rear = self.sim.rear_vehicle(self.names.approach_lane(k))
             spawn_x = ep.spawn_x[k]
             if rear is None:
@@ -257,7 +260,7 @@ class Traffic:
             idx = self._register(sample_drivers(ep.refill_rng, 1, cfg))
             self._insert(idx, np.array([x_new]), np.array([k]), np.array([v_new]))
             self._v_last[idx] = v_new
-            self._next_spacing[k] = cfg.vehicle_length_m + ep.refill_rng.uniform(*cfg.gap_range_m)
+            self._next_spacing[k] = self.model.vehicle_length_m + ep.refill_rng.uniform(*cfg.gap_range_m)
 
     def driver_models(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         """The true driver models of registry vehicles ``idx`` (privileged: for bounds such as
@@ -456,7 +459,7 @@ def step_slots(ts: list[Traffic], frames: list[Frame], egos: list[EgoState], ste
         _cooperate(reg, dt)
         _stop_and_go(reg, [step_counts[i] * dt for i in members], dt)
         cfg = g_ts[0].cfg
-        if cfg.lanes > 2 or cfg.escape_past_deadend or cfg.ego_lane_changes:  # on 2 lanes only lane 0 ↔ 1
+        if g_ts[0].model.lanes > 2 or cfg.escape_past_deadend or cfg.ego_lane_changes:  # on 2 lanes only lane 0 ↔ 1
             _random_lane_changes(reg, dt)
         reg.done()
         for t, i in zip(g_ts, members, strict=True):
@@ -486,8 +489,8 @@ def _cooperate(reg: _Registries, dt: float) -> None:
     """
     ts, d = reg.ts, reg.d
     t0 = ts[0]
-    cfg, road, sim = t0.cfg, t0.road, t0.sim
-    length, width = cfg.vehicle_length_m, cfg.vehicle_width_m
+    cfg, model, road, sim = t0.cfg, t0.model, t0.road, t0.sim
+    length, width = model.vehicle_length_m, model.vehicle_width_m
     frames = [t.frame for t in ts]
     sc, g, off, ego = reg.sc, reg.g, reg.off, reg.ego
     fs = sc.layout
@@ -524,7 +527,7 @@ def _cooperate(reg: _Registries, dt: float) -> None:
             # headway = body distance to the leader, as the authors' leader selection measures it
             acc = drv.idm_accel(vf, reg.vmax[yg], gap[follow], v_lead, d["delta"][yg], d["headway_s"][yg],
                                 d["min_gap_m"][yg], d["accel"][yg], d["decel"][yg])
-            acc = np.minimum(np.maximum(acc, -cfg.emergency_decel_mps2), d["accel"][yg])
+            acc = np.minimum(np.maximum(acc, -model.emergency_decel_mps2), d["accel"][yg])
             sim.set_speeds(reg.ids(yg), np.maximum(vf + acc * dt, 0.0).tolist())
             ctrl[yg] = True
             now[g[to_ego]] = True
@@ -569,7 +572,7 @@ def _random_lane_changes(reg: _Registries, dt: float) -> None:
     """
     ts = reg.ts
     t0 = ts[0]
-    cfg, road, sim = t0.cfg, t0.road, t0.sim
+    cfg, model, road, sim = t0.cfg, t0.model, t0.road, t0.sim
     half = t0._half_len
     frames = [t.frame for t in ts]
     sc, g, off = reg.sc, reg.g, reg.off
@@ -585,7 +588,7 @@ def _random_lane_changes(reg: _Registries, dt: float) -> None:
     target = kernels.scene_lane_changes(
         off, g, x, sc.lane, sc.v, reg.alive, reg.ctrl, reg.vmax, u, cfg.lane_change_rate_per_s * dt, reg.ego[:, 0],
         np.array([f.ego_lane for f in frames]), reg.ego[:, 2], inner_m, cfg.escape_past_deadend, road.target_lane,
-        half, road.deadend_x, cfg.lanes - 1, cfg.lane_change_gap_m, cfg.vehicle_length_m, cfg.ego_lane_changes)
+        half, road.deadend_x, model.lanes - 1, cfg.lane_change_gap_m, model.vehicle_length_m, cfg.ego_lane_changes)
     leave = target == 0
     if leave.any():
         gone = g[leave]

@@ -31,7 +31,7 @@ from time import perf_counter
 import numpy as np
 
 from densesumo import geometry, kernels
-from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig, check_episode_scenario
+from densesumo.config import EgoConfig, ScenarioConfig, SumoConfig, WorldModel, check_episode_scenario
 from densesumo.ego import step_direct, step_jerk
 from densesumo.episode import EpisodeTracker, road_failures, success_flags
 from densesumo.fault import collision_class
@@ -62,18 +62,21 @@ class World:
         if ego_mode not in EGO_MODES:
             raise ValueError(f"ego_mode={ego_mode!r}: must be one of {', '.join(EGO_MODES)}")
         self.cfg = scenario or ScenarioConfig()
+        self.model: WorldModel = self.cfg.world_model
+        """Fixed with this world: every geometry and SUMO setting below is read from it, not from an episode's
+        scenario (which :meth:`reset` checks against it)."""
         self.ego_cfg = ego or EgoConfig()
         self.sumo_cfg = sumo or SumoConfig()
         self.ego_mode = ego_mode
-        self.road: RoadGeometry = load_geometry(self.cfg.lanes, self.sumo_cfg.net_dir)
+        self.road: RoadGeometry = load_geometry(self.model.lanes, self.sumo_cfg.net_dir)
         self.shared = shared_sim is not None
-        self.sim = shared_sim or SumoSim(vtypes_xml(self.cfg, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
+        self.sim = shared_sim or SumoSim(vtypes_xml(self.model, self.ego_cfg, sumo_ego=ego_mode == "sumo"))
         self.names = names
         self._episodes = 0
         """Episodes begun (their vehicle ids get a fresh prefix each)."""
         self.traffic = Traffic(self.sim, self.cfg, self.road, self.sumo_cfg, names)
         self.tracker = EpisodeTracker(self.cfg)
-        self._half_len = self.cfg.vehicle_length_m / 2.0
+        self._half_len = self.model.vehicle_length_m / 2.0
         self.timings: dict[str, float] | None = None
         """Set to ``{}`` to accumulate seconds per phase of :meth:`step` (tools/bench_env.py)."""
         self.frame: Frame | None = None
@@ -90,12 +93,12 @@ class World:
         vehicles are removed first and the new episode's ids get a fresh prefix (``s<copy>e<n>.``).
         """
         if scenario is not None and scenario != self.cfg:
-            check_episode_scenario(self.cfg, scenario)
+            check_episode_scenario(self.model, scenario)
             self.cfg = scenario
             self.tracker = EpisodeTracker(scenario)
         ep = sample_episode(seed, self.cfg, self.road)
         if not self.sim.running:  # (SUMO draws no random numbers here: its --seed changes nothing; batch.py)
-            self.sim.start(self.road.path, 0, self.cfg.dt_s, self.sumo_cfg.extra_args)
+            self.sim.start(self.road.path, 0, self.model.dt_s, self.sumo_cfg.extra_args)
             self.episode = None
         if self.episode is not None:  # leave nothing of the last episode in the simulation
             self.sim.remove_vehicles([*self.traffic.alive_ids(), self.names.ego])
@@ -149,7 +152,7 @@ class World:
             raise RuntimeError("call reset(seed) before step()")
         if self.tracker.outcome is not None:
             raise RuntimeError(f"the episode has ended ({self.tracker.outcome}): reset before stepping")
-        dt = self.cfg.dt_s
+        dt = self.model.dt_s
         if self.ego_mode == "external":
             if mode == Control.JERK:
                 self.ego = step_jerk(self.ego, float(control[0]), float(control[1]), dt, self.ego_cfg)
@@ -163,7 +166,7 @@ class World:
         """The second part of :meth:`begin_step`: the drivers layer's commands, then the ego's sync."""
         timings = self.timings
         t0 = perf_counter() if timings is not None else 0.0
-        self.traffic.step(self.frame, self.ego, self.step_count, self.cfg.dt_s)
+        self.traffic.step(self.frame, self.ego, self.step_count, self.model.dt_s)
         self.sync_ego()
         if timings is not None:
             timings["drivers"] = timings.get("drivers", 0.0) + perf_counter() - t0
@@ -179,7 +182,7 @@ class World:
         (``traffic.observe_slots``, taken after :meth:`read_ego`) and of :func:`min_distances`."""
         timings = self.timings
         t2 = perf_counter() if timings is not None else 0.0
-        dt = self.cfg.dt_s
+        dt = self.model.dt_s
         if observed is None:
             self.read_ego()
         frame = self._observe(observed, min_distance_m)
@@ -205,7 +208,7 @@ class World:
     # --- ego sync and reads ------------------------------------------------------------------
     def _sync_ego(self) -> None:
         ego = self.ego
-        lane = min(max(self._lane_index(ego.y), 0), self.cfg.lanes - 1)
+        lane = min(max(self._lane_index(ego.y), 0), self.model.lanes - 1)
         xf, yf = ego.front(self._half_len)
         if lane == 0 and xf > self.road.approach_end_x:
             xf_hint = self.road.approach_end_x  # past the deadend: the episode ends this step
@@ -221,7 +224,7 @@ class World:
         yf -= self.names.copy.y_offset_m
         psi = math.radians(90.0 - angle)
         prev = self.ego
-        j = (a - prev.a) / self.cfg.dt_s if jerk is None else jerk
+        j = (a - prev.a) / self.model.dt_s if jerk is None else jerk
         self.ego = replace(prev, x=xf - self._half_len * math.cos(psi), y=yf - self._half_len * math.sin(psi),
                            psi=psi, v=v, a=a, jerk=j, stalled=False)
 
@@ -229,10 +232,10 @@ class World:
         idx, x, y, psi, v, lane, yielding = observed or self.traffic.observe(self.ego)
         ego = self.ego
         ego_lane = self._lane_index(ego.y)
-        min_d = min_distances([ego], [(x, y, psi)], self.cfg)[0] if min_distance_m is None else min_distance_m
+        min_d = min_distances([ego], [(x, y, psi)], self.model)[0] if min_distance_m is None else min_distance_m
         deadend, offroad = road_failures(ego.x, ego.y, ego.psi, ego_lane, self.road, self._half_len)
         self.frame = Frame(
-            step=self.step_count, time_s=self.step_count * self.cfg.dt_s, ego=ego, ego_lane=ego_lane,
+            step=self.step_count, time_s=self.step_count * self.model.dt_s, ego=ego, ego_lane=ego_lane,
             idx=idx, x=x, y=y, psi=psi, v=v, lane=lane, yielding=yielding,
             min_distance_m=min_d, collision=min_d <= 0.0, deadend=deadend, offroad=bool(offroad),
             outcome=None,
@@ -241,12 +244,12 @@ class World:
 
     def _collision_class(self, f: Frame) -> str:
         """Fault class of this step's collision, against the vehicle the ego touches (the nearest)."""
-        e, cfg = self.ego, self.cfg
-        d = geometry.circle_distance(e.x, e.y, e.psi, f.x, f.y, f.psi, cfg.vehicle_length_m, cfg.vehicle_width_m)
+        e, m = self.ego, self.model
+        d = geometry.circle_distance(e.x, e.y, e.psi, f.x, f.y, f.psi, m.vehicle_length_m, m.vehicle_width_m)
         j = int(np.argmin(d))
         return collision_class(e.x, e.y, e.psi, e.v, float(f.x[j]), float(f.y[j]), float(f.psi[j]), float(f.v[j]),
-                               self.road.lane_center_y, self.road.lane_width_m, cfg.vehicle_length_m,
-                               cfg.vehicle_width_m)
+                               self.road.lane_center_y, self.road.lane_width_m, m.vehicle_length_m,
+                               m.vehicle_width_m)
 
     def _lane_index(self, y: float) -> int:
         return lane_index(y, self.road.lane_center_y[0], self.road.lane_width_m)  # (Python floats: the same doubles)
@@ -264,20 +267,20 @@ class World:
         psi_sumo = np.radians(90.0 - angle)
         y_lane = pos[:, 1] - self._half_len * np.sin(psi_sumo)
         n = len(ids)
-        road, ego, cfg = self.road, self.ego, self.cfg
+        road, ego, m = self.road, self.ego, self.model
         target_y = road.target_y
         return Snapshot.make(
             self.frame.time_s, self.frame.step,
             EgoSnapshot(x=ego.x, y=ego.y, heading=ego.psi, speed=ego.v, lane=self._lane_index(ego.y),
-                        lateral_offset=ego.y - target_y, length=cfg.vehicle_length_m, width=cfg.vehicle_width_m),
+                        lateral_offset=ego.y - target_y, length=m.vehicle_length_m, width=m.vehicle_width_m),
             RoadSnapshot(lane_centers=road.lane_center_y, lane_width=road.lane_width_m,
                          lane_end_x=road.deadend_x, target_lane=road.target_lane,
                          start_x=road.approach_start_x, end_x=road.exit_end_x),
             outcome=self.tracker.outcome,
             id=np.array(ids, dtype=str), x=pos[:, 0] - self._half_len * np.cos(psi_sumo),
             y=y_lane + lat_t, heading=psi_sumo + lat_psi, speed=v,
-            lane=road.lane_of_y(y_lane), length=np.full(n, cfg.vehicle_length_m),
-            width=np.full(n, cfg.vehicle_width_m), yielding=yielding,
+            lane=road.lane_of_y(y_lane), length=np.full(n, m.vehicle_length_m),
+            width=np.full(n, m.vehicle_width_m), yielding=yielding,
             p_coop=t.drivers.p_coop[idx].copy(),
         )
 
@@ -328,7 +331,7 @@ class World:
 
 
 def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                  cfg: ScenarioConfig, scene: Scene | None = None) -> list[float]:
+                  model: WorldModel, scene: Scene | None = None) -> list[float]:
     """Smallest 3-circle distance from each ego to its scenario's cars (x, y, heading; inf if none), for
     several scenarios at once (``kernels.min_distances``; each ego's heading cosine and sine taken as
     alone). ``scene``: the same cars laid end to end."""
@@ -339,5 +342,5 @@ def min_distances(egos: list[EgoState], cars: list[tuple[np.ndarray, np.ndarray,
         sl, x, y, psi = scene.layout, scene.x, scene.y, scene.psi
     off = np.array(sl.off)
     ego_x, ego_y, cos, sin = np.array([(e.x, e.y, math.cos(e.psi), math.sin(e.psi)) for e in egos]).T
-    radius, offset = geometry.circle_layout(cfg.vehicle_length_m, cfg.vehicle_width_m)
+    radius, offset = geometry.circle_layout(model.vehicle_length_m, model.vehicle_width_m)
     return kernels.min_distances(off, x, y, psi, ego_x, ego_y, cos, sin, offset, radius).tolist()

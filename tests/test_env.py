@@ -10,7 +10,7 @@ import pytest
 
 import densesumo
 from densesumo.baselines.scripted import GapSeeker
-from densesumo.config import EgoConfig, RewardConfig, ScenarioConfig
+from densesumo.config import FIXED_FIELDS, EgoConfig, RewardConfig, ScenarioConfig, WorldModel
 from densesumo.ego import EgoState
 from densesumo.env import DenseMergeEnv
 from densesumo.fault import COLLISION_CLASSES
@@ -450,5 +450,27 @@ def test_a_per_episode_scenario_cannot_change_what_the_env_fixed(field, value):
             e.reset(seed=1, options={"scenario": {field: value}})
         _, info = e.reset(seed=1, options={"scenario": {"n_vehicles": 12}})  # what may vary still does
         assert info["n_vehicles"] == 12 and e.unwrapped.world.cfg.vehicle_length_m == 4.0
+    finally:
+        e.close()
+
+
+def test_the_layers_read_the_world_model_the_env_was_made_with():
+    """The typed contract: the world, the traffic and the observation keep the ``WorldModel`` of the scenario
+    they were made with; a per-episode scenario that got past the check (set by hand here) changes none of
+    what they draw the bodies with."""
+    assert FIXED_FIELDS == tuple(f.name for f in dataclasses.fields(WorldModel))
+    assert ScenarioConfig(vehicle_length_m=8.0).world_model.vehicle_length_m == 8.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ScenarioConfig().world_model.lanes = 2
+    e = DenseMergeEnv(n_vehicles=20)
+    try:
+        e.reset(seed=3)
+        world = e.unwrapped.world
+        world.cfg = world.cfg.replace(vehicle_length_m=8.0, vehicle_width_m=2.5)  # past check_episode_scenario
+        world.traffic.cfg = world.cfg
+        e.step(np.array([0.5, 0.5], dtype=np.float32))
+        snap = e.unwrapped.snapshot()
+        assert snap.ego.length == 4.0 and snap.ego.width == 1.8 and set(snap.vehicles.length) == {4.0}
+        assert world.model == world.traffic.model == ScenarioConfig().world_model
     finally:
         e.close()

@@ -10,6 +10,7 @@ from numba import njit
 
 from densesumo import drivers as drv
 from densesumo import geometry, kernels
+from densesumo.config import ScenarioConfig
 from densesumo.state import lane_index
 from densesumo.world import min_distances
 
@@ -151,7 +152,7 @@ def test_min_distance_is_the_smallest_over_every_car(k):
         for _ in range(k):
             n = int(rng.integers(0, 12))
             cars.append((rng.uniform(-20, 20, n), rng.uniform(-12, 4, n), rng.uniform(-0.5, 0.5, n)))
-        cfg = type("Cfg", (), {"vehicle_length_m": 4.0, "vehicle_width_m": 1.8})
+        cfg = ScenarioConfig().world_model
         got = min_distances(egos, cars, cfg)
         for e, (x, y, psi), d in zip(egos, cars, got, strict=True):
             want = float(geometry.circle_distance(e.x, e.y, e.psi, x, y, psi).min()) if len(x) else math.inf
@@ -162,7 +163,7 @@ def test_min_distance_sees_a_car_two_lanes_over_nearer_than_one_ahead():
     # benchmark version 2 measured only cars within ±6 m across the road once one of them was nearer than
     # 5.9 m; a car 6.1 m to the side (4.28 m away) is nearer than one 9.2 m ahead (5.18 m away)
     ego = type("Ego", (), {"x": 0.0, "y": 0.0, "psi": 0.0})
-    cfg = type("Cfg", (), {"vehicle_length_m": 4.0, "vehicle_width_m": 1.8})
+    cfg = ScenarioConfig().world_model
     d = min_distances([ego], [(np.array([7.0 + 2.222, 0.0]), np.array([0.0, 6.1]), np.zeros(2))], cfg)[0]
     assert d == pytest.approx(6.1 - 1.818)
 
