@@ -26,8 +26,6 @@ import numpy as np
 import torch as th
 from torch import nn
 
-PREFIXES = ("pi_features_extractor.grid_net.", "mlp_extractor.policy_net.", "action_net.")
-
 
 class ModelFileError(ValueError):
     """A model file that is not a densesumo Beta policy's weights; the message says what is wrong."""

@@ -18,7 +18,6 @@ from densesumo.seeds import TRAIN_SEED_LIMIT
 from densesumo.state import Control
 from densesumo.world import World
 
-CONTROLS = tuple(c.value for c in Control)
 _SCENARIO_FIELDS = {f.name for f in dataclasses.fields(ScenarioConfig)}
 _ALIASES = {"gap_min": "gap_min_m"}
 

@@ -31,10 +31,7 @@ from densesumo.config import ScenarioConfig
 from densesumo.fault import at_fault
 
 FAILURES = ("collision", "deadend", "offroad", "timeout")
-OUTCOMES = ("success", *FAILURES)
 SUCCESS_RULES = ("strict", "paper", "authors", "relaxed")
-END_RULES = ("paper", "strict")
-"""What ends a successful episode: the (configurable) hold rule of training, or the strict rule of evaluation."""
 STRICT_OFFSET_M = 0.5
 STRICT_HEADING_RAD = math.radians(10.0)
 RELAXED_MIN_STEPS = 6

@@ -52,11 +52,6 @@ AUTHORS = {
 }
 """The authors' traffic with this module's measures: 600 episodes (median gap and cars ahead: 120), the
 ceiling on 1,200 seeds (E1) and 600 (E2)."""
-AUTHORS_N = {"E1": {"ever_free": 600, "ceiling": 1200}, "E2": {"ever_free": 600, "ceiling": 600}}
-BEFORE = {  # densesumo before the calibration (benchmark version 1, the first release)
-    "E1": {"free_share": 0.364, "ever_free": 0.98, "median_gap_10s_m": 6.4, "cars_ahead_t0": 1.9, "ceiling": None},
-    "E2": {"free_share": 0.578, "ever_free": 0.99, "median_gap_10s_m": 7.5, "cars_ahead_t0": None, "ceiling": None},
-}
 SHARE_TOLERANCE = 0.20
 """free_share must be within ±20 % of the authors' figure."""
 EVER_TOLERANCE = 0.10

@@ -42,7 +42,6 @@ class ObservationBuilder:
         self.cfg = cfg or ObservationConfig()
         f = self.cfg.fov_cells
         self.n_cells = 2 * f + 1
-        self.cell_dx = (np.arange(self.n_cells) - f) * self.cfg.cell_m  # cell centres, relative to the ego
         self.grid_shape = (4, 3, self.n_cells)
         model = scenario.world_model  # (fixed with the env: the bodies every frame is drawn with)
         self._len, self._wid = model.vehicle_length_m, model.vehicle_width_m

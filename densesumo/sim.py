@@ -64,12 +64,6 @@ class SumoError(RuntimeError):
     """SUMO could not do what was asked; the message says what and why."""
 
 
-def sumo_version() -> str:
-    import sumolib
-
-    return str(getattr(sumolib, "__version__", "")) or libsumo.__name__
-
-
 def base_options(dt_s: float) -> list[str]:
     """SUMO options of the benchmark (docs/benchmark.md, "Background drivers").
 
@@ -316,9 +310,6 @@ class SumoSim:
 
     def time_s(self) -> float:
         return self._api.simulation.getTime()
-
-    def lane_of(self, vid: str) -> str:
-        return self._api.vehicle.getLaneID(vid)
 
 
 def vtypes_xml(model: WorldModel, ego: EgoConfig, sumo_ego: bool = False) -> str:

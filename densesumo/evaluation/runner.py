@@ -42,7 +42,6 @@ ADDED_COLUMNS = ["collision_class", "ego_at_fault", "shield_intervention_rate", 
 """Columns added after the first release (fault attribution; benchmark version 3: every rule from one run)."""
 COLUMNS = ["policy", "experiment", "cell", "lanes", "n_vehicles", "drivers", "stop_and_go", "gap_min_m",
            "seed", *INFO_COLUMNS, "wall_s", *ADDED_COLUMNS]
-KEY = ("policy", "cell", "seed")
 
 
 @dataclass(frozen=True)

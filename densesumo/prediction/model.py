@@ -22,7 +22,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -152,5 +151,3 @@ def most_likely(pred: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
     return torch.gather(pred, 2, k[:, None, None, None].expand(-1, pred.shape[1], 1, 2))[:, :, 0]
 
 
-def as_numpy(t: torch.Tensor) -> np.ndarray:
-    return t.detach().cpu().numpy()
