@@ -28,9 +28,9 @@ class TrainConfig:
     """``batched``: ``processes`` SUMO processes × ``n_envs / processes`` scenarios each (``densesumo.sb3``);
     ``ray``: the same workers as Ray actors (``densesumo.sb3.RayVecEnv``)."""
     processes: int = 0
+    """Worker processes (Ray actors with ``ray``); 0 = one per core (``densesumo.sb3.split_envs``)."""
     address: str = ""
     """The Ray cluster of the ``ray`` backend (``auto``, ``HOST:PORT``); empty: Ray started on this machine."""
-    """Worker processes of the batched backend; 0 = one per core (``densesumo.sb3.split_envs``)."""
     n_steps: int = 128
     n_minibatches: int = 4
     n_epochs: int = 4
