@@ -106,6 +106,10 @@ def test_user_errors_of_train_leave_nothing_behind(tmp_path):
         main(["--preset", "smoke", "--run-dir", str(run), "--processes", "3"])
     with pytest.raises(UserError, match="34 scenarios per process, at most 16"):
         main(["--preset", "smoke", "--run-dir", str(run), "--n-envs", "34", "--processes", "1"])
+    with pytest.raises(UserError, match="n-minibatches 3: must divide the rollout of n-envs × n-steps = 512"):
+        main(["--preset", "smoke", "--run-dir", str(run), "--n-minibatches", "3"])
+    with pytest.raises(UserError, match="n-steps 0"):
+        main(["--preset", "smoke", "--run-dir", str(run), "--n-steps", "0"])
     assert not run.exists()
 
 

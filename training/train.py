@@ -421,6 +421,9 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
 
 def _check_split(cfg: TrainConfig) -> None:
     """Refuse a backend or a split that cannot be made (before the run folder exists)."""
+    if (cfg.n_envs * cfg.n_steps) % cfg.n_minibatches:
+        raise UserError(f"--n-minibatches {cfg.n_minibatches}: must divide the rollout of n-envs × n-steps = "
+                        f"{cfg.n_envs * cfg.n_steps} samples")
     if cfg.backend not in BACKENDS:
         raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)} (the one-process-per-env "
                         f"'subproc' backend is gone: resume such a run with --backend batched)")
@@ -442,6 +445,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue this run from its last checkpoint")
     p.add_argument("--total-steps", type=int)
     p.add_argument("--n-envs", type=int, help="scenarios stepped in parallel (default 8)")
+    p.add_argument("--n-steps", type=int, help="steps per scenario in each rollout (default 128)")
+    p.add_argument("--n-minibatches", type=int,
+                   help="minibatches per PPO epoch (default 4; must divide n-envs × n-steps)")
     p.add_argument("--backend", choices=BACKENDS,
                    help="batched (default): a few SUMO processes, each stepping several scenarios in one "
                         "simulation; ray: the same workers as Ray actors, on this machine or a cluster "
@@ -491,6 +497,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     cfg = PRESETS[args.preset]
     overrides = {k: v for k, v in dict(total_steps=args.total_steps, n_envs=args.n_envs, seed=args.seed,
+                                       n_steps=args.n_steps, n_minibatches=args.n_minibatches,
                                        checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
                                        eval_episodes=args.eval_episodes,
                                        init_from=args.init_from and str(locate(args.init_from)),
@@ -509,7 +516,8 @@ def main(argv: list[str] | None = None) -> int:
         env["courtesy_cost"] = args.courtesy_cost
     overrides["env"] = env
     cfg = cfg.replace(**overrides)
-    for name in ("total_steps", "n_envs", "checkpoint_every", "eval_every", "eval_episodes", "update_threads"):
+    for name in ("total_steps", "n_envs", "n_steps", "n_minibatches", "checkpoint_every", "eval_every",
+                 "eval_episodes", "update_threads"):
         if getattr(cfg, name) < 1:
             raise UserError(f"--{name.replace('_', '-')} {getattr(cfg, name)}: must be at least 1")
     if not 0 <= cfg.seed < 2**31:
