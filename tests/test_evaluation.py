@@ -140,7 +140,12 @@ def test_summary_and_torn_rows(tmp_path):
     assert s["relaxed_success_rate"] == 0.75 and s["hard_brake_rate"] == 0.25 and s["yielders"]["mean"] == 1.5
     assert s["at_fault_collision_rate"] == 0.25 and s["collision_classes"]["ego_front"] == 0.25
     assert s["failures"]["collision"] == 0.25 and s["time_to_merge_s"]["mean"] == 10.0
+    assert s["at_fault_winnable_rate"] is None  # no ceiling measured
     json.dumps(s)
+    # the collision (seed 2) on a seed that even full braking from t = 0 cannot save, or on one it can
+    for lost, want in (([2], 0.0), ([0, 3], 0.25)):
+        c = summarize(got, {"E1/mixed/N60/gap0.5/L3": {"seeds": lost}})["p"]["E1/mixed/N60/gap0.5/L3"]
+        assert c["at_fault_winnable_rate"] == want and c["at_fault_collision_rate"] == 0.25
 
 
 def test_an_older_file_is_widened_and_a_foreign_one_refused(tmp_path):

@@ -9,7 +9,8 @@ For every row (a policy, or a group of policies = the training seeds of one reci
 folder's ``summary.json``: strict success % (bold) with the paper's rule in brackets; a group shows the mean
 ± the standard deviation over its members (ddof = 1) for both. ``--metric`` adds other rows per policy:
 ``m1`` (time to merge, s, over strictly successful episodes), ``hard-brake`` (% of episodes), ``at-fault``
-(% of episodes with an ego-at-fault collision).
+(% of episodes with an ego-at-fault collision), ``at-fault-winnable`` (the same on the seeds outside the
+dense-start ceiling: where braking in time would have saved the ego; needs the folder's ceiling.json).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ METRICS = {
     "m1": ("M1 time to merge (s)", lambda c: c["time_to_merge_s"]["mean"], "{:.1f}"),
     "hard-brake": ("hard-brake episodes (%)", lambda c: 100 * c["hard_brake_rate"], "{:.0f}"),
     "at-fault": ("ego-at-fault collisions (%)", lambda c: 100 * c["at_fault_collision_rate"], "{:.0f}"),
+    "at-fault-winnable": ("ego-at-fault collisions on winnable seeds (%)",
+                          lambda c: 100 * c["at_fault_winnable_rate"], "{:.1f}"),
 }
 
 

@@ -91,10 +91,12 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
         decel = _mean_std([_f(r["max_yield_decel"]) for r in rs])
         yielders = _mean_std([_f(r["n_yielders"]) for r in rs])
         first = rs[0]
-        ceiling = None
+        ceiling = at_fault_winnable = None
         if ceilings and cell in ceilings:
             lost = set(ceilings[cell]["seeds"])
             ceiling = sum(int(r["seed"]) in lost for r in rs) / n
+            # the ego at fault where braking in time would have saved it: what a policy (or a shield) answers for
+            at_fault_winnable = sum(_true(r["ego_at_fault"]) and int(r["seed"]) not in lost for r in rs) / n
         out.setdefault(policy, {})[cell] = {
             "experiment": first["experiment"], "drivers": first["drivers"],
             "n_vehicles": int(first["n_vehicles"]), "gap_min_m": float(first["gap_min_m"]),
@@ -110,6 +112,7 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             "min_distance_m": rules["strict"]["min_distance_m"],
             "hard_brake_rate": sum(_true(r["hard_brake"]) for r in rs) / n,
             "at_fault_collision_rate": sum(_true(r["ego_at_fault"]) for r in rs) / n,
+            "at_fault_winnable_rate": at_fault_winnable,
             "collision_classes": {c: sum(r["collision_class"] == c for r in rs) / n for c in COLLISION_CLASSES},
             "collisions_unclassified": sum(r["outcome"] == "collision" and not r["collision_class"] for r in rs),
             "shield_intervention_rate": _mean_std([_f(r["shield_intervention_rate"]) for r in rs])[0],
@@ -189,8 +192,8 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
 
 def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
     lines = ["| policy | cell | n | strict | paper | authors' | relaxed | ceiling | hard brake | yielders | "
-             + " | ".join(FAILURES) + " | ego at fault | shield interventions |",
-             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|"]
+             + " | ".join(FAILURES) + " | ego at fault | at fault on winnable seeds | shield interventions |",
+             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|---|"]
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
@@ -199,12 +202,17 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
                          f"{100 * s['paper_success_rate']:.1f}% | {100 * s['authors_success_rate']:.1f}% | "
                          f"{100 * s['relaxed_success_rate']:.1f}% | {_pct(s.get('dense_start_ceiling'))} | "
                          f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
-                         f"{fault_cell(s)} | {_pct(s['shield_intervention_rate'])} |")
+                         f"{fault_cell(s)} | {_pct1(s.get('at_fault_winnable_rate'))} | "
+                         f"{_pct(s['shield_intervention_rate'])} |")
     return "\n".join(lines)
 
 
 def _pct(v: float | None) -> str:
     return "–" if v is None else f"{100 * v:.0f}%"
+
+
+def _pct1(v: float | None) -> str:
+    return "–" if v is None else f"{100 * v:.1f}%"
 
 
 def fault_cell(s: dict[str, Any]) -> str:
@@ -330,7 +338,8 @@ def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str],
           f"episodes: a driver yielding to the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². Ego at fault "
           "(docs/benchmark.md, \"Safety shield and fault attribution\"; nuPlan's classes): "
           "front collisions, collisions with a stopped vehicle, side collisions while the ego spans two lanes; "
-          "not at fault: rear-ended, the ego stopped, a side collision within its own lane. "
+          "not at fault: rear-ended, the ego stopped, a side collision within its own lane; \"on winnable "
+          "seeds\": those outside the dense-start ceiling, where braking in time would have saved the ego. "
           "The paper's numbers (its Tables II and III) are in the columns marked (paper), on the row of the "
           "rule they were computed with: the authors' scoring for PPO, relaxed for MPC and SGAN+MPC.", "",
           *([f"{beyond} further rows on disk are for seeds beyond the requested episode count and are not "
