@@ -42,7 +42,9 @@ class BetaDistribution(Distribution):
     def proba_distribution(self, params: th.Tensor) -> BetaDistribution:
         """Set α = 1 + softplus(·), β = 1 + softplus(·) from the head's output."""
         alpha, beta = th.chunk(1.0 + nn.functional.softplus(params), 2, dim=-1)
-        self.distribution = Beta(alpha, beta)
+        # (no argument checks: α, β > 1 by construction and log_prob clamps into (0, 1); torch's checks cost
+        # about a fifth of a rollout's forward pass and change no number)
+        self.distribution = Beta(alpha, beta, validate_args=False)
         return self
 
     def log_prob(self, actions: th.Tensor) -> th.Tensor:
