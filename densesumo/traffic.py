@@ -113,11 +113,10 @@ class Traffic:
 
     def _settings(self) -> tuple:
         """What scenarios passed to :func:`step_slots` in one group must share."""
-        c, m = self.cfg, self.model
-        return (m.lanes, m.vehicle_length_m, m.vehicle_width_m, c.coop_range_m, c.background_intrusion,
-                m.emergency_decel_mps2, c.lateral_kp, c.lateral_kd, c.lateral_bias_m, c.lateral_accel_max_mps2,
-                c.stop_go_ramp_mps2, c.lane_change_rate_per_s, c.lane_change_gap_m, c.escape_past_deadend,
-                c.ego_lane_changes, self.sumo_cfg.context_radius_m, self.road.lane_width_m)
+        c = self.cfg
+        return (self.model, c.coop_range_m, c.background_intrusion, c.lateral_kp, c.lateral_kd, c.lateral_bias_m,
+                c.lateral_accel_max_mps2, c.stop_go_ramp_mps2, c.lane_change_rate_per_s, c.lane_change_gap_m,
+                c.escape_past_deadend, c.ego_lane_changes, self.sumo_cfg.context_radius_m, self.road.lane_width_m)
 
     def reset(self, episode: Episode, cfg: ScenarioConfig | None = None, names: SumoNames | None = None) -> None:
         """Register and insert the episode's vehicles (SUMO has just been started, or, in a simulation shared

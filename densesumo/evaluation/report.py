@@ -94,9 +94,10 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
         ceiling = at_fault_winnable = None
         if ceilings and cell in ceilings:
             lost = set(ceilings[cell]["seeds"])
-            ceiling = sum(int(r["seed"]) in lost for r in rs) / n
+            on_ceiling = [int(r["seed"]) in lost for r in rs]
+            ceiling = sum(on_ceiling) / n
             # the ego at fault where braking in time would have saved it: what a policy (or a shield) answers for
-            at_fault_winnable = sum(_true(r["ego_at_fault"]) and int(r["seed"]) not in lost for r in rs) / n
+            at_fault_winnable = sum(_true(r["ego_at_fault"]) and not c for r, c in zip(rs, on_ceiling, strict=True)) / n
         out.setdefault(policy, {})[cell] = {
             "experiment": first["experiment"], "drivers": first["drivers"],
             "n_vehicles": int(first["n_vehicles"]), "gap_min_m": float(first["gap_min_m"]),
@@ -202,17 +203,13 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
                          f"{100 * s['paper_success_rate']:.1f}% | {100 * s['authors_success_rate']:.1f}% | "
                          f"{100 * s['relaxed_success_rate']:.1f}% | {_pct(s.get('dense_start_ceiling'))} | "
                          f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
-                         f"{fault_cell(s)} | {_pct1(s.get('at_fault_winnable_rate'))} | "
+                         f"{fault_cell(s)} | {_pct(s.get('at_fault_winnable_rate'), 1)} | "
                          f"{_pct(s['shield_intervention_rate'])} |")
     return "\n".join(lines)
 
 
-def _pct(v: float | None) -> str:
-    return "–" if v is None else f"{100 * v:.0f}%"
-
-
-def _pct1(v: float | None) -> str:
-    return "–" if v is None else f"{100 * v:.1f}%"
+def _pct(v: float | None, digits: int = 0) -> str:
+    return "–" if v is None else f"{100 * v:.{digits}f}%"
 
 
 def fault_cell(s: dict[str, Any]) -> str:
