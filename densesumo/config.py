@@ -315,6 +315,9 @@ class RewardConfig:
     shield_penalty: float = 0.1
     """With the env's ``shield=True`` (training with the shield in the loop): cost of each step on which
     the shield replaced the policy's action, so that the policy does not lean on it."""
+    collision_penalty: float = 100.0
+    """The terminal reward of a collision is −collision_penalty (the authors: every failure −terminal_reward,
+    100); above 100 a crash costs more than a dead end or a timeout (the ``e1-collision-200`` preset)."""
     courtesy_cost: float = 0.0
     """Cost per m/s² by which a driver yielding to the ego brakes harder than its comfortable deceleration
     (its IDM b), each step; 0 (off) in the paper presets."""

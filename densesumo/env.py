@@ -170,6 +170,7 @@ class DenseMergeEnv(gym.Env):
                  reward: RewardConfig | None = None, observation: ObservationConfig | None = None,
                  sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
                  shield_penalty: float | None = None, courtesy_cost: float | None = None,
+                 collision_penalty: float | None = None,
                  world: World | None = None, **scenario_kwargs: Any) -> None:
         control = Control.parse(control)
         if render_mode not in (None, "rgb_array"):
@@ -182,8 +183,8 @@ class DenseMergeEnv(gym.Env):
         self.scenario = scenario
         self.ego_cfg = ego or EgoConfig()
         self.reward_cfg = reward or RewardConfig(form=reward_form)
-        extra = {k: v for k, v in (("shield_penalty", shield_penalty), ("courtesy_cost", courtesy_cost))
-                 if v is not None}
+        extra = {k: v for k, v in (("shield_penalty", shield_penalty), ("courtesy_cost", courtesy_cost),
+                                   ("collision_penalty", collision_penalty)) if v is not None}
         if extra:
             self.reward_cfg = dataclasses.replace(self.reward_cfg, **extra)
         if shield and control == Control.SUMO:

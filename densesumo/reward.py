@@ -6,7 +6,8 @@ offset from the target-lane centre (m), φ the heading (rad), d the ego vector's
 
 - ``potential`` (default, authors' code): r = Φ_t − Φ_{t−1} − 0.001·|j| − 0.01·|δ̇| − 2·I{stalled};
 - ``per_step`` (the paper's equation read literally): r = Φ_t − the same costs.
-On a terminal step r is replaced by +100 (success) or −100 (any failure, timeout included).
+On a terminal step r is replaced by +100 (success) or −100 (any failure, timeout included; a collision's
+−100 is ``RewardConfig.collision_penalty``, raised by a named training preset).
 """
 
 from __future__ import annotations
@@ -39,7 +40,10 @@ def step_reward(phi_now: float, phi_prev: float, jerk: float, steer_rate: float,
         "terminal": 0.0,
     }
     if outcome is not None:
-        terms["terminal"] = cfg.terminal_reward if outcome == "success" else -cfg.terminal_reward
+        if outcome == "success":
+            terms["terminal"] = cfg.terminal_reward
+        else:
+            terms["terminal"] = -(cfg.collision_penalty if outcome == "collision" else cfg.terminal_reward)
         return terms["terminal"], terms
     r = (shaping + terms["jerk_cost"] + terms["steer_rate_cost"] + terms["stall_penalty"] + terms["shield_penalty"]
          + terms["courtesy_cost"])

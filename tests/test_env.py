@@ -193,6 +193,10 @@ def test_reward_terms_match_hand_computation():
     assert r == 100.0
     r, _ = step_reward(phi1, phi0, 0.0, 0.0, False, "timeout", cfg)
     assert r == -100.0
+    assert step_reward(phi1, phi0, 0.0, 0.0, False, "collision", cfg)[0] == -100.0  # the authors: all alike
+    costly = RewardConfig(collision_penalty=200.0)
+    assert step_reward(phi1, phi0, 0.0, 0.0, False, "collision", costly)[0] == -200.0
+    assert step_reward(phi1, phi0, 0.0, 0.0, False, "deadend", costly)[0] == -100.0
     r, terms = step_reward(phi1, phi0, 0.0, 0.0, False, None, RewardConfig(form="per_step"))
     assert r == pytest.approx(phi1)
 
@@ -238,7 +242,7 @@ def test_every_outcome_is_reached_and_reported():
     keys = {"outcome", "is_success", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
             "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "episode_seed",
             "max_yield_decel", "hard_brake", "n_yielders", "collision_class", "ego_at_fault"}
-    e = DenseMergeEnv(control="direct", drivers="cooperative")
+    e = DenseMergeEnv(control="direct", drivers="cooperative", collision_penalty=250.0)  # a crash: -250
     try:
         seed = open_lane_seed(e)
         info, r, term, trunc = play(e, seed, lambda u: (3.5, 0.0), straighten)
@@ -253,8 +257,8 @@ def test_every_outcome_is_reached_and_reported():
             j = int(np.argmin(np.abs(f.x - world.ego.x) + 10 * (f.lane != 1)))
             world.ego = dataclasses.replace(world.ego, x=float(f.x[j]), y=float(f.y[j]), psi=0.0)
 
-        info, *_ = play(e, 0, lambda u: (0.0, 0.0), onto_a_car)
-        assert info["outcome"] == "collision" and info["min_distance"] == 0.0
+        info, r, *_ = play(e, 0, lambda u: (0.0, 0.0), onto_a_car)
+        assert info["outcome"] == "collision" and info["min_distance"] == 0.0 and r == -250.0
         assert info["collision_class"] in COLLISION_CLASSES and isinstance(info["ego_at_fault"], bool)
 
         def behind_a_car(world):  # the ego at 5 m/s 0.2 m behind a lane-0 car: it drives into it

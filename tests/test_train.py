@@ -1,15 +1,17 @@
 """Training pipeline end to end on the smoke preset (seconds)."""
 
 import csv
+import dataclasses
 import json
 import math
 
 import numpy as np
 import pytest
 
+from densesumo.env import DenseMergeEnv
 from densesumo.errors import UserError
 from densesumo.net import REPO_ROOT
-from training.presets import PRESETS
+from training.presets import PRESETS, RECIPES
 from training.train import main, train
 
 ROOT_MODELS = REPO_ROOT / "models"
@@ -110,6 +112,8 @@ def test_user_errors_of_train_leave_nothing_behind(tmp_path):
         main(["--preset", "smoke", "--run-dir", str(run), "--n-minibatches", "3"])
     with pytest.raises(UserError, match="n-steps 0"):
         main(["--preset", "smoke", "--run-dir", str(run), "--n-steps", "0"])
+    with pytest.raises(UserError, match="collision-penalty -1.0: must be from 0"):
+        main(["--preset", "smoke", "--run-dir", str(run), "--collision-penalty", "-1"])
     assert not run.exists()
 
 
@@ -139,12 +143,36 @@ def test_a_batched_policy_evaluates_and_a_subproc_run_resumes_batched(tmp_path):
 
 
 @pytest.mark.slow
+def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
+    paper = PRESETS["paper-e1"]
+    assert RECIPES and set(RECIPES) < set(PRESETS)
+    changed = {}
+    for name in RECIPES:
+        cfg = PRESETS[name]
+        assert cfg.preset == name
+        fields = {f.name for f in dataclasses.fields(cfg)
+                  if f.name != "preset" and getattr(cfg, f.name) != getattr(paper, f.name)}
+        env = {k for k in cfg.env.keys() | paper.env.keys() if cfg.env.get(k) != paper.env.get(k)}
+        changed[name] = (fields - {"env"}, env)
+        DenseMergeEnv(**cfg.env).close()  # the env takes the recipe (and never starts SUMO for it)
+        assert cfg.n_envs * cfg.n_steps == paper.n_envs * paper.n_steps  # the same data per update
+    assert changed == {
+        "e1-authors-success": (set(), {"success_offset_m"}),
+        "e1-collision-200": (set(), {"collision_penalty"}),
+        "e1-shield-trained": (set(), {"shield", "shield_penalty"}),
+        "e1-courtesy": (set(), {"courtesy_cost"}),
+        "e1-low-entropy": ({"ent_coef"}, set()),
+        "e1-constant-lr": ({"lr_linear_decay"}, set()),
+        "e1-16-envs": ({"n_envs", "n_steps"}, set()),
+    }
+
+
 def test_training_with_the_shield_and_the_courtesy_term(tmp_path):
     run = tmp_path / "shielded"
     assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "512", "--shield",
-                 "--courtesy-cost", "0.5"]) == 0
+                 "--courtesy-cost", "0.5", "--collision-penalty", "150"]) == 0
     env = json.loads((run / "config.json").read_text())["config"]["env"]
-    assert env["shield"] is True and env["courtesy_cost"] == 0.5
+    assert env["shield"] is True and env["courtesy_cost"] == 0.5 and env["collision_penalty"] == 150.0
     assert (run / "model.zip").is_file()
 
 

@@ -88,3 +88,29 @@ PRESETS: dict[str, TrainConfig] = {
                          total_steps=1024, n_envs=2, n_steps=256, checkpoint_every=512, eval_every=512,
                          eval_episodes=2),
 }
+
+
+# Recipes beyond the paper (issue 24's ablation, docs/ablation.md): each the paper-e1 preset with one change,
+# named for it. ``RECIPES`` says what each changes, in words; the test holds each preset to its one change.
+def _recipe(name: str, *, env: dict[str, Any] | None = None, **fields: Any) -> TrainConfig:
+    return PRESETS["paper-e1"].replace(preset=name, env={**_paper("E1"), **(env or {})}, **fields)
+
+
+RECIPES: dict[str, str] = {
+    "e1-authors-success": "training success needs |t| <= 0.15 m (the authors' threshold; the paper preset: 0.5 m)",
+    "e1-collision-200": "a collision ends with -200 (the paper: -100, as for a dead end or a timeout)",
+    "e1-shield-trained": "the safety shield in the loop, -1 per step it overrides the policy",
+    "e1-courtesy": "-2 per m/s^2 a yielding driver brakes beyond its comfortable deceleration, each step",
+    "e1-low-entropy": "entropy coefficient 0.001 (the paper: 0.01)",
+    "e1-constant-lr": "a constant learning rate of 2.5e-4 (the paper: decayed linearly to 0)",
+    "e1-16-envs": "16 parallel scenarios (the paper preset: 8), the same 1,024-step rollouts per update",
+}
+PRESETS.update({
+    "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
+    "e1-collision-200": _recipe("e1-collision-200", env=dict(collision_penalty=200.0)),
+    "e1-shield-trained": _recipe("e1-shield-trained", env=dict(shield=True, shield_penalty=1.0)),
+    "e1-courtesy": _recipe("e1-courtesy", env=dict(courtesy_cost=2.0)),
+    "e1-low-entropy": _recipe("e1-low-entropy", ent_coef=0.001),
+    "e1-constant-lr": _recipe("e1-constant-lr", lr_linear_decay=False),
+    "e1-16-envs": _recipe("e1-16-envs", n_envs=16, n_steps=64),
+})

@@ -472,6 +472,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--courtesy-cost", type=float,
                    help="penalise a yielding driver's braking beyond its comfortable deceleration (per m/s²; "
                         "0 = off, the paper presets)")
+    p.add_argument("--collision-penalty", type=float,
+                   help="a collision's terminal reward is minus this (default 100: the paper's, as for any failure)")
     p.add_argument("--update-threads", type=int,
                    help="torch threads of the PPO update (default 1; the rollout always uses one)")
     p.add_argument("--fresh-normalizer", action="store_true",
@@ -514,6 +516,10 @@ def main(argv: list[str] | None = None) -> int:
         if not args.courtesy_cost >= 0:
             raise UserError(f"--courtesy-cost {args.courtesy_cost}: must be >= 0")
         env["courtesy_cost"] = args.courtesy_cost
+    if args.collision_penalty is not None:
+        if not 0 <= args.collision_penalty <= 1e4:
+            raise UserError(f"--collision-penalty {args.collision_penalty}: must be from 0 to 10000")
+        env["collision_penalty"] = args.collision_penalty
     overrides["env"] = env
     cfg = cfg.replace(**overrides)
     for name in ("total_steps", "n_envs", "n_steps", "n_minibatches", "checkpoint_every", "eval_every",
