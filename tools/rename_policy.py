@@ -6,7 +6,8 @@
 An evaluation folder keys its episodes by the policy as it was named (``ppo:models/paper-e2/model.zip``). When a
 new model takes that path (a policy shipped in place of the one before), the old rows must follow the old model
 to its new path first, or a rerun would take them for the new model's episodes. This rewrites ``episodes.csv``
-with OLD's rows under NEW, atomically (the whole file or nothing), holding the folder's lock; rerun
+with OLD's rows under NEW, atomically (the whole file or nothing), holding the folder's lock, and notes the
+rename in ``renamed.txt`` (``meta.json`` keeps each run's command as typed, with the old name); rerun
 ``densesumo evaluate --out FOLDER`` with NEW among its policies to rebuild the summary and report (it runs no
 episode NEW already has). Refused: a folder being written, OLD without rows, NEW with rows already.
 """
@@ -17,6 +18,7 @@ import argparse
 import csv
 import io
 import sys
+import time
 from pathlib import Path
 
 from densesumo.atomic import write_text
@@ -59,6 +61,9 @@ def rename(folder: Path, old: str, new: str) -> int:
         if new in names:
             raise UserError(f"{path}: {new} has rows already; renaming {old} to it would mix two models")
         write_text(path, "".join(out))
+        log = folder / "renamed.txt"  # the folder's meta.json keeps each run's command as it was typed
+        past = log.read_text() if log.is_file() else ""
+        write_text(log, past + f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {old} -> {new} ({n} rows)\n")
     return n
 
 

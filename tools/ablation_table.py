@@ -1,0 +1,107 @@
+#!/usr/bin/env python3
+"""docs/ablation.md's table from a ``densesumo evaluate`` folder of the ablation's runs.
+
+    python tools/ablation_table.py results/ablation-e1 --control ppo:runs/abl-paper-e1/model.zip
+
+One row per policy of the folder (its one cell): the preset it was trained with and that preset's change
+(``training/presets.py``, ``RECIPES``; read from the run's ``config.json`` for ``ppo:runs/<run>/…``), strict
+success with its 95 % interval, the paper rule's, and the seeds it wins and loses against ``--control`` (the
+same seeds, so a change shows beside the seeds' own luck: "+12 / −5" = 12 seeds the row wins that the control
+loses, 5 the other way); then ego-at-fault collisions, the same on winnable seeds (outside the dense-start
+ceiling), hard-brake episodes and M1 (time to merge over strict successes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+from training.presets import RECIPES
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _run_of(spec: str) -> Path | None:
+    """The run folder of ``ppo:runs/<run>/…``, if it has a config.json."""
+    kind, _, path = spec.partition(":")
+    parts = Path(path).parts
+    if kind != "ppo" or "runs" not in parts:
+        return None
+    run = REPO.joinpath(*parts[: parts.index("runs") + 2])
+    return run if (run / "config.json").is_file() else None
+
+
+def describe(spec: str) -> str:
+    run = _run_of(spec)
+    if run is None:
+        return "–"
+    cfg = json.loads((run / "config.json").read_text())["config"]
+    change = RECIPES.get(cfg["preset"], "the paper preset" if cfg["preset"] == "paper-e1" else "")
+    steps = f", {cfg['total_steps'] / 1e6:g}M steps"
+    return f"`{cfg['preset']}`: {change}{steps}" if change else f"`{cfg['preset']}`{steps}"
+
+
+def _wins(rows: list[dict], spec: str, control: str) -> tuple[int, int]:
+    won = {}
+    for r in rows:
+        won.setdefault(r["policy"], {})[r["seed"]] = r["strict_success"] == "True"
+    a, b = won[spec], won[control]
+    common = a.keys() & b.keys()
+    return sum(a[s] and not b[s] for s in common), sum(b[s] and not a[s] for s in common)
+
+
+def _pct(cell: dict, key: str) -> str:
+    """A rate as %, or – where the folder's summary predates it (``densesumo evaluate --out`` rebuilds it)."""
+    return "–" if cell.get(key) is None else f"{100 * cell[key]:.1f}"
+
+
+def table(folder: Path, control: str | None, cell: str | None = None) -> str:
+    summary = json.loads((folder / "summary.json").read_text())
+    cells = sorted({c for p in summary.values() for c in p})
+    if cell is None and len(cells) != 1:
+        raise SystemExit(f"{folder}: cells {', '.join(cells)}; choose one with --cell")
+    cell = cell or cells[0]
+    if cell not in cells:
+        raise SystemExit(f"--cell {cell}: not in {folder} (it has: {', '.join(cells)})")
+    if control is not None and control not in summary:
+        raise SystemExit(f"--control {control}: not in {folder} (it has: {', '.join(summary)})")
+    with (folder / "episodes.csv").open(newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["cell"] == cell]
+    meta = folder / "meta.json"
+    seed_set = json.loads(meta.read_text())["runs"][-1].get("seed_set", "evaluation") if meta.is_file() else "?"
+    out = [f"{cell}, {next(iter(summary.values()))[cell]['n']} {seed_set} seeds",
+           "",
+           "| policy | trained with | strict % [95 %] | paper % | vs the control | at fault % | "
+           "at fault, winnable % | hard-brake % | M1 (s) |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for spec, cells_of in summary.items():
+        c = cells_of[cell]
+        lo, hi = c["success_ci95"]
+        vs = "–"
+        if control is not None and spec != control:
+            w, lost = _wins(rows, spec, control)
+            vs = f"+{w} / −{lost}"
+        out.append(f"| `{spec}` | {describe(spec)} | **{100 * c['success_rate']:.1f}** [{100 * lo:.0f}–{100 * hi:.0f}] "
+                   f"| {100 * c['paper_success_rate']:.1f} | {vs} | {100 * c['at_fault_collision_rate']:.1f} "
+                   f"| {_pct(c, 'at_fault_winnable_rate')} | {100 * c['hard_brake_rate']:.0f} "
+                   f"| {c['time_to_merge_s']['mean']:.1f} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("folder", type=Path)
+    p.add_argument("--control", help="the policy the others are paired against (the paper preset's run)")
+    p.add_argument("--cell", help="the cell of a folder with several (e.g. E1/mixed/N60/gap0.5/L3)")
+    a = p.parse_args(argv)
+    if not (a.folder / "summary.json").is_file():
+        raise SystemExit(f"{a.folder / 'summary.json'}: not found (run densesumo evaluate --out {a.folder} first)")
+    print(table(a.folder, a.control, a.cell))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
