@@ -8,11 +8,11 @@ distance travelled is v·dt + ½·a·dt², or v² / (2|a|) if the ego stops with
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from densesumo import kernels
 from densesumo.config import EgoConfig
+from densesumo.geometry import bicycle_arc
 from densesumo.state import EgoState
 
 __all__ = ["EgoState", "propagate", "propagate_batch", "step_direct", "step_jerk"]
@@ -30,25 +30,7 @@ def propagate(state: EgoState, a: float, delta: float, dt: float, cfg: EgoConfig
 
 def _arc(state: EgoState, a: float, delta: float, dt: float, cfg: EgoConfig) -> tuple[float, float, float, float, bool]:
     """:func:`propagate`'s new (x, y, ψ, v, stalled)."""
-    v_end = state.v + a * dt
-    if v_end >= 0.0:
-        s = state.v * dt + 0.5 * a * dt * dt
-    else:
-        s = state.v * state.v / (-2.0 * a) if a < 0.0 else 0.0
-        v_end = 0.0
-    beta = math.atan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * math.tan(delta))
-    course = state.psi + beta
-    sin_beta = math.sin(beta)
-    if abs(sin_beta) < 1e-9:
-        x = state.x + s * math.cos(course)
-        y = state.y + s * math.sin(course)
-        psi = state.psi
-    else:
-        radius = cfg.l_rear_m / sin_beta
-        dpsi = s / radius
-        x = state.x + radius * (math.sin(course + dpsi) - math.sin(course))
-        y = state.y + radius * (math.cos(course) - math.cos(course + dpsi))
-        psi = state.psi + dpsi
+    x, y, psi, v_end = bicycle_arc(state.x, state.y, state.psi, state.v, a, delta, dt, cfg.l_rear_m, cfg.l_front_m)
     stalled = state.v + a * dt < 0.0 and a <= state.a
     return x, y, psi, v_end, stalled
 
@@ -77,20 +59,7 @@ def step_direct(state: EgoState, accel: float, steer: float, dt: float, cfg: Ego
 
 def propagate_batch(x: np.ndarray, y: np.ndarray, psi: np.ndarray, v: np.ndarray, a: np.ndarray,
                     delta: np.ndarray, dt: float, cfg: EgoConfig) -> tuple[np.ndarray, ...]:
-    """:func:`propagate` over arrays of states (same exact arcs, same stop within the step)."""
-    v_end = v + a * dt
-    stops = v_end < 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(stops, np.where(a < 0.0, v * v / (-2.0 * a), 0.0), v * dt + 0.5 * a * dt * dt)
-    v_end = np.maximum(v_end, 0.0)
-    beta = np.arctan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * np.tan(delta))
-    course = psi + beta
-    sin_b = np.sin(beta)
-    straight = np.abs(sin_b) < 1e-9
-    radius = cfg.l_rear_m / np.where(straight, 1.0, sin_b)
-    dpsi = np.where(straight, 0.0, s / radius)
-    x_arc = x + radius * (np.sin(course + dpsi) - np.sin(course))
-    y_arc = y + radius * (np.cos(course) - np.cos(course + dpsi))
-    x_new = np.where(straight, x + s * np.cos(course), x_arc)
-    y_new = np.where(straight, y + s * np.sin(course), y_arc)
-    return x_new, y_new, psi + dpsi, v_end
+    """:func:`propagate` over arrays of states (the same arcs, compiled: ``kernels.bicycle_arcs``)."""
+    args = np.broadcast_arrays(*(np.asarray(u, dtype=np.float64) for u in (x, y, psi, v, a, delta)))
+    return kernels.bicycle_arcs(*(np.ascontiguousarray(u) for u in args), float(dt), float(cfg.l_rear_m),
+                                float(cfg.l_front_m))

@@ -45,6 +45,29 @@ def _to_circles(ex: np.ndarray, ey: np.ndarray, x: np.ndarray, y: np.ndarray, ps
     return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
 
 
+def bicycle_arc(x: float, y: float, psi: float, v: float, a: float, delta: float, dt: float, l_rear_m: float,
+                l_front_m: float) -> tuple[float, float, float, float]:
+    """The kinematic bicycle's centre over ``dt`` with acceleration ``a`` and steering ``delta`` held: the new
+    (x, y, ψ, v). An exact circular arc of radius l_r / sin β, β = atan(l_r / (l_f + l_r) · tan δ), over
+    v·dt + ½·a·dt², or v² / (2|a|) if it stops within the step (no reversing). Plain arithmetic, so that the
+    compiled kernels use this very function (``ego.propagate``, ``ego.propagate_batch``, the shield's paths)."""
+    v_end = v + a * dt
+    if v_end >= 0.0:
+        s = v * dt + 0.5 * a * dt * dt
+    else:
+        s = v * v / (-2.0 * a) if a < 0.0 else 0.0
+        v_end = 0.0
+    beta = math.atan(l_rear_m / (l_front_m + l_rear_m) * math.tan(delta))
+    course = psi + beta
+    sin_beta = math.sin(beta)
+    if abs(sin_beta) < 1e-9:
+        return x + s * math.cos(course), y + s * math.sin(course), psi, v_end
+    radius = l_rear_m / sin_beta
+    dpsi = s / radius
+    return (x + radius * (math.sin(course + dpsi) - math.sin(course)),
+            y + radius * (math.cos(course) - math.cos(course + dpsi)), psi + dpsi, v_end)
+
+
 def body_half_y(psi: float, length_m: float, width_m: float) -> float:
     """:func:`half_extent_y` of one heading, in Python floats (a tenth of numpy's cost; the same doubles:
     :func:`wrap_angle`). Plain arithmetic, so that the compiled kernels use this very function."""

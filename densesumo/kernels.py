@@ -32,6 +32,7 @@ _circle_layout = njit(**_JIT)(geometry.circle_layout)
 _body_half_x = njit(**_JIT)(geometry.body_half_x)
 _body_half_y = njit(**_JIT)(geometry.body_half_y)
 _lane_index = njit(**_JIT)(state.lane_index)
+_bicycle_arc = njit(**_JIT)(geometry.bicycle_arc)
 
 GROUP_STRIDE = 64
 """Lane keys of cars of several scenarios at once: ``scenario · GROUP_STRIDE + lane + 1`` (lanes −1 … 62)."""
@@ -544,3 +545,44 @@ def scene_lane_changes(off, g, x, lane, v, alive, ctrl, vmax, u, p_attempt, ego_
         xs[e], lanes[e], vs[e], keys[e] = ego_x[s], ego_lane[s], ego_v[s], s * GROUP_STRIDE + ego_lane[s] + 1
         xs[b], lanes[b], vs[b], keys[b] = deadend_x + half_len_m, 0, 0.0, s * GROUP_STRIDE + 1
     return lane_change_targets(xs, lanes, keys, vs, v_des, attempt, movable, lo, lane_hi, gap_m, 20.0, length_m)
+
+
+# --- the ego's arcs and the shield's fallback (``ego.propagate_batch``, ``safety.Shield``) --------------------
+@njit(**_JIT)
+def bicycle_arcs(x, y, psi, v, a, delta, dt, l_rear_m, l_front_m):  # pragma: no cover - compiled
+    """``geometry.bicycle_arc`` of each state: the new (x, y, ψ, v) arrays."""
+    n = x.shape[0]
+    xo, yo, po, vo = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        xo[i], yo[i], po[i], vo[i] = _bicycle_arc(x[i], y[i], psi[i], v[i], a[i], delta[i], dt, l_rear_m, l_front_m)
+    return xo, yo, po, vo
+
+
+@njit(**_JIT)
+def fallback_step(y, psi, a, delta, home_y, dt, jerk_min, accel_min, heading_gain, steer_gain, steer_lo, steer_hi,
+                  rate_lo, rate_hi):  # pragma: no cover - compiled
+    """One step of the shield's fallback (``safety.Shield``): the new (a, δ) after jerk ``jerk_min`` down to
+    ``accel_min`` and a rate-limited turn towards the heading that leads back to the lane centre ``home_y``."""
+    a = max(a + jerk_min * dt, accel_min)
+    heading_ref = min(max(heading_gain * (home_y - y), -0.3), 0.3)
+    d_ref = min(max(steer_gain * (heading_ref - psi), steer_lo), steer_hi)
+    step = min(max(d_ref - delta, rate_lo * dt), rate_hi * dt)
+    return a, min(max(delta + step, steer_lo), steer_hi)
+
+
+@njit(**_JIT)
+def fallback_paths(x, y, psi, v, a, delta, home_y, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min,
+                   heading_gain, steer_gain, steer_lo, steer_hi, rate_lo, rate_hi):  # pragma: no cover - compiled
+    """(C, horizon + 1) x, y, ψ of each state (column 0) followed by ``horizon`` steps of the fallback."""
+    n = x.shape[0]
+    xs, ys, ps = np.empty((n, horizon + 1)), np.empty((n, horizon + 1)), np.empty((n, horizon + 1))
+    for i in range(n):
+        xi, yi, pi, vi, ai, di = x[i], y[i], psi[i], v[i], a[i], delta[i]
+        xs[i, 0], ys[i, 0], ps[i, 0] = xi, yi, pi
+        for k in range(1, horizon + 1):
+            ai, di = fallback_step(yi, pi, ai, di, home_y[i], dt, jerk_min, accel_min, heading_gain, steer_gain,
+                                   steer_lo, steer_hi, rate_lo, rate_hi)
+            xi, yi, pi, vi = _bicycle_arc(xi, yi, pi, vi, ai, di, dt, l_rear_m, l_front_m)
+            xs[i, k], ys[i, k], ps[i, k] = xi, yi, pi
+    return xs, ys, ps
+

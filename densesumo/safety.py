@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from densesumo import kernels
 from densesumo.config import EgoConfig
 from densesumo.drivers import lateral_step
 from densesumo.ego import EgoState, propagate_batch
@@ -99,30 +100,20 @@ class Shield:
                                        a, d, self.dt, e)
         return x, y, psi, v, a, d
 
-    def fallback_controls(self, y: np.ndarray, psi: np.ndarray, a: np.ndarray, d: np.ndarray,
-                          y_centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One step of the fallback: (acceleration, steering) after jerk −4 and a rate-limited turn home."""
-        e = self.ego
-        a = np.maximum(a + e.jerk_mps3[0] * self.dt, e.accel_mps2[0])
-        heading_ref = np.clip(self.cfg.heading_gain * (y_centre - y), -0.3, 0.3)
-        d_ref = np.clip(self.cfg.steer_gain * (heading_ref - psi), *e.steer_rad)
-        step = np.clip(d_ref - d, e.steer_rate_radps[0] * self.dt, e.steer_rate_radps[1] * self.dt)
-        return a, np.clip(d + step, *e.steer_rad)
+    def _fallback_limits(self) -> tuple[float, ...]:
+        """The fallback's constants, as ``kernels.fallback_step`` takes them after (y, ψ, a, δ, home, dt)."""
+        e, c = self.ego, self.cfg
+        return (float(e.jerk_mps3[0]), float(e.accel_mps2[0]), float(c.heading_gain), float(c.steer_gain),
+                float(e.steer_rad[0]), float(e.steer_rad[1]), float(e.steer_rate_radps[0]),
+                float(e.steer_rate_radps[1]))
 
     def ego_paths(self, ego: EgoState, controls: np.ndarray, mode: str) -> tuple[np.ndarray, ...]:
         """(C, H+1) x, y, psi of each control followed by the fallback (step 1 = after the control)."""
         x, y, psi, v, a, d = self.first_step(ego, controls, mode)
         lane_y = np.asarray(self.road.lane_center_y)
-        lane = np.clip(self.road.lane_of_y(y), 0, len(lane_y) - 1)
-        home = lane_y[lane]
-        xs, ys, ps = [x], [y], [psi]
-        for _ in range(self.cfg.horizon_steps):
-            a, d = self.fallback_controls(y, psi, a, d, home)
-            x, y, psi, v = propagate_batch(x, y, psi, v, a, d, self.dt, self.ego)
-            xs.append(x)
-            ys.append(y)
-            ps.append(psi)
-        return np.stack(xs, 1), np.stack(ys, 1), np.stack(ps, 1)
+        home = lane_y[np.clip(self.road.lane_of_y(y), 0, len(lane_y) - 1)]
+        return kernels.fallback_paths(x, y, psi, v, a, d, home, int(self.cfg.horizon_steps), float(self.dt),
+                                      float(self.ego.l_rear_m), float(self.ego.l_front_m), *self._fallback_limits())
 
     # --- the others' side -----------------------------------------------------------------------
     def overlapped_lanes(self, y: float, psi: float) -> tuple[int, int]:
@@ -170,14 +161,15 @@ class Shield:
         off = np.concatenate([nb.y - centre, nb.y - centre])  # bias U = 0, then U = 1
         head = np.concatenate([nb.psi, nb.psi])
         u = np.concatenate([np.zeros(n), np.ones(n)])
-        speed = np.concatenate([nb.v, nb.v])
+        # the drivers layer uses the last step's speed: now's, then those of steps 1 … H
+        speeds = np.concatenate([nb.v[None, :], v_steps[:, :-1].T], axis=0)  # (H+1, M)
+        speeds = np.concatenate([speeds, speeds], axis=1)  # (H+1, 2M), row k contiguous
         offs, heads = [], []
         for k in range(cfg.horizon_steps + 1):
-            off, head = lateral_step(off, head, speed, u, self.dt, cfg.lateral_kp, cfg.lateral_kd,
+            off, head = lateral_step(off, head, speeds[k], u, self.dt, cfg.lateral_kp, cfg.lateral_kd,
                                      cfg.lateral_bias_m, cfg.lateral_accel_max_mps2)
             offs.append(off)
             heads.append(head)
-            speed = np.concatenate([v_steps[:, k], v_steps[:, k]])  # the drivers layer uses the last speed
         offs, heads = np.stack(offs, 1), np.stack(heads, 1)  # (2M, H+1)
         y = centre[:, None] + 0.5 * (offs[:n] + offs[n:])
         spread = 0.5 * np.abs(offs[:n] - offs[n:])
@@ -237,12 +229,12 @@ class Shield:
         """The fallback's own first control from the current state."""
         e = self.ego
         lane_y = np.asarray(self.road.lane_center_y)
-        home = lane_y[min(max(int(self.road.lane_of_y(ego.y)), 0), len(lane_y) - 1)]
-        a, d = self.fallback_controls(np.array([ego.y]), np.array([ego.psi]), np.array([ego.a]),
-                                      np.array([ego.delta]), np.array([home]))
+        home = float(lane_y[min(max(int(self.road.lane_of_y(ego.y)), 0), len(lane_y) - 1)])
+        a, d = kernels.fallback_step(float(ego.y), float(ego.psi), float(ego.a), float(ego.delta), home,
+                                     float(self.dt), *self._fallback_limits())
         if mode == Control.DIRECT:
-            return np.array([a[0], d[0]])
-        return np.array([(a[0] - ego.a) / self.dt, np.clip((d[0] - ego.delta) / self.dt, *e.steer_rate_radps)])
+            return np.array([a, d])
+        return np.array([(a - ego.a) / self.dt, np.clip((d - ego.delta) / self.dt, *e.steer_rate_radps)])
 
     def filter(self, ego: EgoState, proposal: np.ndarray, mode: str, nb: Neighbours) -> tuple[np.ndarray, bool]:
         """The control to apply, and whether the shield changed the proposal."""

@@ -333,3 +333,40 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
     target[cand[right]] = s_lane[:c][right]
     target[cand[left]] = s_lane[c:][left]  # left overrides right
     return target
+
+
+# --- the ego's arcs over arrays and the shield's fallback paths, in numpy (``ego.propagate_batch`` and
+# ``safety.Shield.ego_paths`` of commit 6de3820), which ``kernels.bicycle_arcs`` / ``fallback_paths`` replace
+def propagate_batch(x, y, psi, v, a, delta, dt, l_rear_m, l_front_m):
+    v_end = v + a * dt
+    stops = v_end < 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(stops, np.where(a < 0.0, v * v / (-2.0 * a), 0.0), v * dt + 0.5 * a * dt * dt)
+    v_end = np.maximum(v_end, 0.0)
+    beta = np.arctan(l_rear_m / (l_front_m + l_rear_m) * np.tan(delta))
+    course = psi + beta
+    sin_b = np.sin(beta)
+    straight = np.abs(sin_b) < 1e-9
+    radius = l_rear_m / np.where(straight, 1.0, sin_b)
+    dpsi = np.where(straight, 0.0, s / radius)
+    x_arc = x + radius * (np.sin(course + dpsi) - np.sin(course))
+    y_arc = y + radius * (np.cos(course) - np.cos(course + dpsi))
+    x_new = np.where(straight, x + s * np.cos(course), x_arc)
+    y_new = np.where(straight, y + s * np.sin(course), y_arc)
+    return x_new, y_new, psi + dpsi, v_end
+
+
+def fallback_paths(x, y, psi, v, a, d, home, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min, heading_gain,
+                   steer_gain, steer_lo, steer_hi, rate_lo, rate_hi):
+    xs, ys, ps = [x], [y], [psi]
+    for _ in range(horizon):
+        a = np.maximum(a + jerk_min * dt, accel_min)
+        heading_ref = np.clip(heading_gain * (home - y), -0.3, 0.3)
+        d_ref = np.clip(steer_gain * (heading_ref - psi), steer_lo, steer_hi)
+        step = np.clip(d_ref - d, rate_lo * dt, rate_hi * dt)
+        d = np.clip(d + step, steer_lo, steer_hi)
+        x, y, psi, v = propagate_batch(x, y, psi, v, a, d, dt, l_rear_m, l_front_m)
+        xs.append(x)
+        ys.append(y)
+        ps.append(psi)
+    return np.stack(xs, 1), np.stack(ys, 1), np.stack(ps, 1)

@@ -25,14 +25,16 @@ def test_the_c_library_math_the_kernels_use_equals_numpys():
 
     @njit
     def each(a, b):
-        out = np.empty((4, len(a)))
+        out = np.empty((6, len(a)))
         for i in range(len(a)):
             out[0, i], out[1, i] = math.cos(a[i]), math.sin(a[i])
             out[2, i], out[3, i] = math.hypot(a[i], b[i]), math.sqrt(abs(b[i]))
+            out[4, i], out[5, i] = math.tan(a[i]), math.atan(b[i])  # the bicycle's arc
         return out
 
     got = each(a, b)
-    assert np.array_equal(got, np.stack([np.cos(a), np.sin(a), np.hypot(a, b), np.sqrt(np.abs(b))]))
+    assert np.array_equal(got, np.stack([np.cos(a), np.sin(a), np.hypot(a, b), np.sqrt(np.abs(b)), np.tan(a),
+                                         np.arctan(b)]))
     wrapped = ((a + np.pi) % (2 * np.pi) - np.pi)
 
     @njit
@@ -123,6 +125,40 @@ def test_lane_changer_equals_the_numpy_formulation():
         assert np.array_equal(got, ref.lane_change_targets(**args))
         changes += int((got >= 0).sum())
     assert changes > 1000
+
+
+def _ego_states(rng, n):
+    v = np.where(rng.random(n) < 0.2, rng.uniform(0, 0.3, n), rng.uniform(0, 9, n))  # some stop within the step
+    a = rng.uniform(-4, 3.5, n)
+    d = np.where(rng.random(n) < 0.2, 0.0, rng.uniform(-0.6, 0.6, n))  # some straight
+    return rng.uniform(0, 300, n), rng.uniform(-9, 0, n), rng.uniform(-0.5, 0.5, n), v, a, d
+
+
+def test_the_ego_arcs_equal_the_numpy_formulation_and_the_scalar_step():
+    rng = np.random.default_rng(7)
+    x, y, psi, v, a, d = _ego_states(rng, 20_000)
+    got = kernels.bicycle_arcs(x, y, psi, v, a, d, 0.2, 1.5, 1.5)
+    want = ref.propagate_batch(x, y, psi, v, a, d, 0.2, 1.5, 1.5)
+    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+    for i in range(0, 20_000, 997):  # and the env's own scalar step is the same function
+        assert geometry.bicycle_arc(x[i], y[i], psi[i], v[i], a[i], d[i], 0.2, 1.5, 1.5) == tuple(g[i] for g in got)
+
+
+def test_the_shields_fallback_paths_equal_the_numpy_formulation():
+    from densesumo.config import EgoConfig
+    from densesumo.net import load_geometry
+    from densesumo.safety import Shield
+
+    rng = np.random.default_rng(8)
+    shield = Shield(load_geometry(3))
+    x, y, psi, v, a, d = _ego_states(rng, 3000)
+    lane_y = np.asarray(shield.road.lane_center_y)
+    home = lane_y[np.clip(shield.road.lane_of_y(y), 0, 2)]
+    e = EgoConfig()
+    args = (25, 0.2, e.l_rear_m, e.l_front_m, *shield._fallback_limits())
+    got = kernels.fallback_paths(x, y, psi, v, a, d, home, *args)
+    want = ref.fallback_paths(x, y, psi, v, a, d, home, *args)
+    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
 
 
 def test_lateral_step_equals_the_numpy_formulation():
