@@ -586,3 +586,26 @@ def fallback_paths(x, y, psi, v, a, delta, home_y, horizon, dt, l_rear_m, l_fron
             xs[i, k], ys[i, k], ps[i, k] = xi, yi, pi
     return xs, ys, ps
 
+
+@njit(**_JIT)
+def _path_touches(r, gx, gy, cx, cy, spread, reach2):  # pragma: no cover - compiled
+    for m in range(cx.shape[0]):
+        for k in range(gx.shape[1]):
+            for i in range(3):
+                for j in range(3):
+                    dx = gx[r, k, i] - cx[m, k, j]
+                    dy = max(abs(gy[r, k, i] - cy[m, k, j]) - spread[m, k], 0.0)
+                    if dx * dx + dy * dy <= reach2:
+                        return True
+    return False
+
+
+@njit(**_JIT)
+def paths_clear(gx, gy, cx, cy, spread, reach2):  # pragma: no cover - compiled
+    """Which of the ego's paths (circles ``gx``, ``gy``: (R, K, 3)) keep every circle pair with the neighbours'
+    (``cx``, ``cy``: (M, K, 3), each anywhere within ``spread`` (M, K) across the road) farther apart than
+    √``reach2`` at every step: ``safety.Shield``'s check, each path left at its first contact."""
+    ok = np.ones(gx.shape[0], dtype=np.bool_)
+    for r in range(gx.shape[0]):
+        ok[r] = not _path_touches(r, gx, gy, cx, cy, spread, reach2)
+    return ok

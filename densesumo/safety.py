@@ -209,11 +209,8 @@ class Shield:
             cy = oy[:, :, None] + k * np.sin(opsi)[:, :, None]
             gx = ex[rows][:, :, None] + k * np.cos(ep[rows])[:, :, None]  # (R, K, 3)
             gy = ey[rows][:, :, None] + k * np.sin(ep[rows])[:, :, None]
-            dx = gx[:, None, :, :, None] - cx[None, :, :, None, :]  # (R, M, K, 3, 3)
-            dy = gy[:, None, :, :, None] - cy[None, :, :, None, :]
-            dy = np.maximum(np.abs(dy) - spread[None, :, :, None, None], 0.0)  # anywhere within the spread
-            reach = (2.0 * self.radius + self.cfg.margin_m) ** 2
-            ok[rows] = ~np.any(dx * dx + dy * dy <= reach, axis=(1, 2, 3, 4))
+            reach = (2.0 * self.radius + self.cfg.margin_m) ** 2  # a neighbour anywhere within its spread:
+            ok[rows] = kernels.paths_clear(gx, gy, cx, cy, spread, reach)  # every circle pair, every step
         return ok
 
     def grid(self, mode: str) -> np.ndarray:
