@@ -64,3 +64,29 @@ def test_the_ablation_table_pairs_each_row_with_the_control_seed_by_seed(tmp_pat
     assert "**80.0** [30–90]" in row and "+2 / −1" in row and "| – |" in row  # winnable: not in this summary
     with pytest.raises(SystemExit, match="--control ppo:nope"):
         ablation.table(tmp_path, "ppo:nope")
+
+
+@pytest.mark.slow
+def test_the_run_queue_starts_stops_resumes_and_skips_finished_runs(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    queue = tmp_path / "queue.txt"
+    queue.write_text("a --preset smoke --total-steps 512\n# not a run\nb --preset smoke --total-steps 6144 --seed 4\n")
+    tool = [sys.executable, str(REPO_ROOT / "tools" / "run_queue.py"), str(queue)]
+    proc = subprocess.Popen([*tool, "--parallel", "2"], cwd=tmp_path, stdout=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and not ((tmp_path / "a" / "model.zip").is_file()
+                                               and list((tmp_path / "b" / "checkpoints").glob("model_*_steps.zip"))):
+        time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGTERM)  # a session ending: every run stops with a checkpoint
+    out, _ = proc.communicate(timeout=240)
+    state = subprocess.run([*tool, "--status"], cwd=tmp_path, capture_output=True, text=True).stdout
+    assert "a: done" in state and "b: stopped, newest checkpoint" in state and "of 6,144 steps" in state, out + state
+    out = subprocess.run([*tool, "--parallel", "2"], cwd=tmp_path, capture_output=True, text=True, timeout=400).stdout
+    assert "a:" not in out and "b: stopped, newest checkpoint" in out and "--resume b" in out  # a is skipped, b resumed
+    assert (tmp_path / "b" / "model.zip").is_file() and (tmp_path / "b.resume1.log").is_file()
+    listed = subprocess.run([*tool, "--files"], cwd=tmp_path, capture_output=True, text=True).stdout.split()
+    assert {"a/model.zip", "b/model.zip", "b/resume1.json", "b.log", "b.resume1.log"} <= set(listed)

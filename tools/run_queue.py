@@ -1,0 +1,193 @@
+#!/usr/bin/env python3
+"""Run a queue of training runs that spans sessions: start, resume or skip each, a few at a time.
+
+    python tools/run_queue.py runs/queue.txt --parallel 2     # runs the queue; SIGTERM stops it, checkpointed
+    python tools/run_queue.py runs/queue.txt --status         # each run: done / stopped at N steps / not started
+    python tools/run_queue.py runs/queue.txt --files          # what to commit of each run (git add -f …)
+
+The queue file has one run per line, ``<run folder> <densesumo train arguments>`` (``#`` starts a comment):
+
+    runs/abl-paper-e1  --preset paper-e1 --seed 3 --init-from models/paper-e1/model.zip --total-steps 2000000
+
+In order, each run is skipped if finished (its ``model.zip`` is there), resumed (``densesumo train --resume``)
+if its folder has a ``config.json``, else started with its arguments; ``--parallel`` of them at once, each
+logging to ``<run folder>.log`` (``.resume<k>.log`` for its k-th resumed segment, as ``runs/README.md`` has
+them). A run whose folder another ``densesumo train`` holds is left to it. SIGTERM or Ctrl-C stops every run
+it started with a checkpoint (the trainer's own SIGTERM handling) and waits for them, so a session's end loses
+at most the rollout under way; the next session runs the same command to go on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+TRAIN = [sys.executable, "-m", "densesumo", "train"]
+
+
+@dataclass
+class Entry:
+    run: Path
+    args: list[str]
+
+    @property
+    def name(self) -> str:
+        return self.run.name
+
+
+def read_queue(path: Path) -> list[Entry]:
+    entries, seen = [], set()
+    for n, line in enumerate(path.read_text().splitlines(), start=1):
+        words = shlex.split(line, comments=True)
+        if not words:
+            continue
+        run = Path(words[0])
+        if run in seen:
+            raise SystemExit(f"{path}:{n}: {run} is queued twice")
+        if "--run-dir" in words or "--resume" in words:
+            raise SystemExit(f"{path}:{n}: the first word is the run folder; drop --run-dir / --resume")
+        seen.add(run)
+        entries.append(Entry(run, words[1:]))
+    return entries
+
+
+def _steps(run: Path) -> int:
+    """Steps of a run's newest checkpoint (0 if none)."""
+    steps = [int(p.stem.split("_")[1]) for p in (run / "checkpoints").glob("model_*_steps.zip")
+             if p.stem.split("_")[1].isdigit()]
+    return max(steps, default=0)
+
+
+def _target(e: Entry) -> int | None:
+    cfg = e.run / "config.json"
+    if cfg.is_file():
+        return int(json.loads(cfg.read_text())["config"]["total_steps"])
+    if "--total-steps" in e.args:
+        return int(e.args[e.args.index("--total-steps") + 1])
+    return None
+
+
+def status(e: Entry) -> str:
+    if (e.run / "model.zip").is_file():
+        return "done"
+    if (e.run / "config.json").is_file():
+        where = "running" if _held(e.run) else "stopped"
+        return f"{where}, newest checkpoint {_steps(e.run):,} of {_target(e) or 0:,} steps"
+    return "not started"
+
+
+def _segment_log(run: Path) -> Path:
+    """``<run>.log`` for the first segment, ``<run>.resume<k>.log`` for the k-th resumed one."""
+    k = len(list(run.glob("resume*.json"))) if run.is_dir() else 0
+    if not (run / "config.json").is_file():
+        return run.with_name(run.name + ".log")
+    return run.with_name(f"{run.name}.resume{k + 1}.log")
+
+
+def _held(run: Path) -> bool:
+    """Whether another process holds the run folder's lock (a ``densesumo train`` of it)."""
+    import fcntl
+    import os
+
+    lock = run / ".lock"
+    if not lock.is_file():
+        return False
+    fd = os.open(lock, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+
+
+def command(e: Entry) -> list[str]:
+    if (e.run / "config.json").is_file():
+        return [*TRAIN, "--resume", str(e.run)]
+    return [*TRAIN, *e.args, "--run-dir", str(e.run)]
+
+
+def files(e: Entry) -> list[Path]:
+    """What to commit of a run: the final model (or the newest checkpoint) with its normaliser, and the logs."""
+    run = e.run
+    out = [p for p in (run / "model.zip", run / "vecnormalize.json") if p.is_file()]
+    if not out:
+        ckpt = sorted((run / "checkpoints").glob("model_*_steps.zip"), key=lambda p: -int(p.stem.split("_")[1]))
+        if ckpt:
+            steps = ckpt[0].stem.split("_")[1]
+            out = [p for p in (ckpt[0], run / "checkpoints" / f"vecnormalize_{steps}_steps.json") if p.is_file()]
+    logs = ["config.json", "progress.csv", "monitor.csv", "eval.csv", "resume*.json", "resume*.monitor.csv"]
+    out += [p for pattern in logs for p in sorted(run.glob(pattern))]
+    out += sorted(run.parent.glob(f"{run.name}.log")) + sorted(run.parent.glob(f"{run.name}.resume*.log"))
+    return out
+
+
+def run_queue(entries: list[Entry], parallel: int, poll_s: float = 5.0) -> int:
+    todo = [e for e in entries if status(e) != "done"]
+    running: dict[str, tuple[subprocess.Popen, Entry]] = {}
+    stopping = False
+
+    def stop(signum, frame):
+        nonlocal stopping
+        stopping = True
+        for proc, _ in running.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    failed = 0
+    while (todo and not stopping) or running:
+        for name, (proc, e) in list(running.items()):
+            if proc.poll() is not None:
+                del running[name]
+                ok = proc.returncode == 0
+                failed += not ok and not stopping
+                print(f"{time.strftime('%H:%M:%S')} {e.run}: exit {proc.returncode} — {status(e)}", flush=True)
+        while todo and not stopping and len(running) < parallel:
+            e = todo.pop(0)
+            if _held(e.run):
+                print(f"{time.strftime('%H:%M:%S')} {e.run}: being trained by another process; skipped", flush=True)
+                continue
+            log = _segment_log(e.run)
+            cmd = command(e)
+            print(f"{time.strftime('%H:%M:%S')} {e.run}: {status(e)}; {shlex.join(cmd[2:])} > {log}", flush=True)
+            with log.open("a") as f:
+                running[e.name] = (subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), e)
+        time.sleep(poll_s)
+    return 1 if failed else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("queue", type=Path)
+    p.add_argument("--parallel", type=int, default=1, help="runs at once (default 1)")
+    p.add_argument("--status", action="store_true", help="print each run's state and exit")
+    p.add_argument("--files", action="store_true", help="print what to commit of each run and exit")
+    a = p.parse_args(argv)
+    if not a.queue.is_file():
+        raise SystemExit(f"{a.queue}: not found")
+    if a.parallel < 1:
+        raise SystemExit(f"--parallel {a.parallel}: must be at least 1")
+    entries = read_queue(a.queue)
+    if a.status:
+        for e in entries:
+            print(f"{e.run}: {status(e)}")
+        return 0
+    if a.files:
+        print("\n".join(str(f) for e in entries for f in files(e)))
+        return 0
+    return run_queue(entries, a.parallel)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
