@@ -26,6 +26,8 @@ import numpy as np
 import torch as th
 from torch import nn
 
+from densesumo.observation import GRID_CHANNELS
+
 
 class ModelFileError(ValueError):
     """A model file that is not a densesumo Beta policy's weights; the message says what is wrong."""
@@ -45,6 +47,10 @@ class BetaActor(nn.Module):
         except (KeyError, ValueError, IndexError) as exc:
             raise ModelFileError(f"not the weights of a densesumo Beta policy (missing {exc})") from None
         out_c, in_c, kh, kw = conv_w.shape
+        if in_c % GRID_CHANNELS:
+            raise ModelFileError(f"the grid layer takes {in_c} channels, not a multiple of {GRID_CHANNELS}")
+        self.history = in_c // GRID_CHANNELS
+        """Frames the policy sees at once (1: the paper's; more: :class:`FrameHistory` stacks them)."""
         self.conv = nn.Conv2d(in_c, out_c, kernel_size=(kh, kw), stride=(1, 4))
         self.grid = nn.ModuleList(nn.Linear(state[f"{g}{i}.weight"].shape[1], state[f"{g}{i}.weight"].shape[0])
                                   for i in lin)
@@ -82,6 +88,36 @@ class BetaActor(nn.Module):
             grid, ego = grid[None], ego[None]
         a = self(th.from_numpy(grid), th.from_numpy(ego)).numpy().astype(np.float32)
         return a[0] if single else a
+
+
+class FrameHistory:
+    """The last ``history`` observations of each of ``slots`` episodes, stacked as the policy of that many frames
+    was trained on them (SB3's ``VecFrameStack``, ``channels_order`` first for the grid and last for the ego
+    vector): oldest first, newest last, zeros for the frames before the episode began."""
+
+    def __init__(self, history: int, slots: int = 1) -> None:
+        self.history, self.slots = int(history), int(slots)
+        self.grid: np.ndarray | None = None
+        self.ego: np.ndarray | None = None
+
+    def start(self, slot: int) -> None:
+        """A new episode in ``slot``: its earlier frames are gone."""
+        if self.grid is not None:
+            self.grid[slot] = 0.0
+            self.ego[slot] = 0.0
+
+    def push(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Add every slot's newest observation (a leading slot axis) and return the stacks."""
+        grid, ego = np.asarray(obs["grid"]), np.asarray(obs["ego"])
+        if self.grid is None:
+            self.grid = np.zeros((self.slots, grid.shape[1] * self.history, *grid.shape[2:]), dtype=grid.dtype)
+            self.ego = np.zeros((self.slots, ego.shape[-1] * self.history), dtype=ego.dtype)
+        c, e = grid.shape[1], ego.shape[-1]
+        self.grid[:, :-c] = self.grid[:, c:].copy()
+        self.grid[:, -c:] = grid
+        self.ego[:, :-e] = self.ego[:, e:].copy()
+        self.ego[:, -e:] = ego
+        return {"grid": self.grid.copy(), "ego": self.ego.copy()}
 
 
 def load_state(path: str | Path) -> dict[str, th.Tensor]:

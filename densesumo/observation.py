@@ -29,6 +29,8 @@ from densesumo.state import Frame, Scene
 
 EGO_VECTOR_NAMES = ("deadend_distance", "in_target_lane", "lateral_offset", "heading", "speed", "accel",
                     "steer", "jerk", "steer_rate")
+GRID_CHANNELS = 4
+"""The grid's channels: occupancy, relative speed, lateral displacement, relative heading."""
 EGO_LOW = np.array([0, 0, -3, -1, 0, -1, -1, -1, -1], dtype=np.float32)
 EGO_HIGH = np.array([1, 1, 3, 1, 3, 1, 1, 1, 1], dtype=np.float32)
 
@@ -42,7 +44,7 @@ class ObservationBuilder:
         self.cfg = cfg or ObservationConfig()
         f = self.cfg.fov_cells
         self.n_cells = 2 * f + 1
-        self.grid_shape = (4, 3, self.n_cells)
+        self.grid_shape = (GRID_CHANNELS, 3, self.n_cells)
         model = scenario.world_model  # (fixed with the env: the bodies every frame is drawn with)
         self._len, self._wid = model.vehicle_length_m, model.vehicle_width_m
         self._accel_scale = max(abs(v) for v in ego.accel_mps2)

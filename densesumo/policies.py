@@ -23,6 +23,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 from torch.distributions import Beta
 
+from densesumo.observation import EGO_VECTOR_NAMES, GRID_CHANNELS
+
 _EPS = 1e-6
 _LOG2 = math.log(2.0)
 
@@ -122,6 +124,35 @@ class BetaPolicy(ActorCriticPolicy):
 
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> BetaDistribution:
         return self.action_dist.proba_distribution(self.action_net(latent_pi))
+
+
+EGO_FEATURES = len(EGO_VECTOR_NAMES)
+
+
+def frames_of(state: dict[str, th.Tensor]) -> int:
+    """The frames a policy's weights see at once (its grid layer's input channels / 4)."""
+    return int(state["pi_features_extractor.grid_net.0.weight"].shape[1]) // GRID_CHANNELS
+
+
+def widen_history(tensors: dict[str, th.Tensor], history: int, frames: int) -> dict[str, th.Tensor]:
+    """Weights of a policy of ``frames`` frames (a state dict, or its optimizer's moments by parameter name),
+    widened for ``history`` frames so that the wider policy acts as the narrower one did: the frames it adds (the
+    oldest, first in the stacks) get zero weights. The grid layers (``…grid_net.0.weight``: 4·h input channels)
+    and the first layers after the extractors (``mlp_extractor.*_net.0.weight``: the grid features, then the
+    9·h ego values) grow; every other tensor is kept."""
+    if history < frames:
+        raise ValueError(f"a policy of {frames} frames cannot be narrowed to {history}")
+    out = {}
+    for name, t in tensors.items():
+        if name.endswith("grid_net.0.weight"):
+            pad = th.zeros(t.shape[0], GRID_CHANNELS * (history - frames), *t.shape[2:], dtype=t.dtype)
+            t = th.cat([pad, t], dim=1)
+        elif name.startswith("mlp_extractor.") and name.endswith("_net.0.weight"):
+            cut = t.shape[1] - EGO_FEATURES * frames  # the grid features, then the ego vectors
+            pad = th.zeros(t.shape[0], EGO_FEATURES * (history - frames), dtype=t.dtype)
+            t = th.cat([t[:, :cut], pad, t[:, cut:]], dim=1)
+        out[name] = t
+    return out
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -88,3 +88,60 @@ def test_a_shipped_model_named_relative_to_the_checkout_loads_from_any_folder(tm
     monkeypatch.chdir(tmp_path)
     p = make_policy("ppo:models/paper-e1/model.zip")  # densesumo record's default policies name it so
     assert p.name == "ppo:models/paper-e1/model.zip"
+
+
+def test_the_frame_history_stacks_as_sb3s_frame_stack_does():
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
+
+    from densesumo.actor import FrameHistory
+
+    space = gym.spaces.Dict(grid=gym.spaces.Box(-2, 2, (4, 3, 5), np.float32),
+                            ego=gym.spaces.Box(-3, 3, (9,), np.float32))
+    sb3 = StackedObservations(2, 3, space, {"grid": "first", "ego": "last"})
+    ours = FrameHistory(3, slots=2)
+    rng = np.random.default_rng(0)
+
+    def draw():
+        return {"grid": rng.normal(size=(2, 4, 3, 5)).astype(np.float32),
+                "ego": rng.normal(size=(2, 9)).astype(np.float32)}
+
+    obs = draw()
+    want = sb3.reset(obs)
+    got = ours.push(obs)
+    for t in range(12):
+        assert all(np.array_equal(got[k], want[k]) for k in ("grid", "ego")), t
+        obs = draw()
+        dones = np.array([t % 5 == 4, t % 7 == 6])  # an episode ends: its slot starts over from the new obs
+        infos = [{"terminal_observation": {k: v[i] for k, v in draw().items()}} if d else {}
+                 for i, d in enumerate(dones)]
+        want, _ = sb3.update(obs, dones, infos)
+        for slot in np.flatnonzero(dones):
+            ours.start(slot)
+        got = ours.push(obs)
+
+
+def test_a_widened_policy_acts_as_the_policy_it_was_widened_from():
+    from densesumo.actor import BetaActor, FrameHistory, load_state
+    from densesumo.policies import frames_of, widen_history
+
+    state = load_state("models/paper-e1/model.zip")
+    wide = widen_history(state, 3, frames_of(state))
+    assert frames_of(wide) == 3 and wide["mlp_extractor.policy_net.0.weight"].shape[1] == 64 + 27
+    narrow, widened = BetaActor(state), BetaActor(wide)
+    assert (narrow.history, widened.history) == (1, 3)
+    env = DenseMergeEnv(drivers="mixed")
+    frames = FrameHistory(3)
+    try:
+        obs, _ = env.reset(seed=5)
+        for _ in range(40):
+            stacked = frames.push({k: v[None] for k, v in obs.items()})
+            a = narrow.act(obs)
+            assert np.allclose(widened.act(stacked)[0], a, atol=1e-6)  # the older frames weigh nothing yet
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="cannot be narrowed"):
+        widen_history(wide, 1, 3)

@@ -142,7 +142,6 @@ def test_a_batched_policy_evaluates_and_a_subproc_run_resumes_batched(tmp_path):
     assert len(rows) == 2 and all(r["outcome"] for r in rows)
 
 
-@pytest.mark.slow
 def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     paper = PRESETS["paper-e1"]
     assert RECIPES and set(RECIPES) < set(PRESETS)
@@ -164,9 +163,69 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-low-entropy": ({"ent_coef"}, set()),
         "e1-constant-lr": ({"lr_linear_decay"}, set()),
         "e1-16-envs": ({"n_envs", "n_steps"}, set()),
+        "e1-frame-history-3": ({"frame_history"}, set()),
     }
 
 
+def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+
+    from densesumo.actor import BetaActor, FrameHistory, load_state
+    from densesumo.policies import BetaPolicy
+    from training.train import _initialise
+
+    start = ROOT_MODELS / "paper-e1" / "model.zip"
+    cfg = PRESETS["e1-frame-history-3"].replace(init_from=str(start))
+    venv = VecFrameStack(DummyVecEnv([lambda: DenseMergeEnv(n_vehicles=15)]), 3,
+                         channels_order={"grid": "first", "ego": "last"})
+    try:
+        model = PPO(BetaPolicy, venv, n_steps=64, batch_size=64, device="cpu")
+        _initialise(model, start, cfg)
+        narrow = BetaActor(load_state(start))
+        wide = BetaActor({k: v.detach() for k, v in model.policy.state_dict().items()})
+        frames = FrameHistory(3)
+        env = venv.envs[0]
+        obs, _ = env.reset(seed=11)
+        for _ in range(30):
+            a = narrow.act(obs)
+            assert np.allclose(wide.act(frames.push({k: v[None] for k, v in obs.items()}))[0], a, atol=1e-6)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+        moments = model.policy.optimizer.state_dict()["state"]
+        names = [n for n, _ in model.policy.named_parameters()]
+        conv = moments[names.index("features_extractor.grid_net.0.weight")]["exp_avg_sq"]  # (the pi extractor's)
+        assert conv.shape[1] == 12 and not conv[:, :8].any() and conv[:, 8:].any()  # Adam's too, the new frames 0
+    finally:
+        venv.close()
+    narrow_cfg = PRESETS["paper-e1"].replace(init_from=str(tmp_path / "wide.zip"))
+    model.save(tmp_path / "wide.zip")
+    with pytest.raises(UserError, match="a policy of 3 frames; this run's policy sees 1"):
+        _initialise(None, tmp_path / "wide.zip", narrow_cfg)
+
+
+@pytest.mark.slow
+def test_a_frame_history_run_trains_resumes_and_evaluates_with_its_history(tmp_path):
+    from densesumo.evaluation.cli import main as evaluate
+    from densesumo.evaluation.policy import PPOPolicy
+
+    run = tmp_path / "history"
+    init = str(ROOT_MODELS / "paper-e1" / "model.zip")
+    cfg = PRESETS["smoke"].replace(frame_history=2, init_from=init, total_steps=512)
+    train(cfg, run)
+    assert json.loads((run / "config.json").read_text())["config"]["frame_history"] == 2
+    assert main(["--resume", str(run), "--total-steps", "1024"]) == 0
+    policy = PPOPolicy(run / "model.zip")
+    assert policy.actor.history == 2 and not policy.shared  # one per slot: each keeps its episode's frames
+    out = tmp_path / "eval"
+    assert evaluate(["--policies", f"ppo:{run / 'model.zip'}", "--experiment", "custom", "--experiments", "E1",
+                     "--drivers", "cooperative", "--n-vehicles", "15", "--gaps", "0.5", "--episodes", "3",
+                     "--workers", "1", "--no-renders", "--quiet", "--out", str(out)]) == 0
+    assert len(list(csv.DictReader((out / "episodes.csv").open()))) == 3
+
+
+@pytest.mark.slow
 def test_training_with_the_shield_and_the_courtesy_term(tmp_path):
     run = tmp_path / "shielded"
     assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "512", "--shield",

@@ -58,6 +58,10 @@ class TrainConfig:
     update_threads: int = 1
     """torch threads of the PPO update (the rollout's forward passes always use one: the env workers hold the
     cores then; during the update they wait)."""
+    frame_history: int = 1
+    """Observations the policy sees at once, the newest last (SB3's ``VecFrameStack``: 4·h grid channels, 9·h
+    ego values); 1 = the paper's. A policy of fewer frames warm-starts a wider one acting as it did
+    (``densesumo.policies.widen_history``)."""
     init_from: str = ""
     """Optional model .zip to start from (e.g. E2 fine-tuned from the E1 policy)."""
 
@@ -104,6 +108,7 @@ RECIPES: dict[str, str] = {
     "e1-low-entropy": "entropy coefficient 0.001 (the paper: 0.01)",
     "e1-constant-lr": "a constant learning rate of 2.5e-4 (the paper: decayed linearly to 0)",
     "e1-16-envs": "16 parallel scenarios (the paper preset: 8), the same 1,024-step rollouts per update",
+    "e1-frame-history-3": "the last 3 observations at once (the paper: 1), so that how drivers respond shows",
 }
 PRESETS.update({
     "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
@@ -113,4 +118,5 @@ PRESETS.update({
     "e1-low-entropy": _recipe("e1-low-entropy", ent_coef=0.001),
     "e1-constant-lr": _recipe("e1-constant-lr", lr_linear_decay=False),
     "e1-16-envs": _recipe("e1-16-envs", n_envs=16, n_steps=64),
+    "e1-frame-history-3": _recipe("e1-frame-history-3", frame_history=3),
 })

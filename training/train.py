@@ -68,7 +68,7 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int],
     k = max(1, min(slots, len(seeds)))
     infos = []
     with SlotRollout(k, **{**env_kwargs, "end_rule": "strict", "control": "jerk"}) as roll:
-        for _, info in roll.run(seeds, _ActorDriver(actor)):
+        for _, info in roll.run(seeds, _ActorDriver(actor, k)):
             infos.append(info)
     n = len(infos)
     res = {"success_rate": sum(bool(i["paper_success"]) for i in infos) / n, "n": n}
@@ -82,16 +82,21 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int],
 
 
 class _ActorDriver:
-    """The deterministic actor in every slot (one batched forward pass per step)."""
+    """The deterministic actor in every slot (one batched forward pass per step), each slot's last frames
+    stacked for a policy of several."""
 
-    def __init__(self, actor) -> None:
+    def __init__(self, actor, slots: int) -> None:
+        from densesumo.actor import FrameHistory
+
         self.actor = actor
+        self.frames = FrameHistory(actor.history, slots) if actor.history > 1 else None
 
     def start(self, slot, seed, obs, env) -> None:
-        pass
+        if self.frames is not None:
+            self.frames.start(slot)
 
     def actions(self, obs, envs):
-        return self.actor.act(obs)
+        return self.actor.act(obs if self.frames is None else self.frames.push(obs))
 
     def observe(self, slot, obs, reward, done, info, env) -> bool:
         return False
@@ -331,7 +336,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     import torch as th
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+    from stable_baselines3.common.vec_env import VecFrameStack, VecMonitor, VecNormalize
 
     from densesumo.policies import BetaPolicy, count_parameters
     from densesumo.sb3 import BackendLost
@@ -353,6 +358,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     venv.seed(cfg.seed + 7919 * segment)  # a resumed segment gets fresh training episodes, the same on a rerun
     venv = VecMonitor(venv, str(run_dir / ("monitor.csv" if segment == 0 else f"resume{segment}.monitor.csv")),
                       info_keywords=("is_success", "time_to_merge"))
+    if cfg.frame_history > 1:  # the grid's channels and the ego vector stacked, oldest first (densesumo.actor)
+        venv = VecFrameStack(venv, cfg.frame_history, channels_order={"grid": "first", "ego": "last"})
     lr = cfg.learning_rate
     schedule = (lambda p: lr * p) if cfg.lr_linear_decay else lr
     batch = cfg.n_envs * cfg.n_steps // cfg.n_minibatches
@@ -388,7 +395,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
             policy_kwargs=dict(optimizer_kwargs=dict(eps=cfg.adam_eps)), verbose=0,
         )
         if cfg.init_from:
-            model.set_parameters(cfg.init_from, exact_match=True, device=cfg.device)
+            _initialise(model, Path(cfg.init_from), cfg)
             print(f"initialised from {cfg.init_from}")
         print(f"policy parameters: {count_parameters(model.policy)}")
     on_tty = sys.stdout.isatty() if progress is None else progress
@@ -417,6 +424,38 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     if interrupted is not None:
         raise interrupted  # after the checkpoint: exit 130 (Ctrl-C), 143 (SIGTERM) or 2 (the Ray cluster gone)
     return save_checkpoint(model, run_dir, final=True)
+
+
+def _initialise(model, path: Path, cfg: TrainConfig) -> None:
+    """Start ``model`` from the weights (and the optimizer's moments) of the model at ``path``; a policy of fewer
+    frames is widened to ``cfg.frame_history`` (``densesumo.policies.widen_history``: it acts as before)."""
+    import io
+    import zipfile
+
+    import torch as th
+
+    from densesumo.actor import load_state
+    from densesumo.policies import frames_of, widen_history
+
+    state = load_state(path)
+    frames = frames_of(state)
+    if frames == cfg.frame_history:
+        model.set_parameters(str(path), exact_match=True, device=cfg.device)
+        return
+    if frames > cfg.frame_history:
+        raise UserError(f"--init-from {path}: a policy of {frames} frames; this run's policy sees "
+                        f"{cfg.frame_history}")
+    model.policy.load_state_dict(widen_history(state, cfg.frame_history, frames))
+    with zipfile.ZipFile(path) as z:  # Adam's moments, widened as the weights (weights only: nothing runs)
+        if "policy.optimizer.pth" not in z.namelist():
+            return
+        opt = th.load(io.BytesIO(z.read("policy.optimizer.pth")), map_location="cpu", weights_only=True)
+    names = [n for n, _ in model.policy.named_parameters()]
+    for key in ("exp_avg", "exp_avg_sq"):
+        moments = widen_history({names[i]: st[key] for i, st in opt["state"].items()}, cfg.frame_history, frames)
+        for i, st in opt["state"].items():
+            st[key] = moments[names[i]]
+    model.policy.optimizer.load_state_dict(opt)
 
 
 def _check_split(cfg: TrainConfig) -> None:

@@ -64,7 +64,7 @@ class PPOPolicy:
     """One instance may act for every slot (no per-episode state)."""
 
     def __init__(self, path: str | Path) -> None:
-        from densesumo.actor import ModelFileError, load_actor
+        from densesumo.actor import FrameHistory, ModelFileError, load_actor
 
         spec = Path(path)
         path = _model_path(spec)
@@ -73,11 +73,18 @@ class PPOPolicy:
         except ModelFileError as exc:
             raise UserError(f"PPO model {exc}; is it a densesumo PPO model.zip?") from None
         self.name = f"ppo:{spec}"
+        self.frames = None
+        if self.actor.history > 1:  # a policy of several frames keeps its episode's last ones: one per slot
+            self.shared = False
+            self.frames = FrameHistory(self.actor.history)
 
     def reset(self, seed: int) -> None:
-        pass
+        if self.frames is not None:
+            self.frames.start(0)
 
     def act(self, obs, env) -> np.ndarray:
+        if self.frames is not None:
+            return self.actor.act(self.frames.push({k: np.asarray(v)[None] for k, v in obs.items()}))[0]
         return self.actor.act(obs)
 
     def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
