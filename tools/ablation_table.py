@@ -77,8 +77,19 @@ def table(folder: Path, control: str | None, cell: str | None = None) -> str:
            "| policy | trained with | strict % [95 %] | paper % | vs the control | at fault % | "
            "at fault, winnable % | hard-brake % | M1 (s) |",
            "|---|---|---|---|---|---|---|---|---|"]
-    for spec, cells_of in summary.items():
-        c = cells_of[cell]
+    # the start (the control's --init-from, or a policy of no run) first, then the control, then the changes
+    start = ""
+    if control is not None and _run_of(control) is not None:
+        start = json.loads((_run_of(control) / "config.json").read_text())["config"].get("init_from", "")
+
+    def rank(p: str) -> int:
+        if _run_of(p) is None or (start and Path(p.partition(":")[2]).resolve() == Path(start).resolve()):
+            return -1
+        return 0 if p == control else 1
+
+    order = sorted(summary, key=rank)
+    for spec in order:
+        c = summary[spec][cell]
         lo, hi = c["success_ci95"]
         vs = "–"
         if control is not None and spec != control:
