@@ -29,6 +29,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from densesumo.errors import UserError
+from densesumo.evaluation.lock import FolderLock
+from training.train import _checkpoints
+
 TRAIN = [sys.executable, "-m", "densesumo", "train"]
 
 
@@ -60,9 +64,8 @@ def read_queue(path: Path) -> list[Entry]:
 
 def _steps(run: Path) -> int:
     """Steps of a run's newest checkpoint (0 if none)."""
-    steps = [int(p.stem.split("_")[1]) for p in (run / "checkpoints").glob("model_*_steps.zip")
-             if p.stem.split("_")[1].isdigit()]
-    return max(steps, default=0)
+    found = _checkpoints(run)
+    return found[0][2] if found else 0
 
 
 def _target(e: Entry) -> int | None:
@@ -93,21 +96,13 @@ def _segment_log(run: Path) -> Path:
 
 def _held(run: Path) -> bool:
     """Whether another process holds the run folder's lock (a ``densesumo train`` of it)."""
-    import fcntl
-    import os
-
-    lock = run / ".lock"
-    if not lock.is_file():
+    if not (run / ".lock").is_file():
         return False
-    fd = os.open(lock, os.O_RDONLY)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return False
-    except BlockingIOError:
+        FolderLock(run).acquire().release()
+    except UserError:
         return True
-    finally:
-        os.close(fd)
+    return False
 
 
 def command(e: Entry) -> list[str]:
@@ -120,11 +115,9 @@ def files(e: Entry) -> list[Path]:
     """What to commit of a run: the final model (or the newest checkpoint) with its normaliser, and the logs."""
     run = e.run
     out = [p for p in (run / "model.zip", run / "vecnormalize.json") if p.is_file()]
-    if not out:
-        ckpt = sorted((run / "checkpoints").glob("model_*_steps.zip"), key=lambda p: -int(p.stem.split("_")[1]))
-        if ckpt:
-            steps = ckpt[0].stem.split("_")[1]
-            out = [p for p in (ckpt[0], run / "checkpoints" / f"vecnormalize_{steps}_steps.json") if p.is_file()]
+    if not out and _checkpoints(run):
+        model, norm, _ = _checkpoints(run)[0]
+        out = [p for p in (model, norm) if p.is_file()]
     logs = ["config.json", "progress.csv", "monitor.csv", "eval.csv", "resume*.json", "resume*.monitor.csv"]
     out += [p for pattern in logs for p in sorted(run.glob(pattern))]
     out += sorted(run.parent.glob(f"{run.name}.log")) + sorted(run.parent.glob(f"{run.name}.resume*.log"))
