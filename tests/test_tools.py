@@ -65,6 +65,18 @@ def test_the_ablation_table_pairs_each_row_with_the_control_seed_by_seed(tmp_pat
     with pytest.raises(SystemExit, match="--control ppo:nope"):
         ablation.table(tmp_path, "ppo:nope")
 
+    # behind the shield: each shield: row under its policy's, paired with the shielded control
+    won.update({"shield:ppo:change": [0, 0, 1, 1, 1], "shield:ppo:control": [1, 1, 1, 0, 0]})
+    summary = {p: {cell: dict(stats, success_rate=sum(w) / 5)} for p, w in won.items()}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    lines = ["policy,cell,seed,strict_success"] + [f"{p},{cell},{s},{bool(w)}" for p, ws in won.items()
+                                                    for s, w in enumerate(ws)]
+    (tmp_path / "episodes.csv").write_text("\n".join(lines) + "\n")
+    rows = [line for line in ablation.table(tmp_path, "ppo:control").splitlines() if line.startswith("| `")]
+    assert [r.split("`")[1] for r in rows] == ["ppo:control", "shield:ppo:control", "ppo:change",
+                                              "shield:ppo:change"]
+    assert "+2 / −2 (shielded)" in rows[3]  # seeds 3, 4 won; 0, 1 lost against the shielded control
+
 
 @pytest.mark.slow
 def test_the_run_queue_starts_stops_resumes_and_skips_finished_runs(tmp_path):

@@ -8,7 +8,9 @@ One row per policy of the folder (its one cell): the preset it was trained with 
 success with its 95 % interval, the paper rule's, and the seeds it wins and loses against ``--control`` (the
 same seeds, so a change shows beside the seeds' own luck: "+12 / −5" = 12 seeds the row wins that the control
 loses, 5 the other way); then ego-at-fault collisions, the same on winnable seeds (outside the dense-start
-ceiling), hard-brake episodes and M1 (time to merge over strict successes).
+ceiling), hard-brake episodes and M1 (time to merge over strict successes). A ``shield:`` row (the policy behind
+the safety shield) stands under its policy's row and is paired against the control behind the shield where the
+folder has that row.
 """
 
 from __future__ import annotations
@@ -24,9 +26,16 @@ from training.presets import RECIPES
 REPO = Path(__file__).resolve().parent.parent
 
 
+SHIELD = "shield:"
+
+
+def _unshielded(spec: str) -> str:
+    return spec[len(SHIELD):] if spec.startswith(SHIELD) else spec
+
+
 def _run_of(spec: str) -> Path | None:
-    """The run folder of ``ppo:runs/<run>/…``, if it has a config.json."""
-    kind, _, path = spec.partition(":")
+    """The run folder of ``ppo:runs/<run>/…`` (or of ``shield:`` over it), if it has a config.json."""
+    kind, _, path = _unshielded(spec).partition(":")
     parts = Path(path).parts
     if kind != "ppo" or "runs" not in parts:
         return None
@@ -40,7 +49,7 @@ def describe(spec: str) -> str:
         return "–"
     cfg = json.loads((run / "config.json").read_text())["config"]
     change = RECIPES.get(cfg["preset"], "the paper preset" if cfg["preset"] == "paper-e1" else "")
-    steps = f", {cfg['total_steps'] / 1e6:g}M steps"
+    steps = f", {cfg['total_steps'] / 1e6:g}M steps" + (", behind the shield" if spec.startswith(SHIELD) else "")
     return f"`{cfg['preset']}`: {change}{steps}" if change else f"`{cfg['preset']}`{steps}"
 
 
@@ -83,18 +92,22 @@ def table(folder: Path, control: str | None, cell: str | None = None) -> str:
         start = json.loads((_run_of(control) / "config.json").read_text())["config"].get("init_from", "")
 
     def rank(p: str) -> int:
-        if _run_of(p) is None or (start and Path(p.partition(":")[2]).resolve() == Path(start).resolve()):
+        base = _unshielded(p)
+        if _run_of(base) is None or (start and Path(base.partition(":")[2]).resolve() == Path(start).resolve()):
             return -1
-        return 0 if p == control else 1
+        return 0 if base == control else 1
 
-    order = sorted(summary, key=rank)
+    units = sorted({_unshielded(p) for p in summary}, key=lambda p: (rank(p), list(summary).index(
+        p if p in summary else SHIELD + p)))
+    order = [q for p in units for q in (p, SHIELD + p) if q in summary]
     for spec in order:
         c = summary[spec][cell]
         lo, hi = c["success_ci95"]
         vs = "–"
-        if control is not None and spec != control:
-            w, lost = _wins(rows, spec, control)
-            vs = f"+{w} / −{lost}"
+        paired = SHIELD + control if control and spec.startswith(SHIELD) and SHIELD + control in summary else control
+        if control is not None and spec != paired:
+            w, lost = _wins(rows, spec, paired)
+            vs = f"+{w} / −{lost}" + (" (shielded)" if paired != control else "")
         out.append(f"| `{spec}` | {describe(spec)} | **{100 * c['success_rate']:.1f}** [{100 * lo:.0f}–{100 * hi:.0f}] "
                    f"| {100 * c['paper_success_rate']:.1f} | {vs} | {100 * c['at_fault_collision_rate']:.1f} "
                    f"| {_pct(c, 'at_fault_winnable_rate')} | {100 * c['hard_brake_rate']:.0f} "

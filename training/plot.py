@@ -10,8 +10,9 @@ A curve is a chain of run folders, ``DIR[:MAX_STEPS]``: a run initialised from a
 continues that run's step count (MAX_STEPS cuts a run at the checkpoint the next one started from).
 Several ``--run`` with the same label are training seeds of one experiment: the plot shows their mean and,
 shaded, their range (min to max) over the steps all of them reached. ``--metric``: ``reward`` (monitor
-files), ``success`` or ``strict`` (the paper's or the strict rule, ``eval.csv``: 20 validation seeds every
-200k steps). ``--level LABEL=VALUE[:TEXT]`` marks a reported level, e.g. the paper's success rate.
+files), ``success`` or ``strict`` (the paper's or the strict rule, ``eval.csv``: validation seeds, since benchmark
+version 3 100 every 500k steps, before 20 every 200k). ``--level LABEL=VALUE[:TEXT]`` marks a reported level,
+e.g. the paper's success rate; ``--title`` names the figure (default: the paper's Fig. 2).
 """
 
 from __future__ import annotations
@@ -105,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="a vertical line at STEPS, e.g. 750000:'aligned success rule'")
     p.add_argument("--level", action="append", default=[], metavar="LABEL=VALUE[:TEXT]",
                    help="a horizontal line for LABEL's curve, e.g. 'E1=0.905:paper'")
+    p.add_argument("--title", default="Training (paper Fig. 2)", help="the figure's title")
     args = p.parse_args(argv)
     if args.window < 1:
         p.error(f"--window {args.window}: must be at least 1")
@@ -164,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
               "success": "success on the validation seeds (paper rule)",
               "strict": "success on the validation seeds (strict rule)"}[args.metric]
     ax.set_ylabel(ylabel)
-    ax.set_title("Training (paper Fig. 2)")
+    ax.set_title(args.title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right" if args.metric != "reward" else "best")
     args.out.parent.mkdir(parents=True, exist_ok=True)
