@@ -160,6 +160,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-collision-200": (set(), {"collision_penalty"}),
         "e1-shield-trained": (set(), {"shield", "shield_penalty"}),
         "e1-courtesy": (set(), {"courtesy_cost"}),
+        "e1-courtesy-5": (set(), {"courtesy_cost"}),
         "e1-low-entropy": ({"ent_coef"}, set()),
         "e1-constant-lr": ({"lr_linear_decay"}, set()),
         "e1-16-envs": ({"n_envs", "n_steps"}, set()),
