@@ -50,6 +50,7 @@ def describe(spec: str) -> str:
     cfg = json.loads((run / "config.json").read_text())["config"]
     change = RECIPES.get(cfg["preset"], "the paper preset" if cfg["preset"] == "paper-e1" else "")
     steps = f", {cfg['total_steps'] / 1e6:g}M steps" + (", behind the shield" if spec.startswith(SHIELD) else "")
+    change = change.replace("|", "\\|")  # a table cell: |t| would split it
     return f"`{cfg['preset']}`: {change}{steps}" if change else f"`{cfg['preset']}`{steps}"
 
 
