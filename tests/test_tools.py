@@ -54,11 +54,15 @@ def test_the_ablation_table_pairs_each_row_with_the_control_seed_by_seed(tmp_pat
     won = {"ppo:control": [1, 1, 0, 0, 1], "ppo:change": [1, 0, 1, 1, 1]}
     stats = dict(n=5, success_ci95=[0.3, 0.9], paper_success_rate=0.8, at_fault_collision_rate=0.2,
                  at_fault_winnable_rate=None, hard_brake_rate=0.4, time_to_merge_s={"mean": 9.0})
-    summary = {p: {cell: dict(stats, success_rate=sum(w) / 5)} for p, w in won.items()}
-    (tmp_path / "summary.json").write_text(json.dumps(summary))
-    lines = ["policy,cell,seed,strict_success"] + [f"{p},{cell},{s},{bool(w)}" for p, ws in won.items()
-                                                    for s, w in enumerate(ws)]
-    (tmp_path / "episodes.csv").write_text("\n".join(lines) + "\n")
+
+    def write(won: dict[str, list[int]]) -> None:  # the folder's summary and episodes for these seeds' outcomes
+        summary = {p: {cell: dict(stats, success_rate=sum(w) / 5)} for p, w in won.items()}
+        (tmp_path / "summary.json").write_text(json.dumps(summary))
+        lines = ["policy,cell,seed,strict_success"] + [f"{p},{cell},{s},{bool(w)}" for p, ws in won.items()
+                                                        for s, w in enumerate(ws)]
+        (tmp_path / "episodes.csv").write_text("\n".join(lines) + "\n")
+
+    write(won)
     out = ablation.table(tmp_path, "ppo:control")
     row = next(line for line in out.splitlines() if line.startswith("| `ppo:change`"))
     assert "**80.0** [30–90]" in row and "+2 / −1" in row and "| – |" in row  # winnable: not in this summary
@@ -66,12 +70,7 @@ def test_the_ablation_table_pairs_each_row_with_the_control_seed_by_seed(tmp_pat
         ablation.table(tmp_path, "ppo:nope")
 
     # behind the shield: each shield: row under its policy's, paired with the shielded control
-    won.update({"shield:ppo:change": [0, 0, 1, 1, 1], "shield:ppo:control": [1, 1, 1, 0, 0]})
-    summary = {p: {cell: dict(stats, success_rate=sum(w) / 5)} for p, w in won.items()}
-    (tmp_path / "summary.json").write_text(json.dumps(summary))
-    lines = ["policy,cell,seed,strict_success"] + [f"{p},{cell},{s},{bool(w)}" for p, ws in won.items()
-                                                    for s, w in enumerate(ws)]
-    (tmp_path / "episodes.csv").write_text("\n".join(lines) + "\n")
+    write({**won, "shield:ppo:change": [0, 0, 1, 1, 1], "shield:ppo:control": [1, 1, 1, 0, 0]})
     rows = [line for line in ablation.table(tmp_path, "ppo:control").splitlines() if line.startswith("| `")]
     assert [r.split("`")[1] for r in rows] == ["ppo:control", "shield:ppo:control", "ppo:change",
                                               "shield:ppo:change"]

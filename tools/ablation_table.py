@@ -87,28 +87,29 @@ def table(folder: Path, control: str | None, cell: str | None = None) -> str:
            "| policy | trained with | strict % [95 %] | paper % | vs the control | at fault % | "
            "at fault, winnable % | hard-brake % | M1 (s) |",
            "|---|---|---|---|---|---|---|---|---|"]
-    # the start (the control's --init-from, or a policy of no run) first, then the control, then the changes
-    start = ""
-    if control is not None and _run_of(control) is not None:
-        start = json.loads((_run_of(control) / "config.json").read_text())["config"].get("init_from", "")
+    # the start (the control's --init-from, or a policy of no run) first, then the control, then the changes;
+    # each shield: row under its policy's, paired with the shielded control where the folder has it
+    control_run = _run_of(control) if control is not None else None
+    start = json.loads((control_run / "config.json").read_text())["config"].get("init_from", "") if control_run else ""
+    shielded_control = SHIELD + control if control is not None and SHIELD + control in summary else None
 
     def rank(p: str) -> int:
-        base = _unshielded(p)
-        if _run_of(base) is None or (start and Path(base.partition(":")[2]).resolve() == Path(start).resolve()):
+        if _run_of(p) is None or (start and Path(p.partition(":")[2]).resolve() == Path(start).resolve()):
             return -1
-        return 0 if base == control else 1
+        return 0 if p == control else 1
 
-    units = sorted({_unshielded(p) for p in summary}, key=lambda p: (rank(p), list(summary).index(
-        p if p in summary else SHIELD + p)))
-    order = [q for p in units for q in (p, SHIELD + p) if q in summary]
+    first: dict[str, int] = {}
+    for i, p in enumerate(summary):
+        first.setdefault(_unshielded(p), i)
+    order = sorted(summary, key=lambda p: (rank(_unshielded(p)), first[_unshielded(p)], p.startswith(SHIELD)))
     for spec in order:
         c = summary[spec][cell]
         lo, hi = c["success_ci95"]
+        paired = shielded_control if spec.startswith(SHIELD) and shielded_control else control
         vs = "–"
-        paired = SHIELD + control if control and spec.startswith(SHIELD) and SHIELD + control in summary else control
-        if control is not None and spec != paired:
+        if paired is not None and spec != paired:
             w, lost = _wins(rows, spec, paired)
-            vs = f"+{w} / −{lost}" + (" (shielded)" if paired != control else "")
+            vs = f"+{w} / −{lost}" + (" (shielded)" if paired == shielded_control else "")
         out.append(f"| `{spec}` | {describe(spec)} | **{100 * c['success_rate']:.1f}** [{100 * lo:.0f}–{100 * hi:.0f}] "
                    f"| {100 * c['paper_success_rate']:.1f} | {vs} | {100 * c['at_fault_collision_rate']:.1f} "
                    f"| {_pct(c, 'at_fault_winnable_rate')} | {100 * c['hard_brake_rate']:.0f} "

@@ -115,8 +115,9 @@ def files(e: Entry) -> list[Path]:
     """What to commit of a run: the final model (or the newest checkpoint) with its normaliser, and the logs."""
     run = e.run
     out = [p for p in (run / "model.zip", run / "vecnormalize.json") if p.is_file()]
-    if not out and _checkpoints(run):
-        model, norm, _ = _checkpoints(run)[0]
+    found = _checkpoints(run) if not out else []
+    if found:
+        model, norm, _ = found[0]
         out = [p for p in (model, norm) if p.is_file()]
     logs = ["config.json", "progress.csv", "monitor.csv", "eval.csv", "resume*.json", "resume*.monitor.csv"]
     out += [p for pattern in logs for p in sorted(run.glob(pattern))]
