@@ -411,7 +411,10 @@ class RayVecEnv(_SlotVecEnv):
         # named (namespace RAY_NAMESPACE), so another driver can find the actors: ray.util.list_named_actors()
         self._started += 1
         name = f"densesumo-train-{self._tag}-w{w}-{self._started}"
-        actor = self._server.options(name=name).remote(self.per_process, self.env_kwargs)
+        try:  # (a named actor is registered with the head: with the head gone this is where Ray says so first)
+            actor = self._server.options(name=name).remote(self.per_process, self.env_kwargs)
+        except Exception as exc:
+            raise self._lost(exc) from None
         if w < len(self.actors):
             self.actors[w] = actor
         else:
@@ -434,11 +437,24 @@ class RayVecEnv(_SlotVecEnv):
         except GetTimeoutError:
             raise BackendLost(f"the Ray cluster did not answer a step in {self._wait_s:.0f} s: training stops "
                               f"with its checkpoint (resume with --resume, on any backend)") from None
-        except Exception as exc:  # the head or the connection to it is gone
-            if type(exc).__module__.startswith("ray"):
-                raise BackendLost(f"the Ray cluster went away ({type(exc).__name__}): training stops with its "
-                                  f"checkpoint (resume with --resume, on any backend)") from None
-            raise
+        except Exception as exc:
+            raise self._lost(exc) from None
+
+    def _remote(self, w: int, cmd: str, *args):
+        """Ask actor ``w`` for ``cmd(*args)``: its object ref."""
+        try:
+            return getattr(self.actors[w], cmd).remote(*args)
+        except Exception as exc:
+            raise self._lost(exc) from None
+
+    @staticmethod
+    def _lost(exc: Exception) -> Exception:
+        """What to raise for ``exc`` from a call that needs the cluster: Ray's own errors (the head or the
+        connection to it gone, a lookup in it timed out) are :class:`BackendLost`; anything else is itself."""
+        if type(exc).__module__.startswith("ray"):
+            return BackendLost(f"the Ray cluster went away ({type(exc).__name__}: {str(exc).strip()[:200]}): "
+                               f"training stops with its checkpoint (resume with --resume, on any backend)")
+        return exc
 
     def _call(self, w: int, cmd: str, *args):
         return self._call_all_of([w], cmd, [args])[0]
@@ -450,7 +466,7 @@ class RayVecEnv(_SlotVecEnv):
         from ray.exceptions import RayActorError
 
         workers = list(workers)
-        refs = [getattr(self.actors[w], cmd).remote(*a) for w, a in zip(workers, args, strict=True)]
+        refs = [self._remote(w, cmd, *a) for w, a in zip(workers, args, strict=True)]
         out = []
         for w, a, ref in zip(workers, args, refs, strict=True):
             try:
@@ -466,14 +482,13 @@ class RayVecEnv(_SlotVecEnv):
             else:
                 self._respawned[w] = self._respawn(w)
             try:
-                out.append(self._get(getattr(self.actors[w], cmd).remote(*a)))
+                out.append(self._get(self._remote(w, cmd, *a)))
             except RayActorError:
                 raise BackendLost(f"Ray actor {w} died twice during {cmd!r}") from None
         return out
 
     def _send_steps(self, chunks: list) -> None:
-        self._refs = [None if w in self._respawned else a.step.remote(c)
-                      for w, (a, c) in enumerate(zip(self.actors, chunks, strict=True))]
+        self._refs = [None if w in self._respawned else self._remote(w, "step", c) for w, c in enumerate(chunks)]
 
     def _receive_steps(self, lost) -> list:
         from ray.exceptions import RayActorError

@@ -96,3 +96,16 @@ def test_a_killed_worker_loses_its_episodes_and_the_run_goes_on():
 def test_bad_env_arguments_fail_in_the_calling_process():
     with pytest.raises(ValueError, match="n_vehicles"):
         BatchedVecEnv(2, {"n_vehicles": -3}, processes=1)
+
+
+def test_rays_own_errors_on_any_call_to_the_cluster_end_the_run_as_a_lost_backend():
+    """Ray says the head is gone in several ways and places (a timed-out lookup when an actor is registered, a
+    dead connection at a ``get``): each is :class:`BackendLost` (the run stops with its checkpoint, exit 2);
+    an error of anything else is left as it is."""
+    from densesumo.sb3 import BackendLost, RayVecEnv
+
+    GetTimeoutError = type("GetTimeoutError", (TimeoutError,), {"__module__": "ray.exceptions"})
+    lost = RayVecEnv._lost(GetTimeoutError("There was timeout in getting the actor handle"))
+    assert isinstance(lost, BackendLost) and "GetTimeoutError" in str(lost) and "--resume" in str(lost)
+    bug = KeyError("obs")
+    assert RayVecEnv._lost(bug) is bug
