@@ -472,6 +472,33 @@ def lateral_pd(offset_m, heading_rad, speed, bias_draw, dt, kp, kd, bias_m, acce
 
 
 @njit(**_JIT)
+def lateral_envelope(offset_m, heading_rad, speeds, bias_draw, crawling, dt, kp, kd, bias_m, accel_max,
+                     floor_mps):  # pragma: no cover - compiled
+    """``safety.Shield.lateral_motion``'s rollout of the lateral PD (``lateral_pd`` and the heading rule, step
+    after step) for each row's speed profile ``speeds`` (H+1, R): offsets and headings after each step (R, H+1).
+    A ``crawling`` row keeps, from the second step on, a speed along the road just above ``floor_mps`` while
+    its profile is above 0."""
+    r_n, h = offset_m.shape[0], speeds.shape[0]
+    offs = np.empty((r_n, h))
+    heads = np.empty((r_n, h))
+    for r in range(r_n):
+        off, head = offset_m[r], heading_rad[r]
+        for k in range(h):
+            speed = speeds[k, r]
+            if k >= 1 and crawling[r] and speed > 0.0:
+                speed = max(speed, (floor_mps + 0.01) / math.cos(head))
+            v_s = speed * math.cos(head)
+            v_t = speed * math.sin(head)
+            a = min(max(-kp * (off + bias_m * bias_draw[r]) - kd * v_t, -accel_max), accel_max)
+            off = off + v_t * dt + 0.5 * a * dt * dt
+            v_t2 = v_t + a * dt
+            head = math.atan2(v_t2, max(v_s, 1e-9)) if v_s > 0.4 else 0.0
+            offs[r, k] = off
+            heads[r, k] = head
+    return offs, heads
+
+
+@njit(**_JIT)
 def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lane, lanes, fov_cells, cell_m,
                reach_m, max_span, length_m, width_m, start_x, end_x, deadend_x, inv_speed, inv_lane_width,
                inv_pi):  # pragma: no cover - compiled
@@ -588,24 +615,24 @@ def fallback_paths(x, y, psi, v, a, delta, home_y, horizon, dt, l_rear_m, l_fron
 
 
 @njit(**_JIT)
-def _path_touches(r, gx, gy, cx, cy, spread, reach2):  # pragma: no cover - compiled
+def _path_touches(r, gx, gy, cx, cy, sx, sy, reach2):  # pragma: no cover - compiled
     for m in range(cx.shape[0]):
         for k in range(gx.shape[1]):
             for i in range(3):
                 for j in range(3):
-                    dx = gx[r, k, i] - cx[m, k, j]
-                    dy = max(abs(gy[r, k, i] - cy[m, k, j]) - spread[m, k], 0.0)
+                    dx = max(abs(gx[r, k, i] - cx[m, k, j]) - sx[m, k, j], 0.0)
+                    dy = max(abs(gy[r, k, i] - cy[m, k, j]) - sy[m, k, j], 0.0)
                     if dx * dx + dy * dy <= reach2:
                         return True
     return False
 
 
 @njit(**_JIT)
-def paths_clear(gx, gy, cx, cy, spread, reach2):  # pragma: no cover - compiled
+def paths_clear(gx, gy, cx, cy, sx, sy, reach2):  # pragma: no cover - compiled
     """Which of the ego's paths (circles ``gx``, ``gy``: (R, K, 3)) keep every circle pair with the neighbours'
-    (``cx``, ``cy``: (M, K, 3), each anywhere within ``spread`` (M, K) across the road) farther apart than
-    √``reach2`` at every step: ``safety.Shield``'s check, each path left at its first contact."""
+    (``cx``, ``cy``: (M, K, 3), each centre anywhere within ±``sx`` along and ±``sy`` across the road, (M, K, 3))
+    farther apart than √``reach2`` at every step: ``safety.Shield``'s check, each path left at its first contact."""
     ok = np.ones(gx.shape[0], dtype=np.bool_)
     for r in range(gx.shape[0]):
-        ok[r] = not _path_touches(r, gx, gy, cx, cy, spread, reach2)
+        ok[r] = not _path_touches(r, gx, gy, cx, cy, sx, sy, reach2)
     return ok

@@ -5,11 +5,17 @@ An action is *admissible* when, after taking it for one step, a **fallback** —
 stop (jerk −4 m/s³ down to −4 m/s²) while steering back towards the centre of the lane that holds the
 ego's centre — stays collision-free for the whole horizon against **worst-case neighbours**:
 
-- a leader (ahead of the ego's centre) in any lane the ego's body overlaps brakes at 2.5 m/s² from now;
+- a leader (ahead of the ego's centre) in any lane the ego's body overlaps brakes at 2.5 m/s² from now, or at
+  the emergency deceleration (9 m/s²) if it is itself closer than 3 m (the IDM's largest minimum gap) to the
+  car ahead of it: what the dense start's leaders do in its first step;
 - a follower (behind it) in such a lane reacts 0.2 s after it first found itself behind the overlapping
   ego, then brakes at 2.5 m/s² (the reaction time is counted from that moment, so the model stays the
   same from one step to the next, which is what makes an admitted action keep the fallback admissible);
 - everyone else keeps its velocity;
+- across the road every car follows the drivers layer's lateral PD, over both ends of its random bias, and its
+  heading may be anything the authors' heading rule gives it at any speed it may have: 0 at 0.4 m/s or less,
+  the direction of its velocity above (a car crawling just above 0.4 m/s with some lateral speed points up to
+  ~0.5 rad off the road and swings its ends by up to 0.6 m: the dense start's slow cars);
 
 and the ego does not pass the end of lane 0 with its centre in it. If the policy's proposal is not
 admissible, the admissible action nearest to it on a small grid is taken; if none is, the fallback's own
@@ -26,7 +32,6 @@ import numpy as np
 
 from densesumo import kernels
 from densesumo.config import EgoConfig
-from densesumo.drivers import lateral_step
 from densesumo.ego import EgoState, propagate_batch
 from densesumo.geometry import circle_layout, half_extent_y
 from densesumo.net import RoadGeometry
@@ -35,8 +40,9 @@ from densesumo.state import Control
 
 @dataclass
 class Neighbours:
-    """The vehicles around the ego (centres, headings, speeds, road lanes) and, for each, how long it has
-    been a follower behind the overlapping ego (s; 0 if it is not one)."""
+    """The vehicles around the ego (centres, headings, speeds, road lanes), for each how long it has been a
+    follower behind the overlapping ego (s; 0 if it is not one) and its bumper gap to the car ahead of it in
+    its lane (m; none given: no car ahead)."""
 
     x: np.ndarray
     y: np.ndarray
@@ -44,6 +50,54 @@ class Neighbours:
     v: np.ndarray
     lane: np.ndarray
     behind_for_s: np.ndarray
+    gap_ahead_m: np.ndarray | None = None
+
+    FIELDS = ("x", "y", "psi", "v", "lane", "behind_for_s", "gap_ahead_m")
+
+    def __post_init__(self) -> None:
+        if self.gap_ahead_m is None:
+            self.gap_ahead_m = np.full(len(self.x), np.inf)
+
+    def subset(self, keep: np.ndarray) -> Neighbours:
+        return Neighbours(*(getattr(self, f)[keep] for f in self.FIELDS))
+
+
+def gaps_ahead(x: np.ndarray, lane: np.ndarray, length_m: float) -> np.ndarray:
+    """Each car's bumper gap to the next car ahead of it in its road lane (inf for a lane's first)."""
+    order = np.lexsort((x, lane))
+    xs, ls = x[order], lane[order]
+    gap = np.full(len(x), np.inf)
+    gap[order[:-1]] = np.where(ls[1:] == ls[:-1], xs[1:] - xs[:-1] - length_m, np.inf)
+    return gap
+
+
+@dataclass
+class NeighbourMotion:
+    """(M, H+1) worst-case motion of the neighbours at steps 1 … H+1: centre x, y (y: the middle of the lateral
+    spread over the PD's bias), heading (the same middle), the half-spread of y, and the heading's range."""
+
+    x: np.ndarray
+    y: np.ndarray
+    psi: np.ndarray
+    spread: np.ndarray
+    psi_lo: np.ndarray
+    psi_hi: np.ndarray
+
+    def circle_boxes(self, offset: float) -> tuple[np.ndarray, ...]:
+        """(M, H+1, 3) centre x, y and half-extents along and across the road of where each of a car's three
+        circles (at −offset, 0, +offset along its heading) may be."""
+        k = np.array([-offset, 0.0, offset])
+        lo, hi = self.psi_lo[:, :, None], self.psi_hi[:, :, None]
+        s_lo, s_hi = k * np.sin(lo), k * np.sin(hi)  # sin is monotone on the headings' range (|ψ| < π/2)
+        c_lo, c_hi = np.cos(lo), np.cos(hi)
+        c_max = np.where((lo <= 0.0) & (hi >= 0.0), 1.0, np.maximum(c_lo, c_hi))
+        c_min = np.minimum(c_lo, c_hi)
+        x_a, x_b = k * c_min, k * c_max
+        cx = self.x[:, :, None] + 0.5 * (x_a + x_b)
+        cy = self.y[:, :, None] + 0.5 * (s_lo + s_hi)
+        sx = 0.5 * np.abs(x_b - x_a)
+        sy = self.spread[:, :, None] + 0.5 * np.abs(s_hi - s_lo)
+        return cx, cy, sx, sy
 
 
 @dataclass
@@ -53,6 +107,14 @@ class ShieldConfig:
     leader_decel_mps2: float = 2.5
     follower_decel_mps2: float = 2.5
     reaction_s: float = 0.2
+    tight_gap_m: float = 3.0
+    """A leader closer than this to the car ahead of it (the IDM's largest minimum gap) may stop at the
+    emergency deceleration."""
+    emergency_decel_mps2: float = 9.0
+    accel_max_mps2: float = 3.5
+    """The drivers' largest IDM acceleration: how fast a neighbour's speed may grow (its heading's range)."""
+    heading_speed_floor_mps: float = 0.4
+    """At or below this speed a car's heading is 0 (the authors' rule, ``drivers.lateral_step``)."""
     margin_m: float = 0.05
     """Smallest 3-circle distance that counts as safe."""
     jerks: tuple[float, ...] = (-4.0, -2.0, 0.0, 1.0, 2.0)
@@ -124,16 +186,15 @@ class Shield:
     def neighbour_paths(self, ego_x: float, ego_y: float, ego_psi: float, nb: Neighbours) -> tuple[np.ndarray, ...]:
         """(M, H+1) worst-case x, y of the neighbours at steps 1 … H+1 (y: the middle of the lateral
         spread, :meth:`neighbour_motion` has the rest)."""
-        x, y, _, _ = self.neighbour_motion(ego_x, ego_y, ego_psi, nb)
-        return x, y
+        m = self.neighbour_motion(ego_x, ego_y, ego_psi, nb)
+        return m.x, m.y
 
-    def neighbour_motion(self, ego_x: float, ego_y: float, ego_psi: float, nb: Neighbours) -> tuple[np.ndarray, ...]:
-        """(M, H+1) worst-case x, y, heading and lateral half-spread (m) of the neighbours at steps 1 … H+1.
+    def neighbour_motion(self, ego_x: float, ego_y: float, ego_psi: float, nb: Neighbours) -> NeighbourMotion:
+        """The neighbours' worst-case motion at steps 1 … H+1.
 
         Along the road as SUMO steps them, with the worst-case speeds; across it by the drivers layer's
         lateral PD (a stopped car too slides towards its lane centre, up to 2 cm a step), from the offset
-        and heading it has now, for both ends of the PD's random bias: y is the middle of the two, the
-        half-spread the distance from it to either.
+        and heading it has now, for both ends of the PD's random bias (:meth:`lateral_motion`).
         """
         cfg = self.cfg
         t = np.arange(1, cfg.horizon_steps + 2) * self.dt  # (H+1,)
@@ -141,7 +202,8 @@ class Shield:
         in_lanes = (nb.lane >= lo) & (nb.lane <= hi)
         leader = in_lanes & (nb.x > ego_x)
         follower = in_lanes & ~leader
-        decel = np.where(leader, cfg.leader_decel_mps2, np.where(follower, cfg.follower_decel_mps2, 0.0))
+        leader_decel = np.where(nb.gap_ahead_m < cfg.tight_gap_m, cfg.emergency_decel_mps2, cfg.leader_decel_mps2)
+        decel = np.where(leader, leader_decel, np.where(follower, cfg.follower_decel_mps2, 0.0))
         delay = np.where(follower, np.maximum(cfg.reaction_s - nb.behind_for_s, 0.0), 0.0)
         tb = np.maximum(t[None, :] - delay[:, None], 0.0)  # braking time up to the end of each step
         # SUMO's ballistic update (``sim.base_options``): a car moves by the mean of its speeds at the start
@@ -149,31 +211,46 @@ class Shield:
         v_steps = np.maximum(nb.v[:, None] - decel[:, None] * tb, 0.0)
         v_before = np.concatenate([nb.v[:, None], v_steps[:, :-1]], axis=1)
         x = nb.x[:, None] + np.cumsum(0.5 * (v_before + v_steps), axis=1) * self.dt
-        return (x, *self.lateral_motion(nb, v_steps))
+        return self.lateral_motion(nb, v_steps, x)
 
-    def lateral_motion(self, nb: Neighbours, v_steps: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(M, H+1) y, heading and half-spread of the neighbours across the road, their speeds at steps
-        1 … H+1 being ``v_steps`` (see :meth:`neighbour_motion`)."""
-        cfg = self.cfg
-        # across: the PD from the lateral offset and heading each car has now (its lane: the road lane)
+    def lateral_motion(self, nb: Neighbours, v_steps: np.ndarray, x: np.ndarray | None = None) -> NeighbourMotion:
+        """The neighbours' motion across the road at steps 1 … H+1, their speeds along it at steps 1 … H+1
+        being ``v_steps`` (M, H+1) in the worst case and their centres ``x`` (default: where they are now).
+
+        By the drivers layer's lateral PD from the offset and heading each car has now, for both ends of its
+        random bias and for five speed profiles, since the authors' heading rule ties a car's heading to its
+        speed (0 at ≤ 0.4 m/s, where its lateral speed restarts from 0; above, the direction of its velocity,
+        so a car crawling just above 0.4 m/s turns far off the road): ``v_steps``; braking at the emergency
+        deceleration down to a crawl just above 0.4 m/s; stopping at once, then crawling; speeding up at the
+        drivers' largest IDM acceleration; stopping at the emergency deceleration. ``y`` and ``spread`` are
+        the middle and half-range of where the centre may be, ``psi`` the PD's heading at ``v_steps`` (the
+        middle over the bias), ``psi_lo``…``psi_hi`` the heading's range over all of them. On real dense starts
+        this range holds a car's heading 1–7 steps on but for ~0.3 % of cases, by ≤ 0.11 rad, and the boxes of
+        its circles hold them but for a few mm (``tests/test_safety.py``).
+        """
+        cfg, dt, floor = self.cfg, self.dt, self.cfg.heading_speed_floor_mps
         centre = np.asarray(self.road.lane_center_y)[np.clip(nb.lane, 0, len(self.road.lane_center_y) - 1)]
-        n = len(nb.x)
-        off = np.concatenate([nb.y - centre, nb.y - centre])  # bias U = 0, then U = 1
-        head = np.concatenate([nb.psi, nb.psi])
-        u = np.concatenate([np.zeros(n), np.ones(n)])
+        n, h = len(nb.x), cfg.horizon_steps + 1
         # the drivers layer uses the last step's speed: now's, then those of steps 1 … H
-        speeds = np.concatenate([nb.v[None, :], v_steps[:, :-1].T], axis=0)  # (H+1, M)
-        speeds = np.concatenate([speeds, speeds], axis=1)  # (H+1, 2M), row k contiguous
-        offs, heads = [], []
-        for k in range(cfg.horizon_steps + 1):
-            off, head = lateral_step(off, head, speeds[k], u, self.dt, cfg.lateral_kp, cfg.lateral_kd,
-                                     cfg.lateral_bias_m, cfg.lateral_accel_max_mps2)
-            offs.append(off)
-            heads.append(head)
-        offs, heads = np.stack(offs, 1), np.stack(heads, 1)  # (2M, H+1)
-        y = centre[:, None] + 0.5 * (offs[:n] + offs[n:])
-        spread = 0.5 * np.abs(offs[:n] - offs[n:])
-        return y, 0.5 * (heads[:n] + heads[n:]), spread
+        base = np.concatenate([nb.v[None, :], v_steps[:, :-1].T], axis=0)  # (H+1, M)
+        t0 = np.arange(h)[:, None] * dt  # the start of each step
+        stop = np.maximum(nb.v[None, :] - cfg.emergency_decel_mps2 * t0, 0.0)
+        crawl = np.maximum(stop, floor + 0.01)
+        restart = np.vstack([base[:1], np.zeros((1, n)), np.full((h - 2, n), floor + 0.01)])
+        accel = nb.v[None, :] + cfg.accel_max_mps2 * t0
+        profiles = (base, crawl, restart, accel, stop)
+        speeds = np.concatenate([p for p in profiles for _ in (0, 1)], axis=1)  # (H+1, 8M): profile, then U
+        rows = 2 * len(profiles)
+        crawling = np.repeat([False, True, True, False, False], 2 * n)  # whose speed stays just above the floor
+        offs, heads = kernels.lateral_envelope(
+            np.tile(nb.y - centre, rows), np.tile(nb.psi, rows), np.ascontiguousarray(speeds),
+            np.tile(np.repeat([0.0, 1.0], n), len(profiles)), crawling, dt, cfg.lateral_kp, cfg.lateral_kd,
+            cfg.lateral_bias_m, cfg.lateral_accel_max_mps2, floor)
+        offs, heads = offs.reshape(rows, n, h), heads.reshape(rows, n, h)
+        off_lo, off_hi = offs.min(axis=0), offs.max(axis=0)
+        return NeighbourMotion(nb.x[:, None] + np.zeros((1, h)) if x is None else x,
+                               centre[:, None] + 0.5 * (off_lo + off_hi), 0.5 * (heads[0] + heads[1]),
+                               0.5 * (off_hi - off_lo), heads.min(axis=0), heads.max(axis=0))
 
     # --- the check ------------------------------------------------------------------------------
     def admissible(self, ego: EgoState, controls: np.ndarray, mode: str, nb: Neighbours) -> np.ndarray:
@@ -191,8 +268,7 @@ class Shield:
         if len(nb.x):
             near = (np.abs(nb.x - ego.x) < 60.0) & (np.abs(nb.y - ego.y) < 8.0)
             if near.any():
-                sub = Neighbours(*(getattr(nb, f)[near] for f in ("x", "y", "psi", "v", "lane", "behind_for_s")))
-                ok &= self._clear(ego, ex, ey, ep, sub)
+                ok &= self._clear(ego, ex, ey, ep, nb.subset(near))
         return ok
 
     def _clear(self, ego: EgoState, ex, ey, ep, nb: Neighbours) -> np.ndarray:
@@ -204,13 +280,12 @@ class Shield:
         for key in set(keys):
             rows = np.array([i for i, kk in enumerate(keys) if kk == key])
             r = rows[0]
-            ox, oy, opsi, spread = self.neighbour_motion(float(x1[r]), float(y1[r]), float(p1[r]), nb)  # (M, K)
-            cx = ox[:, :, None] + k * np.cos(opsi)[:, :, None]  # (M, K, 3)
-            cy = oy[:, :, None] + k * np.sin(opsi)[:, :, None]
+            motion = self.neighbour_motion(float(x1[r]), float(y1[r]), float(p1[r]), nb)
+            cx, cy, sx, sy = motion.circle_boxes(self.offset)  # (M, K, 3)
             gx = ex[rows][:, :, None] + k * np.cos(ep[rows])[:, :, None]  # (R, K, 3)
             gy = ey[rows][:, :, None] + k * np.sin(ep[rows])[:, :, None]
-            reach = (2.0 * self.radius + self.cfg.margin_m) ** 2  # a neighbour anywhere within its spread:
-            ok[rows] = kernels.paths_clear(gx, gy, cx, cy, spread, reach)  # every circle pair, every step
+            reach = (2.0 * self.radius + self.cfg.margin_m) ** 2  # a neighbour's circle anywhere in its box:
+            ok[rows] = kernels.paths_clear(gx, gy, cx, cy, sx, sy, reach)  # every circle pair, every step
         return ok
 
     def grid(self, mode: str) -> np.ndarray:
@@ -265,7 +340,9 @@ class ShieldFilter:
         """A shield with the road, ego limits, step and car size of a ``DenseMergeEnv``."""
         scn = env.scenario
         cfg = replace(cfg or ShieldConfig(), lateral_kp=scn.lateral_kp, lateral_kd=scn.lateral_kd,
-                      lateral_bias_m=scn.lateral_bias_m, lateral_accel_max_mps2=scn.lateral_accel_max_mps2)
+                      lateral_bias_m=scn.lateral_bias_m, lateral_accel_max_mps2=scn.lateral_accel_max_mps2,
+                      tight_gap_m=scn.idm_min_gap_m[1], emergency_decel_mps2=scn.emergency_decel_mps2,
+                      accel_max_mps2=scn.idm_accel_mps2[1])
         return cls(Shield(env.road, env.ego_cfg, cfg, dt=scn.dt_s, length_m=scn.vehicle_length_m,
                           width_m=scn.vehicle_width_m))
 
@@ -279,7 +356,8 @@ class ShieldFilter:
         now = frame.time_s
         self._since = {int(i): self._since.get(int(i), now) for i in frame.idx[behind]}
         behind_for = np.array([now - self._since.get(int(i), now) for i in frame.idx])
-        nb = Neighbours(frame.x, frame.y, frame.psi, frame.v, frame.lane, behind_for)
+        nb = Neighbours(frame.x, frame.y, frame.psi, frame.v, frame.lane, behind_for,
+                        gaps_ahead(frame.x, frame.lane, self.shield.length_m))
         out, changed = self.shield.filter(frame.ego, np.asarray(controls, dtype=np.float64), mode, nb)
         self.steps += 1
         self.interventions += bool(changed)

@@ -372,9 +372,11 @@ def fallback_paths(x, y, psi, v, a, d, home, horizon, dt, l_rear_m, l_front_m, j
     return np.stack(xs, 1), np.stack(ys, 1), np.stack(ps, 1)
 
 
-def paths_clear(gx, gy, cx, cy, spread, reach2):
-    """``safety.Shield._clear``'s check in numpy (commit 6de3820): (R, M, K, 3, 3) at once."""
-    dx = gx[:, None, :, :, None] - cx[None, :, :, None, :]
-    dy = gy[:, None, :, :, None] - cy[None, :, :, None, :]
-    dy = np.maximum(np.abs(dy) - spread[None, :, :, None, None], 0.0)
+def paths_clear(gx, gy, cx, cy, sx, sy, reach2):
+    """``safety.Shield._clear``'s check in numpy (commit 6de3820's, each neighbour circle now anywhere in a box
+    of half-extents ``sx``, ``sy`` (M, K, 3) where it had a lateral spread (M, K)): (R, M, K, 3, 3) at once."""
+    dx = np.abs(gx[:, None, :, :, None] - cx[None, :, :, None, :])
+    dy = np.abs(gy[:, None, :, :, None] - cy[None, :, :, None, :])
+    dx = np.maximum(dx - sx[None, :, :, None, :], 0.0)
+    dy = np.maximum(dy - sy[None, :, :, None, :], 0.0)
     return ~np.any(dx * dx + dy * dy <= reach2, axis=(1, 2, 3, 4))

@@ -4,6 +4,7 @@ against SUMO traffic."""
 import numpy as np
 import pytest
 
+from densesumo import safety
 from densesumo.ego import EgoState, propagate_batch
 from densesumo.geometry import circle_distance
 from densesumo.net import load_geometry
@@ -48,15 +49,42 @@ def test_a_cut_in_just_ahead_of_a_fast_car_is_blocked():
 
 
 def test_probing_into_the_target_lane_is_allowed_while_the_follower_yields():
-    # nose 0.3 m over the line, nearly still, whatever the follower does: the bodies cannot touch
-    probe = EgoState(500.0, Y1 - 1.5 + 0.3 - 0.9, 0.0, 0.3, 0.0, 0.0)
-    for follower in ((490.0, Y1, 1.0), (493.0, Y1, 6.0)):
+    # nearly still, 0.3 or 0.8 m over the line: allowed while the follower is slow (it stops behind the ego)
+    for into in (0.3, 0.8):
+        probe = EgoState(500.0, Y1 - 1.5 + into - 0.9, 0.0, 0.3, 0.0, 0.0)
         for control in ([0.0, 0.0], [-1.0, 0.1]):
-            assert SHIELD.admissible(probe, np.array([control]), "jerk", nb(follower, (506.0, Y1, 1.0)))[0]
-    # 0.8 m in: allowed while the follower is slow (it yields), not in front of a fast one
-    deep = EgoState(500.0, Y1 - 1.5 + 0.8 - 0.9, 0.0, 0.3, 0.0, 0.0)
-    assert SHIELD.admissible(deep, np.array([[0.0, 0.0]]), "jerk", nb((490.0, Y1, 1.0)))[0]
-    assert not SHIELD.admissible(deep, np.array([[0.0, 0.0]]), "jerk", nb((493.0, Y1, 6.0)))[0]
+            assert SHIELD.admissible(probe, np.array([control]), "jerk", nb((490.0, Y1, 1.0), (506.0, Y1, 1.0)))[0]
+            # not in front of a fast one: braking, it comes alongside, and a car crawling there may turn its nose
+            # into the ego (the authors' heading rule: the direction of its velocity just above 0.4 m/s)
+            assert not SHIELD.admissible(probe, np.array([control]), "jerk", nb((493.0, Y1, 6.0)))[0]
+
+
+def test_a_slow_car_may_swing_its_end_into_the_ego():
+    """A car crawling just above 0.4 m/s points along its lateral velocity: 0.6 m off its lane centre, it may
+    turn 0.5 rad and more and swing its rear 0.5 m and more across (validation seed 1800000098's collision): the
+    shield's worst case covers it."""
+    car = nb((503.5, Y1 - 0.6, 0.3))
+    m = SHIELD.neighbour_motion(500.0, Y0, 0.0, car)
+    assert m.psi_hi[0].max() > 0.45
+    _, cy, _, sy = m.circle_boxes(SHIELD.offset)
+    assert (cy - sy)[0, :, 0].min() < Y1 - 0.6 - 0.45  # its rear circle reaches 0.45 m further down
+    # the ego nosing 0.2 m towards the line beside it: refused now, allowed had the car stayed straight
+    ego = EgoState(500.0, Y0 + 0.6, 0.0, 0.5, 0.0, 0.0)
+    assert not SHIELD.admissible(ego, np.array([[0.0, 0.0]]), "jerk", car)[0]
+    assert SHIELD.admissible(ego, np.array([[0.0, 0.0]]), "jerk", nb((503.5, Y1, 0.0)))[0]
+
+
+def test_a_leader_tailgating_its_own_may_stop_at_the_emergency_deceleration():
+    """At the dense start a leader 0.5 m behind its own stops within a step (validation seed 1800000088): the
+    ego 0.5 m behind it must brake at once, which it need not behind a leader with room ahead."""
+    ego = EgoState(500.0, Y0, 0.0, 1.3, 0.0, 0.0)
+    soft = np.array([[-1.0, 0.0]])
+    roomy = nb((504.5, Y0, 1.3))
+    tight = Neighbours(*(getattr(roomy, f) for f in Neighbours.FIELDS[:-1]), np.array([0.5]))
+    assert SHIELD.admissible(ego, soft, "jerk", roomy)[0]
+    assert not SHIELD.admissible(ego, soft, "jerk", tight)[0]
+    gaps = safety.gaps_ahead(np.array([10.0, 0.0, 5.0, 3.0]), np.array([0, 0, 0, 1]), 4.0)
+    np.testing.assert_allclose(gaps, [np.inf, 1.0, 1.0, np.inf])
 
 
 def test_the_deadend_is_an_obstacle():
@@ -67,7 +95,7 @@ def test_the_deadend_is_an_obstacle():
 
 def advance(cars: Neighbours, ego: EgoState, shield: Shield) -> Neighbours:
     """One step of the worst case itself: the neighbours move as the shield assumed."""
-    ox, oy, opsi, _ = shield.neighbour_motion(ego.x, ego.y, ego.psi, cars)
+    m = shield.neighbour_motion(ego.x, ego.y, ego.psi, cars)
     lo, hi = shield.overlapped_lanes(ego.y, ego.psi)
     behind = (cars.lane >= lo) & (cars.lane <= hi) & (cars.x <= ego.x)
     t1 = shield.dt
@@ -76,7 +104,7 @@ def advance(cars: Neighbours, ego: EgoState, shield: Shield) -> Neighbours:
                   np.where(behind, np.where(cars.behind_for_s >= shield.cfg.reaction_s,
                                             np.maximum(cars.v - shield.cfg.follower_decel_mps2 * t1, 0.0), cars.v),
                            cars.v))
-    return Neighbours(ox[:, 0], oy[:, 0], opsi[:, 0], v1, cars.lane,
+    return Neighbours(m.x[:, 0], m.y[:, 0], m.psi[:, 0], v1, cars.lane,
                       np.where(behind, cars.behind_for_s + t1, 0.0))
 
 
@@ -175,9 +203,10 @@ def test_neighbours_move_as_sumo_steps_them():
             if last is not None:
                 common, i, j = np.intersect1d(last.idx, f.idx, return_indices=True)
                 cars = Neighbours(last.x[i], last.y[i], last.psi[i], last.v[i], last.lane[i], np.zeros(len(i)))
-                y, _, spread = SHIELD.lateral_motion(cars, np.repeat(f.v[j][:, None], 26, axis=1))
-                assert np.all(np.abs(f.y[j] - y[:, 0]) <= spread[:, 0] + 1e-9)
-                assert spread[:, 0].max() > 0.0
+                m = SHIELD.lateral_motion(cars, np.repeat(f.v[j][:, None], 26, axis=1))
+                assert np.all(np.abs(f.y[j] - m.y[:, 0]) <= m.spread[:, 0] + 1e-9)
+                assert np.all((m.psi_lo[:, 0] - 1e-12 <= f.psi[j]) & (f.psi[j] <= m.psi_hi[:, 0] + 1e-12))
+                assert m.spread[:, 0].max() > 0.0
             last = f
         assert checked > 0
     finally:
@@ -187,3 +216,46 @@ def test_neighbours_move_as_sumo_steps_them():
     cars = nb((510.0, Y0, 1.0))
     ox, _ = SHIELD.neighbour_paths(500.0, Y0, 0.0, cars)
     np.testing.assert_allclose(ox[0, :4] - 510.0, np.cumsum([0.75, 0.25, 0.0, 0.0]) * 0.2)
+
+
+def test_the_worst_case_covers_where_the_cars_of_a_dense_start_go_across_the_road():
+    """Over the first 6 s of real dense starts, each car's circles 1–7 steps later lie in the boxes the shield
+    predicted for them (a few mm aside), and its heading in the predicted range but for a few tenths of a
+    percent of cases, by at most ~0.1 rad (after its PD reverses: not bounded by the four speed profiles)."""
+    from densesumo.env import DenseMergeEnv
+    from densesumo.safety import ShieldFilter
+
+    env = DenseMergeEnv(n_vehicles=60, control="direct")
+    cases = heading_out = circle_out = 0
+    worst_heading = worst_circle = 0.0
+    try:
+        for seed in (0, 1):
+            env.reset(seed=seed)
+            shield = ShieldFilter.for_env(env).shield
+            frames = [env.state]
+            for _ in range(30):
+                env.step(np.array([-1.0, 0.0], dtype=np.float32))
+                frames.append(env.state)
+            k3 = np.array([-shield.offset, 0.0, shield.offset])
+            for t0 in range(0, 23, 2):
+                f = frames[t0]
+                cars = Neighbours(f.x, f.y, f.psi, f.v, f.lane, np.zeros(len(f.x)),
+                                  safety.gaps_ahead(f.x, f.lane, shield.length_m))
+                m = shield.neighbour_motion(f.ego.x, f.ego.y, f.ego.psi, cars)
+                _, cy, _, sy = m.circle_boxes(shield.offset)
+                for k in range(1, 8):
+                    g = frames[t0 + k]
+                    _, i, j = np.intersect1d(f.idx, g.idx, return_indices=True)
+                    excess = np.maximum(m.psi_lo[i, k - 1] - g.psi[j], g.psi[j] - m.psi_hi[i, k - 1])
+                    cases += len(j)
+                    heading_out += int(np.sum(excess > 1e-9))
+                    worst_heading = max(worst_heading, float(excess.max()))
+                    ay = g.y[j][:, None] + k3 * np.sin(g.psi[j])[:, None]
+                    beyond = np.abs(ay - cy[i, k - 1]) - sy[i, k - 1]
+                    circle_out += int(np.sum(beyond > 1e-9))
+                    worst_circle = max(worst_circle, float(beyond.max()))
+    finally:
+        env.close()
+    assert cases > 5000
+    assert heading_out <= 0.01 * cases and worst_heading < 0.2
+    assert circle_out <= 0.001 * 3 * cases and worst_circle < 0.05
