@@ -615,24 +615,28 @@ def fallback_paths(x, y, psi, v, a, delta, home_y, horizon, dt, l_rear_m, l_fron
 
 
 @njit(**_JIT)
-def _path_touches(r, gx, gy, cx, cy, sx, sy, reach2):  # pragma: no cover - compiled
-    for m in range(cx.shape[0]):
-        for k in range(gx.shape[1]):
+def _first_touch(r, gx, gy, moving, wide, narrow, reach2):  # pragma: no cover - compiled
+    for k in range(gx.shape[1]):
+        cx, cy, sx, sy = wide if moving[r, k] else narrow
+        for m in range(cx.shape[0]):
             for i in range(3):
                 for j in range(3):
                     dx = max(abs(gx[r, k, i] - cx[m, k, j]) - sx[m, k, j], 0.0)
                     dy = max(abs(gy[r, k, i] - cy[m, k, j]) - sy[m, k, j], 0.0)
                     if dx * dx + dy * dy <= reach2:
-                        return True
-    return False
+                        return k
+    return gx.shape[1]
 
 
 @njit(**_JIT)
-def paths_clear(gx, gy, cx, cy, sx, sy, reach2):  # pragma: no cover - compiled
-    """Which of the ego's paths (circles ``gx``, ``gy``: (R, K, 3)) keep every circle pair with the neighbours'
-    (``cx``, ``cy``: (M, K, 3), each centre anywhere within ±``sx`` along and ±``sy`` across the road, (M, K, 3))
-    farther apart than √``reach2`` at every step: ``safety.Shield``'s check, each path left at its first contact."""
-    ok = np.ones(gx.shape[0], dtype=np.bool_)
+def paths_first_contact(gx, gy, moving, cx, cy, sx, sy, nx, ny, nsx, nsy, reach2):  # pragma: no cover - compiled
+    """The first step at which each of the ego's paths (circles ``gx``, ``gy``: (R, K, 3)) comes within
+    √``reach2`` of a neighbour's circle, K if none does: ``safety.Shield``'s check, each path left at its first
+    contact. A neighbour circle's centre is anywhere within ±``sx`` along and ±``sy`` across the road of
+    (``cx``, ``cy``) (M, K, 3) at the steps where the path is ``moving`` (R, K), of (``nx``, ``ny``) within
+    ``nsx``, ``nsy`` at the others."""
+    out = np.empty(gx.shape[0], dtype=np.int64)
+    wide, narrow = (cx, cy, sx, sy), (nx, ny, nsx, nsy)
     for r in range(gx.shape[0]):
-        ok[r] = not _path_touches(r, gx, gy, cx, cy, sx, sy, reach2)
-    return ok
+        out[r] = _first_touch(r, gx, gy, moving, wide, narrow, reach2)
+    return out

@@ -12,10 +12,11 @@ ego's centre — stays collision-free for the whole horizon against **worst-case
   ego, then brakes at 2.5 m/s² (the reaction time is counted from that moment, so the model stays the
   same from one step to the next, which is what makes an admitted action keep the fallback admissible);
 - everyone else keeps its velocity;
-- across the road every car follows the drivers layer's lateral PD, over both ends of its random bias, and its
-  heading may be anything the authors' heading rule gives it at any speed it may have: 0 at 0.4 m/s or less,
-  the direction of its velocity above (a car crawling just above 0.4 m/s with some lateral speed points up to
-  ~0.5 rad off the road and swings its ends by up to 0.6 m: the dense start's slow cars);
+- across the road every car follows the drivers layer's lateral PD, over both ends of its random bias, and,
+  while the ego moves, its heading may be anything the authors' heading rule gives it at any speed it may
+  have: 0 at 0.4 m/s or less, the direction of its velocity above (a car crawling just above 0.4 m/s with some
+  lateral speed turns up to ~1 rad off the road and swings its ends across: the dense start's slow cars); a car
+  that turns into the stopped ego is at fault, and there only its motion at the worst-case speeds counts;
 
 and the ego does not pass the end of lane 0 with its centre in it. If the policy's proposal is not
 admissible, the admissible action nearest to it on a small grid is taken; if none is, the fallback's own
@@ -73,30 +74,40 @@ def gaps_ahead(x: np.ndarray, lane: np.ndarray, length_m: float) -> np.ndarray:
 
 @dataclass
 class NeighbourMotion:
-    """(M, H+1) worst-case motion of the neighbours at steps 1 … H+1: centre x, y (y: the middle of the lateral
-    spread over the PD's bias), heading (the same middle), the half-spread of y, and the heading's range."""
+    """(M, H+1) worst-case motion of the neighbours at steps 1 … H+1: centre x; at the worst-case speeds along
+    the road, y and heading (the middle over the PD's bias) and the half-spread of y over the bias; over every
+    speed profile (:meth:`Shield.lateral_motion`), the range of y and of the heading."""
 
     x: np.ndarray
     y: np.ndarray
     psi: np.ndarray
     spread: np.ndarray
+    y_lo: np.ndarray
+    y_hi: np.ndarray
     psi_lo: np.ndarray
     psi_hi: np.ndarray
 
-    def circle_boxes(self, offset: float) -> tuple[np.ndarray, ...]:
+    def circle_boxes(self, offset: float, every_speed: bool = True) -> tuple[np.ndarray, ...]:
         """(M, H+1, 3) centre x, y and half-extents along and across the road of where each of a car's three
-        circles (at −offset, 0, +offset along its heading) may be."""
+        circles (at −offset, 0, +offset along its heading) may be: over every speed profile, or (``every_speed``
+        false) at the worst-case speeds along the road only, its heading the middle one."""
         k = np.array([-offset, 0.0, offset])
+        if not every_speed:
+            c, s = np.cos(self.psi)[:, :, None], np.sin(self.psi)[:, :, None]
+            zero = np.zeros((*self.x.shape, 3))
+            return (self.x[:, :, None] + k * c, self.y[:, :, None] + k * s, zero,
+                    self.spread[:, :, None] + zero)
         lo, hi = self.psi_lo[:, :, None], self.psi_hi[:, :, None]
         s_lo, s_hi = k * np.sin(lo), k * np.sin(hi)  # sin is monotone on the headings' range (|ψ| < π/2)
         c_lo, c_hi = np.cos(lo), np.cos(hi)
         c_max = np.where((lo <= 0.0) & (hi >= 0.0), 1.0, np.maximum(c_lo, c_hi))
         c_min = np.minimum(c_lo, c_hi)
         x_a, x_b = k * c_min, k * c_max
+        y_mid, y_half = 0.5 * (self.y_lo + self.y_hi), 0.5 * (self.y_hi - self.y_lo)
         cx = self.x[:, :, None] + 0.5 * (x_a + x_b)
-        cy = self.y[:, :, None] + 0.5 * (s_lo + s_hi)
+        cy = y_mid[:, :, None] + 0.5 * (s_lo + s_hi)
         sx = 0.5 * np.abs(x_b - x_a)
-        sy = self.spread[:, :, None] + 0.5 * np.abs(s_hi - s_lo)
+        sy = y_half[:, :, None] + 0.5 * np.abs(s_hi - s_lo)
         return cx, cy, sx, sy
 
 
@@ -115,6 +126,11 @@ class ShieldConfig:
     """The drivers' largest IDM acceleration: how fast a neighbour's speed may grow (its heading's range)."""
     heading_speed_floor_mps: float = 0.4
     """At or below this speed a car's heading is 0 (the authors' rule, ``drivers.lateral_step``)."""
+    every_speed: bool = True
+    """Neighbours' lateral motion and heading over every speed profile (:meth:`Shield.lateral_motion`); False:
+    at the worst-case speeds along the road only, the first shield's model (an admitted action then always
+    keeps the fallback admissible; with the profiles, whose set is not closed from one step to the next, in
+    all but ~0.1 % of cases: ``tests/test_safety.py``)."""
     margin_m: float = 0.05
     """Smallest 3-circle distance that counts as safe."""
     jerks: tuple[float, ...] = (-4.0, -2.0, 0.0, 1.0, 2.0)
@@ -247,46 +263,59 @@ class Shield:
             np.tile(np.repeat([0.0, 1.0], n), len(profiles)), crawling, dt, cfg.lateral_kp, cfg.lateral_kd,
             cfg.lateral_bias_m, cfg.lateral_accel_max_mps2, floor)
         offs, heads = offs.reshape(rows, n, h), heads.reshape(rows, n, h)
-        off_lo, off_hi = offs.min(axis=0), offs.max(axis=0)
         return NeighbourMotion(nb.x[:, None] + np.zeros((1, h)) if x is None else x,
-                               centre[:, None] + 0.5 * (off_lo + off_hi), 0.5 * (heads[0] + heads[1]),
-                               0.5 * (off_hi - off_lo), heads.min(axis=0), heads.max(axis=0))
+                               centre[:, None] + 0.5 * (offs[0] + offs[1]), 0.5 * (heads[0] + heads[1]),
+                               0.5 * np.abs(offs[0] - offs[1]), centre[:, None] + offs.min(axis=0),
+                               centre[:, None] + offs.max(axis=0), heads.min(axis=0), heads.max(axis=0))
 
     # --- the check ------------------------------------------------------------------------------
     def admissible(self, ego: EgoState, controls: np.ndarray, mode: str, nb: Neighbours) -> np.ndarray:
         """Which control rows leave the fallback collision-free against the worst case (bool per row)."""
+        return self.first_contact(ego, controls, mode, nb) > self.cfg.horizon_steps
+
+    def first_contact(self, ego: EgoState, controls: np.ndarray, mode: str, nb: Neighbours) -> np.ndarray:
+        """For each control row, the first of the steps 1 … H+1 (counted from 0) at which its path — the
+        control, then the fallback — meets the worst case: a neighbour, the deadend or the road's edge; H+1 if
+        none (the row is admissible)."""
         controls = np.atleast_2d(np.asarray(controls, dtype=np.float64))
         ex, ey, ep = self.ego_paths(ego, controls, mode)  # (C, K)
-        ok = np.ones(len(controls), dtype=bool)
+        steps = ex.shape[1]
         # the deadend: no front bumper past the end of lane 0 while the centre is in it
         front = ex + 0.5 * self.length_m * np.cos(ep)
-        ok &= ~np.any((self.road.lane_of_y(ey) <= 0) & (front > self.road.deadend_x), axis=1)
+        bad = (self.road.lane_of_y(ey) <= 0) & (front > self.road.deadend_x)
         # the road's edges, as the env's offroad rule has them (past the deadend lane 1 is the lowest)
         lane_y = self.road.lane_center_y
         low = np.where(ex <= self.road.deadend_x, lane_y[0], lane_y[1])
-        ok &= ~np.any((ey < low - 1.5) | (ey > lane_y[-1] + 1.5), axis=1)
+        bad |= (ey < low - 1.5) | (ey > lane_y[-1] + 1.5)
+        first = np.where(bad.any(axis=1), np.argmax(bad, axis=1), steps)
         if len(nb.x):
             near = (np.abs(nb.x - ego.x) < 60.0) & (np.abs(nb.y - ego.y) < 8.0)
             if near.any():
-                ok &= self._clear(ego, ex, ey, ep, nb.subset(near))
-        return ok
+                first = np.minimum(first, self._first_touch(ego, ex, ey, ep, nb.subset(near)))
+        return first
 
-    def _clear(self, ego: EgoState, ex, ey, ep, nb: Neighbours) -> np.ndarray:
+    def _first_touch(self, ego: EgoState, ex, ey, ep, nb: Neighbours) -> np.ndarray:
+        # a neighbour's swing at a speed off the worst case along the road counts while the ego moves: a car that
+        # turns into the stopped ego is at fault, and the ego could not get out of its way
+        px = np.concatenate([np.full((len(ex), 1), ego.x), ex], axis=1)
+        py = np.concatenate([np.full((len(ex), 1), ego.y), ey], axis=1)
+        moving = np.hypot(np.diff(px, axis=1), np.diff(py, axis=1)) > 1e-6
         # the worst case is set by the lanes the ego's body overlaps after each control: group by them
         x1, y1, p1 = ex[:, 0], ey[:, 0], ep[:, 0]
         keys = [self.overlapped_lanes(float(y), float(p)) for y, p in zip(y1, p1, strict=True)]
-        ok = np.ones(len(ex), dtype=bool)
+        first = np.empty(len(ex), dtype=np.int64)
         k = np.array([-self.offset, 0.0, self.offset])
         for key in set(keys):
             rows = np.array([i for i, kk in enumerate(keys) if kk == key])
             r = rows[0]
             motion = self.neighbour_motion(float(x1[r]), float(y1[r]), float(p1[r]), nb)
-            cx, cy, sx, sy = motion.circle_boxes(self.offset)  # (M, K, 3)
             gx = ex[rows][:, :, None] + k * np.cos(ep[rows])[:, :, None]  # (R, K, 3)
             gy = ey[rows][:, :, None] + k * np.sin(ep[rows])[:, :, None]
             reach = (2.0 * self.radius + self.cfg.margin_m) ** 2  # a neighbour's circle anywhere in its box:
-            ok[rows] = kernels.paths_clear(gx, gy, cx, cy, sx, sy, reach)  # every circle pair, every step
-        return ok
+            narrow = motion.circle_boxes(self.offset, False)
+            wide = motion.circle_boxes(self.offset) if self.cfg.every_speed else narrow
+            first[rows] = kernels.paths_first_contact(gx, gy, moving[rows], *wide, *narrow, reach)  # every pair, step
+        return first
 
     def grid(self, mode: str) -> np.ndarray:
         a, b = (self.cfg.jerks, self.cfg.steer_rates) if mode == Control.JERK else (self.cfg.accels, self.cfg.steers)

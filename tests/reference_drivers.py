@@ -372,11 +372,14 @@ def fallback_paths(x, y, psi, v, a, d, home, horizon, dt, l_rear_m, l_front_m, j
     return np.stack(xs, 1), np.stack(ys, 1), np.stack(ps, 1)
 
 
-def paths_clear(gx, gy, cx, cy, sx, sy, reach2):
-    """``safety.Shield._clear``'s check in numpy (commit 6de3820's, each neighbour circle now anywhere in a box
-    of half-extents ``sx``, ``sy`` (M, K, 3) where it had a lateral spread (M, K)): (R, M, K, 3, 3) at once."""
-    dx = np.abs(gx[:, None, :, :, None] - cx[None, :, :, None, :])
-    dy = np.abs(gy[:, None, :, :, None] - cy[None, :, :, None, :])
-    dx = np.maximum(dx - sx[None, :, :, None, :], 0.0)
-    dy = np.maximum(dy - sy[None, :, :, None, :], 0.0)
-    return ~np.any(dx * dx + dy * dy <= reach2, axis=(1, 2, 3, 4))
+def paths_first_contact(gx, gy, moving, wide, narrow, reach2):
+    """``safety.Shield._first_touch``'s check in numpy (commit 6de3820's clear-or-not, each neighbour circle now
+    anywhere in a box of half-extents (sx, sy) (M, K, 3) — ``wide`` where the path is ``moving`` (R, K),
+    ``narrow`` elsewhere — and the first step of contact returned, K if none): (R, M, K, 3, 3) at once."""
+    def touching(cx, cy, sx, sy):
+        dx = np.maximum(np.abs(gx[:, None, :, :, None] - cx[None, :, :, None, :]) - sx[None, :, :, None, :], 0.0)
+        dy = np.maximum(np.abs(gy[:, None, :, :, None] - cy[None, :, :, None, :]) - sy[None, :, :, None, :], 0.0)
+        return np.any(dx * dx + dy * dy <= reach2, axis=(1, 3, 4))  # (R, K)
+
+    touch = np.where(moving, touching(*wide), touching(*narrow))
+    return np.where(touch.any(axis=1), np.argmax(touch, axis=1), gx.shape[1])

@@ -167,10 +167,12 @@ def test_the_shields_path_check_equals_the_numpy_formulation():
         r, m, k = rng.integers(1, 26), rng.integers(1, 30), 26
         gx, gy = rng.uniform(0, 40, (r, k, 3)), rng.uniform(-4, 0, (r, k, 3))
         cx, cy = rng.uniform(0, 40, (m, k, 3)), rng.uniform(-4, 0, (m, k, 3))
-        sx, sy = rng.uniform(0, 0.3, (m, k, 3)), rng.uniform(0, 0.3, (m, k, 3))
+        wide = (cx, cy, rng.uniform(0, 0.3, (m, k, 3)), rng.uniform(0, 0.3, (m, k, 3)))
+        narrow = (cx + rng.uniform(-0.2, 0.2, (m, k, 3)), cy, np.zeros((m, k, 3)), rng.uniform(0, 0.05, (m, k, 3)))
+        moving = rng.random((r, k)) < 0.7
         for reach2 in (1e-4, 0.01, 0.5):  # from mostly clear to all touching
-            got = kernels.paths_clear(gx, gy, cx, cy, sx, sy, reach2)
-            assert np.array_equal(got, ref.paths_clear(gx, gy, cx, cy, sx, sy, reach2))
+            got = kernels.paths_first_contact(gx, gy, moving, *wide, *narrow, reach2)
+            assert np.array_equal(got, ref.paths_first_contact(gx, gy, moving, wide, narrow, reach2))
 
 
 def test_lateral_step_equals_the_numpy_formulation():
