@@ -306,7 +306,8 @@ def test_a_stopped_evaluation_says_so_in_one_line_and_leaves_nothing_behind(tmp_
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     out = tmp_path / "out"
-    p = evaluate(out, "--workers", "2", "--episodes", "40", "--slots", "2", env={**os.environ, "TMPDIR": str(tmp)})
+    # (400 episodes a policy, ~40 s: long enough that the signal always lands before the end — 40 once finished first)
+    p = evaluate(out, "--workers", "2", "--episodes", "400", "--slots", "2", env={**os.environ, "TMPDIR": str(tmp)})
     deadline = time.time() + 120
     while time.time() < deadline and not (
             (out / "episodes.csv").exists() and len(read_rows(out / "episodes.csv", repair=False)) >= 2):
@@ -320,4 +321,4 @@ def test_a_stopped_evaluation_says_so_in_one_line_and_leaves_nothing_behind(tmp_
     assert "Traceback" not in text and "BrokenPipe" not in text, text[-2000:]
     assert text.strip().splitlines()[-1].startswith("densesumo evaluate: stopped by")
     assert not list(tmp.glob("pymp-*"))
-    assert 2 <= len(read_rows(out / "episodes.csv")) < 80
+    assert 2 <= len(read_rows(out / "episodes.csv")) < 800
