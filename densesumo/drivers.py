@@ -144,13 +144,7 @@ def lateral_step(offset_m: np.ndarray, heading_rad: np.ndarray, speed: np.ndarra
     """
     offset, v_t2, v_s, moving = kernels.lateral_pd(*(np.asarray(a, dtype=np.float64) for a in (
         offset_m, heading_rad, speed, bias_draw)), float(dt), float(kp), float(kd), float(bias_m), float(accel_max))
-    return offset, heading_of(v_t2, v_s, moving)
-
-
-def heading_of(v_t: np.ndarray, v_s: np.ndarray, moving: np.ndarray) -> np.ndarray:
-    """The authors' heading of a car: the direction of its Frenet velocity (lateral ``v_t``, longitudinal
-    ``v_s``) while ``moving`` (above 0.4 m/s), else 0."""
-    return np.where(moving, np.arctan2(v_t, v_s), 0.0)  # (numpy's arctan2, as before)
+    return offset, np.where(moving, np.arctan2(v_t2, v_s), 0.0)  # (numpy's arctan2, as before)
 
 
 def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des: np.ndarray,

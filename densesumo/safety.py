@@ -27,7 +27,7 @@ actions at once; no SUMO here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -53,14 +53,15 @@ class Neighbours:
     behind_for_s: np.ndarray
     gap_ahead_m: np.ndarray | None = None
 
-    FIELDS = ("x", "y", "psi", "v", "lane", "behind_for_s", "gap_ahead_m")
-
     def __post_init__(self) -> None:
         if self.gap_ahead_m is None:
             self.gap_ahead_m = np.full(len(self.x), np.inf)
 
     def subset(self, keep: np.ndarray) -> Neighbours:
         return Neighbours(*(getattr(self, f)[keep] for f in self.FIELDS))
+
+
+Neighbours.FIELDS = tuple(f.name for f in fields(Neighbours))
 
 
 def gaps_ahead(x: np.ndarray, lane: np.ndarray, length_m: float) -> np.ndarray:
@@ -257,7 +258,7 @@ class Shield:
         profiles = (base, crawl, restart, accel, stop)
         speeds = np.concatenate([p for p in profiles for _ in (0, 1)], axis=1)  # (H+1, 8M): profile, then U
         rows = 2 * len(profiles)
-        crawling = np.repeat([False, True, True, False, False], 2 * n)  # whose speed stays just above the floor
+        crawling = np.repeat([p is crawl or p is restart for p in profiles], 2 * n)  # kept just above the floor
         offs, heads = kernels.lateral_envelope(
             np.tile(nb.y - centre, rows), np.tile(nb.psi, rows), np.ascontiguousarray(speeds),
             np.tile(np.repeat([0.0, 1.0], n), len(profiles)), crawling, dt, cfg.lateral_kp, cfg.lateral_kd,
