@@ -615,6 +615,45 @@ def fallback_paths(x, y, psi, v, a, delta, home_y, horizon, dt, l_rear_m, l_fron
 
 
 @njit(**_JIT)
+def held_paths(x, y, psi, v, a, delta, rate, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min, steer_lo,
+               steer_hi):  # pragma: no cover - compiled
+    """(C, horizon + 1) x, y, ψ of each state (column 0) followed by ``horizon`` steps of braking at jerk
+    ``jerk_min`` down to ``accel_min`` with the steering rate ``rate`` (C,) held: the shield's emergency plans."""
+    n = x.shape[0]
+    xs, ys, ps = np.empty((n, horizon + 1)), np.empty((n, horizon + 1)), np.empty((n, horizon + 1))
+    for i in range(n):
+        xi, yi, pi, vi, ai, di = x[i], y[i], psi[i], v[i], a[i], delta[i]
+        xs[i, 0], ys[i, 0], ps[i, 0] = xi, yi, pi
+        for k in range(1, horizon + 1):
+            ai = max(ai + jerk_min * dt, accel_min)
+            di = min(max(di + rate[i] * dt, steer_lo), steer_hi)
+            xi, yi, pi, vi = _bicycle_arc(xi, yi, pi, vi, ai, di, dt, l_rear_m, l_front_m)
+            xs[i, k], ys[i, k], ps[i, k] = xi, yi, pi
+    return xs, ys, ps
+
+
+@njit(**_JIT)
+def paths_clearance(gx, gy, moving, cx, cy, sx, sy):  # pragma: no cover - compiled
+    """The smallest distance from the ego's circle centres (``gx``, ``gy``: (R, K, 3)) to where a neighbour's
+    circle centre may be (within ±``sx``, ±``sy`` of (``cx``, ``cy``): (M, K, 3)) over the steps where the path
+    is ``moving`` (R, K); inf if it never moves or there is no neighbour. 0 inside a box."""
+    out = np.full(gx.shape[0], np.inf)
+    for r in range(gx.shape[0]):
+        best = np.inf
+        for k in range(gx.shape[1]):
+            if not moving[r, k]:
+                continue
+            for m in range(cx.shape[0]):
+                for i in range(3):
+                    for j in range(3):
+                        dx = max(abs(gx[r, k, i] - cx[m, k, j]) - sx[m, k, j], 0.0)
+                        dy = max(abs(gy[r, k, i] - cy[m, k, j]) - sy[m, k, j], 0.0)
+                        best = min(best, dx * dx + dy * dy)
+        out[r] = np.sqrt(best)
+    return out
+
+
+@njit(**_JIT)
 def _first_touch(r, gx, gy, moving, wide, narrow, reach2):  # pragma: no cover - compiled
     for k in range(gx.shape[1]):
         cx, cy, sx, sy = wide if moving[r, k] else narrow

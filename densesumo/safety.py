@@ -132,6 +132,9 @@ class ShieldConfig:
     at the worst-case speeds along the road only, the first shield's model (an admitted action then always
     keeps the fallback admissible; with the profiles, whose set is not closed from one step to the next, in
     all but ~0.1 % of cases: ``tests/test_safety.py``)."""
+    steer_in_emergency: bool = True
+    """When nothing is admissible, brake fully with the steering that keeps the predicted clearance largest
+    (:meth:`Shield.emergency_control`); False: the fallback's own control (the first shield's)."""
     margin_m: float = 0.05
     """Smallest 3-circle distance that counts as safe."""
     jerks: tuple[float, ...] = (-4.0, -2.0, 0.0, 1.0, 2.0)
@@ -280,7 +283,14 @@ class Shield:
         none (the row is admissible)."""
         controls = np.atleast_2d(np.asarray(controls, dtype=np.float64))
         ex, ey, ep = self.ego_paths(ego, controls, mode)  # (C, K)
-        steps = ex.shape[1]
+        first = self._edge_contact(ex, ey, ep)
+        nb = self._near(ego, nb)
+        if len(nb.x):
+            first = np.minimum(first, self._first_touch(ego, ex, ey, ep, nb))
+        return first
+
+    def _edge_contact(self, ex, ey, ep) -> np.ndarray:
+        """The first step of each path at which the ego passes the deadend or leaves the road (K if never)."""
         # the deadend: no front bumper past the end of lane 0 while the centre is in it
         front = ex + 0.5 * self.length_m * np.cos(ep)
         bad = (self.road.lane_of_y(ey) <= 0) & (front > self.road.deadend_x)
@@ -288,35 +298,50 @@ class Shield:
         lane_y = self.road.lane_center_y
         low = np.where(ex <= self.road.deadend_x, lane_y[0], lane_y[1])
         bad |= (ey < low - 1.5) | (ey > lane_y[-1] + 1.5)
-        first = np.where(bad.any(axis=1), np.argmax(bad, axis=1), steps)
-        if len(nb.x):
-            near = (np.abs(nb.x - ego.x) < 60.0) & (np.abs(nb.y - ego.y) < 8.0)
-            if near.any():
-                first = np.minimum(first, self._first_touch(ego, ex, ey, ep, nb.subset(near)))
-        return first
+        return np.where(bad.any(axis=1), np.argmax(bad, axis=1), ex.shape[1])
 
-    def _first_touch(self, ego: EgoState, ex, ey, ep, nb: Neighbours) -> np.ndarray:
+    @staticmethod
+    def _near(ego: EgoState, nb: Neighbours) -> Neighbours:
+        return nb.subset((np.abs(nb.x - ego.x) < 60.0) & (np.abs(nb.y - ego.y) < 8.0))
+
+    def _by_lanes(self, ego: EgoState, ex, ey, ep, nb: Neighbours):
+        """The paths grouped by the lanes the ego's body overlaps after their first step, which set the worst
+        case: (rows, the ego's circles (R, K, 3) x and y, whether it moves at each step (R, K), the motion)."""
         # a neighbour's swing at a speed off the worst case along the road counts while the ego moves: a car that
         # turns into the stopped ego is at fault, and the ego could not get out of its way
         px = np.concatenate([np.full((len(ex), 1), ego.x), ex], axis=1)
         py = np.concatenate([np.full((len(ex), 1), ego.y), ey], axis=1)
         moving = np.hypot(np.diff(px, axis=1), np.diff(py, axis=1)) > 1e-6
-        # the worst case is set by the lanes the ego's body overlaps after each control: group by them
         x1, y1, p1 = ex[:, 0], ey[:, 0], ep[:, 0]
         keys = [self.overlapped_lanes(float(y), float(p)) for y, p in zip(y1, p1, strict=True)]
-        first = np.empty(len(ex), dtype=np.int64)
         k = np.array([-self.offset, 0.0, self.offset])
-        for key in set(keys):
+        for key in sorted(set(keys)):
             rows = np.array([i for i, kk in enumerate(keys) if kk == key])
             r = rows[0]
             motion = self.neighbour_motion(float(x1[r]), float(y1[r]), float(p1[r]), nb)
             gx = ex[rows][:, :, None] + k * np.cos(ep[rows])[:, :, None]  # (R, K, 3)
             gy = ey[rows][:, :, None] + k * np.sin(ep[rows])[:, :, None]
-            reach = (2.0 * self.radius + self.cfg.margin_m) ** 2  # a neighbour's circle anywhere in its box:
+            yield rows, gx, gy, moving[rows], motion
+
+    def _first_touch(self, ego: EgoState, ex, ey, ep, nb: Neighbours) -> np.ndarray:
+        first = np.empty(len(ex), dtype=np.int64)
+        reach = (2.0 * self.radius + self.cfg.margin_m) ** 2  # a neighbour's circle anywhere in its box:
+        for rows, gx, gy, moving, motion in self._by_lanes(ego, ex, ey, ep, nb):
             narrow = motion.circle_boxes(self.offset, False)
             wide = motion.circle_boxes(self.offset) if self.cfg.every_speed else narrow
-            first[rows] = kernels.paths_first_contact(gx, gy, moving[rows], *wide, *narrow, reach)  # every pair, step
+            first[rows] = kernels.paths_first_contact(gx, gy, moving, *wide, *narrow, reach)  # every pair, step
         return first
+
+    def clearance(self, ego: EgoState, ex, ey, ep, nb: Neighbours) -> np.ndarray:
+        """Each path's smallest clearance while the ego moves (m between the circles' rims, negative where
+        they overlap, −2r inside a box; inf if it never moves or nobody is near) to the neighbours' motion at the
+        worst-case speeds along the road (:meth:`NeighbourMotion.circle_boxes`, not over every speed)."""
+        out = np.full(len(ex), np.inf)
+        nb = self._near(ego, nb)
+        if len(nb.x):
+            for rows, gx, gy, moving, motion in self._by_lanes(ego, ex, ey, ep, nb):
+                out[rows] = kernels.paths_clearance(gx, gy, moving, *motion.circle_boxes(self.offset, False))
+        return out - 2.0 * self.radius
 
     def grid(self, mode: str) -> np.ndarray:
         a, b = (self.cfg.jerks, self.cfg.steer_rates) if mode == Control.JERK else (self.cfg.accels, self.cfg.steers)
@@ -348,7 +373,37 @@ class Shield:
         if ok.any():
             dist = np.linalg.norm((cands[ok] - proposal) / self.scale(mode), axis=1)
             return cands[ok][int(np.argmin(dist))], True
-        return self.fallback_control(ego, mode), True
+        return self.emergency_control(ego, mode, nb), True
+
+    def emergency_plans(self, ego: EgoState, mode: str) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """The plans for when nothing is admissible: the fallback, then full braking with each steering rate
+        of the grid held (jerk control) or each steering of the grid (direct): their first controls (P, 2) and
+        paths ((P, H+1) x, y, ψ; step 1 = after the first control)."""
+        e, h = self.ego, int(self.cfg.horizon_steps)
+        fallback = self.fallback_control(ego, mode)
+        if mode == Control.JERK:
+            rates = np.asarray(self.cfg.steer_rates, dtype=np.float64)
+            first = np.column_stack([np.full(len(rates), e.jerk_mps3[0]), rates])
+        else:
+            first = np.column_stack([np.full(len(self.cfg.steers), e.accel_mps2[0]), self.cfg.steers])
+            rates = np.zeros(len(first))
+        x, y, psi, v, a, d = self.first_step(ego, first, mode)
+        held = kernels.held_paths(x, y, psi, v, a, d, rates, h, float(self.dt), float(e.l_rear_m),
+                                  float(e.l_front_m), float(e.jerk_mps3[0]), float(e.accel_mps2[0]),
+                                  float(e.steer_rad[0]), float(e.steer_rad[1]))
+        own = self.ego_paths(ego, fallback[None], mode)
+        return np.vstack([fallback, first]), tuple(np.vstack(p) for p in zip(own, held, strict=True))
+
+    def emergency_control(self, ego: EgoState, mode: str, nb: Neighbours) -> np.ndarray:
+        """Nothing is admissible: the first control of the emergency plan (:meth:`emergency_plans`) that keeps the
+        largest clearance while the ego moves (:meth:`clearance`) and stays on the road longest; the fallback
+        where they tie (``ShieldConfig.steer_in_emergency`` false: the fallback always)."""
+        if not self.cfg.steer_in_emergency:
+            return self.fallback_control(ego, mode)
+        controls, (ex, ey, ep) = self.emergency_plans(ego, mode)
+        edge = self._edge_contact(ex, ey, ep)
+        score = np.where(edge < ex.shape[1], -1e6 + edge, self.clearance(ego, ex, ey, ep, nb))
+        return controls[int(np.argmax(score))]  # the first of the best: the fallback where it ties
 
 
 def followers_behind(shield: Shield, ego: EgoState, x: np.ndarray, lane: np.ndarray) -> np.ndarray:

@@ -383,3 +383,24 @@ def paths_first_contact(gx, gy, moving, wide, narrow, reach2):
 
     touch = np.where(moving, touching(*wide), touching(*narrow))
     return np.where(touch.any(axis=1), np.argmax(touch, axis=1), gx.shape[1])
+
+
+def held_paths(x, y, psi, v, a, d, rate, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min, steer_lo, steer_hi):
+    """``kernels.held_paths`` in numpy: full braking with each row's steering rate held."""
+    xs, ys, ps = [x], [y], [psi]
+    for _ in range(horizon):
+        a = np.maximum(a + jerk_min * dt, accel_min)
+        d = np.clip(d + rate * dt, steer_lo, steer_hi)
+        x, y, psi, v = propagate_batch(x, y, psi, v, a, d, dt, l_rear_m, l_front_m)
+        xs.append(x)
+        ys.append(y)
+        ps.append(psi)
+    return np.stack(xs, 1), np.stack(ys, 1), np.stack(ps, 1)
+
+
+def paths_clearance(gx, gy, moving, cx, cy, sx, sy):
+    """``kernels.paths_clearance`` in numpy: (R, M, K, 3, 3) distances at once, the smallest over moving steps."""
+    dx = np.maximum(np.abs(gx[:, None, :, :, None] - cx[None, :, :, None, :]) - sx[None, :, :, None, :], 0.0)
+    dy = np.maximum(np.abs(gy[:, None, :, :, None] - cy[None, :, :, None, :]) - sy[None, :, :, None, :], 0.0)
+    d2 = (dx * dx + dy * dy).min(axis=(1, 3, 4), initial=np.inf)  # (R, K)
+    return np.sqrt(np.where(moving, d2, np.inf).min(axis=1))

@@ -175,6 +175,27 @@ def test_the_shields_path_check_equals_the_numpy_formulation():
             assert np.array_equal(got, ref.paths_first_contact(gx, gy, moving, wide, narrow, reach2))
 
 
+def test_the_shields_emergency_plans_and_clearance_equal_the_numpy_formulation():
+    from densesumo.config import EgoConfig
+
+    rng = np.random.default_rng(10)
+    e = EgoConfig()
+    x, y, psi, v, a, d = _ego_states(rng, 3000)
+    rate = rng.choice([-0.4, -0.2, 0.0, 0.2, 0.4], len(x))
+    args = (25, 0.2, e.l_rear_m, e.l_front_m, e.jerk_mps3[0], e.accel_mps2[0], *e.steer_rad)
+    got = kernels.held_paths(x, y, psi, v, a, d, rate, *args)
+    want = ref.held_paths(x, y, psi, v, a, d, rate, *args)
+    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+    for _ in range(20):
+        r, m, k = rng.integers(1, 8), rng.integers(0, 30), 26
+        gx, gy = rng.uniform(0, 40, (r, k, 3)), rng.uniform(-4, 0, (r, k, 3))
+        boxes = (rng.uniform(0, 40, (m, k, 3)), rng.uniform(-4, 0, (m, k, 3)), rng.uniform(0, 0.3, (m, k, 3)),
+                 rng.uniform(0, 0.3, (m, k, 3)))
+        moving = rng.random((r, k)) < rng.choice([0.0, 0.7])
+        np.testing.assert_allclose(kernels.paths_clearance(gx, gy, moving, *boxes),
+                                   ref.paths_clearance(gx, gy, moving, *boxes), rtol=1e-12)
+
+
 def test_lateral_step_equals_the_numpy_formulation():
     rng = np.random.default_rng(4)
     n = 5000

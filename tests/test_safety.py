@@ -89,6 +89,45 @@ def test_a_leader_tailgating_its_own_may_stop_at_the_emergency_deceleration():
     np.testing.assert_allclose(gaps, [np.inf, 1.0, 1.0, np.inf])
 
 
+def test_when_nothing_is_admissible_it_brakes_with_the_steering_that_keeps_clear():
+    """Evaluation seed 2000000113: the ego 0.6 m above the lane centre, heading 0.08 rad up, 0.85 m behind a
+    leader that tailgates its own and stops within the step. Nothing is admissible; the fallback's turn back to
+    the lane centre runs the ego's corner into the leader, braking while steering up stops it clear of it."""
+    def closest(steer_in_emergency: bool) -> float:
+        shield = Shield(ROAD, cfg=safety.ShieldConfig(steer_in_emergency=steer_in_emergency))
+        ego = EgoState(500.0, Y0 + 0.6, 0.077, 1.95, 0.0, 0.0)
+        lx, lv, closest = 504.85, 1.72, np.inf
+        for step in range(15):
+            cars = Neighbours(np.array([lx]), np.array([Y0]), np.zeros(1), np.array([lv]), np.zeros(1, int),
+                              np.zeros(1), np.array([0.5]))
+            if step == 0:
+                assert not shield.admissible(ego, shield.grid("jerk"), "jerk", cars).any()
+            u, _ = shield.filter(ego, np.array([2.0, 0.0]), "jerk", cars)
+            a = float(np.clip(ego.a + u[0] * shield.dt, *shield.ego.accel_mps2))
+            d = float(np.clip(ego.delta + u[1] * shield.dt, *shield.ego.steer_rad))
+            x, y, psi, v = propagate_batch(*(np.array([q]) for q in (ego.x, ego.y, ego.psi, ego.v, a, d)),
+                                           shield.dt, shield.ego)
+            ego = EgoState(float(x[0]), float(y[0]), float(psi[0]), float(v[0]), a, d)
+            lx, lv = lx + 0.5 * lv * shield.dt, 0.0  # the leader stops at once
+            closest = min(closest, circle_distance(ego.x, ego.y, ego.psi, np.array([lx]), np.array([Y0]),
+                                                   np.zeros(1))[0])
+        assert ego.v == 0.0
+        return closest
+
+    assert closest(True) > 0.1
+    assert closest(False) <= 0.0  # the first shield's fallback touches it
+
+
+def test_the_emergency_plans_steer_only_where_that_gains_clearance():
+    # nobody near: every plan is as clear as the others, and the fallback is taken
+    ego = EgoState(500.0, Y0 + 0.3, 0.05, 3.0, 0.0, 0.0)
+    assert np.array_equal(SHIELD.emergency_control(ego, "jerk", nb()), SHIELD.fallback_control(ego, "jerk"))
+    controls, (ex, ey, ep) = SHIELD.emergency_plans(ego, "jerk")
+    assert controls.shape == (1 + len(SHIELD.cfg.steer_rates), 2) and ex.shape == (len(controls), 26)
+    # every plan brakes as hard as the limits allow: the ego stands still within the horizon
+    assert np.all(np.diff(ex, axis=1)[:, -3:] < 1e-9)
+
+
 def test_the_deadend_is_an_obstacle():
     ego = EgoState(ROAD.deadend_x - 8.0, Y0, 0.0, 4.0, 0.0, 0.0)
     assert not SHIELD.admissible(ego, np.array([[2.0, 0.0]]), "direct", nb())[0]
