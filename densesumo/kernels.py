@@ -452,6 +452,15 @@ def intrusion_leaders(off, drawn, u, u_off, x, y, psi, lane, lane_y, p_coop, per
 
 
 @njit(**_JIT)
+def _pd_step(offset_m, heading_rad, speed, bias_draw, dt, kp, kd, bias_m, accel_max):  # pragma: no cover - compiled
+    """One car's step of the drivers layer's lateral PD: its new offset, lateral velocity, and speed along the road."""
+    v_s = speed * math.cos(heading_rad)
+    v_t = speed * math.sin(heading_rad)
+    a = min(max(-kp * (offset_m + bias_m * bias_draw) - kd * v_t, -accel_max), accel_max)
+    return offset_m + v_t * dt + 0.5 * a * dt * dt, v_t + a * dt, v_s
+
+
+@njit(**_JIT)
 def lateral_pd(offset_m, heading_rad, speed, bias_draw, dt, kp, kd, bias_m, accel_max):  # pragma: no cover
     """``drivers.lateral_step`` but for its arctan2 (numpy's differs from the C library's): the new offset,
     the new lateral velocity, the longitudinal speed floored at 1e−9 and whether it is above 0.4 m/s."""
@@ -461,11 +470,8 @@ def lateral_pd(offset_m, heading_rad, speed, bias_draw, dt, kp, kd, bias_m, acce
     v_s_floor = np.empty(n)
     moving = np.empty(n, dtype=np.bool_)
     for i in range(n):
-        v_s = speed[i] * math.cos(heading_rad[i])
-        v_t = speed[i] * math.sin(heading_rad[i])
-        a = min(max(-kp * (offset_m[i] + bias_m * bias_draw[i]) - kd * v_t, -accel_max), accel_max)
-        offset[i] = offset_m[i] + v_t * dt + 0.5 * a * dt * dt
-        v_t2[i] = v_t + a * dt
+        offset[i], v_t2[i], v_s = _pd_step(offset_m[i], heading_rad[i], speed[i], bias_draw[i], dt, kp, kd, bias_m,
+                                           accel_max)
         v_s_floor[i] = max(v_s, 1e-9)
         moving[i] = v_s > 0.4
     return offset, v_t2, v_s_floor, moving
@@ -487,11 +493,7 @@ def lateral_envelope(offset_m, heading_rad, speeds, bias_draw, crawling, dt, kp,
             speed = speeds[k, r]
             if k >= 1 and crawling[r] and speed > 0.0:
                 speed = max(speed, (floor_mps + 0.01) / math.cos(head))
-            v_s = speed * math.cos(head)
-            v_t = speed * math.sin(head)
-            a = min(max(-kp * (off + bias_m * bias_draw[r]) - kd * v_t, -accel_max), accel_max)
-            off = off + v_t * dt + 0.5 * a * dt * dt
-            v_t2 = v_t + a * dt
+            off, v_t2, v_s = _pd_step(off, head, speed, bias_draw[r], dt, kp, kd, bias_m, accel_max)
             head = math.atan2(v_t2, max(v_s, 1e-9)) if v_s > 0.4 else 0.0
             offs[r, k] = off
             heads[r, k] = head
