@@ -600,35 +600,22 @@ def fallback_step(y, psi, a, delta, home_y, dt, jerk_min, accel_min, heading_gai
 
 
 @njit(**_JIT)
-def fallback_paths(x, y, psi, v, a, delta, home_y, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min,
-                   heading_gain, steer_gain, steer_lo, steer_hi, rate_lo, rate_hi):  # pragma: no cover - compiled
-    """(C, horizon + 1) x, y, ψ of each state (column 0) followed by ``horizon`` steps of the fallback."""
-    n = x.shape[0]
-    xs, ys, ps = np.empty((n, horizon + 1)), np.empty((n, horizon + 1)), np.empty((n, horizon + 1))
-    for i in range(n):
-        xi, yi, pi, vi, ai, di = x[i], y[i], psi[i], v[i], a[i], delta[i]
-        xs[i, 0], ys[i, 0], ps[i, 0] = xi, yi, pi
-        for k in range(1, horizon + 1):
-            ai, di = fallback_step(yi, pi, ai, di, home_y[i], dt, jerk_min, accel_min, heading_gain, steer_gain,
-                                   steer_lo, steer_hi, rate_lo, rate_hi)
-            xi, yi, pi, vi = _bicycle_arc(xi, yi, pi, vi, ai, di, dt, l_rear_m, l_front_m)
-            xs[i, k], ys[i, k], ps[i, k] = xi, yi, pi
-    return xs, ys, ps
-
-
-@njit(**_JIT)
-def held_paths(x, y, psi, v, a, delta, rate, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min, steer_lo,
-               steer_hi):  # pragma: no cover - compiled
+def braking_paths(x, y, psi, v, a, delta, home_y, rate, hold, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min,
+                  heading_gain, steer_gain, steer_lo, steer_hi, rate_lo, rate_hi):  # pragma: no cover - compiled
     """(C, horizon + 1) x, y, ψ of each state (column 0) followed by ``horizon`` steps of braking at jerk
-    ``jerk_min`` down to ``accel_min`` with the steering rate ``rate`` (C,) held: the shield's emergency plans."""
+    ``jerk_min`` down to ``accel_min``: steering as the shield's fallback does (``fallback_step``, back to the
+    lane centre ``home_y``), or, where ``hold``, with the row's steering rate ``rate`` held (its emergency plans)."""
     n = x.shape[0]
     xs, ys, ps = np.empty((n, horizon + 1)), np.empty((n, horizon + 1)), np.empty((n, horizon + 1))
     for i in range(n):
         xi, yi, pi, vi, ai, di = x[i], y[i], psi[i], v[i], a[i], delta[i]
         xs[i, 0], ys[i, 0], ps[i, 0] = xi, yi, pi
         for k in range(1, horizon + 1):
-            ai = max(ai + jerk_min * dt, accel_min)
-            di = min(max(di + rate[i] * dt, steer_lo), steer_hi)
+            if hold[i]:
+                ai, di = max(ai + jerk_min * dt, accel_min), min(max(di + rate[i] * dt, steer_lo), steer_hi)
+            else:
+                ai, di = fallback_step(yi, pi, ai, di, home_y[i], dt, jerk_min, accel_min, heading_gain, steer_gain,
+                                       steer_lo, steer_hi, rate_lo, rate_hi)
             xi, yi, pi, vi = _bicycle_arc(xi, yi, pi, vi, ai, di, dt, l_rear_m, l_front_m)
             xs[i, k], ys[i, k], ps[i, k] = xi, yi, pi
     return xs, ys, ps

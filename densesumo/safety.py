@@ -189,13 +189,17 @@ class Shield:
                 float(e.steer_rad[0]), float(e.steer_rad[1]), float(e.steer_rate_radps[0]),
                 float(e.steer_rate_radps[1]))
 
-    def ego_paths(self, ego: EgoState, controls: np.ndarray, mode: str) -> tuple[np.ndarray, ...]:
-        """(C, H+1) x, y, psi of each control followed by the fallback (step 1 = after the control)."""
+    def ego_paths(self, ego: EgoState, controls: np.ndarray, mode: str,
+                  held_rates: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """(C, H+1) x, y, psi of each control followed by the fallback (step 1 = after the control), or by full
+        braking with the steering rate ``held_rates`` (C,) held where that is not NaN."""
         x, y, psi, v, a, d = self.first_step(ego, controls, mode)
         lane_y = np.asarray(self.road.lane_center_y)
         home = lane_y[np.clip(self.road.lane_of_y(y), 0, len(lane_y) - 1)]
-        return kernels.fallback_paths(x, y, psi, v, a, d, home, int(self.cfg.horizon_steps), float(self.dt),
-                                      float(self.ego.l_rear_m), float(self.ego.l_front_m), *self._fallback_limits())
+        rate = np.full(len(x), np.nan) if held_rates is None else np.asarray(held_rates, dtype=np.float64)
+        return kernels.braking_paths(x, y, psi, v, a, d, home, np.nan_to_num(rate), ~np.isnan(rate),
+                                     int(self.cfg.horizon_steps), float(self.dt), float(self.ego.l_rear_m),
+                                     float(self.ego.l_front_m), *self._fallback_limits())
 
     # --- the others' side -----------------------------------------------------------------------
     def overlapped_lanes(self, y: float, psi: float) -> tuple[int, int]:
@@ -379,7 +383,7 @@ class Shield:
         """The plans for when nothing is admissible: the fallback, then full braking with each steering rate
         of the grid held (jerk control) or each steering of the grid (direct): their first controls (P, 2) and
         paths ((P, H+1) x, y, ψ; step 1 = after the first control)."""
-        e, h = self.ego, int(self.cfg.horizon_steps)
+        e = self.ego
         fallback = self.fallback_control(ego, mode)
         if mode == Control.JERK:
             rates = np.asarray(self.cfg.steer_rates, dtype=np.float64)
@@ -387,12 +391,8 @@ class Shield:
         else:
             first = np.column_stack([np.full(len(self.cfg.steers), e.accel_mps2[0]), self.cfg.steers])
             rates = np.zeros(len(first))
-        x, y, psi, v, a, d = self.first_step(ego, first, mode)
-        held = kernels.held_paths(x, y, psi, v, a, d, rates, h, float(self.dt), float(e.l_rear_m),
-                                  float(e.l_front_m), float(e.jerk_mps3[0]), float(e.accel_mps2[0]),
-                                  float(e.steer_rad[0]), float(e.steer_rad[1]))
-        own = self.ego_paths(ego, fallback[None], mode)
-        return np.vstack([fallback, first]), tuple(np.vstack(p) for p in zip(own, held, strict=True))
+        controls = np.vstack([fallback, first])
+        return controls, self.ego_paths(ego, controls, mode, np.concatenate([[np.nan], rates]))
 
     def emergency_control(self, ego: EgoState, mode: str, nb: Neighbours) -> np.ndarray:
         """Nothing is admissible: the first control of the emergency plan (:meth:`emergency_plans`) that keeps the

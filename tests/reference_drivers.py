@@ -336,7 +336,7 @@ def lane_change_targets(*, x: np.ndarray, lane: np.ndarray, v: np.ndarray, v_des
 
 
 # --- the ego's arcs over arrays and the shield's fallback paths, in numpy (``ego.propagate_batch`` and
-# ``safety.Shield.ego_paths`` of commit 6de3820), which ``kernels.bicycle_arcs`` / ``fallback_paths`` replace
+# ``safety.Shield.ego_paths`` of commit 6de3820), which ``kernels.bicycle_arcs`` / ``braking_paths`` replace
 def propagate_batch(x, y, psi, v, a, delta, dt, l_rear_m, l_front_m):
     v_end = v + a * dt
     stops = v_end < 0.0
@@ -386,7 +386,7 @@ def paths_first_contact(gx, gy, moving, wide, narrow, reach2):
 
 
 def held_paths(x, y, psi, v, a, d, rate, horizon, dt, l_rear_m, l_front_m, jerk_min, accel_min, steer_lo, steer_hi):
-    """``kernels.held_paths`` in numpy: full braking with each row's steering rate held."""
+    """``kernels.braking_paths`` in numpy where it holds each row's steering rate: full braking with it held."""
     xs, ys, ps = [x], [y], [psi]
     for _ in range(horizon):
         a = np.maximum(a + jerk_min * dt, accel_min)

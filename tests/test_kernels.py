@@ -144,7 +144,7 @@ def test_the_ego_arcs_equal_the_numpy_formulation_and_the_scalar_step():
         assert geometry.bicycle_arc(x[i], y[i], psi[i], v[i], a[i], d[i], 0.2, 1.5, 1.5) == tuple(g[i] for g in got)
 
 
-def test_the_shields_fallback_paths_equal_the_numpy_formulation():
+def test_the_shields_braking_paths_equal_the_numpy_formulation():
     from densesumo.config import EgoConfig
     from densesumo.net import load_geometry
     from densesumo.safety import Shield
@@ -156,9 +156,13 @@ def test_the_shields_fallback_paths_equal_the_numpy_formulation():
     home = lane_y[np.clip(shield.road.lane_of_y(y), 0, 2)]
     e = EgoConfig()
     args = (25, 0.2, e.l_rear_m, e.l_front_m, *shield._fallback_limits())
-    got = kernels.fallback_paths(x, y, psi, v, a, d, home, *args)
+    hold = rng.random(len(x)) < 0.5
+    rate = rng.choice([-0.4, -0.2, 0.0, 0.2, 0.4], len(x))
+    got = kernels.braking_paths(x, y, psi, v, a, d, home, rate, hold, *args)
     want = ref.fallback_paths(x, y, psi, v, a, d, home, *args)
-    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+    held = ref.held_paths(x, y, psi, v, a, d, rate, *args[:4], e.jerk_mps3[0], e.accel_mps2[0], *e.steer_rad)
+    for g, w, h in zip(got, want, held, strict=True):
+        assert np.array_equal(g[~hold], w[~hold]) and np.array_equal(g[hold], h[hold])
 
 
 def test_the_shields_path_check_equals_the_numpy_formulation():
@@ -175,17 +179,8 @@ def test_the_shields_path_check_equals_the_numpy_formulation():
             assert np.array_equal(got, ref.paths_first_contact(gx, gy, moving, wide, narrow, reach2))
 
 
-def test_the_shields_emergency_plans_and_clearance_equal_the_numpy_formulation():
-    from densesumo.config import EgoConfig
-
+def test_the_shields_clearance_equals_the_numpy_formulation():
     rng = np.random.default_rng(10)
-    e = EgoConfig()
-    x, y, psi, v, a, d = _ego_states(rng, 3000)
-    rate = rng.choice([-0.4, -0.2, 0.0, 0.2, 0.4], len(x))
-    args = (25, 0.2, e.l_rear_m, e.l_front_m, e.jerk_mps3[0], e.accel_mps2[0], *e.steer_rad)
-    got = kernels.held_paths(x, y, psi, v, a, d, rate, *args)
-    want = ref.held_paths(x, y, psi, v, a, d, rate, *args)
-    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
     for _ in range(20):
         r, m, k = rng.integers(1, 8), rng.integers(0, 30), 26
         gx, gy = rng.uniform(0, 40, (r, k, 3)), rng.uniform(-4, 0, (r, k, 3))
