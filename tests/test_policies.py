@@ -145,3 +145,35 @@ def test_a_widened_policy_acts_as_the_policy_it_was_widened_from():
         env.close()
     with pytest.raises(ValueError, match="cannot be narrowed"):
         widen_history(wide, 1, 3)
+
+
+def test_the_brake_policy_is_the_dense_start_ceilings_ego():
+    """``brake`` never merges, stands still within the ceiling's 8 s, and collides while it still moves exactly on
+    the seeds the ceiling counts as lost (1700000010, 12, 14 among these; results/fingerprint.json)."""
+    from densesumo.ceiling import BRAKE_STEPS, dense_start_ceiling
+    from densesumo.env import DenseMergeEnv
+    from densesumo.evaluation.policy import make_policy
+
+    kw = dict(lanes=3, n_vehicles=60, drivers="mixed", stop_and_go=0.0, gap_min=0.5, end_rule="strict")
+    seeds = list(range(1700000008, 1700000016))
+    lost = set(dense_start_ceiling(seeds, k=4, **kw).collided)
+    assert {1700000010, 1700000012, 1700000014} <= lost
+    policy = make_policy("brake")
+    env = DenseMergeEnv(control=policy.control, **kw)
+    try:
+        for seed in seeds:
+            obs, _ = env.reset(seed=seed)
+            policy.reset(seed)
+            moving_crash = False
+            for step in range(BRAKE_STEPS):
+                obs, _, terminated, truncated, info = env.step(policy.act(obs, env))
+                if terminated or truncated:
+                    moving_crash = info["outcome"] == "collision"
+                    break
+                if env.state.ego.v <= 0.0:
+                    break
+            assert moving_crash == (seed in lost), seed
+            assert env.state.ego.v <= 0.0 or moving_crash
+            assert not info.get("strict_success") and not info.get("paper_success")
+    finally:
+        env.close()

@@ -18,6 +18,9 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
   cooperation never sees it: kept for comparison with the first version);
 - ``probe`` — the rule ego with random probing into the target lane (seeded; for recording datasets);
 - ``random`` — uniform random actions (seeded);
+- ``brake`` — full braking from the first step, no steering: the dense-start ceiling's ego (``densesumo.ceiling``),
+  which never merges; its figures are the traffic's own (a collision it has is one no braking avoids, a
+  yielder's hard brake one that only the ego's standing in the start pose causes);
 - ``scripted`` — the scripted gap seeker;
 - ``sgan-mpc`` — the Monte-Carlo MPC over the learned, cooperation-aware predictor (the shipped
   ``models/predictor/predictor.pt``; ``sgan-mpc:PATH`` for another), and its bounds ``sgan-mpc:cv``
@@ -209,6 +212,19 @@ class RandomPolicy:
         return self.rng.uniform(-1.0, 1.0, 2).astype(np.float32)
 
 
+class BrakePolicy:
+    """Full jerk-limited braking, no steering, every step (``densesumo.ceiling.BrakeDriver``'s action)."""
+
+    control = "jerk"
+    name = "brake"
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, obs, env) -> np.ndarray:
+        return env.controls_to_action((env.ego_cfg.jerk_mps3[0], 0.0))
+
+
 class ScriptedPolicy:
     control = "direct"
     name = "scripted"
@@ -337,9 +353,9 @@ def make_policy(spec: str) -> Policy:
     if spec == "sgan-mpc" or spec.startswith("sgan-mpc:"):
         return SganMPCPolicy(spec)
     simple = {"rule": RulePolicy, "probe": ProbePolicy, "rule:sumo": SumoRulePolicy, "random": RandomPolicy,
-              "scripted": ScriptedPolicy}
+              "scripted": ScriptedPolicy, "brake": BrakePolicy}
     if spec in simple:
         return simple[spec]()
     raise UserError(f"unknown policy {spec!r}: use ppo:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, "
-                    "sgan-mpc[:cv|:perfect|:PATH], rule, rule:sumo, probe, random, scripted, shield:SPEC or "
+                    "sgan-mpc[:cv|:perfect|:PATH], rule, rule:sumo, probe, random, scripted, brake, shield:SPEC or "
                     "shield@D:SPEC")
