@@ -165,7 +165,7 @@ def test_the_brake_policy_is_the_dense_start_ceilings_ego():
             obs, _ = env.reset(seed=seed)
             policy.reset(seed)
             moving_crash = False
-            for step in range(BRAKE_STEPS):
+            for _ in range(BRAKE_STEPS):
                 obs, _, terminated, truncated, info = env.step(policy.act(obs, env))
                 if terminated or truncated:
                     moving_crash = info["outcome"] == "collision"
