@@ -127,11 +127,6 @@ class ShieldConfig:
     """The drivers' largest IDM acceleration: how fast a neighbour's speed may grow (its heading's range)."""
     heading_speed_floor_mps: float = 0.4
     """At or below this speed a car's heading is 0 (the authors' rule, ``drivers.lateral_step``)."""
-    followers_never_speed_up: bool = True
-    """A follower in a lane the ego overlaps goes no faster across the road than the worst case along it has it
-    (it keeps its speed for the reaction time, then brakes): none of the profiles that would speed it up and swing
-    its heading applies to it, as none does along the road. False: every profile for every car (a stopped yielder
-    beside the ego's rear may then restart into it, which froze the ego beside it until the timeout)."""
     every_speed: bool = True
     """Neighbours' lateral motion and heading over every speed profile (:meth:`Shield.lateral_motion`); False:
     at the worst-case speeds along the road only, the first shield's model (an admitted action then always
@@ -240,10 +235,9 @@ class Shield:
         v_steps = np.maximum(nb.v[:, None] - decel[:, None] * tb, 0.0)
         v_before = np.concatenate([nb.v[:, None], v_steps[:, :-1]], axis=1)
         x = nb.x[:, None] + np.cumsum(0.5 * (v_before + v_steps), axis=1) * self.dt
-        return self.lateral_motion(nb, v_steps, x, follower if cfg.followers_never_speed_up else None)
+        return self.lateral_motion(nb, v_steps, x)
 
-    def lateral_motion(self, nb: Neighbours, v_steps: np.ndarray, x: np.ndarray | None = None,
-                       capped: np.ndarray | None = None) -> NeighbourMotion:
+    def lateral_motion(self, nb: Neighbours, v_steps: np.ndarray, x: np.ndarray | None = None) -> NeighbourMotion:
         """The neighbours' motion across the road at steps 1 … H+1, their speeds along it at steps 1 … H+1
         being ``v_steps`` (M, H+1) in the worst case and their centres ``x`` (default: where they are now).
 
@@ -256,8 +250,7 @@ class Shield:
         the middle and half-range of where the centre may be, ``psi`` the PD's heading at ``v_steps`` (the
         middle over the bias), ``psi_lo``…``psi_hi`` the heading's range over all of them. On real dense starts
         this range holds a car's heading 1–7 steps on but for ~0.3 % of cases, by ≤ 0.11 rad, and the boxes of
-        its circles hold them but for a few mm (``tests/test_safety.py``). A ``capped`` car (bool per car) goes no
-        faster in any profile than ``v_steps`` has it, and does not crawl.
+        its circles hold them but for a few mm (``tests/test_safety.py``).
         """
         cfg, dt, floor = self.cfg, self.dt, self.cfg.heading_speed_floor_mps
         centre = np.asarray(self.road.lane_center_y)[np.clip(nb.lane, 0, len(self.road.lane_center_y) - 1)]
@@ -270,12 +263,9 @@ class Shield:
         restart = np.vstack([base[:1], np.zeros((1, n)), np.full((h - 2, n), floor + 0.01)])
         accel = nb.v[None, :] + cfg.accel_max_mps2 * t0
         profiles = (base, crawl, restart, accel, stop)
+        speeds = np.concatenate([p for p in profiles for _ in (0, 1)], axis=1)  # (H+1, 8M): profile, then U
         rows = 2 * len(profiles)
         crawling = np.repeat([p is crawl or p is restart for p in profiles], 2 * n)  # kept just above the floor
-        if capped is not None:
-            profiles = tuple(np.where(capped[None, :], np.minimum(p, base), p) for p in profiles)
-            crawling &= ~np.tile(capped, rows)
-        speeds = np.concatenate([p for p in profiles for _ in (0, 1)], axis=1)  # (H+1, 10M): profile, then U
         offs, heads = kernels.lateral_envelope(
             np.tile(nb.y - centre, rows), np.tile(nb.psi, rows), np.ascontiguousarray(speeds),
             np.tile(np.repeat([0.0, 1.0], n), len(profiles)), crawling, dt, cfg.lateral_kp, cfg.lateral_kd,

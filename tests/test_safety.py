@@ -76,23 +76,6 @@ def test_a_slow_car_may_swing_its_end_into_the_ego():
     assert SHIELD.admissible(ego, np.array([[0.0, 0.0]]), "jerk", nb((503.5, Y1, 0.0)))[0]
 
 
-def test_a_stopped_yielder_beside_the_egos_rear_does_not_freeze_it():
-    """Validation seed 1800000072 (and 186, 222, 250, 272): the ego stands nosed into the target lane, a follower
-    there has stopped for it 2.5 m behind the ego's centre. As along the road, the follower is taken to keep
-    yielding (it goes no faster than it does), so the ego may creep on; had it every speed profile, it could
-    restart and swing its front into the ego, and every forward action would be refused until the timeout."""
-    ego = EgoState(500.0, Y1 - 2.0, 0.17, 0.0, 0.0, 0.3)
-    yielder = nb((497.5, Y1 - 0.1, 0.0), behind_for=[14.0])
-    creep = np.array([[1.0, 0.0], [2.0, 0.2]])
-    assert SHIELD.admissible(ego, creep, "jerk", yielder).all()
-    every = Shield(ROAD, cfg=safety.ShieldConfig(followers_never_speed_up=False))
-    assert not every.admissible(ego, creep, "jerk", yielder).any()
-    # 0.6 m off its lane centre it would swing far if it restarted; capped, it never leaves the heading floor
-    m = SHIELD.neighbour_motion(ego.x, ego.y, ego.psi, nb((497.5, Y1 - 0.6, 0.0), behind_for=[14.0]))
-    assert m.psi_hi.max() == 0.0 and m.psi_lo.min() == 0.0
-    assert every.neighbour_motion(ego.x, ego.y, ego.psi, nb((497.5, Y1 - 0.6, 0.0))).psi_hi.max() > 0.3
-
-
 def test_a_leader_tailgating_its_own_may_stop_at_the_emergency_deceleration():
     """At the dense start a leader 0.5 m behind its own stops within a step (validation seed 1800000088): the
     ego 0.5 m behind it must brake at once, which it need not behind a leader with room ahead."""
@@ -299,8 +282,7 @@ def test_the_worst_case_covers_where_the_cars_of_a_dense_start_go_across_the_roa
     try:
         for seed in (0, 1):
             env.reset(seed=seed)
-            # the envelope itself, every car over every profile (followers that yield are the shield's assumption)
-            shield = ShieldFilter.for_env(env, safety.ShieldConfig(followers_never_speed_up=False)).shield
+            shield = ShieldFilter.for_env(env).shield
             frames = [env.state]
             for _ in range(30):
                 env.step(np.array([-1.0, 0.0], dtype=np.float32))
