@@ -41,6 +41,11 @@ class Ceiling:
                 "seeds": self.collided, "classes": self.classes}
 
 
+def brake_action(env) -> np.ndarray:
+    """``env``'s action for full jerk-limited braking, no steering (jerk control)."""
+    return env.controls_to_action((env.ego_cfg.jerk_mps3[0], 0.0))
+
+
 class BrakeDriver:
     """Full jerk-limited braking, no steering, until the ego stands still or ``BRAKE_STEPS`` have passed."""
 
@@ -69,6 +74,6 @@ def dense_start_ceiling(seeds: Iterable[int], k: int = 16, **env_kwargs: Any) ->
     env_kwargs = {**env_kwargs, "control": "jerk"}
     with SlotRollout(k, **env_kwargs) as roll:
         env = roll.envs[0]
-        brake = env.controls_to_action((env.ego_cfg.jerk_mps3[0], 0.0))
+        brake = brake_action(env)
         hits = {s: c for s, c in roll.run(seeds, BrakeDriver(k, brake)) if c is not None}
     return Ceiling(len(seeds), sorted(hits), dict(Counter(hits.values())))

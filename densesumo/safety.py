@@ -191,15 +191,16 @@ class Shield:
 
     def ego_paths(self, ego: EgoState, controls: np.ndarray, mode: str,
                   held_rates: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
-        """(C, H+1) x, y, psi of each control followed by the fallback (step 1 = after the control), or by full
-        braking with the steering rate ``held_rates`` (C,) held where that is not NaN."""
+        """(C, H+1) x, y, psi of each control followed by the fallback (step 1 = after the control), or, given
+        ``held_rates`` (C,), by full braking with each row's steering rate held."""
         x, y, psi, v, a, d = self.first_step(ego, controls, mode)
         lane_y = np.asarray(self.road.lane_center_y)
         home = lane_y[np.clip(self.road.lane_of_y(y), 0, len(lane_y) - 1)]
-        rate = np.full(len(x), np.nan) if held_rates is None else np.asarray(held_rates, dtype=np.float64)
-        return kernels.braking_paths(x, y, psi, v, a, d, home, np.nan_to_num(rate), ~np.isnan(rate),
-                                     int(self.cfg.horizon_steps), float(self.dt), float(self.ego.l_rear_m),
-                                     float(self.ego.l_front_m), *self._fallback_limits())
+        hold = np.full(len(x), held_rates is not None)
+        rate = np.zeros(len(x)) if held_rates is None else np.asarray(held_rates, dtype=np.float64)
+        return kernels.braking_paths(x, y, psi, v, a, d, home, rate, hold, int(self.cfg.horizon_steps),
+                                     float(self.dt), float(self.ego.l_rear_m), float(self.ego.l_front_m),
+                                     *self._fallback_limits())
 
     # --- the others' side -----------------------------------------------------------------------
     def overlapped_lanes(self, y: float, psi: float) -> tuple[int, int]:
@@ -391,8 +392,8 @@ class Shield:
         else:
             first = np.column_stack([np.full(len(self.cfg.steers), e.accel_mps2[0]), self.cfg.steers])
             rates = np.zeros(len(first))
-        controls = np.vstack([fallback, first])
-        return controls, self.ego_paths(ego, controls, mode, np.concatenate([[np.nan], rates]))
+        paths = zip(self.ego_paths(ego, fallback[None], mode), self.ego_paths(ego, first, mode, rates), strict=True)
+        return np.vstack([fallback, first]), tuple(np.vstack(p) for p in paths)
 
     def emergency_control(self, ego: EgoState, mode: str, nb: Neighbours) -> np.ndarray:
         """Nothing is admissible: the first control of the emergency plan (:meth:`emergency_plans`) that keeps the

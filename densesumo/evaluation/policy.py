@@ -213,16 +213,21 @@ class RandomPolicy:
 
 
 class BrakePolicy:
-    """Full jerk-limited braking, no steering, every step (``densesumo.ceiling.BrakeDriver``'s action)."""
+    """Full jerk-limited braking, no steering, every step (the dense-start ceiling's action)."""
 
     control = "jerk"
     name = "brake"
+
+    def __init__(self) -> None:
+        from densesumo.ceiling import brake_action
+
+        self._action = brake_action
 
     def reset(self, seed: int) -> None:
         pass
 
     def act(self, obs, env) -> np.ndarray:
-        return env.controls_to_action((env.ego_cfg.jerk_mps3[0], 0.0))
+        return self._action(env)
 
 
 class ScriptedPolicy:
