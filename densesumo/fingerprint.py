@@ -11,7 +11,9 @@ drivers) we measure, reading only the env's public :meth:`~densesumo.env.DenseMe
 - ``median_gap_10s_m``: the median target-lane bumper gap within ±15 m of the ego at 10 s;
 - ``cars_ahead_t0``: target-lane cars whose centre is ahead of the ego's at t = 0;
 - ``ceiling``: the dense-start ceiling (``densesumo.ceiling``): the share of seeds where braking as hard as
-  jerk control allows from t = 0 still collides.
+  jerk control allows from t = 0 still collides;
+- ``no_room``: the share of those seeds whose ego starts too close to the lane end to merge even on an empty
+  road (``densesumo.ceiling.merge_room``); no authors' figure (their start draws the same distances).
 
 Each comes with its 95 % interval (Wilson for shares of episodes or seeds, the normal interval of the mean
 over episodes for ``free_share``). ``densesumo fingerprint`` prints them beside the authors' figures —
@@ -47,8 +49,10 @@ FREE_GAP_M = 8.0
 STEPS = 200
 
 AUTHORS = {
-    "E1": {"free_share": 0.098, "ever_free": 0.47, "median_gap_10s_m": 4.0, "cars_ahead_t0": 5.7, "ceiling": 0.050},
-    "E2": {"free_share": 0.305, "ever_free": 0.87, "median_gap_10s_m": 2.8, "cars_ahead_t0": None, "ceiling": 0.053},
+    "E1": {"free_share": 0.098, "ever_free": 0.47, "median_gap_10s_m": 4.0, "cars_ahead_t0": 5.7, "ceiling": 0.050,
+           "no_room": None},
+    "E2": {"free_share": 0.305, "ever_free": 0.87, "median_gap_10s_m": 2.8, "cars_ahead_t0": None, "ceiling": 0.053,
+           "no_room": None},
 }
 """The authors' traffic with this module's measures: 600 episodes (median gap and cars ahead: 120), the
 ceiling on 1,200 seeds (E1) and 600 (E2)."""
@@ -200,7 +204,9 @@ def measure(experiment: str, episodes: int, drivers: str = "mixed", seed_base: i
     if ceiling_seeds:
         c = dense_start_ceiling([seed_base + i for i in range(ceiling_seeds)], k=k, **kwargs)
         res.update(ceiling=c.share, ceiling_ci95=list(wilson(len(c.collided), c.episodes)),
-                   ceiling_seeds=c.episodes, ceiling_classes=c.classes, ceiling_lost=c.collided)
+                   ceiling_seeds=c.episodes, ceiling_classes=c.classes, ceiling_lost=c.collided,
+                   no_room=c.to_dict()["no_room_share"], no_room_ci95=list(wilson(len(c.no_room), c.episodes)),
+                   no_room_seeds=c.no_room)
     return res
 
 
@@ -219,6 +225,8 @@ def within_tolerance(experiment: str, figures: dict[str, float]) -> dict[str, bo
 ROWS = (("free_share", "share of 0–40 s with a free target-lane interval ≥ 8 m beside the ego", "{:.3f}", 1),
         ("ever_free", "episodes that ever get such a gap", "{:.2f}", 1),
         ("ceiling", "dense-start ceiling: seeds where full jerk-limited braking from t = 0 still collides",
+         "{:.1f} %", 100),
+        ("no_room", "no room to merge: seeds whose ego starts too close to the lane end to merge on an empty road",
          "{:.1f} %", 100),
         ("median_gap_10s_m", "median target-lane bumper gap within ±15 m at 10 s (m)", "{:.1f}", 1),
         ("cars_ahead_t0", "target-lane cars ahead of the ego at t = 0", "{:.1f}", 1))

@@ -146,6 +146,25 @@ def test_summary_and_torn_rows(tmp_path):
     for lost, want in (([2], 0.0), ([0, 3], 0.25)):
         c = summarize(got, {"E1/mixed/N60/gap0.5/L3": {"seeds": lost}})["p"]["E1/mixed/N60/gap0.5/L3"]
         assert c["at_fault_winnable_rate"] == want and c["at_fault_collision_rate"] == 0.25
+        assert c["no_room_share"] is None and c["success_bound"] is None  # a file written before no_room
+    # seed 2 collides at the start, seeds 2 and 3 have no room to merge: at most half the seeds are winnable
+    c = summarize(got, {"E1/mixed/N60/gap0.5/L3": {"seeds": [2], "no_room": [2, 3]}})["p"]["E1/mixed/N60/gap0.5/L3"]
+    assert c["dense_start_ceiling"] == 0.25 and c["no_room_share"] == 0.5 and c["success_bound"] == 0.5
+
+
+def test_the_ceiling_of_a_folder_gains_the_seeds_without_room(tmp_path):
+    """A ``ceiling.json`` written before ``no_room`` existed is measured again, its cells' seeds kept."""
+    from densesumo.evaluation.cli import cell_ceilings
+
+    cell = Cell("E1", "mixed", 60, 0.5)
+    seeds = [1_800_000_000 + k for k in (0, 43, 77)]  # 43 and 77 start too close to the lane end to merge
+    (tmp_path / "ceiling.json").write_text(json.dumps({cell.id: {"measured": seeds, "seeds": [1]}}))
+    got = cell_ceilings(tmp_path, [cell], seeds, slots=3)[cell.id]
+    assert got["measured"] == seeds and got["no_room"] == seeds[1:] and 1 in got["seeds"]
+    assert json.loads((tmp_path / "ceiling.json").read_text())[cell.id] == got
+    mtime = (tmp_path / "ceiling.json").stat().st_mtime_ns
+    assert cell_ceilings(tmp_path, [cell], seeds[:2], slots=2)[cell.id] == got  # nothing new to measure
+    assert (tmp_path / "ceiling.json").stat().st_mtime_ns == mtime
 
 
 def test_an_older_file_is_widened_and_a_foreign_one_refused(tmp_path):

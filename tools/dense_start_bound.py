@@ -7,8 +7,10 @@
 For every paper-tables cell (E1/E2 × driver mix) and the evaluation seeds of ``densesumo evaluate``
 (2·10⁹ + k): the dense-start ceiling (``densesumo.ceiling``), the seeds where braking as hard as jerk
 control allows from step 0 still collides before the ego stands still — lost to every policy that acts with
-jerk and steering rate. ``densesumo evaluate`` reports it per cell for the seeds it played; this tool prints
-it alone and splits a result folder's at-fault collisions by it.
+jerk and steering rate — and the seeds whose ego starts too close to the lane end to merge even on an empty
+road (``densesumo.ceiling.merge_room``), lost to every policy too. ``densesumo evaluate`` reports both per
+cell for the seeds it played; this tool prints them alone and splits a result folder's at-fault collisions
+by the first.
 
 ``--against EPISODES.csv`` (with ``--bound`` the JSON written before) splits each policy's ego-at-fault
 collisions in a ``densesumo evaluate`` folder into those on such seeds and the rest.
@@ -66,12 +68,14 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--json {args.json}: exists already; choose a new file")
     seeds = eval_seeds(args.episodes)
     out = {}
-    print("| cell | episodes | full braking from step 0 still collides | classes |\n|---|---|---|---|")
+    print("| cell | episodes | full braking from step 0 still collides | classes | no room to merge | "
+          "winnable at most |\n|---|---|---|---|---|---|")
     for exp, sg in STOP_AND_GO.items():
         for d in DRIVERS:
             r = bound(sg, d, seeds)
             out[f"{exp} {d}"] = r
-            print(f"| {exp} {d} | {r['episodes']} | {r['collide']} ({100 * r['share']:.0f} %) | {r['classes']} |",
+            print(f"| {exp} {d} | {r['episodes']} | {r['collide']} ({100 * r['share']:.1f} %) | {r['classes']} | "
+                  f"{len(r['no_room'])} ({100 * r['no_room_share']:.1f} %) | {100 * (1 - r['lost_share']):.1f} % |",
                   flush=True)
     if args.json:
         args.json.write_text(json.dumps({"command": " ".join(["python", "tools/dense_start_bound.py", *sys.argv[1:]]),

@@ -46,12 +46,15 @@ def table(summary: dict, policies: list[str]) -> str:
         label = "PPO (paper, authors' scoring)" if name.startswith("PPO") else \
             "MPC (paper, relaxed): E1 MPC(3,0.5,2), E2 MPC(3,0.25,2)"
         lines.append(f"| {label} | " + " | ".join(row) + " |")
-    ceil = []
-    for e, d in cols:
-        s = next((cell(p, e, d) for p in policies if cell(p, e, d) is not None), None)
-        c = None if s is None else s.get("dense_start_ceiling")
-        ceil.append("–" if c is None else f"{100 * c:.1f} %")
-    lines.append("| dense-start ceiling of these seeds | " + " | ".join(ceil) + " |")
+    firsts = [next((cell(p, e, d) for p in policies if cell(p, e, d) is not None), None) for e, d in cols]
+
+    def share(key: str) -> list[str]:
+        return ["–" if s is None or s.get(key) is None else f"{100 * s[key]:.1f} %" for s in firsts]
+
+    lines.append("| dense-start ceiling of these seeds | " + " | ".join(share("dense_start_ceiling")) + " |")
+    if any(s is not None and s.get("success_bound") is not None for s in firsts):
+        lines.append("| no room to merge (too close to the lane end) | " + " | ".join(share("no_room_share")) + " |")
+        lines.append("| the most any policy can win | " + " | ".join(share("success_bound")) + " |")
     n = {s["n"] for p in policies for s in summary.get(p, {}).values()}
     lines.append("")
     lines.append(f"Success in % over {', '.join(map(str, sorted(n)))} evaluation seeds per cell: **strict** "

@@ -215,20 +215,25 @@ def _run(args, cells, lock) -> int:
 
 def cell_ceilings(out: Path, cells: list[ex.Cell], seeds: list[int], slots: int) -> dict[str, dict]:
     """Each cell's dense-start ceiling on ``seeds`` (``densesumo.ceiling``), kept in ``ceiling.json`` of the
-    folder: measured once per cell and seed, and again only for seeds it lacks."""
+    folder: per cell, the seeds ``measured``, those lost to the dense start (``seeds``) and those with no room
+    to merge (``no_room``). Measured once per cell and seed, and again only for seeds it lacks (all of a cell's
+    seeds where a file written before ``no_room`` existed lacks that list)."""
     from densesumo.ceiling import dense_start_ceiling
 
     path = out / "ceiling.json"
     known: dict[str, dict] = json.loads(path.read_text()) if path.exists() else {}
     changed = False
     for c in cells:
-        have = known.get(c.id, {"measured": [], "seeds": []})
+        have = known.get(c.id, {"measured": [], "seeds": [], "no_room": []})
+        if "no_room" not in have:
+            have = {"measured": [], "seeds": have["seeds"], "no_room": []}
         new = sorted(set(seeds) - set(have["measured"]))
         if new:
             print(f"dense-start ceiling of {c.id}: {len(new)} seeds", flush=True)
             kw = {k: v for k, v in c.env_kwargs().items() if k != "end_rule"}
-            lost = dense_start_ceiling(new, k=max(1, min(slots, 16)), **kw).collided
-            have = {"measured": sorted({*have["measured"], *new}), "seeds": sorted({*have["seeds"], *lost})}
+            got = dense_start_ceiling(new, k=max(1, min(slots, 16)), **kw)
+            have = {"measured": sorted({*have["measured"], *new}), "seeds": sorted({*have["seeds"], *got.collided}),
+                    "no_room": sorted({*have["no_room"], *got.no_room})}
             known[c.id], changed = have, True
     if changed:
         write_text(path, json.dumps(known) + "\n")

@@ -72,7 +72,10 @@ def _rule(rs: list[dict[str, str]], rule: str) -> dict[str, Any]:
 
 def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = None) -> dict[str, Any]:
     """Per (policy, cell): n, the four success rules with Wilson 95% intervals and their M1/M2, courtesy,
-    failures, and the cell's dense-start ceiling on these seeds (``ceilings``: cell id → ``Ceiling.to_dict``).
+    failures, and the cell's dense-start ceiling on these seeds (``ceilings``: ``ceiling.json``'s cell id →
+    ``measured`` / ``seeds`` / ``no_room``): ``dense_start_ceiling`` (the share lost to the dense start),
+    ``no_room_share`` (no room to merge) and ``success_bound`` (1 − the share of either: no policy's success
+    can exceed it on these seeds).
 
     ``success_rate`` is the strict rule (the headline); ``paper_success_rate`` the paper's;
     ``authors_success_rate`` the authors' scoring; ``relaxed_success_rate`` the SGAN+MPC authors' (episodes
@@ -91,11 +94,16 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
         decel = _mean_std([_f(r["max_yield_decel"]) for r in rs])
         yielders = _mean_std([_f(r["n_yielders"]) for r in rs])
         first = rs[0]
-        ceiling = at_fault_winnable = None
+        ceiling = at_fault_winnable = no_room = bound = None
         if ceilings and cell in ceilings:
             lost = set(ceilings[cell]["seeds"])
             on_ceiling = [int(r["seed"]) in lost for r in rs]
             ceiling = sum(on_ceiling) / n
+            if "no_room" in ceilings[cell]:  # a ceiling.json written before no_room existed lacks it
+                cramped = set(ceilings[cell]["no_room"])
+                no_room = sum(int(r["seed"]) in cramped for r in rs) / n
+                either = lost | cramped
+                bound = 1.0 - sum(int(r["seed"]) in either for r in rs) / n
             # the ego at fault where braking in time would have saved it: what a policy (or a shield) answers for
             at_fault_winnable = sum(_true(r["ego_at_fault"]) and not c for r, c in zip(rs, on_ceiling, strict=True)) / n
         out.setdefault(policy, {})[cell] = {
@@ -108,6 +116,8 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             "relaxed_success_rate": rules["relaxed"]["rate"], "relaxed_n": rules["relaxed"]["n"],
             "rules": rules,
             "dense_start_ceiling": ceiling,
+            "no_room_share": no_room,
+            "success_bound": bound,
             "time_to_success_s": {"mean": m1[0], "std": m1[1]},
             "time_to_merge_s": rules["strict"]["time_to_merge_s"],
             "min_distance_m": rules["strict"]["min_distance_m"],
@@ -175,8 +185,7 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
                     elif metric == "hard":
                         row.append(f"{100 * s['hard_brake_rate']:.0f}%")
                     elif metric == "ceiling":
-                        c = s.get("dense_start_ceiling")
-                        row.append("–" if c is None else f"{100 * c:.1f}% (≤ {100 * (1 - c):.1f}% winnable)")
+                        row.append(ceiling_cell(s))
                     else:
                         row.append(_rule_cell(s["rules"][metric], metric == "strict"))
                 for pk in papers:
@@ -192,9 +201,9 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
 
 
 def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
-    lines = ["| policy | cell | n | strict | paper | authors' | relaxed | ceiling | hard brake | yielders | "
+    lines = ["| policy | cell | n | strict | paper | authors' | relaxed | ceiling | no room | hard brake | yielders | "
              + " | ".join(FAILURES) + " | ego at fault | at fault on winnable seeds | shield interventions |",
-             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|---|"]
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
@@ -202,10 +211,21 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
             lines.append(f"| {policy_label(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
                          f"{100 * s['paper_success_rate']:.1f}% | {100 * s['authors_success_rate']:.1f}% | "
                          f"{100 * s['relaxed_success_rate']:.1f}% | {_pct(s.get('dense_start_ceiling'))} | "
+                         f"{_pct(s.get('no_room_share'))} | "
                          f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
                          f"{fault_cell(s)} | {_pct(s.get('at_fault_winnable_rate'), 1)} | "
                          f"{_pct(s['shield_intervention_rate'])} |")
     return "\n".join(lines)
+
+
+def ceiling_cell(s: dict[str, Any]) -> str:
+    """A cell's dense-start ceiling and no-room share, and the success no policy can exceed on its seeds."""
+    c, room, bound = s.get("dense_start_ceiling"), s.get("no_room_share"), s.get("success_bound")
+    if c is None:
+        return "–"
+    if bound is None:  # a ceiling.json written before no_room existed
+        return f"{100 * c:.1f}% (≤ {100 * (1 - c):.1f}% winnable)"
+    return f"{100 * c:.1f}% + no room {100 * room:.1f}% (≤ {100 * bound:.1f}% winnable)"
 
 
 def _pct(v: float | None, digits: int = 0) -> str:
@@ -331,7 +351,9 @@ def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str],
           "target lane), M2 = minimum 3-circle distance (up to the rule's own end of the episode), each over "
           "that rule's successes, mean ± std. Brackets: Wilson 95% interval. The dense-start ceiling: the share "
           "of these seeds where braking as hard as jerk control allows from t = 0 still collides "
-          "(`densesumo.ceiling`): no policy acting with jerk and steering rate wins those. Hard-brake "
+          "(`densesumo.ceiling`), and beside it the seeds whose ego starts too close to the lane end to merge "
+          "even on an empty road (no room): no policy acting with jerk and steering rate wins either; "
+          "\"winnable\" bounds every policy's success on these seeds. Hard-brake "
           f"episodes: a driver yielding to the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². Ego at fault "
           "(docs/benchmark.md, \"Safety shield and fault attribution\"; nuPlan's classes): "
           "front collisions, collisions with a stopped vehicle, side collisions while the ego spans two lanes; "
