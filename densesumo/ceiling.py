@@ -16,6 +16,7 @@ share of seeds that no policy can win (``lost``).
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ import numpy as np
 
 from densesumo.config import EgoConfig
 from densesumo.ego import step_jerk
-from densesumo.episode import road_failures
+from densesumo.geometry import bicycle_arc
 from densesumo.rollout import SlotRollout
 from densesumo.state import EgoState
 
@@ -67,29 +68,75 @@ class Ceiling:
 
 
 def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: float, steps: int) -> bool:
-    """Whether an ego starting in state ``ego`` can put its centre into the target lane within ``steps``
+    """Whether an ego starting in state ``ego`` may put its centre into the target lane within ``steps``
     steps of ``dt_s`` before its front bumper passes the lane end, on an empty road (docs/benchmark.md,
-    "Difficulty fingerprint").
+    "No room to merge"). False only where no control can.
 
-    Answered by one manoeuvre that is the best any control can do: steer towards the target lane at the
-    largest rate, brake as hard as the limits allow until the wheels reach full lock (standing still if it
+    The manoeuvre that turns the most by every distance travelled: steer towards the target lane at the
+    largest rate and brake as hard as the limits allow until the wheels reach full lock (standing still if it
     stops first), then drive on at full lock. Within a step the bicycle's path depends on its steering angle
-    only, never on its speed; this ego turns its wheels as fast as any can and covers every distance along
-    its path as late as any can, so at every distance travelled its steering angle, hence its heading ψ and
-    the course ψ + β of its centre, is the largest any control allows. While ψ + β < π/2 that gives every
-    point of its path the largest lateral progress and the least progress along the road (its front bumper
-    x + l·cos ψ included) of any path: if it cannot merge, no ego can."""
+    only; this ego turns its wheels as fast as any and covers every distance as late as any, so at every
+    distance ``s`` along its path its steering angle, heading and course are the largest any control allows:
+    while the course stays in [0, π/2) every other path has its front bumper no less far along the road and
+    its centre no nearer the target lane at ``s``. If this path merges at a step's end before its bumper
+    passes the end, there is room. Otherwise every path has a stretch, at least this path's from
+    ``s_dead`` (its bumper passes the end) to ``s_merge`` (its centre reaches the target lane), on which no
+    step may end (the env checks failures at a step's end); room remains only if one step can be longer
+    than that stretch (:func:`_longest_step`). Seeds neither way count as having room: a seed is called lost
+    only where it is."""
     j_min, j_max = cfg.jerk_mps3
     rate, lock = cfg.steer_rate_radps[1], cfg.steer_rad[1]
-    s = ego
+
+    def merged(y: float) -> bool:
+        return road.lane_of_y(y) == road.target_lane
+
+    def dead(x: float, y: float, psi: float) -> bool:
+        return not merged(y) and x + half_length_m * math.cos(psi) > road.deadend_x
+
+    s, travelled = ego, 0.0
+    s_dead = None
     for _ in range(steps):
-        s = step_jerk(s, j_min if s.delta < lock else j_max, rate, dt_s, cfg)
-        if road.lane_of_y(s.y) == road.target_lane:
-            return True
-        deadend, offroad = road_failures(s.x, s.y, s.psi, 0, road, half_length_m)
-        if deadend or offroad:
-            return False
-    return False
+        nxt = step_jerk(s, j_min if s.delta < lock else j_max, rate, dt_s, cfg)
+        if s_dead is None and merged(nxt.y):
+            return True  # this path merges at a step's end, nothing passed
+
+        def at(t: float, s=s, nxt=nxt, travelled=travelled) -> tuple[float, float, float, float]:
+            """This step's path after ``t``: x, y, ψ and the distance travelled since the start."""
+            x, y, psi, _ = bicycle_arc(s.x, s.y, s.psi, s.v, nxt.a, nxt.delta, t, cfg.l_rear_m, cfg.l_front_m)
+            return x, y, psi, travelled + _distance(s.v, nxt.a, t)
+
+        if s_dead is None and dead(*at(dt_s)[:3]):
+            s_dead = at(_first(lambda t: dead(*at(t)[:3]), dt_s))[3]
+        if merged(nxt.y):
+            s_merge = at(_first(lambda t: merged(at(t)[1]), dt_s))[3]
+            return s_merge - s_dead < _longest_step(ego, cfg, s_dead, dt_s)
+        travelled, s = travelled + _distance(s.v, nxt.a, dt_s), nxt
+        if s.psi + math.atan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * math.tan(s.delta)) >= math.pi / 2:
+            break  # beyond what the argument covers
+    return True  # not known to be lost
+
+
+def _distance(v: float, a: float, t: float) -> float:
+    """The distance a bicycle at speed ``v`` covers in ``t`` at acceleration ``a``, stopping rather than reversing."""
+    return v * t + 0.5 * a * t * t if v + a * t >= 0.0 else (v * v / (-2.0 * a) if a < 0.0 else 0.0)
+
+
+def _first(hit, dt_s: float) -> float:
+    """The first time in (0, dt] at which ``hit`` holds, given that it holds at dt and, once it holds, goes on
+    holding (bisection to a nanosecond)."""
+    lo, hi = 0.0, dt_s
+    while hi - lo > 1e-9:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if hit(mid) else (mid, hi)
+    return hi
+
+
+def _longest_step(ego: EgoState, cfg: EgoConfig, distance_m: float, dt_s: float) -> float:
+    """An upper bound on one step's length for an ego that has covered no more than ``distance_m`` from
+    ``ego``: its speed is at most √(v₀² + 2·a_max·d) (an ego may stop, build its acceleration up, then launch,
+    so the jerk limit bounds nothing tighter), and the step adds at most a_max·dt²/2."""
+    a_max = cfg.accel_mps2[1]
+    return math.sqrt(ego.v ** 2 + 2.0 * a_max * distance_m) * dt_s + 0.5 * a_max * dt_s ** 2
 
 
 def env_merge_room(env) -> bool:

@@ -59,10 +59,19 @@ def test_the_faster_the_ego_and_the_farther_from_the_target_lane_the_more_room_i
     assert threshold(1.5, 0.8) < threshold(1.5, 0.0) <= threshold(1.5, -0.5) < threshold(1.5, -1.0)
 
 
+def test_an_ego_that_passes_the_end_within_a_step_has_room():
+    """Failures are checked at a step's end: at 3 m/s an ego that only steers crosses into the target lane in
+    the step its bumper passes the end, where the manoeuvre (which brakes first) hits the end. That is room."""
+    s = start(1.9, v=3.0, offset_m=1.05)
+    manoeuvre = [(CFG.jerk_mps3[0], CFG.steer_rate_radps[1])] * 8 + [(CFG.jerk_mps3[1], CFG.steer_rate_radps[1])] * 8
+    assert merges(s, [(CFG.jerk_mps3[1], CFG.steer_rate_radps[1])] * 20) and not merges(s, manoeuvre)
+    assert room(s)
+
+
 @pytest.mark.parametrize("v, offset_m", [(0.5, 0.0), (1.5, 0.3), (2.0, -0.4)])
-def test_no_control_merges_where_the_manoeuvre_finds_no_room(v, offset_m):
+def test_no_control_merges_where_there_is_no_room(v, offset_m):
     """Just short of the threshold, thousands of control sequences — random, and the manoeuvre's own family
-    with other braking and steering — never merge; just beyond it the manoeuvre does."""
+    with other braking and steering — never merge."""
     d = threshold(v, offset_m)
     assert room(start(d + 0.01, v, offset_m))
     s = start(d - 0.01, v, offset_m)
@@ -80,9 +89,9 @@ def test_no_control_merges_where_the_manoeuvre_finds_no_room(v, offset_m):
 
 
 def test_the_ceiling_reports_the_seeds_without_room_and_the_env_agrees():
-    seeds = [1_800_000_000 + k for k in (43, 77, 96, 0, 1, 2)]  # the first three start 1.1-1.6 m from the end
+    seeds = [1_800_000_000 + k for k in (77, 96, 149, 0, 1, 2)]  # the first three start 1.1-1.8 m from the end
     c = dense_start_ceiling(seeds, k=3, stop_and_go=0.0, drivers="mixed")
-    assert c.no_room == [1_800_000_043, 1_800_000_077, 1_800_000_096]
+    assert c.no_room == [1_800_000_077, 1_800_000_096, 1_800_000_149]
     assert c.lost == sorted({*c.collided, *c.no_room})
     d = c.to_dict()
     assert d["no_room_share"] == pytest.approx(0.5) and d["lost_share"] == pytest.approx(len(c.lost) / 6)

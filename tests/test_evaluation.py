@@ -150,6 +150,7 @@ def test_summary_and_torn_rows(tmp_path):
     # seed 2 collides at the start, seeds 2 and 3 have no room to merge: at most half the seeds are winnable
     c = summarize(got, {"E1/mixed/N60/gap0.5/L3": {"seeds": [2], "no_room": [2, 3]}})["p"]["E1/mixed/N60/gap0.5/L3"]
     assert c["dense_start_ceiling"] == 0.25 and c["no_room_share"] == 0.5 and c["success_bound"] == 0.5
+    assert c["winnable_success_rate"] == 0.5  # seed 0 (strict) and seed 1 (not) are the winnable ones
 
 
 def test_the_ceiling_of_a_folder_gains_the_seeds_without_room(tmp_path):
@@ -157,7 +158,7 @@ def test_the_ceiling_of_a_folder_gains_the_seeds_without_room(tmp_path):
     from densesumo.evaluation.cli import cell_ceilings
 
     cell = Cell("E1", "mixed", 60, 0.5)
-    seeds = [1_800_000_000 + k for k in (0, 43, 77)]  # 43 and 77 start too close to the lane end to merge
+    seeds = [1_800_000_000 + k for k in (0, 77, 96)]  # 77 and 96 start too close to the lane end to merge
     (tmp_path / "ceiling.json").write_text(json.dumps({cell.id: {"measured": seeds, "seeds": [1]}}))
     got = cell_ceilings(tmp_path, [cell], seeds, slots=3)[cell.id]
     assert got["measured"] == seeds and got["no_room"] == seeds[1:] and 1 in got["seeds"]

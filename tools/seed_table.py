@@ -10,7 +10,8 @@ folder's ``summary.json``: strict success % (bold) with the paper's rule in brac
 ± the standard deviation over its members (ddof = 1) for both. ``--metric`` adds other rows per policy:
 ``m1`` (time to merge, s, over strictly successful episodes), ``hard-brake`` (% of episodes), ``at-fault``
 (% of episodes with an ego-at-fault collision), ``at-fault-winnable`` (the same on the seeds outside the
-dense-start ceiling: where braking in time would have saved the ego; needs the folder's ceiling.json).
+dense-start ceiling: where braking in time would have saved the ego; needs the folder's ceiling.json),
+``winnable`` (strict success on the seeds outside the ceiling and with room to merge, where a policy can win).
 """
 
 from __future__ import annotations
@@ -21,12 +22,18 @@ from pathlib import Path
 
 import numpy as np
 
+
+def _pct(key: str):
+    """A cell's share ``key`` in %, None where the folder lacks it (no ceiling.json, or an older one)."""
+    return lambda c: None if c.get(key) is None else 100 * c[key]
+
+
 METRICS = {
     "m1": ("M1 time to merge (s)", lambda c: c["time_to_merge_s"]["mean"], "{:.1f}"),
-    "hard-brake": ("hard-brake episodes (%)", lambda c: 100 * c["hard_brake_rate"], "{:.0f}"),
-    "at-fault": ("ego-at-fault collisions (%)", lambda c: 100 * c["at_fault_collision_rate"], "{:.0f}"),
-    "at-fault-winnable": ("ego-at-fault collisions on winnable seeds (%)",
-                          lambda c: 100 * c["at_fault_winnable_rate"], "{:.1f}"),
+    "hard-brake": ("hard-brake episodes (%)", _pct("hard_brake_rate"), "{:.0f}"),
+    "at-fault": ("ego-at-fault collisions (%)", _pct("at_fault_collision_rate"), "{:.0f}"),
+    "at-fault-winnable": ("ego-at-fault collisions on winnable seeds (%)", _pct("at_fault_winnable_rate"), "{:.1f}"),
+    "winnable": ("strict success on the winnable seeds (%)", _pct("winnable_success_rate"), "{:.1f}"),
 }
 
 

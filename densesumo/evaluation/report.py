@@ -74,8 +74,8 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
     """Per (policy, cell): n, the four success rules with Wilson 95% intervals and their M1/M2, courtesy,
     failures, and the cell's dense-start ceiling on these seeds (``ceilings``: ``ceiling.json``'s cell id →
     ``measured`` / ``seeds`` / ``no_room``): ``dense_start_ceiling`` (the share lost to the dense start),
-    ``no_room_share`` (no room to merge) and ``success_bound`` (1 − the share of either: no policy's success
-    can exceed it on these seeds).
+    ``no_room_share`` (no room to merge), ``success_bound`` (1 − the share of either: no policy's success
+    can exceed it on these seeds) and ``winnable_success_rate`` (strict success on the other seeds alone).
 
     ``success_rate`` is the strict rule (the headline); ``paper_success_rate`` the paper's;
     ``authors_success_rate`` the authors' scoring; ``relaxed_success_rate`` the SGAN+MPC authors' (episodes
@@ -94,7 +94,7 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
         decel = _mean_std([_f(r["max_yield_decel"]) for r in rs])
         yielders = _mean_std([_f(r["n_yielders"]) for r in rs])
         first = rs[0]
-        ceiling = at_fault_winnable = no_room = bound = None
+        ceiling = at_fault_winnable = no_room = bound = on_winnable = None
         if ceilings and cell in ceilings:
             lost = set(ceilings[cell]["seeds"])
             on_ceiling = [int(r["seed"]) in lost for r in rs]
@@ -103,7 +103,10 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
                 cramped = set(ceilings[cell]["no_room"])
                 no_room = sum(int(r["seed"]) in cramped for r in rs) / n
                 either = lost | cramped
-                bound = 1.0 - sum(int(r["seed"]) in either for r in rs) / n
+                winnable = [r for r in rs if int(r["seed"]) not in either]
+                bound = len(winnable) / n
+                on_winnable = (sum(_true(r["strict_success"]) for r in winnable) / len(winnable)
+                               if winnable else None)
             # the ego at fault where braking in time would have saved it: what a policy (or a shield) answers for
             at_fault_winnable = sum(_true(r["ego_at_fault"]) and not c for r, c in zip(rs, on_ceiling, strict=True)) / n
         out.setdefault(policy, {})[cell] = {
@@ -118,6 +121,7 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             "dense_start_ceiling": ceiling,
             "no_room_share": no_room,
             "success_bound": bound,
+            "winnable_success_rate": on_winnable,
             "time_to_success_s": {"mean": m1[0], "std": m1[1]},
             "time_to_merge_s": rules["strict"]["time_to_merge_s"],
             "min_distance_m": rules["strict"]["min_distance_m"],
