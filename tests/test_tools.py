@@ -101,3 +101,21 @@ def test_the_run_queue_starts_stops_resumes_and_skips_finished_runs(tmp_path):
     assert (tmp_path / "b" / "model.zip").is_file() and (tmp_path / "b.resume1.log").is_file()
     listed = subprocess.run([*tool, "--files"], cwd=tmp_path, capture_output=True, text=True).stdout.split()
     assert {"a/model.zip", "b/model.zip", "b/resume1.json", "b.log", "b.resume1.log"} <= set(listed)
+
+
+def test_the_bound_tool_writes_every_cell_of_an_experiment_and_keeps_an_existing_file(tmp_path, capsys):
+    bound = _tool("dense_start_bound")
+    out = tmp_path / "bound.json"
+    assert bound.main(["--episodes", "2", "--json", str(out)]) == 0
+    cells = json.loads(out.read_text())["cells"]
+    assert sorted(cells) == sorted(f"{e} {d}" for e in ("E1", "E2") for d in ("cooperative", "mixed", "aggressive"))
+    assert all(c["episodes"] == 2 and set(c["lost"]) <= {2_000_000_000, 2_000_000_001} for c in cells.values())
+    assert capsys.readouterr().out.count("\n| E") == 6
+    before = out.read_bytes()
+    with pytest.raises(SystemExit):
+        bound.main(["--episodes", "2", "--json", str(out)])  # refused: the file exists
+    assert out.read_bytes() == before
+    from densesumo.evaluation.experiments import heatmap
+
+    keys = {bound.key(c) for c in heatmap()}
+    assert len(keys) == 60 and "E2/mixed/N90/gap0.5/L3" in keys

@@ -2,9 +2,11 @@
 """How many evaluation episodes no jerk-limited ego can win: full braking from the first step still collides.
 
     python tools/dense_start_bound.py --episodes 100 --json results/dense-start-bound.json
+    python tools/dense_start_bound.py --experiment heatmap --episodes 50 --json results/heatmap-bound.json
     python tools/dense_start_bound.py --bound results/dense-start-bound.json --against results/v2-check/episodes.csv
 
-For every paper-tables cell (E1/E2 × driver mix) and the evaluation seeds of ``densesumo evaluate``
+For every cell of an experiment (``paper-tables``: E1/E2 × driver mix; ``heatmap``: Fig. 4's 60 cells of
+N × gap_min) and the evaluation seeds of ``densesumo evaluate``
 (2·10⁹ + k): the dense-start ceiling (``densesumo.ceiling``), the seeds where braking as hard as jerk
 control allows from step 0 still collides before the ego stands still — lost to every policy that acts with
 jerk and steering rate — and the seeds whose ego starts too close to the lane end to merge even on an empty
@@ -23,14 +25,23 @@ import json
 import sys
 from pathlib import Path
 
-from densesumo.experiments import DRIVERS, STOP_AND_GO
+from densesumo.evaluation.experiments import EXPERIMENTS
 
 
-def bound(stop_and_go: float, drivers: str, seeds: list[int]) -> dict:
-    """The dense-start ceiling of ``seeds`` in the paper-tables cell (``densesumo.ceiling``, batched core)."""
+def bound(cell, seeds: list[int]) -> dict:
+    """The dense-start ceiling of ``seeds`` in ``cell`` (an evaluation ``Cell``; ``densesumo.ceiling``)."""
     from densesumo.ceiling import dense_start_ceiling
 
-    return dense_start_ceiling(seeds, stop_and_go=stop_and_go, drivers=drivers).to_dict()
+    kw = {k: v for k, v in cell.env_kwargs().items() if k != "end_rule"}
+    return dense_start_ceiling(seeds, **kw).to_dict()
+
+
+def key(cell) -> str:
+    """A cell's key in the JSON: "E1 mixed" for the paper-tables cells (N = 60, gap 0.5 m, 3 lanes), else its id."""
+    from densesumo.experiments import TABLE_GAP_M, TABLE_N
+
+    table = (cell.n_vehicles, cell.gap_min_m, cell.lanes) == (TABLE_N, TABLE_GAP_M, 3)
+    return f"{cell.experiment} {cell.drivers}" if table else cell.id
 
 
 def split_at_fault(bound_json: Path, episodes_csv: Path) -> None:
@@ -43,7 +54,8 @@ def split_at_fault(bound_json: Path, episodes_csv: Path) -> None:
     for pol in dict.fromkeys(r["policy"] for r in rows):
         mine = [r for r in rows if r["policy"] == pol]
         fault = [r for r in mine if r["ego_at_fault"] == "True"]
-        lost = [r for r in fault if int(r["seed"]) in set(cells[" ".join(r["cell"].split("/")[:2])]["seeds"])]
+        lost = [r for r in fault if int(r["seed"]) in set(
+            (cells.get(" ".join(r["cell"].split("/")[:2])) or cells[r["cell"]])["seeds"])]
         early = [r for r in fault if int(r["steps"]) <= 8]
         print(f"| {pol} | {len(mine)} | {len(fault)} | {len(lost)} | {len(early)} |")
 
@@ -52,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     from densesumo.seeds import eval_seeds
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--experiment", choices=("paper-tables", "heatmap"), default="paper-tables")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--json", type=Path, help="write the figures here (refused if the file exists)")
     p.add_argument("--bound", type=Path, help="with --against: the JSON this tool wrote")
@@ -70,13 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     out = {}
     print("| cell | episodes | full braking from step 0 still collides | classes | no room to merge | "
           "winnable at most |\n|---|---|---|---|---|---|")
-    for exp, sg in STOP_AND_GO.items():
-        for d in DRIVERS:
-            r = bound(sg, d, seeds)
-            out[f"{exp} {d}"] = r
-            print(f"| {exp} {d} | {r['episodes']} | {r['collide']} ({100 * r['share']:.1f} %) | {r['classes']} | "
-                  f"{len(r['no_room'])} ({100 * r['no_room_share']:.1f} %) | {100 * (1 - r['lost_share']):.1f} % |",
-                  flush=True)
+    for cell in EXPERIMENTS[args.experiment]():
+        r = out[key(cell)] = bound(cell, seeds)
+        print(f"| {key(cell)} | {r['episodes']} | {r['collide']} ({100 * r['share']:.1f} %) | {r['classes']} | "
+              f"{len(r['no_room'])} ({100 * r['no_room_share']:.1f} %) | {100 * (1 - r['lost_share']):.1f} % |",
+              flush=True)
     if args.json:
         args.json.write_text(json.dumps({"command": " ".join(["python", "tools/dense_start_bound.py", *sys.argv[1:]]),
                                          "cells": out}, indent=1))
