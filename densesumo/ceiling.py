@@ -1,17 +1,18 @@
-"""The dense-start ceiling: the share of seeds that no ego acting with jerk and steering rate can win.
+"""The dense-start ceiling: the share of seeds that an ego acting with jerk and steering rate (all but) never wins.
 
 From its first step the ego brakes as hard as its limits allow (jerk −4 m/s³ from a = 0, no steering); a
-seed whose episode still ends in a collision before the ego stands still (within 8 s) is lost to every
-such policy: the lane-0 car ahead, or the follower, closes the gap faster than any action can open it (the
-dense start: bumper gaps from 0.5 m, IDM drivers braking at up to 9 m/s², an ego whose braking builds at
-4 m/s³). Braking is the strongest evasive action of the first second (heading changes are limited to
-0.4 rad/s), so ``1 − share`` bounds every policy's success on those seeds (docs/benchmark.md §
-"Difficulty fingerprint"). The seeds run on the batched core (:class:`~densesumo.rollout.SlotRollout`).
+seed whose episode still ends in a collision before the ego stands still (within 8 s) is *collided*: the
+lane-0 car ahead, or the follower, closes the gap faster than braking can open it (the dense start: bumper
+gaps from 0.5 m, IDM drivers braking at up to 9 m/s², an ego whose braking builds at 4 m/s³). Braking is the
+strongest evasive action of the first second along the road (heading changes are limited to 0.4 rad/s), so
+these seeds are nearly always lost — not always: steering while braking saves a few (the safety shield wins
+2–3 of the ~25 per 500 evaluation seeds; docs/results.md). This is the measure the fingerprint compares with
+the authors' traffic (docs/benchmark.md § "Difficulty fingerprint"). The seeds run on the batched core
+(:class:`~densesumo.rollout.SlotRollout`).
 
-A seed is lost in a second way when the ego starts too close to the lane end to merge at all
-(:func:`merge_room`): even on an empty road no control puts its centre into the target lane before its
-front bumper passes the end. The ceiling reports those seeds too (``no_room``); the union of the two is the
-share of seeds that no policy can win (``lost``).
+A seed is lost for certain when the ego starts too close to the lane end to merge at all (:func:`merge_room`):
+even on an empty road no control puts its centre into the target lane before its front bumper passes the
+end. The ceiling reports those seeds too (``no_room``); ``lost`` is the union of the two.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ class Ceiling:
 
     @property
     def lost(self) -> list[int]:
-        """The seeds no policy can win: collided or no room to merge, sorted."""
+        """Collided or no room to merge, sorted: the seeds a policy does not win (but for the few collided ones
+        that steering while braking saves)."""
         return sorted({*self.collided, *self.no_room})
 
     @property

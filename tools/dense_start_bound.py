@@ -8,11 +8,11 @@
 For every cell of an experiment (``paper-tables``: E1/E2 × driver mix; ``heatmap``: Fig. 4's 60 cells of
 N × gap_min) and the evaluation seeds of ``densesumo evaluate``
 (2·10⁹ + k): the dense-start ceiling (``densesumo.ceiling``), the seeds where braking as hard as jerk
-control allows from step 0 still collides before the ego stands still — lost to every policy that acts with
-jerk and steering rate — and the seeds whose ego starts too close to the lane end to merge even on an empty
-road (``densesumo.ceiling.merge_room``), lost to every policy too. ``densesumo evaluate`` reports both per
-cell for the seeds it played; this tool prints them alone and splits a result folder's at-fault collisions
-by the first.
+control allows from step 0 still collides before the ego stands still — nearly always lost to a policy that
+acts with jerk and steering rate (steering while braking saves a few) — and the seeds whose ego starts too
+close to the lane end to merge even on an empty road (``densesumo.ceiling.merge_room``), lost to every
+policy. ``densesumo evaluate`` reports both per cell for the seeds it played; this tool prints them alone
+and splits a result folder's at-fault collisions by the first.
 
 ``--against EPISODES.csv`` (with ``--bound`` the JSON written before) splits each policy's ego-at-fault
 collisions in a ``densesumo evaluate`` folder into those on such seeds and the rest.

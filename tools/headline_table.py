@@ -54,7 +54,8 @@ def table(summary: dict, policies: list[str]) -> str:
     lines.append("| dense-start ceiling of these seeds | " + " | ".join(share("dense_start_ceiling")) + " |")
     if any(s is not None and s.get("success_bound") is not None for s in firsts):
         lines.append("| no room to merge (too close to the lane end) | " + " | ".join(share("no_room_share")) + " |")
-        lines.append("| the most any policy can win | " + " | ".join(share("success_bound")) + " |")
+        lines.append("| winnable: outside both (a policy wins no more, but for a few ceiling seeds) | "
+                     + " | ".join(share("success_bound")) + " |")
     n = {s["n"] for p in policies for s in summary.get(p, {}).values()}
     lines.append("")
     lines.append(f"Success in % over {', '.join(map(str, sorted(n)))} evaluation seeds per cell: **strict** "

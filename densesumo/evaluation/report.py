@@ -74,8 +74,9 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
     """Per (policy, cell): n, the four success rules with Wilson 95% intervals and their M1/M2, courtesy,
     failures, and the cell's dense-start ceiling on these seeds (``ceilings``: ``ceiling.json``'s cell id →
     ``measured`` / ``seeds`` / ``no_room``): ``dense_start_ceiling`` (the share lost to the dense start),
-    ``no_room_share`` (no room to merge), ``success_bound`` (1 − the share of either: no policy's success
-    can exceed it on these seeds) and ``winnable_success_rate`` (strict success on the other seeds alone).
+    ``no_room_share`` (no room to merge), ``success_bound`` (1 − the share of either: the most a policy wins on
+    these seeds, but for the few collided ones that steering while braking saves) and
+    ``winnable_success_rate`` (strict success on the other seeds alone).
 
     ``success_rate`` is the strict rule (the headline); ``paper_success_rate`` the paper's;
     ``authors_success_rate`` the authors' scoring; ``relaxed_success_rate`` the SGAN+MPC authors' (episodes
@@ -223,7 +224,7 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
 
 
 def ceiling_cell(s: dict[str, Any]) -> str:
-    """A cell's dense-start ceiling and no-room share, and the success no policy can exceed on its seeds."""
+    """A cell's dense-start ceiling and no-room share, and the share of its seeds outside both."""
     c, room, bound = s.get("dense_start_ceiling"), s.get("no_room_share"), s.get("success_bound")
     if c is None:
         return "–"
@@ -355,9 +356,9 @@ def write_report(out_dir: Path, rows: list[dict[str, str]], policies: list[str],
           "target lane), M2 = minimum 3-circle distance (up to the rule's own end of the episode), each over "
           "that rule's successes, mean ± std. Brackets: Wilson 95% interval. The dense-start ceiling: the share "
           "of these seeds where braking as hard as jerk control allows from t = 0 still collides "
-          "(`densesumo.ceiling`), and beside it the seeds whose ego starts too close to the lane end to merge "
-          "even on an empty road (no room): no policy acting with jerk and steering rate wins either; "
-          "\"winnable\" bounds every policy's success on these seeds. Hard-brake "
+          "(`densesumo.ceiling`: nearly always lost; steering while braking saves a few), and beside it the seeds "
+          "whose ego starts too close to the lane end to merge even on an empty road (no room: lost to every "
+          "policy); \"winnable\" is the share outside both. Hard-brake "
           f"episodes: a driver yielding to the ego braked harder than {HARD_BRAKE_MPS2:g} m/s². Ego at fault "
           "(docs/benchmark.md, \"Safety shield and fault attribution\"; nuPlan's classes): "
           "front collisions, collisions with a stopped vehicle, side collisions while the ego spans two lanes; "
