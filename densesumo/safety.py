@@ -132,6 +132,11 @@ class ShieldConfig:
     at the worst-case speeds along the road only, the first shield's model (an admitted action then always
     keeps the fallback admissible; with the profiles, whose set is not closed from one step to the next, in
     all but ~0.1 % of cases: ``tests/test_safety.py``)."""
+    ahead_only: bool = False
+    """Watch only the cars whose centre is ahead of the ego's (the ``shield-ahead:`` policy, with
+    ``every_speed`` false): the ego is kept off the leaders of every lane, the dead end and the road's edges;
+    cars behind it, the target lane's follower included, are not its concern. Not safe against a cut-in in front
+    of a follower, but it never freezes the ego beside a car behind it."""
     steer_in_emergency: bool = True
     """When nothing is admissible, brake fully with the steering that keeps the predicted clearance largest
     (:meth:`Shield.emergency_control`); False: the fallback's own control (the first shield's)."""
@@ -305,9 +310,11 @@ class Shield:
         bad |= (ey < low - 1.5) | (ey > lane_y[-1] + 1.5)
         return np.where(bad.any(axis=1), np.argmax(bad, axis=1), ex.shape[1])
 
-    @staticmethod
-    def _near(ego: EgoState, nb: Neighbours) -> Neighbours:
-        return nb.subset((np.abs(nb.x - ego.x) < 60.0) & (np.abs(nb.y - ego.y) < 8.0))
+    def _near(self, ego: EgoState, nb: Neighbours) -> Neighbours:
+        """The neighbours the check considers: within 60 m along the road and 8 m across (ahead of the ego's
+        centre only, with ``ahead_only``)."""
+        near = (np.abs(nb.x - ego.x) < 60.0) & (np.abs(nb.y - ego.y) < 8.0)
+        return nb.subset(near & (nb.x > ego.x) if self.cfg.ahead_only else near)
 
     def _by_lanes(self, ego: EgoState, ex, ey, ep, nb: Neighbours):
         """The paths grouped by the lanes the ego's body overlaps after their first step, which set the worst

@@ -310,3 +310,45 @@ def test_the_worst_case_covers_where_the_cars_of_a_dense_start_go_across_the_roa
     assert cases > 5000
     assert heading_out <= 0.01 * cases and worst_heading < 0.2
     assert circle_out <= 0.001 * 3 * cases and worst_circle < 0.05
+
+
+AHEAD = Shield(ROAD, cfg=safety.ShieldConfig(ahead_only=True, every_speed=False))
+
+
+def test_the_ahead_only_shield_keeps_off_the_leaders_and_leaves_the_followers_alone():
+    """``shield-ahead:`` still never hits a stopped leader, but a cut-in in front of a fast follower — which the
+    full shield blocks — is not its concern, nor a slow car ahead that might swing across."""
+    ego = EgoState(500.0, Y0, 0.0, 5.0, 0.0, 0.0)
+    cars = nb((512.0, Y0, 0.0))
+    assert not AHEAD.admissible(ego, np.array([[3.5, 0.0]]), "direct", cars)[0]
+    for _ in range(60):
+        u, _ = AHEAD.filter(ego, np.array([3.5, 0.0]), "direct", cars)
+        x, y, psi, v = propagate_batch(*(np.array([q]) for q in (ego.x, ego.y, ego.psi, ego.v, u[0], u[1])), 0.2,
+                                       AHEAD.ego)
+        ego = EgoState(float(x[0]), float(y[0]), float(psi[0]), float(v[0]), float(u[0]), float(u[1]))
+        assert circle_distance(ego.x, ego.y, ego.psi, cars.x, cars.y, cars.psi)[0] > 0.0
+    cut_in = EgoState(500.0, Y0 + 0.6, 0.3, 2.0, 0.0, 0.3)
+    follower = nb((500.0 - 2.0 * np.cos(0.3) - 1.0 - 2.0, Y1, 5.0))
+    assert not SHIELD.admissible(cut_in, np.array([[0.0, 0.4]]), "jerk", follower)[0]
+    assert AHEAD.admissible(cut_in, np.array([[0.0, 0.4]]), "jerk", follower)[0]
+    nosing = EgoState(500.0, Y0 + 0.6, 0.0, 0.5, 0.0, 0.0)
+    slow = nb((503.5, Y1 - 0.6, 0.3))
+    assert not SHIELD.admissible(nosing, np.array([[0.0, 0.0]]), "jerk", slow)[0]
+    assert AHEAD.admissible(nosing, np.array([[0.0, 0.0]]), "jerk", slow)[0]
+
+
+def test_shield_ahead_is_a_policy_spec():
+    from densesumo.env import DenseMergeEnv
+    from densesumo.evaluation.policy import make_policy
+
+    p = make_policy("shield-ahead:random")
+    assert p.name == "shield-ahead:random"
+    env = DenseMergeEnv(n_vehicles=20)
+    try:
+        obs, _ = env.reset(seed=1)
+        p.reset(1)
+        p.act(obs, env)
+        cfg = p._filter.shield.cfg
+        assert cfg.ahead_only and not cfg.every_speed and cfg.leader_decel_mps2 == 2.5
+    finally:
+        env.close()

@@ -28,12 +28,15 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 - ``shield:SPEC`` — any of these (jerk or direct control) behind the safety shield (``densesumo.safety``);
   ``shield@D:SPEC`` assumes leaders may brake at D m/s² instead of docs/benchmark.md, "Safety shield and fault
   attribution"'s 2.5 (``shield@9:…``: the IDM's
-  emergency deceleration, what a dense-start leader does).
+  emergency deceleration, what a dense-start leader does); ``shield-ahead:SPEC`` watches only the cars ahead
+  of the ego's centre, at their worst-case speeds along the road (``ShieldConfig.ahead_only``): it keeps the
+  ego off every lane's leaders and out of the dead end, and never freezes it for a car behind.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -293,15 +296,16 @@ class SganMPCPolicy:
 class ShieldPolicy:
     """Any policy behind the safety shield: its proposal, or the nearest admissible action instead."""
 
-    def __init__(self, inner: Policy, leader_decel_mps2: float | None = None) -> None:
+    def __init__(self, inner: Policy, leader_decel_mps2: float | None = None, ahead_only: bool = False) -> None:
         if inner.control == "sumo":
             raise UserError(f"shield:{inner.name}: the shield needs an ego it controls (jerk or direct), "
                             f"not one SUMO drives")
         self.inner = inner
         self.control = inner.control
         self.leader_decel_mps2 = leader_decel_mps2
+        self.ahead_only = ahead_only
         at = "" if leader_decel_mps2 is None else f"@{leader_decel_mps2:g}"
-        self.name = f"shield{at}:{inner.name}"
+        self.name = f"shield{'-ahead' if ahead_only else ''}{at}:{inner.name}"
         self._filter = None
 
     def reset(self, seed: int) -> None:
@@ -315,8 +319,11 @@ class ShieldPolicy:
         if self._filter is None or self._filter.shield.road is not env.road:
             from densesumo.safety import ShieldConfig
 
-            cfg = ShieldConfig() if self.leader_decel_mps2 is None else ShieldConfig(
-                leader_decel_mps2=self.leader_decel_mps2)
+            cfg = ShieldConfig()
+            if self.leader_decel_mps2 is not None:
+                cfg = replace(cfg, leader_decel_mps2=self.leader_decel_mps2)
+            if self.ahead_only:
+                cfg = replace(cfg, ahead_only=True, every_speed=False)
             self._filter = ShieldFilter.for_env(env, cfg)
         proposal = env.action_to_controls(np.asarray(self.inner.act(obs, env), dtype=np.float32))
         control, _ = self._filter(env.state, np.array(proposal), self.control)
@@ -340,6 +347,8 @@ def make_policy(spec: str) -> Policy:
     """A policy from its spec string (see the module docstring)."""
     if spec.startswith("shield:"):
         return ShieldPolicy(make_policy(spec[len("shield:"):]))
+    if spec.startswith("shield-ahead:"):
+        return ShieldPolicy(make_policy(spec[len("shield-ahead:"):]), ahead_only=True)
     if spec.startswith("shield@"):
         head, sep, inner = spec[len("shield@"):].partition(":")
         try:
@@ -362,5 +371,5 @@ def make_policy(spec: str) -> Policy:
     if spec in simple:
         return simple[spec]()
     raise UserError(f"unknown policy {spec!r}: use ppo:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, "
-                    "sgan-mpc[:cv|:perfect|:PATH], rule, rule:sumo, probe, random, scripted, brake, shield:SPEC or "
-                    "shield@D:SPEC")
+                    "sgan-mpc[:cv|:perfect|:PATH], rule, rule:sumo, probe, random, scripted, brake, shield:SPEC, "
+                    "shield@D:SPEC or shield-ahead:SPEC")
