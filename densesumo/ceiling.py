@@ -33,6 +33,9 @@ from densesumo.state import EgoState
 
 BRAKE_STEPS = 40
 """8 s: long enough for any ego to stop from the start's speeds (≤ 2 m/s)."""
+ROOM_MARGIN_M = 0.05
+"""Slack on :func:`merge_room`'s stretch: the argument holds while the course is in [0, π/2); a path that
+points a little to the right first (the start's headings reach −0.1 rad) can hold its bumper back by a few cm."""
 
 
 @dataclass
@@ -84,8 +87,8 @@ def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: 
     passes the end, there is room. Otherwise every path has a stretch, at least this path's from
     ``s_dead`` (its bumper passes the end) to ``s_merge`` (its centre reaches the target lane), on which no
     step may end (the env checks failures at a step's end); room remains only if one step can be longer
-    than that stretch (:func:`_longest_step`). Seeds neither way count as having room: a seed is called lost
-    only where it is."""
+    than that stretch (:func:`_longest_step`, with :data:`ROOM_MARGIN_M` of slack). Seeds neither way count
+    as having room: a seed is called lost only where it is."""
     j_min, j_max = cfg.jerk_mps3
     rate, lock = cfg.steer_rate_radps[1], cfg.steer_rad[1]
 
@@ -111,7 +114,7 @@ def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: 
             s_dead = at(_first(lambda t: dead(*at(t)[:3]), dt_s))[3]
         if merged(nxt.y):
             s_merge = at(_first(lambda t: merged(at(t)[1]), dt_s))[3]
-            return s_merge - s_dead < _longest_step(ego, cfg, s_dead, dt_s)
+            return s_merge - s_dead < _longest_step(ego, cfg, s_dead, dt_s) + ROOM_MARGIN_M
         travelled, s = travelled + _distance(s.v, nxt.a, dt_s), nxt
         if s.psi + math.atan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * math.tan(s.delta)) >= math.pi / 2:
             break  # beyond what the argument covers
