@@ -60,6 +60,10 @@ class Ceiling:
         return sorted({*self.collided, *self.no_room})
 
     @property
+    def no_room_share(self) -> float:
+        return self._of(self.no_room)
+
+    @property
     def lost_share(self) -> float:
         return self._of(self.lost)
 
@@ -69,7 +73,7 @@ class Ceiling:
     def to_dict(self) -> dict[str, Any]:
         return {"episodes": self.episodes, "collide": len(self.collided), "share": self.share,
                 "seeds": self.collided, "classes": self.classes, "no_room": self.no_room,
-                "no_room_share": self._of(self.no_room), "lost": self.lost, "lost_share": self.lost_share}
+                "no_room_share": self.no_room_share, "lost": self.lost, "lost_share": self.lost_share}
 
 
 def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: float, steps: int) -> bool:

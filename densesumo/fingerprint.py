@@ -205,7 +205,7 @@ def measure(experiment: str, episodes: int, drivers: str = "mixed", seed_base: i
         c = dense_start_ceiling([seed_base + i for i in range(ceiling_seeds)], k=k, **kwargs)
         res.update(ceiling=c.share, ceiling_ci95=list(wilson(len(c.collided), c.episodes)),
                    ceiling_seeds=c.episodes, ceiling_classes=c.classes, ceiling_lost=c.collided,
-                   no_room=c.to_dict()["no_room_share"], no_room_ci95=list(wilson(len(c.no_room), c.episodes)),
+                   no_room=c.no_room_share, no_room_ci95=list(wilson(len(c.no_room), c.episodes)),
                    no_room_seeds=c.no_room)
     return res
 

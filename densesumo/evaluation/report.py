@@ -230,7 +230,7 @@ def ceiling_cell(s: dict[str, Any]) -> str:
         return "–"
     if bound is None:  # a ceiling.json written before no_room existed
         return f"{100 * c:.1f}% (≤ {100 * (1 - c):.1f}% winnable)"
-    return f"{100 * c:.1f}% + no room {100 * room:.1f}% (≤ {100 * bound:.1f}% winnable)"
+    return f"{100 * c:.1f}% + no room {100 * room:.1f}% ({100 * bound:.1f}% winnable)"
 
 
 def _pct(v: float | None, digits: int = 0) -> str:
