@@ -22,18 +22,23 @@ def nb(*cars, behind_for=None):
                       np.zeros(len(a)) if behind_for is None else np.asarray(behind_for, float))
 
 
-def test_a_stopped_leader_ahead_is_never_hit():
+def full_throttle_at_a_stopped_leader(shield: Shield) -> None:
+    """A "full throttle" policy behind ``shield``, 12 m behind a stopped car at 5 m/s: refused at once, and over
+    60 steps it never touches the car and stays on the road."""
     ego = EgoState(500.0, Y0, 0.0, 5.0, 0.0, 0.0)
     cars = nb((512.0, Y0, 0.0))
-    assert not SHIELD.admissible(ego, np.array([[3.5, 0.0]]), "direct", cars)[0]
-    # the shielded "full throttle" policy never touches the car and stays on the road
+    assert not shield.admissible(ego, np.array([[3.5, 0.0]]), "direct", cars)[0]
     for _ in range(60):
-        u, _ = SHIELD.filter(ego, np.array([3.5, 0.0]), "direct", cars)
+        u, _ = shield.filter(ego, np.array([3.5, 0.0]), "direct", cars)
         x, y, psi, v = propagate_batch(*(np.array([q]) for q in (ego.x, ego.y, ego.psi, ego.v, u[0], u[1])), 0.2,
-                                       SHIELD.ego)
+                                       shield.ego)
         ego = EgoState(float(x[0]), float(y[0]), float(psi[0]), float(v[0]), float(u[0]), float(u[1]))
         assert circle_distance(ego.x, ego.y, ego.psi, cars.x, cars.y, cars.psi)[0] > 0.0
         assert Y0 - 1.5 <= ego.y <= ROAD.lane_center_y[-1] + 1.5
+
+
+def test_a_stopped_leader_ahead_is_never_hit():
+    full_throttle_at_a_stopped_leader(SHIELD)
 
 
 def test_a_cut_in_just_ahead_of_a_fast_car_is_blocked():
@@ -318,15 +323,7 @@ AHEAD = Shield(ROAD, cfg=safety.ShieldConfig(ahead_only=True, every_speed=False)
 def test_the_ahead_only_shield_keeps_off_the_leaders_and_leaves_the_followers_alone():
     """``shield-ahead:`` still never hits a stopped leader, but a cut-in in front of a fast follower — which the
     full shield blocks — is not its concern, nor a slow car ahead that might swing across."""
-    ego = EgoState(500.0, Y0, 0.0, 5.0, 0.0, 0.0)
-    cars = nb((512.0, Y0, 0.0))
-    assert not AHEAD.admissible(ego, np.array([[3.5, 0.0]]), "direct", cars)[0]
-    for _ in range(60):
-        u, _ = AHEAD.filter(ego, np.array([3.5, 0.0]), "direct", cars)
-        x, y, psi, v = propagate_batch(*(np.array([q]) for q in (ego.x, ego.y, ego.psi, ego.v, u[0], u[1])), 0.2,
-                                       AHEAD.ego)
-        ego = EgoState(float(x[0]), float(y[0]), float(psi[0]), float(v[0]), float(u[0]), float(u[1]))
-        assert circle_distance(ego.x, ego.y, ego.psi, cars.x, cars.y, cars.psi)[0] > 0.0
+    full_throttle_at_a_stopped_leader(AHEAD)
     cut_in = EgoState(500.0, Y0 + 0.6, 0.3, 2.0, 0.0, 0.3)
     follower = nb((500.0 - 2.0 * np.cos(0.3) - 1.0 - 2.0, Y1, 5.0))
     assert not SHIELD.admissible(cut_in, np.array([[0.0, 0.4]]), "jerk", follower)[0]
