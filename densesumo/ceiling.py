@@ -108,16 +108,10 @@ def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: 
         nxt = step_jerk(s, j_min if s.delta < lock else j_max, rate, dt_s, cfg)
         if s_dead is None and merged(nxt.y):
             return True  # this path merges at a step's end, nothing passed
-
-        def at(t: float, s=s, nxt=nxt, travelled=travelled) -> tuple[float, float, float, float]:
-            """This step's path after ``t``: x, y, ψ and the distance travelled since the start."""
-            x, y, psi, _ = bicycle_arc(s.x, s.y, s.psi, s.v, nxt.a, nxt.delta, t, cfg.l_rear_m, cfg.l_front_m)
-            return x, y, psi, travelled + _distance(s.v, nxt.a, t)
-
-        if s_dead is None and dead(*at(dt_s)[:3]):
-            s_dead = at(_first(lambda t: dead(*at(t)[:3]), dt_s))[3]
+        if s_dead is None and dead(*_along(s, nxt, dt_s, cfg)):
+            s_dead = travelled + _crossing(s, nxt, dt_s, cfg, dead)
         if merged(nxt.y):
-            s_merge = at(_first(lambda t: merged(at(t)[1]), dt_s))[3]
+            s_merge = travelled + _crossing(s, nxt, dt_s, cfg, lambda x, y, psi: merged(y))
             return s_merge - s_dead < _longest_step(ego, cfg, s_dead, dt_s) + ROOM_MARGIN_M
         travelled, s = travelled + _distance(s.v, nxt.a, dt_s), nxt
         if s.psi + math.atan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * math.tan(s.delta)) >= math.pi / 2:
@@ -125,19 +119,24 @@ def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: 
     return True  # not known to be lost
 
 
+def _along(s: EgoState, nxt: EgoState, t: float, cfg: EgoConfig) -> tuple[float, float, float]:
+    """Where the step from ``s`` (with ``nxt``'s acceleration and steering) has the ego after ``t``: x, y, ψ."""
+    return bicycle_arc(s.x, s.y, s.psi, s.v, nxt.a, nxt.delta, t, cfg.l_rear_m, cfg.l_front_m)[:3]
+
+
 def _distance(v: float, a: float, t: float) -> float:
     """The distance a bicycle at speed ``v`` covers in ``t`` at acceleration ``a``, stopping rather than reversing."""
     return v * t + 0.5 * a * t * t if v + a * t >= 0.0 else (v * v / (-2.0 * a) if a < 0.0 else 0.0)
 
 
-def _first(hit, dt_s: float) -> float:
-    """The first time in (0, dt] at which ``hit`` holds, given that it holds at dt and, once it holds, goes on
-    holding (bisection to a nanosecond)."""
+def _crossing(s: EgoState, nxt: EgoState, dt_s: float, cfg: EgoConfig, hit) -> float:
+    """The distance into the step from ``s`` at which ``hit(x, y, ψ)`` first holds, given that it holds at the
+    step's end and, once it holds, goes on holding (bisection on the time to a nanosecond)."""
     lo, hi = 0.0, dt_s
     while hi - lo > 1e-9:
         mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if hit(mid) else (mid, hi)
-    return hi
+        lo, hi = (lo, mid) if hit(*_along(s, nxt, mid, cfg)) else (mid, hi)
+    return _distance(s.v, nxt.a, hi)
 
 
 def _longest_step(ego: EgoState, cfg: EgoConfig, distance_m: float, dt_s: float) -> float:
