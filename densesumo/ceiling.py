@@ -19,20 +19,24 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from densesumo.config import EgoConfig
 from densesumo.ego import step_jerk
-from densesumo.geometry import bicycle_arc
+from densesumo.episode import OFFROAD_M
+from densesumo.geometry import bicycle_arc, circle_layout
 from densesumo.rollout import SlotRollout
 from densesumo.state import EgoState
 
 BRAKE_STEPS = 40
 """8 s: long enough for any ego to stop from the start's speeds (≤ 2 m/s)."""
+QUEUE_SAMPLES = 8
+"""Points a step at which :func:`queue_clearance` measures (≤ 8 cm apart at the path's speeds): a minimum taken
+at fewer points is no smaller, so a seed is called boxed in only where the overlap is at least that deep."""
 ROOM_MARGIN_M = 0.05
 """Slack on :func:`merge_room`'s stretch: the argument holds while the course is in [0, π/2); a path that
 points a little to the right first (the start's headings reach −0.1 rad) can hold its bumper back by a few cm."""
@@ -93,19 +97,14 @@ def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: 
     step may end (the env checks failures at a step's end); room remains only if one step can be longer
     than that stretch (:func:`_longest_step`, with :data:`ROOM_MARGIN_M` of slack). Seeds neither way count
     as having room: a seed is called lost only where it is."""
-    j_min, j_max = cfg.jerk_mps3
-    rate, lock = cfg.steer_rate_radps[1], cfg.steer_rad[1]
-
     def merged(y: float) -> bool:
         return road.lane_of_y(y) == road.target_lane
 
     def dead(x: float, y: float, psi: float) -> bool:
         return not merged(y) and x + half_length_m * math.cos(psi) > road.deadend_x
 
-    s, travelled = ego, 0.0
     s_dead = None
-    for _ in range(steps):
-        nxt = step_jerk(s, j_min if s.delta < lock else j_max, rate, dt_s, cfg)
+    for s, nxt, travelled in turning_path(ego, cfg, dt_s, steps):
         if s_dead is None and merged(nxt.y):
             return True  # this path merges at a step's end, nothing passed
         if s_dead is None and dead(*_along(s, nxt, dt_s, cfg)):
@@ -113,10 +112,22 @@ def merge_room(ego: EgoState, road, cfg: EgoConfig, half_length_m: float, dt_s: 
         if merged(nxt.y):
             s_merge = travelled + _crossing(s, nxt, dt_s, cfg, lambda x, y, psi: merged(y))
             return s_merge - s_dead < _longest_step(ego, cfg, s_dead, dt_s) + ROOM_MARGIN_M
+    return True  # not known to be lost
+
+
+def turning_path(ego: EgoState, cfg: EgoConfig, dt_s: float, steps: int) -> Iterator[tuple[EgoState, EgoState, float]]:
+    """The steps of the path that turns the most by every distance travelled (:func:`merge_room`): each step's
+    start and end state and the distance covered before it; it stops after ``steps`` steps or once its course
+    reaches π/2 (beyond what the argument covers)."""
+    j_min, j_max = cfg.jerk_mps3
+    rate, lock = cfg.steer_rate_radps[1], cfg.steer_rad[1]
+    s, travelled = ego, 0.0
+    for _ in range(steps):
+        nxt = step_jerk(s, j_min if s.delta < lock else j_max, rate, dt_s, cfg)
+        yield s, nxt, travelled
         travelled, s = travelled + _distance(s.v, nxt.a, dt_s), nxt
         if s.psi + math.atan(cfg.l_rear_m / (cfg.l_front_m + cfg.l_rear_m) * math.tan(s.delta)) >= math.pi / 2:
-            break  # beyond what the argument covers
-    return True  # not known to be lost
+            return
 
 
 def _along(s: EgoState, nxt: EgoState, t: float, cfg: EgoConfig) -> tuple[float, float, float]:
@@ -145,6 +156,31 @@ def _longest_step(ego: EgoState, cfg: EgoConfig, distance_m: float, dt_s: float)
     so the jerk limit bounds nothing tighter), and the step adds at most a_max·dt²/2."""
     a_max = cfg.accel_mps2[1]
     return math.sqrt(ego.v ** 2 + 2.0 * a_max * distance_m) * dt_s + 0.5 * a_max * dt_s ** 2
+
+
+def queue_clearance(ego: EgoState, queue_x: np.ndarray, queue_y: np.ndarray, out: Callable[[float], bool],
+                    cfg: EgoConfig, length_m: float, width_m: float, dt_s: float, steps: int) -> float:
+    """The smallest clearance (m between the 3-circle outlines, negative where they overlap) between the
+    :func:`turning_path` from ``ego`` and cars standing at (``queue_x``, ``queue_y``) with heading 0, until the
+    path's centre is ``out`` (a test of its y), measured at :data:`QUEUE_SAMPLES` points a step; inf if there are
+    no cars. Against standing cars ahead that the ego must pass on their left, no path does better: at every
+    distance travelled every other one is no farther left and no less far along the road (:func:`merge_room`)."""
+    queue_x, queue_y = np.asarray(queue_x, dtype=np.float64), np.asarray(queue_y, dtype=np.float64)
+    if not len(queue_x):
+        return math.inf
+    radius, offset = circle_layout(length_m, width_m)
+    k = np.array([-offset, 0.0, offset])
+    qx, qy = (queue_x[:, None] + k).ravel(), np.repeat(queue_y, 3)
+    best = math.inf
+    for s, nxt, _ in turning_path(ego, cfg, dt_s, steps):
+        for t in np.linspace(0.0, dt_s, QUEUE_SAMPLES + 1)[1:]:
+            x, y, psi = _along(s, nxt, float(t), cfg)
+            if out(y):
+                return best
+            ex, ey = x + k * math.cos(psi), y + k * math.sin(psi)
+            d2 = (qx[:, None] - ex) ** 2 + (qy[:, None] - ey) ** 2
+            best = min(best, math.sqrt(float(d2.min())) - 2.0 * radius)
+    return best
 
 
 def env_merge_room(env) -> bool:
@@ -182,6 +218,108 @@ class BrakeDriver:
 
     def finish(self, slot: int, seed: int, info: dict, env) -> str | None:
         return info.get("collision_class") or "collision" if info.get("outcome") == "collision" else None
+
+
+@dataclass
+class Queue:
+    """The lane-0 cars that start ahead of the ego, in their order along the road (nearest first), over an
+    episode: how far along the road each gets, its rightmost and leftmost centre, and the widest bumper gap
+    that ever opens between two of them or between the front one and the lane end."""
+
+    far_x: np.ndarray
+    right_y: np.ndarray
+    left_y: np.ndarray
+    widest_gap_m: float = -math.inf
+
+    def watch(self, x: np.ndarray, y: np.ndarray, length_m: float, deadend_x: float) -> None:
+        """Take in where the cars are now (nan: not seen)."""
+        seen = ~np.isnan(x)
+        self.far_x[seen] = np.maximum(self.far_x[seen], x[seen])  # (nobody reverses: far_x is where each is)
+        self.right_y[seen] = np.minimum(self.right_y[seen], y[seen])
+        self.left_y[seen] = np.maximum(self.left_y[seen], y[seen])
+        ends = np.append(self.far_x, deadend_x + length_m / 2.0)
+        self.widest_gap_m = max(self.widest_gap_m, float((np.diff(ends) - length_m).max(initial=-math.inf)))
+
+
+class QueueDriver(BrakeDriver):
+    """Full braking for the whole episode, watching the lane-0 cars that start ahead of the ego (:class:`Queue`):
+    they queue at the lane end and keep their lane, and none of them ever sees the ego behind it, so where
+    they go does not depend on what the ego does."""
+
+    def __init__(self, k: int, brake_action: np.ndarray) -> None:
+        super().__init__(k, brake_action)
+        self._start: list[EgoState | None] = [None] * k
+        self._idx: list[np.ndarray] = [np.empty(0, dtype=np.int64)] * k
+        self._queue: list[Queue | None] = [None] * k
+
+    def start(self, slot: int, seed: int, obs, env) -> None:
+        super().start(slot, seed, obs, env)
+        f = env.state
+        ahead = np.flatnonzero((f.lane == 0) & (f.x > f.ego.x))
+        ahead = ahead[np.argsort(f.x[ahead])]
+        self._start[slot], self._idx[slot] = f.ego, f.idx[ahead].copy()
+        self._queue[slot] = Queue(f.x[ahead].copy(), f.y[ahead].copy(), f.y[ahead].copy())
+        self._watch(slot, env)
+
+    def _watch(self, slot: int, env) -> None:
+        f = env.state
+        at = {int(i): j for j, i in enumerate(f.idx)}
+        rows = np.array([at.get(int(i), -1) for i in self._idx[slot]], dtype=np.int64)
+        x = np.where(rows >= 0, f.x[rows], np.nan) if len(rows) else np.empty(0)
+        y = np.where(rows >= 0, f.y[rows], np.nan) if len(rows) else np.empty(0)
+        self._queue[slot].watch(x, y, env.world.model.vehicle_length_m, env.road.deadend_x)
+
+    def observe(self, slot: int, obs, reward: float, done: bool, info: dict, env) -> bool:
+        self._watch(slot, env)
+        return False  # the whole episode: the ego must get out within it
+
+    def finish(self, slot: int, seed: int, info: dict, env) -> float | None:
+        """:func:`queue_room` of the episode; None if it ended in a collision (the queue's run cut short)."""
+        if info.get("outcome") == "collision":
+            return None
+        model = env.world.model
+        return queue_room(self._start[slot], self._queue[slot], env.road, env.ego_cfg, model.vehicle_length_m,
+                          model.vehicle_width_m, model.dt_s, round(env.scenario.timeout_s / model.dt_s))
+
+
+def queue_room(ego: EgoState, queue: Queue, road, cfg: EgoConfig, length_m: float, width_m: float, dt_s: float,
+               steps: int) -> float:
+    """How much room the lane-0 cars ahead (``queue``) leave an ego starting in ``ego`` to get out from behind
+    them (docs/benchmark.md, "Boxed in"), each car standing at the farthest point along the road it reaches
+    and at its offset that leaves the most room — the most room they ever leave, all at once. The way out on
+    their left: the :func:`queue_clearance` of the path turning left, the cars at their rightmost offsets,
+    until the centre is in the target lane. The way past the nearest car on its right, open only if that
+    leaves the centre on the road and a gap as wide as the ego ever opens ahead in the queue (the ego has to
+    cross it to reach the target lane): the mirror image, the path turning right, the cars at their leftmost
+    offsets, until the centre is two circle radii right of the nearest one. The larger of the two; inf where
+    there is no car ahead."""
+    if not len(queue.far_x):
+        return math.inf
+    radius, _ = circle_layout(length_m, width_m)
+    args = (cfg, length_m, width_m, dt_s, steps)
+    left = queue_clearance(ego, queue.far_x, queue.right_y, lambda y: road.lane_of_y(y) == road.target_lane, *args)
+    beside = float(queue.left_y[0]) - 2.0 * radius  # the centre's y beside the nearest car, on its right
+    if beside < road.lane_center_y[0] - OFFROAD_M or queue.widest_gap_m < width_m:
+        return left
+    mirrored = replace(ego, y=-ego.y, psi=-ego.psi, delta=-ego.delta)
+    right = queue_clearance(mirrored, queue.far_x, -queue.left_y, lambda y: y >= -beside, *args)
+    return max(left, right)
+
+
+def boxed_in(seeds: Iterable[int], k: int = 16, **env_kwargs: Any) -> dict[int, float | None]:
+    """:func:`queue_room` of each of ``seeds`` in the scenario of ``env_kwargs`` (``DenseMergeEnv``'s arguments):
+    a seed is *boxed in* where it is below −:data:`ROOM_MARGIN_M`. None where braking ends in a collision (the
+    dense-start ceiling's seeds, mostly)."""
+    seeds = list(seeds)
+    k = max(1, min(k, len(seeds)))
+    with SlotRollout(k, **{**env_kwargs, "control": "jerk"}) as roll:
+        driver = QueueDriver(k, brake_action(roll.envs[0]))
+        return dict(roll.run(seeds, driver))
+
+
+def is_boxed(room: float | None) -> bool:
+    """Whether a :func:`queue_room` says the seed is boxed in."""
+    return room is not None and room < -ROOM_MARGIN_M
 
 
 def dense_start_ceiling(seeds: Iterable[int], k: int = 16, **env_kwargs: Any) -> Ceiling:

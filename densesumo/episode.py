@@ -31,6 +31,8 @@ from densesumo.config import ScenarioConfig
 from densesumo.fault import at_fault
 
 FAILURES = ("collision", "deadend", "offroad", "timeout")
+OFFROAD_M = 1.5
+"""How far beyond the outer lane centres the ego's centre may go before it is off the road."""
 SUCCESS_RULES = ("strict", "paper", "authors", "relaxed")
 STRICT_OFFSET_M = 0.5
 STRICT_HEADING_RAD = math.radians(10.0)
@@ -75,7 +77,7 @@ def road_failures(x: float, y: float, psi: float, lane: int, road, half_length_m
     outer lane centres (lane 1 is the outer lane past the lane end)."""
     deadend = lane == 0 and x + half_length_m * math.cos(psi) > road.deadend_x
     low = road.lane_center_y[0 if x <= road.deadend_x else 1]
-    offroad = (y < low - 1.5) or (y > road.lane_center_y[-1] + 1.5)
+    offroad = (y < low - OFFROAD_M) or (y > road.lane_center_y[-1] + OFFROAD_M)
     return deadend, bool(offroad)
 
 

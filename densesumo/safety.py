@@ -34,6 +34,7 @@ import numpy as np
 from densesumo import kernels
 from densesumo.config import EgoConfig
 from densesumo.ego import EgoState, propagate_batch
+from densesumo.episode import OFFROAD_M
 from densesumo.geometry import circle_layout, half_extent_y
 from densesumo.net import RoadGeometry
 from densesumo.state import Control
@@ -307,7 +308,7 @@ class Shield:
         # the road's edges, as the env's offroad rule has them (past the deadend lane 1 is the lowest)
         lane_y = self.road.lane_center_y
         low = np.where(ex <= self.road.deadend_x, lane_y[0], lane_y[1])
-        bad |= (ey < low - 1.5) | (ey > lane_y[-1] + 1.5)
+        bad |= (ey < low - OFFROAD_M) | (ey > lane_y[-1] + OFFROAD_M)
         return np.where(bad.any(axis=1), np.argmax(bad, axis=1), ex.shape[1])
 
     def _near(self, ego: EgoState, nb: Neighbours) -> Neighbours:

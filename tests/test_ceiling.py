@@ -1,13 +1,17 @@
-"""The second way a seed is lost: no room to merge (``densesumo.ceiling.merge_room``)."""
+"""The ways a seed is lost besides the dense start: no room to merge (``densesumo.ceiling.merge_room``) and boxed
+in by the lane-0 queue (``queue_room``)."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from densesumo.ceiling import dense_start_ceiling, env_merge_room, merge_room
+from densesumo.ceiling import Queue, boxed_in, dense_start_ceiling, env_merge_room, is_boxed, merge_room, queue_room
 from densesumo.config import EgoConfig
 from densesumo.ego import EgoState, step_jerk
 from densesumo.env import DenseMergeEnv
 from densesumo.episode import road_failures
+from densesumo.geometry import circle_distance
 from densesumo.net import load_geometry
 
 CFG = EgoConfig()
@@ -102,3 +106,92 @@ def test_the_ceiling_reports_the_seeds_without_room_and_the_env_agrees():
             assert env_merge_room(env) == (s not in c.no_room)
     finally:
         env.close()
+
+
+# --- the third: boxed in by the lane-0 queue (``densesumo.ceiling.queue_room``) --------------------------------
+
+LENGTH, WIDTH = 4.0, 1.8
+
+
+def queue_ahead(gap_m: float, offset_m: float = 0.0, ego_x: float = 500.0) -> Queue:
+    """One car standing in lane 0, ``gap_m`` between the ego's front bumper (at ``ego_x``) and its rear."""
+    x = np.array([ego_x + LENGTH + gap_m])
+    y = np.array([ROAD.lane_center_y[0] + offset_m])
+    q = Queue(x.copy(), y.copy(), y.copy())
+    q.watch(x, y, LENGTH, ROAD.deadend_x)
+    return q
+
+
+def ego_at(x: float = 500.0, v: float = 0.5, offset_m: float = 0.0) -> EgoState:
+    return EgoState(x, ROAD.lane_center_y[0] + offset_m, 0.0, v, 0.0, 0.0)
+
+
+def queue(s: EgoState, q: Queue) -> float:
+    return queue_room(s, q, ROAD, CFG, LENGTH, WIDTH, DT, STEPS)
+
+
+def escapes(s: EgoState, q: Queue, controls) -> bool:
+    """Whether the centre reaches the target lane with no step ending in contact with the standing cars."""
+    for jerk, rate in controls:
+        s = step_jerk(s, jerk, rate, DT, CFG)
+        if circle_distance(s.x, s.y, s.psi, q.far_x, q.right_y, np.zeros(len(q.far_x))).min() <= 0.0:
+            return False
+        if ROAD.lane_of_y(s.y) == ROAD.target_lane:
+            return True
+        if road_failures(s.x, s.y, s.psi, 0, ROAD, HALF)[1]:
+            return False
+    return False
+
+
+def test_an_ego_right_behind_a_standing_car_is_boxed_in_and_one_with_room_to_turn_out_is_not():
+    rooms = [queue(ego_at(), queue_ahead(g)) for g in (0.2, 0.6, 1.2, 2.5, 6.0)]
+    assert rooms == sorted(rooms)  # the wider the gap, the more room
+    assert is_boxed(rooms[0]) and not is_boxed(rooms[-1])
+    assert queue(ego_at(), queue_ahead(0.6, offset_m=-0.7)) > rooms[1]  # a car farther right leaves more room
+    assert queue(ego_at(), Queue(np.empty(0), np.empty(0), np.empty(0))) == np.inf
+    assert not is_boxed(None)  # braking collided: the ceiling's seed, not this one's
+
+
+def test_no_control_gets_out_where_the_queue_boxes_the_ego_in():
+    """Where the room is below the margin, thousands of random control sequences and the family of plans
+    that stop, turn the wheels and creep out all touch the standing car (the env checks at a step's end)."""
+    s, q = ego_at(v=0.8), queue_ahead(0.5)
+    assert is_boxed(queue(s, q))
+    rng = np.random.default_rng(1)
+    (j_lo, j_hi), (r_lo, r_hi) = CFG.jerk_mps3, CFG.steer_rate_radps
+    for _ in range(1500):
+        jerk = rng.uniform(j_lo, j_hi, 60)
+        rate = np.where(rng.random(60) < 0.7, r_hi, rng.uniform(r_lo, r_hi, 60))
+        assert not escapes(s, q, zip(jerk, rate, strict=True))
+    for brake_steps in range(0, 20):
+        for jerk in (j_lo, j_lo / 2, 0.5, j_hi):
+            plan = [(j_lo, r_hi)] * brake_steps + [(jerk, r_hi)] * (60 - brake_steps)
+            assert not escapes(s, q, plan)
+    wide = queue_ahead(3.0)
+    assert not is_boxed(queue(s, wide)) and escapes(s, wide, [(j_lo, r_hi)] * 8 + [(j_hi, r_hi)] * 52)
+
+
+def test_the_way_past_on_the_right_counts_only_with_a_gap_ahead_to_cross():
+    s = ego_at(offset_m=-0.6)
+    closed = queue_ahead(0.3, offset_m=0.75)  # a car far left; nothing ahead of it but the lane end, far off
+    assert closed.widest_gap_m > WIDTH
+    left_only = queue_room(s, replace(closed, widest_gap_m=WIDTH - 0.1), ROAD, CFG, LENGTH, WIDTH, DT, STEPS)
+    assert is_boxed(left_only) and not is_boxed(queue(s, closed))
+
+
+def test_the_queue_keeps_each_cars_farthest_point_its_extreme_offsets_and_the_widest_gap():
+    x, y = np.array([10.0, 16.0]), np.array([0.2, -0.1])
+    q = Queue(x.copy(), y.copy(), y.copy())
+    q.watch(x, y, LENGTH, 30.0)
+    q.watch(np.array([12.0, np.nan]), np.array([-0.3, np.nan]), LENGTH, 30.0)
+    assert q.far_x.tolist() == [12.0, 16.0] and q.right_y.tolist() == [-0.3, -0.1] and q.left_y.tolist() == [0.2, -0.1]
+    assert q.widest_gap_m == pytest.approx(30.0 + 2.0 - 16.0 - 4.0)  # the front car to the lane end (x = 30)
+
+
+def test_boxed_in_finds_the_seeds_no_policy_has_won():
+    """Two validation seeds of E1 mixed whose ego waits ~0.2 m behind a queued car (no policy here won either:
+    docs/results.md, "Boxed in") and two that policies win."""
+    rooms = boxed_in([1_800_000_208, 1_800_000_269, 1_800_000_000, 1_800_000_001], k=2, stop_and_go=0.0,
+                     drivers="mixed")
+    assert [is_boxed(rooms[s]) for s in (1_800_000_208, 1_800_000_269, 1_800_000_000, 1_800_000_001)] == \
+        [True, True, False, False]

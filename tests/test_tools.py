@@ -110,6 +110,8 @@ def test_the_bound_tool_writes_every_cell_of_an_experiment_and_keeps_an_existing
     cells = json.loads(out.read_text())["cells"]
     assert sorted(cells) == sorted(f"{e} {d}" for e in ("E1", "E2") for d in ("cooperative", "mixed", "aggressive"))
     assert all(c["episodes"] == 2 and set(c["lost"]) <= {2_000_000_000, 2_000_000_001} for c in cells.values())
+    assert all(c["reachable_share"] <= 1.0 - c["lost_share"] and set(c["boxed"]) <= {2_000_000_000, 2_000_000_001}
+               for c in cells.values())
     assert capsys.readouterr().out.count("\n| E") == 6
     before = out.read_bytes()
     with pytest.raises(SystemExit):
@@ -119,3 +121,27 @@ def test_the_bound_tool_writes_every_cell_of_an_experiment_and_keeps_an_existing
 
     keys = {bound.key(c) for c in heatmap()}
     assert len(keys) == 60 and "E2/mixed/N90/gap0.5/L3" in keys
+
+
+def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bound(tmp_path, capsys):
+    union = _tool("seed_union")
+    cell = "E1/mixed/N60/gap0.5/L3"
+    header = "policy,cell,seed,strict_success,paper_success,authors_success\n"
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    # seeds 1-6: 1 won by both, 2 by p only, 3 by q only; 4 ceiling, 5 boxed, 6 lost for no known reason
+    won = {"p": [1, 2], "q": [1, 3]}
+    for folder, policy in ((a, "p"), (b, "q")):
+        (folder / "episodes.csv").write_text(header + "".join(
+            f"{policy},{cell},{s},{s in won[policy]},False,False\n" for s in range(1, 7)))
+    (b / "episodes.csv").write_text((b / "episodes.csv").read_text() + "q,E2/mixed/N60/gap0.5/L3,1,True,True,True\n")
+    bound = tmp_path / "bound.json"
+    bound.write_text(json.dumps({"cells": {"E1 mixed": {"seeds": [4], "no_room": [], "boxed": [5]},
+                                           "E2 mixed": {"seeds": [], "no_room": [], "boxed": []}}}))
+    assert union.main([str(a), str(b), "--bound", str(bound)]) == 0
+    out = capsys.readouterr().out
+    assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 |" in out
+    assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % | 0 | 0 | 0 | 0 |" in out  # one policy played it
+
+    with pytest.raises(SystemExit, match="not found"):
+        union.main([str(tmp_path / "missing")])

@@ -29,11 +29,19 @@ from densesumo.evaluation.experiments import EXPERIMENTS
 
 
 def bound(cell, seeds: list[int]) -> dict:
-    """The dense-start ceiling of ``seeds`` in ``cell`` (an evaluation ``Cell``; ``densesumo.ceiling``)."""
-    from densesumo.ceiling import dense_start_ceiling
+    """The dense-start ceiling of ``seeds`` in ``cell`` (an evaluation ``Cell``; ``densesumo.ceiling``), the
+    seeds boxed in by the lane-0 queue (``densesumo.ceiling.boxed_in``) and the share outside all three."""
+    from densesumo.ceiling import boxed_in, dense_start_ceiling, is_boxed
 
     kw = {k: v for k, v in cell.env_kwargs().items() if k != "end_rule"}
-    return dense_start_ceiling(seeds, **kw).to_dict()
+    out = dense_start_ceiling(seeds, **kw).to_dict()
+    rooms = boxed_in(seeds, **kw)
+    boxed = sorted(s for s, room in rooms.items() if is_boxed(room))
+    out["boxed"] = boxed
+    out["boxed_room_m"] = [round(rooms[s], 3) for s in boxed]
+    out["boxed_share"] = len(boxed) / len(seeds)
+    out["reachable_share"] = 1.0 - len(set(out["lost"]) | set(boxed)) / len(seeds)
+    return out
 
 
 def key(cell) -> str:
@@ -82,11 +90,12 @@ def main(argv: list[str] | None = None) -> int:
     seeds = eval_seeds(args.episodes)
     out = {}
     print("| cell | episodes | full braking from step 0 still collides | classes | no room to merge | "
-          "winnable at most |\n|---|---|---|---|---|---|")
+          "winnable at most | boxed in by the lane-0 queue | reachable at most |\n|---|---|---|---|---|---|---|---|")
     for cell in EXPERIMENTS[args.experiment]():
         r = out[key(cell)] = bound(cell, seeds)
         print(f"| {key(cell)} | {r['episodes']} | {r['collide']} ({100 * r['share']:.1f} %) | {r['classes']} | "
-              f"{len(r['no_room'])} ({100 * r['no_room_share']:.1f} %) | {100 * (1 - r['lost_share']):.1f} % |",
+              f"{len(r['no_room'])} ({100 * r['no_room_share']:.1f} %) | {100 * (1 - r['lost_share']):.1f} % | "
+              f"{len(r['boxed'])} ({100 * r['boxed_share']:.1f} %) | {100 * r['reachable_share']:.1f} % |",
               flush=True)
     if args.json:
         args.json.write_text(json.dumps({"command": " ".join(["python", "tools/dense_start_bound.py", *sys.argv[1:]]),

@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""What every policy of some evaluation folders wins together: per cell, the seeds at least one of them wins.
+
+    python tools/seed_union.py results/paper-tables results/paper-tables-shield-ahead \\
+        --bound results/success-bound.json
+
+For each cell of the folders' ``episodes.csv``: the policies that played it and the seeds all of them
+played, the share of those won (by ``--rule``, strict by default) by the best policy alone and by at least
+one of them (an oracle that picks the policy per seed: what no ensemble of these policies can beat), and,
+with ``--bound`` (the JSON of ``tools/dense_start_bound.py`` for the same seeds), how the seeds none of them
+wins split: the dense-start ceiling (full braking still collides), no room to merge, boxed in by the lane-0
+queue, and the rest — seeds nothing shows to be lost that every policy still loses. The same policy in two
+folders (a shield before and after a change) counts as two.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+RULES = {"strict": "strict_success", "paper": "paper_success", "authors": "authors_success"}
+
+
+def read(folders: list[Path]) -> dict[str, dict[str, dict[int, dict[str, str]]]]:
+    """cell → "policy (folder)" → seed → its row, over every folder's episodes.csv (the same policy in two
+    folders, e.g. a shield before and after a change, is two entries)."""
+    out: dict[str, dict[str, dict[int, dict[str, str]]]] = defaultdict(lambda: defaultdict(dict))
+    for folder in folders:
+        path = folder / "episodes.csv"
+        if not path.is_file():
+            raise SystemExit(f"{path}: not found (a densesumo evaluate folder has one)")
+        with path.open(newline="") as f:
+            for row in csv.DictReader(f):
+                out[row["cell"]][f"{row['policy']} ({folder.name})"][int(row["seed"])] = row
+    return out
+
+
+def bound_of(bound: dict, cell: str) -> dict | None:
+    """The bound JSON's entry for ``cell`` (an id such as E1/mixed/N60/gap0.5/L3): keyed "E1 mixed" for the
+    tables' cells, by the id otherwise."""
+    cells = bound["cells"]
+    return cells.get(cell) or cells.get(" ".join(cell.split("/")[:2]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("folders", type=Path, nargs="+")
+    p.add_argument("--rule", choices=sorted(RULES), default="strict")
+    p.add_argument("--bound", type=Path, help="the JSON of tools/dense_start_bound.py for these seeds")
+    a = p.parse_args(argv)
+    bound = json.loads(a.bound.read_text()) if a.bound else None
+    if a.bound and "cells" not in bound:
+        raise SystemExit(f"{a.bound}: not a JSON of tools/dense_start_bound.py (no 'cells')")
+    column = RULES[a.rule]
+    head = f"| cell | policies | seeds | best policy alone | won by at least one ({a.rule}) |"
+    if bound:
+        head += " won by none: the ceiling | no room | boxed in | the rest |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for cell, by_policy in sorted(read(a.folders).items()):
+        seeds = set.intersection(*(set(s) for s in by_policy.values()))
+        if not seeds:
+            continue
+        won = {s for s in seeds if any(rows[s][column] == "True" for rows in by_policy.values())}
+        best = max(sum(rows[s][column] == "True" for s in seeds) for rows in by_policy.values())
+        line = (f"| {cell} | {len(by_policy)} | {len(seeds)} | {100 * best / len(seeds):.1f} % | "
+                f"{100 * len(won) / len(seeds):.1f} % |")
+        if bound:
+            b = bound_of(bound, cell)
+            if b is None:
+                raise SystemExit(f"{a.bound}: no cell {cell}")
+            lost = seeds - won
+            parts = [set(b["seeds"]), set(b["no_room"]), set(b.get("boxed", []))]
+            named = set().union(*parts)
+            line += "".join(f" {len(lost & part)} |" for part in parts) + f" {len(lost - named)} |"
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
