@@ -195,3 +195,29 @@ def test_boxed_in_finds_the_seeds_no_policy_has_won():
                      drivers="mixed")
     assert [is_boxed(rooms[s]) for s in (1_800_000_208, 1_800_000_269, 1_800_000_000, 1_800_000_001)] == \
         [True, True, False, False]
+
+
+def creep_out(env, seed: int, brake_steps: int, jerk: float, rate: float) -> bool:
+    """Brake while turning the wheels for ``brake_steps`` steps, then creep out at ``jerk``: whether the centre
+    reaches the target lane before the episode ends (a collision, mostly)."""
+    env.reset(seed=seed)
+    for t in range(200):
+        _, _, term, trunc, _ = env.step(env.controls_to_action((-4.0 if t < brake_steps else jerk, rate)))
+        if env.state.ego_lane == env.road.target_lane and not term:
+            return True
+        if term or trunc:
+            return False
+    return False
+
+
+def test_in_the_env_no_plan_that_turns_out_and_creeps_escapes_a_boxed_seed():
+    """The seeds of the test above in the env itself, its traffic and all: plans that stop, turn the wheels and
+    creep out get out from behind the queue of a seed with room (1800000270: 0.41 m) but of no boxed one."""
+    env = DenseMergeEnv(stop_and_go=0.0, drivers="mixed", control="jerk")
+    plans = [(b, j, r) for b in (0, 3, 6, 9, 12, 15) for j in (0.5, 2.0) for r in (0.4, 0.2)]
+    try:
+        assert any(creep_out(env, 1_800_000_270, *plan) for plan in plans)
+        for seed in (1_800_000_208, 1_800_000_269):
+            assert not any(creep_out(env, seed, *plan) for plan in plans)
+    finally:
+        env.close()

@@ -140,8 +140,8 @@ def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bo
                                            "E2 mixed": {"seeds": [], "no_room": [], "boxed": []}}}))
     assert union.main([str(a), str(b), "--bound", str(bound)]) == 0
     out = capsys.readouterr().out
-    assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 |" in out
-    assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % | 0 | 0 | 0 | 0 |" in out  # one policy played it
+    assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 | 4 | 50.0 % | 75.0 % |" in out
+    assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % | 0 | 0 | 0 | 0 | 1 | 100.0 % | 100.0 % |" in out
 
     with pytest.raises(SystemExit, match="not found"):
         union.main([str(tmp_path / "missing")])

@@ -9,7 +9,8 @@ played, the share of those won (by ``--rule``, strict by default) by the best po
 one of them (an oracle that picks the policy per seed: what no ensemble of these policies can beat), and,
 with ``--bound`` (the JSON of ``tools/dense_start_bound.py`` for the same seeds), how the seeds none of them
 wins split: the dense-start ceiling (full braking still collides), no room to merge, boxed in by the lane-0
-queue, and the rest — seeds nothing shows to be lost that every policy still loses. The same policy in two
+queue, and the rest — seeds nothing shows to be lost that every policy still loses; and the share of the
+*reachable* seeds (outside all three) that the best policy and at least one of them win. The same policy in two
 folders (a shield before and after a change) counts as two.
 """
 
@@ -57,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     column = RULES[a.rule]
     head = f"| cell | policies | seeds | best policy alone | won by at least one ({a.rule}) |"
     if bound:
-        head += " won by none: the ceiling | no room | boxed in | the rest |"
+        head += (" won by none: the ceiling | no room | boxed in | the rest | reachable seeds | of them: won by the "
+                 "best policy | by at least one |")
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     for cell, by_policy in sorted(read(a.folders).items()):
@@ -76,6 +78,10 @@ def main(argv: list[str] | None = None) -> int:
             parts = [set(b["seeds"]), set(b["no_room"]), set(b.get("boxed", []))]
             named = set().union(*parts)
             line += "".join(f" {len(lost & part)} |" for part in parts) + f" {len(lost - named)} |"
+            reach = seeds - named
+            best_reach = max(sum(rows[s][column] == "True" for s in reach) for rows in by_policy.values())
+            line += (f" {len(reach)} | {100 * best_reach / len(reach):.1f} % | "
+                     f"{100 * len(won & reach) / len(reach):.1f} % |") if reach else " 0 | – | – |"
         print(line)
     return 0
 
