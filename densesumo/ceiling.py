@@ -13,6 +13,10 @@ the authors' traffic (docs/benchmark.md § "Difficulty fingerprint"). The seeds 
 A seed is lost for certain when the ego starts too close to the lane end to merge at all (:func:`merge_room`):
 even on an empty road no control puts its centre into the target lane before its front bumper passes the
 end. The ceiling reports those seeds too (``no_room``); ``lost`` is the union of the two.
+
+A third bound is measured rather than proven (:func:`boxed_in`): the lane-0 cars ahead of the ego queue at the
+lane end, and an ego that starts right behind one of them cannot turn out before it touches it, even with the
+queue leaving it the most room it ever does (docs/benchmark.md, "Boxed in").
 """
 
 from __future__ import annotations
@@ -35,8 +39,8 @@ from densesumo.state import EgoState
 BRAKE_STEPS = 40
 """8 s: long enough for any ego to stop from the start's speeds (≤ 2 m/s)."""
 QUEUE_SAMPLES = 8
-"""Points a step at which :func:`queue_clearance` measures (≤ 8 cm apart at the path's speeds): a minimum taken
-at fewer points is no smaller, so a seed is called boxed in only where the overlap is at least that deep."""
+"""Points a step at which :func:`queue_clearance` measures (≤ 8 cm apart at the path's speeds): the smallest
+clearance over them is no smaller than the path's own, so the sampling errs towards room."""
 ROOM_MARGIN_M = 0.05
 """Slack on :func:`merge_room`'s stretch: the argument holds while the course is in [0, π/2); a path that
 points a little to the right first (the start's headings reach −0.1 rad) can hold its bumper back by a few cm."""
@@ -265,8 +269,9 @@ class QueueDriver(BrakeDriver):
         f = env.state
         at = {int(i): j for j, i in enumerate(f.idx)}
         rows = np.array([at.get(int(i), -1) for i in self._idx[slot]], dtype=np.int64)
-        x = np.where(rows >= 0, f.x[rows], np.nan) if len(rows) else np.empty(0)
-        y = np.where(rows >= 0, f.y[rows], np.nan) if len(rows) else np.empty(0)
+        seen = rows >= 0
+        x, y = np.full(len(rows), np.nan), np.full(len(rows), np.nan)
+        x[seen], y[seen] = f.x[rows[seen]], f.y[rows[seen]]
         self._queue[slot].watch(x, y, env.world.model.vehicle_length_m, env.road.deadend_x)
 
     def observe(self, slot: int, obs, reward: float, done: bool, info: dict, env) -> bool:
