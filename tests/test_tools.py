@@ -145,3 +145,25 @@ def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bo
 
     with pytest.raises(SystemExit, match="not found"):
         union.main([str(tmp_path / "missing")])
+
+
+def test_the_headline_table_adds_the_bounds_rows_and_refuses_a_bound_without_the_boxed_seeds(tmp_path, capsys):
+    headline = _tool("headline_table")
+    cells = {f"{e} {d}": dict(boxed_share=0.018, reachable_share=0.906) for e in ("E1", "E2")
+             for d in ("cooperative", "mixed", "aggressive")}
+    summary = {"ppo:x": {f"{e}/{d}/N60/gap0.5/L3": dict(
+        experiment=e, drivers=d, n_vehicles=60, gap_min_m=0.5, n=500, success_rate=0.8, paper_success_rate=0.8,
+        authors_success_rate=0.8, dense_start_ceiling=0.05) for e in ("E1", "E2")
+        for d in ("cooperative", "mixed", "aggressive")}}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    bound = tmp_path / "bound.json"
+    bound.write_text(json.dumps({"cells": cells}))
+    assert headline.main([str(tmp_path), "--bound", str(bound)]) == 0
+    out = capsys.readouterr().out
+    assert "| reachable at most: outside all three | " + " | ".join(["90.6 %"] * 6) + " |" in out
+    assert "| boxed in by the lane-0 queue" in out
+    del cells["E2 mixed"]["boxed_share"]
+    bound.write_text(json.dumps({"cells": cells}))
+    with pytest.raises(SystemExit):
+        headline.main([str(tmp_path), "--bound", str(bound)])
+    assert "with the boxed-in seeds" in capsys.readouterr().err

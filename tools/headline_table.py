@@ -2,9 +2,11 @@
 """The headline table of a ``densesumo evaluate`` folder: success per policy and paper-tables cell, strict
 (paper rule · authors' scoring), the paper's numbers beside, and the seeds' dense-start ceiling.
 
-    python tools/headline_table.py results/paper-tables [--policy SPEC ...]
+    python tools/headline_table.py results/paper-tables [--policy SPEC ...] [--bound results/success-bound.json]
 
-Prints markdown (what the README and docs/results.md show, from the folder's ``summary.json``).
+Prints markdown (what the README and docs/results.md show, from the folder's ``summary.json``); ``--bound``
+(the JSON of ``tools/dense_start_bound.py`` for the same seeds) adds the seeds boxed in by the lane-0 queue and
+the share outside all three bounds.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from densesumo.experiments import DRIVERS, EXPERIMENTS
 SHORT = {"cooperative": "coop.", "mixed": "mixed", "aggressive": "aggr."}
 
 
-def table(summary: dict, policies: list[str]) -> str:
+def table(summary: dict, policies: list[str], bound: dict | None = None) -> str:
     cols = [(e, d) for e in EXPERIMENTS for d in DRIVERS]
     lines = ["| policy | " + " | ".join(f"{e} {SHORT[d]}" for e, d in cols) + " |", "|---|" + "---|" * len(cols)]
 
@@ -56,6 +58,15 @@ def table(summary: dict, policies: list[str]) -> str:
         lines.append("| no room to merge (too close to the lane end) | " + " | ".join(share("no_room_share")) + " |")
         lines.append("| winnable: outside both (a policy wins no more, but for a few ceiling seeds) | "
                      + " | ".join(share("success_bound")) + " |")
+    if bound is not None:
+        missing = [f"{e} {d}" for e, d in cols if f"{e} {d}" not in bound["cells"]]
+        if missing:
+            raise ValueError(f"the bound has no cell {', '.join(missing)}")
+        of = [bound["cells"][f"{e} {d}"] for e, d in cols]
+        lines.append("| boxed in by the lane-0 queue (measured, not proven: docs/benchmark.md) | "
+                     + " | ".join(f"{100 * c['boxed_share']:.1f} %" for c in of) + " |")
+        lines.append("| reachable at most: outside all three | "
+                     + " | ".join(f"{100 * c['reachable_share']:.1f} %" for c in of) + " |")
     n = {s["n"] for p in policies for s in summary.get(p, {}).values()}
     lines.append("")
     lines.append(f"Success in % over {', '.join(map(str, sorted(n)))} evaluation seeds per cell: **strict** "
@@ -67,12 +78,23 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, help="a densesumo evaluate --out folder")
     p.add_argument("--policy", nargs="+", help="policies to show, in order (default: every one in the folder)")
+    p.add_argument("--bound", type=Path, help="the JSON of tools/dense_start_bound.py for the same seeds")
     args = p.parse_args(argv)
     path = args.folder / "summary.json"
     if not path.is_file():
         p.error(f"{path}: not found; run densesumo evaluate into {args.folder} first")
     summary = json.loads(path.read_text())
-    print(table(summary, args.policy or list(summary)))
+    bound = None
+    if args.bound:
+        if not args.bound.is_file():
+            p.error(f"--bound {args.bound}: not found (python tools/dense_start_bound.py --json writes it)")
+        bound = json.loads(args.bound.read_text())
+        if "cells" not in bound or any({"boxed_share", "reachable_share"} - set(c) for c in bound["cells"].values()):
+            p.error(f"--bound {args.bound}: not a JSON of tools/dense_start_bound.py with the boxed-in seeds")
+    try:
+        print(table(summary, args.policy or list(summary), bound))
+    except ValueError as e:
+        p.error(f"--bound {args.bound}: {e}")
     return 0
 
 
