@@ -145,6 +145,9 @@ def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bo
 
     with pytest.raises(SystemExit, match="not found"):
         union.main([str(tmp_path / "missing")])
+    with pytest.raises(SystemExit):
+        union.main([str(a), "--bound", str(tmp_path / "missing.json")])
+    assert "not found" in capsys.readouterr().err
 
 
 def test_the_headline_table_adds_the_bounds_rows_and_refuses_a_bound_without_the_boxed_seeds(tmp_path, capsys):

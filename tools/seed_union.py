@@ -52,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rule", choices=sorted(RULES), default="strict")
     p.add_argument("--bound", type=Path, help="the JSON of tools/dense_start_bound.py for these seeds")
     a = p.parse_args(argv)
+    if a.bound and not a.bound.is_file():
+        p.error(f"--bound {a.bound}: not found (python tools/dense_start_bound.py --json writes it)")
     bound = json.loads(a.bound.read_text()) if a.bound else None
     if a.bound and "cells" not in bound:
         raise SystemExit(f"{a.bound}: not a JSON of tools/dense_start_bound.py (no 'cells')")
