@@ -314,7 +314,10 @@ def queue_room(ego: EgoState, queue: Queue, road, cfg: EgoConfig, length_m: floa
 def boxed_in(seeds: Iterable[int], k: int = 16, **env_kwargs: Any) -> dict[int, float | None]:
     """:func:`queue_room` of each of ``seeds`` in the scenario of ``env_kwargs`` (``DenseMergeEnv``'s arguments):
     a seed is *boxed in* where it is below −:data:`ROOM_MARGIN_M`. None where braking ends in a collision (the
-    dense-start ceiling's seeds, mostly)."""
+    dense-start ceiling's seeds, mostly). Refused for ``ego_lane_changes=True``, where lane-0 cars may leave."""
+    if env_kwargs.get("ego_lane_changes"):
+        raise ValueError("boxed_in: with ego_lane_changes=True the lane-0 cars may leave their lane, and the bound "
+                         "assumes they keep it")
     seeds = list(seeds)
     k = max(1, min(k, len(seeds)))
     with SlotRollout(k, **{**env_kwargs, "control": "jerk"}) as roll:

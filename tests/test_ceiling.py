@@ -195,6 +195,8 @@ def test_boxed_in_finds_the_seeds_no_policy_has_won():
                      drivers="mixed")
     assert [is_boxed(rooms[s]) for s in (1_800_000_208, 1_800_000_269, 1_800_000_000, 1_800_000_001)] == \
         [True, True, False, False]
+    with pytest.raises(ValueError, match="keep it"):
+        boxed_in([1_800_000_208], ego_lane_changes=True)
 
 
 def creep_out(env, seed: int, brake_steps: int, jerk: float, rate: float) -> bool:
