@@ -223,3 +223,34 @@ def test_in_the_env_no_plan_that_turns_out_and_creeps_escapes_a_boxed_seed():
             assert not any(creep_out(env, seed, *plan) for plan in plans)
     finally:
         env.close()
+
+
+def test_the_lane0_queue_ahead_moves_the_same_whatever_the_ego_does():
+    """What the boxed-in bound rests on: the lane-0 cars ahead of the ego neither see it nor leave their lane,
+    so braking, creeping out at full lock and random driving leave their trajectories bit for bit the same."""
+    env = DenseMergeEnv(stop_and_go=0.0, drivers="mixed", control="jerk")
+    rng = np.random.default_rng(3)
+    plans = {"brake": [(-4.0, 0.0)] * 200, "creep": [(-4.0, 0.4)] * 8 + [(2.0, 0.4)] * 192,
+             "random": list(zip(rng.uniform(-4, 2, 200), rng.uniform(-0.4, 0.4, 200), strict=True))}
+    tracks = {}
+    try:
+        for name, plan in plans.items():
+            env.reset(seed=1_800_000_208)
+            f = env.state
+            ids = f.idx[(f.lane == 0) & (f.x > f.ego.x)]
+            track = []
+            for control in plan:
+                _, _, term, trunc, _ = env.step(env.controls_to_action(control))
+                f = env.state
+                at = {int(i): j for j, i in enumerate(f.idx)}
+                track.append([(f.x[at[int(i)]], f.y[at[int(i)]], f.lane[at[int(i)]]) for i in ids])
+                if term or trunc:
+                    break
+            tracks[name] = np.array(track)
+    finally:
+        env.close()
+    assert len(ids) > 0 and len(tracks["brake"]) == 200
+    for name in ("creep", "random"):
+        n = len(tracks[name])
+        assert n >= 5 and np.array_equal(tracks[name], tracks["brake"][:n]), name
+    assert (tracks["brake"][:, :, 2] == 0).all()  # they keep their lane
