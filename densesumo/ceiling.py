@@ -32,7 +32,7 @@ import numpy as np
 from densesumo.config import EgoConfig
 from densesumo.ego import step_jerk
 from densesumo.episode import OFFROAD_M
-from densesumo.geometry import bicycle_arc, circle_layout
+from densesumo.geometry import bicycle_arc, circle_gap, circle_layout
 from densesumo.rollout import SlotRollout
 from densesumo.state import EgoState
 
@@ -172,18 +172,14 @@ def queue_clearance(ego: EgoState, queue_x: np.ndarray, queue_y: np.ndarray, out
     queue_x, queue_y = np.asarray(queue_x, dtype=np.float64), np.asarray(queue_y, dtype=np.float64)
     if not len(queue_x):
         return math.inf
-    radius, offset = circle_layout(length_m, width_m)
-    k = np.array([-offset, 0.0, offset])
-    qx, qy = (queue_x[:, None] + k).ravel(), np.repeat(queue_y, 3)
+    standing = np.zeros(len(queue_x))
     best = math.inf
     for s, nxt, _ in turning_path(ego, cfg, dt_s, steps):
         for t in np.linspace(0.0, dt_s, QUEUE_SAMPLES + 1)[1:]:
             x, y, psi = _along(s, nxt, float(t), cfg)
             if out(y):
                 return best
-            ex, ey = x + k * math.cos(psi), y + k * math.sin(psi)
-            d2 = (qx[:, None] - ex) ** 2 + (qy[:, None] - ey) ** 2
-            best = min(best, math.sqrt(float(d2.min())) - 2.0 * radius)
+            best = min(best, float(circle_gap(x, y, psi, queue_x, queue_y, standing, length_m, width_m).min()))
     return best
 
 

@@ -22,7 +22,15 @@ def circle_distance(
     x0: float, y0: float, psi0: float, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
     length_m: float = 4.0, width_m: float = 1.8,
 ) -> np.ndarray:
-    """Distance from one car (centre x0, y0, heading psi0) to each of the cars (x, y, psi)."""
+    """Distance from one car (centre x0, y0, heading psi0) to each of the cars (x, y, psi); 0 where they touch."""
+    return np.maximum(circle_gap(x0, y0, psi0, x, y, psi, length_m, width_m), 0.0)
+
+
+def circle_gap(
+    x0: float, y0: float, psi0: float, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
+    length_m: float = 4.0, width_m: float = 1.8,
+) -> np.ndarray:
+    """:func:`circle_distance` without the floor at 0: negative by how deep the nearest circles overlap."""
     radius, offset = circle_layout(length_m, width_m)
     k = np.array([-offset, 0.0, offset])
     ex = x0 + k * math.cos(psi0)  # (3,)
@@ -32,7 +40,8 @@ def circle_distance(
 
 def _to_circles(ex: np.ndarray, ey: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray, k: np.ndarray,
                 radius: float) -> np.ndarray:
-    """Distance from the circles (ex, ey) — (1, 3) for one car, (n, 3) for one per car — to each car's."""
+    """Distance from the circles (ex, ey) — (1, 3) for one car, (n, 3) for one per car — to each car's, negative
+    where they overlap."""
     if psi.any():
         ox = x[:, None] + k[None, :] * np.cos(psi)[:, None]  # (n, 3)
         oy = y[:, None] + k[None, :] * np.sin(psi)[:, None]
@@ -42,7 +51,7 @@ def _to_circles(ex: np.ndarray, ey: np.ndarray, x: np.ndarray, y: np.ndarray, ps
     dx = ox[:, :, None] - ex[:, None, :]
     dy = oy[:, :, None] - ey[:, None, :]
     d2 = (dx * dx + dy * dy).reshape(len(x), 9).min(axis=1)
-    return np.maximum(np.sqrt(d2) - 2.0 * radius, 0.0)
+    return np.sqrt(d2) - 2.0 * radius
 
 
 def bicycle_arc(x: float, y: float, psi: float, v: float, a: float, delta: float, dt: float, l_rear_m: float,

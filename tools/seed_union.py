@@ -68,8 +68,9 @@ def main(argv: list[str] | None = None) -> int:
         seeds = set.intersection(*(set(s) for s in by_policy.values()))
         if not seeds:
             continue
-        won = {s for s in seeds if any(rows[s][column] == "True" for rows in by_policy.values())}
-        best = max(sum(rows[s][column] == "True" for s in seeds) for rows in by_policy.values())
+        wins = {policy: {s for s in seeds if rows[s][column] == "True"} for policy, rows in by_policy.items()}
+        won = set().union(*wins.values())
+        best = max(map(len, wins.values()))
         line = (f"| {cell} | {len(by_policy)} | {len(seeds)} | {100 * best / len(seeds):.1f} % | "
                 f"{100 * len(won) / len(seeds):.1f} % |")
         if bound:
@@ -81,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             named = set().union(*parts)
             line += "".join(f" {len(lost & part)} |" for part in parts) + f" {len(lost - named)} |"
             reach = seeds - named
-            best_reach = max(sum(rows[s][column] == "True" for s in reach) for rows in by_policy.values())
+            best_reach = max(len(w & reach) for w in wins.values())
             line += (f" {len(reach)} | {100 * best_reach / len(reach):.1f} % | "
                      f"{100 * len(won & reach) / len(reach):.1f} % |") if reach else " 0 | – | – |"
         print(line)
