@@ -151,6 +151,15 @@ def test_summary_and_torn_rows(tmp_path):
     c = summarize(got, {"E1/mixed/N60/gap0.5/L3": {"seeds": [2], "no_room": [2, 3]}})["p"]["E1/mixed/N60/gap0.5/L3"]
     assert c["dense_start_ceiling"] == 0.25 and c["no_room_share"] == 0.5 and c["success_bound"] == 0.5
     assert c["winnable_success_rate"] == 0.5  # seed 0 (strict) and seed 1 (not) are the winnable ones
+    assert c["boxed_share"] is None and c["reachable_share"] is None  # a file written before boxed existed
+    # seed 1 boxed in by the lane-0 queue: only seed 0 is reachable, and won
+    boxed = {"seeds": [2], "no_room": [2, 3], "boxed_measured": [0, 1, 2, 3], "boxed": [1]}
+    c = summarize(got, {"E1/mixed/N60/gap0.5/L3": boxed})["p"]["E1/mixed/N60/gap0.5/L3"]
+    assert c["boxed_share"] == 0.25 and c["reachable_share"] == 0.25 and c["reachable_success_rate"] == 1.0
+    assert c["success_bound"] == 0.5  # winnable does not change
+    # boxed measured on some of the seeds only: not said
+    part = summarize(got, {"E1/mixed/N60/gap0.5/L3": {**boxed, "boxed_measured": [0, 1]}})
+    assert part["p"]["E1/mixed/N60/gap0.5/L3"]["reachable_share"] is None
 
 
 def test_the_ceiling_of_a_folder_gains_the_seeds_without_room(tmp_path):
@@ -166,6 +175,20 @@ def test_the_ceiling_of_a_folder_gains_the_seeds_without_room(tmp_path):
     mtime = (tmp_path / "ceiling.json").stat().st_mtime_ns
     assert cell_ceilings(tmp_path, [cell], seeds[:2], slots=2)[cell.id] == got  # nothing new to measure
     assert (tmp_path / "ceiling.json").stat().st_mtime_ns == mtime
+
+
+def test_the_ceiling_of_a_folder_gains_the_boxed_in_seeds(tmp_path):
+    """A ``ceiling.json`` written before ``boxed`` existed gains the seeds boxed in by the lane-0 queue (two of
+    these three validation seeds: ``tests/test_ceiling.py``), its ceiling not measured again."""
+    from densesumo.evaluation.cli import cell_ceilings
+
+    cell = Cell("E1", "mixed", 60, 0.5)
+    seeds = [1_800_000_000, 1_800_000_208, 1_800_000_269]
+    old = {"measured": seeds, "seeds": [], "no_room": []}  # (none of them collides or lacks room)
+    (tmp_path / "ceiling.json").write_text(json.dumps({cell.id: old}))
+    got = cell_ceilings(tmp_path, [cell], seeds, slots=3)[cell.id]
+    assert got == {**old, "boxed_measured": seeds, "boxed": seeds[1:]}
+    assert json.loads((tmp_path / "ceiling.json").read_text())[cell.id] == got
 
 
 def test_an_older_file_is_widened_and_a_foreign_one_refused(tmp_path):

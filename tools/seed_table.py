@@ -11,7 +11,8 @@ folder's ``summary.json``: strict success % (bold) with the paper's rule in brac
 ``m1`` (time to merge, s, over strictly successful episodes), ``hard-brake`` (% of episodes), ``at-fault``
 (% of episodes with an ego-at-fault collision), ``at-fault-winnable`` (the same on the seeds outside the
 dense-start ceiling: where braking in time would have saved the ego; needs the folder's ceiling.json),
-``winnable`` (strict success on the seeds outside the ceiling and with room to merge, where a policy can win).
+``winnable`` (strict success on the seeds outside the ceiling and with room to merge, where a policy can win),
+``reachable`` (the same outside the seeds boxed in by the lane-0 queue too; needs a ceiling.json that has them).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ METRICS = {
     "at-fault": ("ego-at-fault collisions (%)", _pct("at_fault_collision_rate"), "{:.0f}"),
     "at-fault-winnable": ("ego-at-fault collisions on winnable seeds (%)", _pct("at_fault_winnable_rate"), "{:.1f}"),
     "winnable": ("strict success on the winnable seeds (%)", _pct("winnable_success_rate"), "{:.1f}"),
+    "reachable": ("strict success on the reachable seeds (%)", _pct("reachable_success_rate"), "{:.1f}"),
 }
 
 

@@ -216,25 +216,37 @@ def _run(args, cells, lock) -> int:
 def cell_ceilings(out: Path, cells: list[ex.Cell], seeds: list[int], slots: int) -> dict[str, dict]:
     """Each cell's dense-start ceiling on ``seeds`` (``densesumo.ceiling``), kept in ``ceiling.json`` of the
     folder: per cell, the seeds ``measured``, those lost to the dense start (``seeds``) and those with no room
-    to merge (``no_room``). Measured once per cell and seed, and again only for seeds it lacks (all of a cell's
-    seeds where a file written before ``no_room`` existed lacks that list)."""
-    from densesumo.ceiling import dense_start_ceiling
+    to merge (``no_room``); and, measured apart (``boxed_measured``), the seeds boxed in by the lane-0 queue
+    (``boxed``, :func:`~densesumo.ceiling.boxed_in`). Measured once per cell and seed, and again only for seeds
+    it lacks (all of a cell's seeds where a file written before ``no_room`` existed lacks that list; a file
+    written before ``boxed`` existed gains it)."""
+    from densesumo.ceiling import boxed_in, dense_start_ceiling, is_boxed
 
     path = out / "ceiling.json"
     known: dict[str, dict] = json.loads(path.read_text()) if path.exists() else {}
     changed = False
+    k = max(1, min(slots, 16))
     for c in cells:
         have = known.get(c.id, {"measured": [], "seeds": [], "no_room": []})
         if "no_room" not in have:
-            have = {"measured": [], "seeds": have["seeds"], "no_room": []}
+            have = {**have, "measured": [], "no_room": []}
+        kw = {key: v for key, v in c.env_kwargs().items() if key != "end_rule"}
         new = sorted(set(seeds) - set(have["measured"]))
         if new:
             print(f"dense-start ceiling of {c.id}: {len(new)} seeds", flush=True)
-            kw = {k: v for k, v in c.env_kwargs().items() if k != "end_rule"}
-            got = dense_start_ceiling(new, k=max(1, min(slots, 16)), **kw)
-            have = {"measured": sorted({*have["measured"], *new}), "seeds": sorted({*have["seeds"], *got.collided}),
+            got = dense_start_ceiling(new, k=k, **kw)
+            have = {**have, "measured": sorted({*have["measured"], *new}),
+                    "seeds": sorted({*have["seeds"], *got.collided}),
                     "no_room": sorted({*have["no_room"], *got.no_room})}
-            known[c.id], changed = have, True
+            changed = True
+        todo = sorted(set(seeds) - set(have.get("boxed_measured", [])))
+        if todo:
+            print(f"seeds boxed in by the lane-0 queue in {c.id}: {len(todo)} seeds", flush=True)
+            rooms = boxed_in(todo, k=k, **kw)
+            have = {**have, "boxed_measured": sorted({*have.get("boxed_measured", []), *todo}),
+                    "boxed": sorted({*have.get("boxed", []), *(s for s, room in rooms.items() if is_boxed(room))})}
+            changed = True
+        known[c.id] = have
     if changed:
         write_text(path, json.dumps(known) + "\n")
     return known

@@ -73,10 +73,12 @@ def _rule(rs: list[dict[str, str]], rule: str) -> dict[str, Any]:
 def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = None) -> dict[str, Any]:
     """Per (policy, cell): n, the four success rules with Wilson 95% intervals and their M1/M2, courtesy,
     failures, and the cell's dense-start ceiling on these seeds (``ceilings``: ``ceiling.json``'s cell id →
-    ``measured`` / ``seeds`` / ``no_room``): ``dense_start_ceiling`` (the share lost to the dense start),
-    ``no_room_share`` (no room to merge), ``success_bound`` (1 − the share of either: the most a policy wins on
-    these seeds, but for the few collided ones that steering while braking saves) and
-    ``winnable_success_rate`` (strict success on the other seeds alone).
+    ``measured`` / ``seeds`` / ``no_room`` / ``boxed_measured`` / ``boxed``): ``dense_start_ceiling`` (the
+    share lost to the dense start), ``no_room_share`` (no room to merge), ``success_bound`` (1 − the share of
+    either: the most a policy wins on these seeds, but for the few collided ones that steering while braking
+    saves) and ``winnable_success_rate`` (strict success on the other seeds alone); ``boxed_share`` (boxed in
+    by the lane-0 queue: a measured bound, docs/benchmark.md), ``reachable_share`` (outside all three) and
+    ``reachable_success_rate`` (strict success on those), None where the boxed seeds were not measured.
 
     ``success_rate`` is the strict rule (the headline); ``paper_success_rate`` the paper's;
     ``authors_success_rate`` the authors' scoring; ``relaxed_success_rate`` the SGAN+MPC authors' (episodes
@@ -95,7 +97,7 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
         decel = _mean_std([_f(r["max_yield_decel"]) for r in rs])
         yielders = _mean_std([_f(r["n_yielders"]) for r in rs])
         first = rs[0]
-        ceiling = at_fault_winnable = no_room = bound = on_winnable = None
+        ceiling = at_fault_winnable = no_room = bound = on_winnable = boxed = reachable = on_reachable = None
         if ceilings and cell in ceilings:
             lost = set(ceilings[cell]["seeds"])
             on_ceiling = [int(r["seed"]) in lost for r in rs]
@@ -103,11 +105,13 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             if "no_room" in ceilings[cell]:  # a ceiling.json written before no_room existed lacks it
                 cramped = set(ceilings[cell]["no_room"])
                 no_room = sum(int(r["seed"]) in cramped for r in rs) / n
-                either = lost | cramped
-                winnable = [r for r in rs if int(r["seed"]) not in either]
-                bound = len(winnable) / n
-                on_winnable = (sum(_true(r["strict_success"]) for r in winnable) / len(winnable)
-                               if winnable else None)
+                bound, on_winnable = _outside(rs, lost | cramped)
+                # the boxed-in seeds where they were measured for every seed here (an older file lacks them)
+                measured = set(ceilings[cell].get("boxed_measured", ()))
+                if all(int(r["seed"]) in measured for r in rs):
+                    queued = set(ceilings[cell]["boxed"])
+                    boxed = sum(int(r["seed"]) in queued for r in rs) / n
+                    reachable, on_reachable = _outside(rs, lost | cramped | queued)
             # the ego at fault where braking in time would have saved it: what a policy (or a shield) answers for
             at_fault_winnable = sum(_true(r["ego_at_fault"]) and not c for r, c in zip(rs, on_ceiling, strict=True)) / n
         out.setdefault(policy, {})[cell] = {
@@ -123,6 +127,9 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             "no_room_share": no_room,
             "success_bound": bound,
             "winnable_success_rate": on_winnable,
+            "boxed_share": boxed,
+            "reachable_share": reachable,
+            "reachable_success_rate": on_reachable,
             "time_to_success_s": {"mean": m1[0], "std": m1[1]},
             "time_to_merge_s": rules["strict"]["time_to_merge_s"],
             "min_distance_m": rules["strict"]["min_distance_m"],
@@ -158,6 +165,12 @@ def _rule_cell(r: dict[str, Any], headline: bool) -> str:
     m1, m2 = r["time_to_merge_s"], r["min_distance_m"]
     return (f"{f'**{rate}**' if headline else rate} [{100 * lo:.0f}–{100 * hi:.0f}] · "
             f"{_pm(m1['mean'], m1['std'])} s · {_pm(m2['mean'], m2['std'])} m")
+
+
+def _outside(rs: list[dict[str, str]], seeds: set[int]) -> tuple[float, float | None]:
+    """The share of the episodes ``rs`` whose seed is not in ``seeds``, and their strict success rate (None if none)."""
+    rest = [r for r in rs if int(r["seed"]) not in seeds]
+    return len(rest) / len(rs), (sum(_true(r["strict_success"]) for r in rest) / len(rest) if rest else None)
 
 
 def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
@@ -206,9 +219,10 @@ def tables_markdown(summary: dict[str, Any], policies: list[str]) -> str:
 
 
 def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
-    lines = ["| policy | cell | n | strict | paper | authors' | relaxed | ceiling | no room | hard brake | yielders | "
-             + " | ".join(FAILURES) + " | ego at fault | at fault on winnable seeds | shield interventions |",
-             "|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|---|"]
+    lines = ["| policy | cell | n | strict | paper | authors' | relaxed | ceiling | no room | boxed in | hard brake | "
+             "yielders | " + " | ".join(FAILURES)
+             + " | ego at fault | at fault on winnable seeds | shield interventions |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(FAILURES) + "---|---|---|"]
     for p in policies:
         for cell, s in summary.get(p, {}).items():
             fails = " | ".join(f"{100 * s['failures'][o]:.0f}%" for o in FAILURES)
@@ -216,7 +230,7 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
             lines.append(f"| {policy_label(p)} | {cell} | {s['n']} | {100 * s['success_rate']:.1f}% | "
                          f"{100 * s['paper_success_rate']:.1f}% | {100 * s['authors_success_rate']:.1f}% | "
                          f"{100 * s['relaxed_success_rate']:.1f}% | {_pct(s.get('dense_start_ceiling'))} | "
-                         f"{_pct(s.get('no_room_share'))} | "
+                         f"{_pct(s.get('no_room_share'))} | {_pct(s.get('boxed_share'), 1)} | "
                          f"{100 * s['hard_brake_rate']:.0f}% | {'–' if y is None else f'{y:.1f}'} | {fails} | "
                          f"{fault_cell(s)} | {_pct(s.get('at_fault_winnable_rate'), 1)} | "
                          f"{_pct(s['shield_intervention_rate'])} |")
@@ -224,13 +238,17 @@ def failure_markdown(summary: dict[str, Any], policies: list[str]) -> str:
 
 
 def ceiling_cell(s: dict[str, Any]) -> str:
-    """A cell's dense-start ceiling and no-room share, and the share of its seeds outside both."""
+    """A cell's dense-start ceiling and no-room share, the share of its seeds outside both (winnable), and the
+    boxed-in share and the share outside all three (reachable) where the folder has them."""
     c, room, bound = s.get("dense_start_ceiling"), s.get("no_room_share"), s.get("success_bound")
     if c is None:
         return "–"
     if bound is None:  # a ceiling.json written before no_room existed
         return f"{100 * c:.1f}% (≤ {100 * (1 - c):.1f}% winnable)"
-    return f"{100 * c:.1f}% + no room {100 * room:.1f}% ({100 * bound:.1f}% winnable)"
+    text = f"{100 * c:.1f}% + no room {100 * room:.1f}% ({100 * bound:.1f}% winnable)"
+    if s.get("reachable_share") is None:  # a ceiling.json written before boxed existed
+        return text
+    return text[:-1] + f"; boxed in {100 * s['boxed_share']:.1f}%: {100 * s['reachable_share']:.1f}% reachable)"
 
 
 def _pct(v: float | None, digits: int = 0) -> str:
