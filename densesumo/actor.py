@@ -2,7 +2,8 @@
 
 :class:`BetaActor` is the actor half of :class:`~densesumo.policies.BetaPolicy` (its grid extractor, its
 MLP and the Beta head) rebuilt from the weights alone, and it computes the deterministic action (the Beta
-mean mapped onto ``Box(-1, 1)``) in float64 before rounding to the float32 the env takes.
+mean mapped onto ``Box(-1, 1)``, docs/benchmark.md; or, with ``action="mode"``, the Beta mode (α − 1)/(α + β − 2),
+the authors' deterministic action) in float64 before rounding to the float32 the env takes.
 
 - **Nothing in a model file runs.** :func:`load_actor` reads only ``policy.pth`` of a stable-baselines3
   ``model.zip`` (or a bare state-dict ``.pt``) with ``torch.load(weights_only=True)``, which refuses any
@@ -33,11 +34,20 @@ class ModelFileError(ValueError):
     """A model file that is not a densesumo Beta policy's weights; the message says what is wrong."""
 
 
-class BetaActor(nn.Module):
-    """Grid extractor → ego vector concatenated → MLP → (α, β) = 1 + softplus(·) → mean, in float64."""
+ACTIONS = ("mean", "mode")
+"""The deterministic actions a :class:`BetaActor` takes: the Beta mean (the benchmark's) or its mode (the authors')."""
+MODE_EPS = 1e-9
+"""Where α + β − 2 is below this (α = β = 1 within rounding: a flat Beta, no mode) the mode action is the mean."""
 
-    def __init__(self, state: dict[str, th.Tensor]) -> None:
+
+class BetaActor(nn.Module):
+    """Grid extractor → ego vector concatenated → MLP → (α, β) = 1 + softplus(·) → mean (or mode), in float64."""
+
+    def __init__(self, state: dict[str, th.Tensor], action: str = "mean") -> None:
         super().__init__()
+        if action not in ACTIONS:
+            raise ValueError(f"action={action!r}: expected one of {', '.join(ACTIONS)}")
+        self.action = action
         g = "pi_features_extractor.grid_net."
         try:
             conv_w = state[g + "0.weight"]
@@ -69,7 +79,8 @@ class BetaActor(nn.Module):
         self.double().eval()
 
     @th.no_grad()
-    def forward(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
+    def concentrations(self, grid: th.Tensor, ego: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The Beta's (α, β) per action dimension for a batch of observations."""
         x = th.relu(self.conv(grid)).flatten(1)
         for layer in self.grid:
             x = th.relu(layer(x))
@@ -77,7 +88,16 @@ class BetaActor(nn.Module):
         for layer in self.mlp:
             x = th.relu(layer(x))
         alpha, beta = th.chunk(1.0 + nn.functional.softplus(self.head(x)), 2, dim=-1)
-        return 2.0 * alpha / (alpha + beta) - 1.0
+        return alpha, beta
+
+    @th.no_grad()
+    def forward(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
+        alpha, beta = self.concentrations(grid, ego)
+        mean = alpha / (alpha + beta)
+        if self.action == "mode":
+            flat = alpha + beta - 2.0
+            mean = th.where(flat > MODE_EPS, (alpha - 1.0) / flat.clamp(min=MODE_EPS), mean)
+        return 2.0 * mean - 1.0
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The deterministic action (float32) of one observation, or of a batch (a leading batch axis)."""
@@ -146,6 +166,7 @@ def load_state(path: str | Path) -> dict[str, th.Tensor]:
     return state
 
 
-def load_actor(path: str | Path) -> BetaActor:
-    """The deterministic actor of the Beta policy saved at ``path`` (see the module docstring)."""
-    return BetaActor(load_state(path))
+def load_actor(path: str | Path, action: str = "mean") -> BetaActor:
+    """The deterministic actor of the Beta policy saved at ``path``, taking the Beta's ``action`` (see the module
+    docstring)."""
+    return BetaActor(load_state(path), action)

@@ -177,3 +177,34 @@ def test_the_brake_policy_is_the_dense_start_ceilings_ego():
             assert not info.get("strict_success") and not info.get("paper_success")
     finally:
         env.close()
+
+
+def test_the_mode_actor_takes_the_beta_mode_as_the_authors_evaluation_did():
+    """``ppo-mode:`` acts on (α − 1)/(α + β − 2) mapped onto [−1, 1]; where the Beta is flat it falls back to the
+    mean (0); the mean actor is unchanged by it."""
+    from densesumo.actor import BetaActor, load_state
+    from densesumo.evaluation.policy import make_policy
+
+    state = load_state("models/paper-e1/model.zip")
+    mean, mode = BetaActor(state), BetaActor(state, "mode")
+    env = DenseMergeEnv(n_vehicles=30)
+    try:
+        obs, _ = env.reset(seed=1_800_000_003)
+        grid, ego = (th.from_numpy(np.asarray(obs[k], dtype=np.float64))[None] for k in ("grid", "ego"))
+        beta = th.distributions.Beta(*mean.concentrations(grid, ego))
+        want_mode = (2 * beta.mode - 1).numpy().astype(np.float32)[0]
+        want_mean = (2 * beta.mean - 1).numpy().astype(np.float32)[0]
+        assert np.allclose(mode.act(obs), want_mode, atol=1e-6) and np.allclose(mean.act(obs), want_mean, atol=1e-6)
+        assert not np.allclose(want_mode, want_mean)  # the two differ where the Beta is skewed
+        assert np.array_equal(make_policy("ppo:models/paper-e1/model.zip").act(obs, env), mean.act(obs))
+        p = make_policy("ppo-mode:models/paper-e1/model.zip")
+        assert p.name == "ppo-mode:models/paper-e1/model.zip" and np.array_equal(p.act(obs, env), mode.act(obs))
+    finally:
+        env.close()
+    flat = BetaActor(state, "mode")
+    with th.no_grad():  # a head that always says α = β = 1 (softplus(−40) ≈ 0): no mode, the mean
+        flat.head.weight.zero_()
+        flat.head.bias.fill_(-40.0)
+    assert np.array_equal(flat.act(obs), np.zeros(2, dtype=np.float32))
+    with pytest.raises(ValueError, match="action='median'"):
+        BetaActor(state, "median")

@@ -6,6 +6,8 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 ``road`` a model-based policy may read. :func:`make_policy` builds one from a spec string:
 
 - ``ppo:PATH`` — a trained stable-baselines3 PPO model (.zip), deterministic (the Beta mean);
+- ``ppo-mode:PATH`` — the same policy acting on the Beta mode (α − 1)/(α + β − 2), as the authors' evaluation
+  did (their ``deterministic=True``), where the benchmark takes the mean;
 - ``sb3:PATH`` — any stable-baselines3 PPO model.zip made elsewhere (SB3's ``PPO.load`` and
   ``predict(deterministic=True)``); loading it unpickles the objects in the zip's ``data`` entry, which can run
   code, so it is refused unless the command was given ``--trust-model-files`` (docs/training.md, "What a model
@@ -69,16 +71,16 @@ class PPOPolicy:
     shared = True
     """One instance may act for every slot (no per-episode state)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, action: str = "mean") -> None:
         from densesumo.actor import FrameHistory, ModelFileError, load_actor
 
         spec = Path(path)
         path = _model_path(spec)
         try:
-            self.actor = load_actor(path)
+            self.actor = load_actor(path, action)
         except ModelFileError as exc:
             raise UserError(f"PPO model {exc}; is it a densesumo PPO model.zip?") from None
-        self.name = f"ppo:{spec}"
+        self.name = f"ppo:{spec}" if action == "mean" else f"ppo-{action}:{spec}"
         self.frames = None
         if self.actor.history > 1:  # a policy of several frames keeps its episode's last ones: one per slot
             self.shared = False
@@ -360,6 +362,8 @@ def make_policy(spec: str) -> Policy:
         return ShieldPolicy(make_policy(inner), leader_decel_mps2=decel)
     if spec.startswith("ppo:"):
         return PPOPolicy(spec[4:])
+    if spec.startswith("ppo-mode:"):
+        return PPOPolicy(spec[len("ppo-mode:"):], action="mode")
     if spec.startswith("sb3:"):
         return SB3Policy(spec[4:])
     if spec.startswith(("mpc:", "mpc-paper:")):
@@ -370,6 +374,6 @@ def make_policy(spec: str) -> Policy:
               "scripted": ScriptedPolicy, "brake": BrakePolicy}
     if spec in simple:
         return simple[spec]()
-    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, "
+    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, ppo-mode:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, "
                     "sgan-mpc[:cv|:perfect|:PATH], rule, rule:sumo, probe, random, scripted, brake, shield:SPEC, "
                     "shield@D:SPEC or shield-ahead:SPEC")

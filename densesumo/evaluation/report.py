@@ -267,14 +267,15 @@ def policy_label(policy: str) -> str:
     """A column label: ``PPO (paper-e1)`` for ``models/paper-e1/model.zip``, ``PPO (v2/paper-e1)`` for
     ``models/v2/paper-e1/model.zip``, ``PPO (calibrated-e1-s1 @ 1600000)`` for a run's checkpoint
     ``runs/calibrated-e1-s1/checkpoints/model_1600000_steps.zip``."""
-    if policy.startswith("ppo:"):
-        path = Path(policy[4:])
-        if path.parent.name == "checkpoints":
-            steps = path.stem.removeprefix("model_").removesuffix("_steps")
-            return f"PPO ({path.parent.parent.name} @ {steps})"
-        if len(path.parts) > 3 and path.parts[0] == "models":  # models/v2/paper-e1/model.zip: a shelved one
-            return f"PPO ({'/'.join(path.parts[1:-1])})"
-        return f"PPO ({path.parent.name or path.stem})"
+    for prefix, name in (("ppo:", "PPO"), ("ppo-mode:", "PPO-mode")):
+        if policy.startswith(prefix):
+            path = Path(policy[len(prefix):])
+            if path.parent.name == "checkpoints":
+                steps = path.stem.removeprefix("model_").removesuffix("_steps")
+                return f"{name} ({path.parent.parent.name} @ {steps})"
+            if len(path.parts) > 3 and path.parts[0] == "models":  # models/v2/paper-e1/model.zip: a shelved one
+                return f"{name} ({'/'.join(path.parts[1:-1])})"
+            return f"{name} ({path.parent.name or path.stem})"
     return policy
 
 
