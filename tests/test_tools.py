@@ -170,3 +170,23 @@ def test_the_headline_table_adds_the_bounds_rows_and_refuses_a_bound_without_the
     with pytest.raises(SystemExit):
         headline.main([str(tmp_path), "--bound", str(bound)])
     assert "with the boxed-in seeds" in capsys.readouterr().err
+
+
+def test_the_headline_table_takes_the_boxed_seeds_from_a_folder_that_has_them(tmp_path, capsys):
+    headline = _tool("headline_table")
+    summary = {"ppo:x": {f"{e}/{d}/N60/gap0.5/L3": dict(
+        experiment=e, drivers=d, n_vehicles=60, gap_min_m=0.5, n=500, success_rate=0.8, paper_success_rate=0.8,
+        authors_success_rate=0.8, dense_start_ceiling=0.05, no_room_share=0.026, success_bound=0.924,
+        boxed_share=0.018, reachable_share=0.906) for e in ("E1", "E2")
+        for d in ("cooperative", "mixed", "aggressive")}}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    assert headline.main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| boxed in by the lane-0 queue (measured, not proven: docs/benchmark.md) | " + " | ".join(["1.8 %"] * 6) \
+        in out
+    assert "| reachable at most: outside all three | " + " | ".join(["90.6 %"] * 6) + " |" in out
+    for c in summary["ppo:x"].values():  # a folder from before the boxed seeds: no such rows
+        c["boxed_share"] = c["reachable_share"] = None
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    assert headline.main([str(tmp_path)]) == 0
+    assert "reachable" not in capsys.readouterr().out

@@ -4,9 +4,10 @@
 
     python tools/headline_table.py results/paper-tables [--policy SPEC ...] [--bound results/success-bound.json]
 
-Prints markdown (what the README and docs/results.md show, from the folder's ``summary.json``); ``--bound``
-(the JSON of ``tools/dense_start_bound.py`` for the same seeds) adds the seeds boxed in by the lane-0 queue and
-the share outside all three bounds.
+Prints markdown (what the README and docs/results.md show, from the folder's ``summary.json``), with the seeds
+boxed in by the lane-0 queue and the share outside all three bounds where the folder has them (its
+``ceiling.json``); ``--bound`` (the JSON of ``tools/dense_start_bound.py`` for the same seeds) gives them for a
+folder that lacks them.
 """
 
 from __future__ import annotations
@@ -67,6 +68,10 @@ def table(summary: dict, policies: list[str], bound: dict | None = None) -> str:
                      + " | ".join(f"{100 * c['boxed_share']:.1f} %" for c in of) + " |")
         lines.append("| reachable at most: outside all three | "
                      + " | ".join(f"{100 * c['reachable_share']:.1f} %" for c in of) + " |")
+    elif any(s is not None and s.get("reachable_share") is not None for s in firsts):  # the folder has them
+        lines.append("| boxed in by the lane-0 queue (measured, not proven: docs/benchmark.md) | "
+                     + " | ".join(share("boxed_share")) + " |")
+        lines.append("| reachable at most: outside all three | " + " | ".join(share("reachable_share")) + " |")
     n = {s["n"] for p in policies for s in summary.get(p, {}).values()}
     lines.append("")
     lines.append(f"Success in % over {', '.join(map(str, sorted(n)))} evaluation seeds per cell: **strict** "
