@@ -245,10 +245,10 @@ def ceiling_cell(s: dict[str, Any]) -> str:
         return "–"
     if bound is None:  # a ceiling.json written before no_room existed
         return f"{100 * c:.1f}% (≤ {100 * (1 - c):.1f}% winnable)"
-    text = f"{100 * c:.1f}% + no room {100 * room:.1f}% ({100 * bound:.1f}% winnable)"
-    if s.get("reachable_share") is None:  # a ceiling.json written before boxed existed
-        return text
-    return text[:-1] + f"; boxed in {100 * s['boxed_share']:.1f}%: {100 * s['reachable_share']:.1f}% reachable)"
+    shares = f"{100 * bound:.1f}% winnable"
+    if s.get("reachable_share") is not None:  # (a ceiling.json written before boxed existed lacks it)
+        shares += f"; boxed in {100 * s['boxed_share']:.1f}%: {100 * s['reachable_share']:.1f}% reachable"
+    return f"{100 * c:.1f}% + no room {100 * room:.1f}% ({shares})"
 
 
 def _pct(v: float | None, digits: int = 0) -> str:
