@@ -184,8 +184,9 @@ def test_the_mode_actor_takes_the_beta_mode_as_the_authors_evaluation_did():
     mean (0); the mean actor is unchanged by it."""
     from densesumo.actor import BetaActor, load_state
     from densesumo.evaluation.policy import make_policy
+    from densesumo.paths import locate
 
-    state = load_state("models/paper-e1/model.zip")
+    state = load_state(locate("models/paper-e1/model.zip"))
     mean, mode = BetaActor(state), BetaActor(state, "mode")
     env = DenseMergeEnv(n_vehicles=30)
     try:
