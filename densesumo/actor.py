@@ -93,11 +93,11 @@ class BetaActor(nn.Module):
     @th.no_grad()
     def forward(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
         alpha, beta = self.concentrations(grid, ego)
-        mean = alpha / (alpha + beta)
+        unit = alpha / (alpha + beta)  # the action on [0, 1]: the mean, or the mode where the Beta has one
         if self.action == "mode":
             flat = alpha + beta - 2.0
-            mean = th.where(flat > MODE_EPS, (alpha - 1.0) / flat.clamp(min=MODE_EPS), mean)
-        return 2.0 * mean - 1.0
+            unit = th.where(flat > MODE_EPS, (alpha - 1.0) / flat.clamp(min=MODE_EPS), unit)
+        return 2.0 * unit - 1.0
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The deterministic action (float32) of one observation, or of a batch (a leading batch axis)."""

@@ -51,27 +51,24 @@ def table(summary: dict, policies: list[str], bound: dict | None = None) -> str:
         lines.append(f"| {label} | " + " | ".join(row) + " |")
     firsts = [next((cell(p, e, d) for p in policies if cell(p, e, d) is not None), None) for e, d in cols]
 
-    def share(key: str) -> list[str]:
-        return ["–" if s is None or s.get(key) is None else f"{100 * s[key]:.1f} %" for s in firsts]
+    def share(key: str, of: list[dict | None] = firsts) -> list[str]:
+        return ["–" if c is None or c.get(key) is None else f"{100 * c[key]:.1f} %" for c in of]
 
     lines.append("| dense-start ceiling of these seeds | " + " | ".join(share("dense_start_ceiling")) + " |")
     if any(s is not None and s.get("success_bound") is not None for s in firsts):
         lines.append("| no room to merge (too close to the lane end) | " + " | ".join(share("no_room_share")) + " |")
         lines.append("| winnable: outside both (a policy wins no more, but for a few ceiling seeds) | "
                      + " | ".join(share("success_bound")) + " |")
+    of = firsts  # the boxed-in seeds: from the bound where one is given, else from the folder where it has them
     if bound is not None:
         missing = [f"{e} {d}" for e, d in cols if f"{e} {d}" not in bound["cells"]]
         if missing:
             raise ValueError(f"the bound has no cell {', '.join(missing)}")
         of = [bound["cells"][f"{e} {d}"] for e, d in cols]
+    if any(c is not None and c.get("reachable_share") is not None for c in of):
         lines.append("| boxed in by the lane-0 queue (measured, not proven: docs/benchmark.md) | "
-                     + " | ".join(f"{100 * c['boxed_share']:.1f} %" for c in of) + " |")
-        lines.append("| reachable at most: outside all three | "
-                     + " | ".join(f"{100 * c['reachable_share']:.1f} %" for c in of) + " |")
-    elif any(s is not None and s.get("reachable_share") is not None for s in firsts):  # the folder has them
-        lines.append("| boxed in by the lane-0 queue (measured, not proven: docs/benchmark.md) | "
-                     + " | ".join(share("boxed_share")) + " |")
-        lines.append("| reachable at most: outside all three | " + " | ".join(share("reachable_share")) + " |")
+                     + " | ".join(share("boxed_share", of)) + " |")
+        lines.append("| reachable at most: outside all three | " + " | ".join(share("reachable_share", of)) + " |")
     n = {s["n"] for p in policies for s in summary.get(p, {}).values()}
     lines.append("")
     lines.append(f"Success in % over {', '.join(map(str, sorted(n)))} evaluation seeds per cell: **strict** "
