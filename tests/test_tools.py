@@ -76,6 +76,15 @@ def test_the_ablation_table_pairs_each_row_with_the_control_seed_by_seed(tmp_pat
                                               "shield:ppo:change"]
     assert "+2 / −2 (shielded)" in rows[3]  # seeds 3, 4 won; 0, 1 lost against the shielded control
 
+    # acting on the Beta mode: under its policy's row too, paired with the control on its mode
+    write({**won, "ppo-mode:change": [0, 1, 1, 1, 1], "ppo-mode:control": [0, 0, 1, 1, 1]})
+    rows = [line for line in ablation.table(tmp_path, "ppo:control").splitlines() if line.startswith("| `")]
+    assert [r.split("`")[1] for r in rows] == ["ppo:control", "ppo-mode:control", "ppo:change", "ppo-mode:change"]
+    assert "+1 / −0 (both on the mode)" in rows[3]
+    for spec in ("shield:ppo-mode:runs/x/model.zip", "ppo-mode:p", "shield:ppo:p", "ppo:p"):
+        assert ablation._played(*ablation._split(spec)) == spec
+    assert ablation._split("shield:ppo-mode:p") == ("shield:ppo-mode:", "ppo:p")
+
 
 @pytest.mark.slow
 def test_the_run_queue_starts_stops_resumes_and_skips_finished_runs(tmp_path):

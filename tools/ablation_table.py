@@ -8,9 +8,9 @@ One row per policy of the folder (its one cell): the preset it was trained with 
 success with its 95 % interval, the paper rule's, and the seeds it wins and loses against ``--control`` (the
 same seeds, so a change shows beside the seeds' own luck: "+12 / −5" = 12 seeds the row wins that the control
 loses, 5 the other way); then ego-at-fault collisions, the same on winnable seeds (outside the dense-start
-ceiling), hard-brake episodes and M1 (time to merge over strict successes). A ``shield:`` row (the policy behind
-the safety shield) stands under its policy's row and is paired against the control behind the shield where the
-folder has that row.
+ceiling), hard-brake episodes and M1 (time to merge over strict successes). A variant of a policy — ``shield:``
+(behind the safety shield) or ``ppo-mode:`` (acting on the Beta mode) — stands under its policy's row and is paired
+against the control played the same way where the folder has that row.
 """
 
 from __future__ import annotations
@@ -26,16 +26,36 @@ from training.presets import RECIPES
 REPO = Path(__file__).resolve().parent.parent
 
 
-SHIELD = "shield:"
+VARIANTS = {"shield:": "behind the shield", "ppo-mode:": "acting on the Beta mode"}
+"""The spec prefixes that play a trained policy another way, and how a row says so."""
+PAIRED = {"shield:": "shielded", "ppo-mode:": "both on the mode"}
 
 
-def _unshielded(spec: str) -> str:
-    return spec[len(SHIELD):] if spec.startswith(SHIELD) else spec
+def _split(spec: str) -> tuple[str, str]:
+    """(how it is played, the policy it plays): ``shield:ppo-mode:P`` → ("shield:ppo-mode:", "ppo:P")."""
+    prefix = ""
+    while True:
+        for v in VARIANTS:
+            if spec.startswith(v):
+                prefix += v
+                spec = spec[len(v):] if v == "shield:" else "ppo:" + spec[len(v):]
+                break
+        else:
+            return prefix, spec
+
+
+def _played(prefix: str, spec: str) -> str:
+    """``spec`` (a ``ppo:`` policy) played as ``prefix`` says: the inverse of ``_split``."""
+    if not prefix:
+        return spec
+    v = next(v for v in VARIANTS if prefix.startswith(v))
+    rest = _played(prefix[len(v):], spec)
+    return v + rest if v == "shield:" else v + rest.removeprefix("ppo:")
 
 
 def _run_of(spec: str) -> Path | None:
-    """The run folder of ``ppo:runs/<run>/…`` (or of ``shield:`` over it), if it has a config.json."""
-    kind, _, path = _unshielded(spec).partition(":")
+    """The run folder of ``ppo:runs/<run>/…`` (or of a variant over it), if it has a config.json."""
+    kind, _, path = _split(spec)[1].partition(":")
     parts = Path(path).parts
     if kind != "ppo" or "runs" not in parts:
         return None
@@ -49,7 +69,8 @@ def describe(spec: str) -> str:
         return "–"
     cfg = json.loads((run / "config.json").read_text())["config"]
     change = RECIPES.get(cfg["preset"], "the paper preset" if cfg["preset"] == "paper-e1" else "")
-    steps = f", {cfg['total_steps'] / 1e6:g}M steps" + (", behind the shield" if spec.startswith(SHIELD) else "")
+    prefix = _split(spec)[0]
+    steps = f", {cfg['total_steps'] / 1e6:g}M steps" + "".join(f", {how}" for v, how in VARIANTS.items() if v in prefix)
     change = change.replace("|", "\\|")  # a table cell: |t| would split it
     return f"`{cfg['preset']}`: {change}{steps}" if change else f"`{cfg['preset']}`{steps}"
 
@@ -88,10 +109,9 @@ def table(folder: Path, control: str | None, cell: str | None = None) -> str:
            "at fault, winnable % | hard-brake % | M1 (s) |",
            "|---|---|---|---|---|---|---|---|---|"]
     # the start (the control's --init-from, or a policy of no run) first, then the control, then the changes;
-    # each shield: row under its policy's, paired with the shielded control where the folder has it
+    # each variant (shield:, ppo-mode:) under its policy's row, paired with the control played the same way
     control_run = _run_of(control) if control is not None else None
     start = json.loads((control_run / "config.json").read_text())["config"].get("init_from", "") if control_run else ""
-    shielded_control = SHIELD + control if control is not None and SHIELD + control in summary else None
 
     def rank(p: str) -> int:
         if _run_of(p) is None or (start and Path(p.partition(":")[2]).resolve() == Path(start).resolve()):
@@ -99,17 +119,20 @@ def table(folder: Path, control: str | None, cell: str | None = None) -> str:
         return 0 if p == control else 1
 
     first: dict[str, int] = {}
-    for i, p in enumerate(summary):
-        first.setdefault(_unshielded(p), i)
-    order = sorted(summary, key=lambda p: (rank(_unshielded(p)), first[_unshielded(p)], p.startswith(SHIELD)))
+    for i, p in sorted(enumerate(summary), key=lambda ip: (bool(_split(ip[1])[0]), ip[0])):  # played plain first
+        first.setdefault(_split(p)[1], i)
+    order = sorted(summary, key=lambda p: (rank(_split(p)[1]), first[_split(p)[1]], _split(p)[0]))
     for spec in order:
         c = summary[spec][cell]
         lo, hi = c["success_ci95"]
-        paired = shielded_control if spec.startswith(SHIELD) and shielded_control else control
+        prefix = _split(spec)[0]
+        twin = _played(prefix, control) if control is not None and prefix else None
+        paired = twin if twin in summary else control
         vs = "–"
         if paired is not None and spec != paired:
             w, lost = _wins(rows, spec, paired)
-            vs = f"+{w} / −{lost}" + (" (shielded)" if paired == shielded_control else "")
+            vs = f"+{w} / −{lost}" + (f" ({', '.join(PAIRED[v] for v in VARIANTS if v in prefix)})"
+                                      if paired != control else "")
         out.append(f"| `{spec}` | {describe(spec)} | **{100 * c['success_rate']:.1f}** [{100 * lo:.0f}–{100 * hi:.0f}] "
                    f"| {100 * c['paper_success_rate']:.1f} | {vs} | {100 * c['at_fault_collision_rate']:.1f} "
                    f"| {_pct(c, 'at_fault_winnable_rate')} | {100 * c['hard_brake_rate']:.0f} "
