@@ -132,7 +132,7 @@ def test_the_bound_tool_writes_every_cell_of_an_experiment_and_keeps_an_existing
     assert len(keys) == 60 and "E2/mixed/N90/gap0.5/L3" in keys
 
 
-def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bound(tmp_path, capsys):
+def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bounds(tmp_path, capsys):
     union = _tool("seed_union")
     cell = "E1/mixed/N60/gap0.5/L3"
     header = "policy,cell,seed,strict_success,paper_success,authors_success\n"
@@ -151,6 +151,17 @@ def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bo
     out = capsys.readouterr().out
     assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 | 4 | 50.0 % | 75.0 % |" in out
     assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % | 0 | 0 | 0 | 0 | 1 | 100.0 % | 100.0 % |" in out
+
+    # without --bound: the bounds the folders' ceiling.json measured (the boxed-in seeds only where measured)
+    everyone = list(range(1, 7))
+    (a / "ceiling.json").write_text(json.dumps({cell: {"measured": everyone, "seeds": [4], "no_room": [],
+                                                       "boxed_measured": everyone, "boxed": [5]}}))
+    (b / "ceiling.json").write_text(json.dumps({"E2/mixed/N60/gap0.5/L3": {"measured": [1], "seeds": [],
+                                                                           "no_room": []}}))
+    assert union.main([str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 | 4 | 50.0 % | 75.0 % |" in out
+    assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % |" + " – |" * 7 in out  # boxed in not measured
 
     with pytest.raises(SystemExit, match="not found"):
         union.main([str(tmp_path / "missing")])
