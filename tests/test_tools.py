@@ -210,3 +210,26 @@ def test_the_headline_table_takes_the_boxed_seeds_from_a_folder_that_has_them(tm
     (tmp_path / "summary.json").write_text(json.dumps(summary))
     assert headline.main([str(tmp_path)]) == 0
     assert "reachable" not in capsys.readouterr().out
+
+
+def test_the_heatmap_table_counts_cells_over_the_threshold_and_above_each_other_policy(tmp_path, capsys):
+    heatmap = _tool("heatmap_table")
+
+    def grid(rates: list[float], reachable: list[float | None]) -> dict:
+        return {f"{e}/mixed/N{n}/gap0.5/L3": dict(experiment=e, n=50, success_rate=r, paper_success_rate=r,
+                                                  reachable_success_rate=q)
+                for (e, n), r, q in zip([("E1", 15), ("E1", 30), ("E2", 15), ("E2", 30)], rates, reachable,
+                                        strict=True)}
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    (a / "summary.json").write_text(json.dumps({"ppo:c": grid([0.9, 0.8, 0.96, 0.5], [0.95, 0.9, 1.0, 0.6])}))
+    (b / "summary.json").write_text(json.dumps({"mpc:x": grid([0.7, 0.8, 0.98, 0.4], [None] * 4)}))
+    assert heatmap.main([str(a), str(b), "--policy", "ppo:c"]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:]
+    assert rows[0] == "| `ppo:c` | **85.0** (85.0) | **73.0** (73.0) | 2 | 3 | – |"
+    assert rows[1] == "| `mpc:x` | **75.0** (75.0) | **69.0** (69.0) | 1 | – | 2 of 4 (1) |"  # reachable: not measured
+    with pytest.raises(SystemExit, match="--policy ppo:nope"):
+        heatmap.main([str(a), "--policy", "ppo:nope"])
+    with pytest.raises(SystemExit, match="in an earlier folder"):
+        heatmap.main([str(a), str(a), "--policy", "ppo:c"])
