@@ -81,7 +81,7 @@ def test_the_ablation_table_pairs_each_row_with_the_control_seed_by_seed(tmp_pat
     rows = [line for line in ablation.table(tmp_path, "ppo:control").splitlines() if line.startswith("| `")]
     assert [r.split("`")[1] for r in rows] == ["ppo:control", "ppo-mode:control", "ppo:change", "ppo-mode:change"]
     assert "+1 / −0 (both on the mode)" in rows[3]
-    for spec in ("shield:ppo-mode:runs/x/model.zip", "ppo-mode:p", "shield:ppo:p", "ppo:p"):
+    for spec in ("shield:ppo-mode:runs/x/model.zip", "ppo-mode:p", "shield:ppo:p", "shield-ahead:ppo:p", "ppo:p"):
         assert ablation._played(*ablation._split(spec)) == spec
     assert ablation._split("shield:ppo-mode:p") == ("shield:ppo-mode:", "ppo:p")
 

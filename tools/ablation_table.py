@@ -8,9 +8,9 @@ One row per policy of the folder (its one cell): the preset it was trained with 
 success with its 95 % interval, the paper rule's, and the seeds it wins and loses against ``--control`` (the
 same seeds, so a change shows beside the seeds' own luck: "+12 / −5" = 12 seeds the row wins that the control
 loses, 5 the other way); then ego-at-fault collisions, the same on winnable seeds (outside the dense-start
-ceiling), hard-brake episodes and M1 (time to merge over strict successes). A variant of a policy — ``shield:``
-(behind the safety shield) or ``ppo-mode:`` (acting on the Beta mode) — stands under its policy's row and is paired
-against the control played the same way where the folder has that row.
+ceiling), hard-brake episodes and M1 (time to merge over strict successes). A variant of a policy — ``shield:``,
+``shield-ahead:`` (behind a safety shield) or ``ppo-mode:`` (acting on the Beta mode) — stands under its
+policy's row and is paired against the control played the same way where the folder has that row.
 """
 
 from __future__ import annotations
@@ -26,9 +26,12 @@ from training.presets import RECIPES
 REPO = Path(__file__).resolve().parent.parent
 
 
-VARIANTS = {"shield:": "behind the shield", "ppo-mode:": "acting on the Beta mode"}
-"""The spec prefixes that play a trained policy another way, and how a row says so."""
-PAIRED = {"shield:": "shielded", "ppo-mode:": "both on the mode"}
+VARIANTS = {"shield:": "behind the shield", "shield-ahead:": "behind the shield that watches ahead",
+            "ppo-mode:": "acting on the Beta mode"}
+"""The spec prefixes that play a trained policy another way, and how a row says so: the shields wrap a policy
+spec, ``ppo-mode:`` stands for ``ppo:``."""
+PAIRED = {"shield:": "shielded", "shield-ahead:": "both behind shield-ahead", "ppo-mode:": "both on the mode"}
+WRAPPERS = ("shield:", "shield-ahead:")
 
 
 def _split(spec: str) -> tuple[str, str]:
@@ -38,7 +41,7 @@ def _split(spec: str) -> tuple[str, str]:
         for v in VARIANTS:
             if spec.startswith(v):
                 prefix += v
-                spec = spec[len(v):] if v == "shield:" else "ppo:" + spec[len(v):]
+                spec = spec[len(v):] if v in WRAPPERS else "ppo:" + spec[len(v):]
                 break
         else:
             return prefix, spec
@@ -50,7 +53,7 @@ def _played(prefix: str, spec: str) -> str:
         return spec
     v = next(v for v in VARIANTS if prefix.startswith(v))
     rest = _played(prefix[len(v):], spec)
-    return v + rest if v == "shield:" else v + rest.removeprefix("ppo:")
+    return v + rest if v in WRAPPERS else v + rest.removeprefix("ppo:")
 
 
 def _run_of(spec: str) -> Path | None:
