@@ -121,14 +121,15 @@ def table(folder: Path, control: str | None, cell: str | None = None) -> str:
             return -1
         return 0 if p == control else 1
 
+    played = {p: _split(p) for p in summary}  # spec → (how it is played, the policy it plays)
     first: dict[str, int] = {}
-    for i, p in sorted(enumerate(summary), key=lambda ip: (bool(_split(ip[1])[0]), ip[0])):  # played plain first
-        first.setdefault(_split(p)[1], i)
-    order = sorted(summary, key=lambda p: (rank(_split(p)[1]), first[_split(p)[1]], _split(p)[0]))
+    for i, p in sorted(enumerate(summary), key=lambda ip: (bool(played[ip[1]][0]), ip[0])):  # played plain first
+        first.setdefault(played[p][1], i)
+    order = sorted(summary, key=lambda p: (rank(played[p][1]), first[played[p][1]], played[p][0]))
     for spec in order:
         c = summary[spec][cell]
         lo, hi = c["success_ci95"]
-        prefix = _split(spec)[0]
+        prefix = played[spec][0]
         twin = _played(prefix, control) if control is not None and prefix else None
         paired = twin if twin in summary else control
         vs = "–"
