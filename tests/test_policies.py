@@ -209,3 +209,38 @@ def test_the_mode_actor_takes_the_beta_mode_as_the_authors_evaluation_did():
     assert np.array_equal(flat.act(obs), np.zeros(2, dtype=np.float32))
     with pytest.raises(ValueError, match="action='median'"):
         BetaActor(state, "median")
+
+
+def test_an_ensemble_acts_on_the_mean_of_its_members_actions_and_a_batch_as_its_rows():
+    """``ppo-ensemble:A+B`` takes the mean of A's and B's deterministic actions, each as ``ppo:`` computes it; a
+    batch of observations acts as each would alone; bad specs are refused with the reason."""
+    from densesumo.errors import UserError
+    from densesumo.evaluation.policy import make_policy
+    from densesumo.evaluation.report import policy_label
+
+    a, b = "models/paper-e1/model.zip", "models/paper-e2/model.zip"
+    ens = make_policy(f"ppo-ensemble:{a}+{b}")
+    pa, pb = make_policy(f"ppo:{a}"), make_policy(f"ppo:{b}")
+    env = DenseMergeEnv(n_vehicles=30)
+    try:
+        obs_list = []
+        for seed in (1_800_000_003, 1_800_000_004):
+            obs, _ = env.reset(seed=seed)
+            for _ in range(5):
+                obs, *_ = env.step(pa.act(obs, env))
+            obs_list.append(obs)
+            want = ((pa.act(obs, env).astype(np.float64) + pb.act(obs, env)) / 2).astype(np.float32)
+            got = ens.act(obs, env)
+            assert got.dtype == np.float32 and np.array_equal(got, want)
+            assert not np.array_equal(got, pa.act(obs, env))  # the members differ here: the mean is neither
+        batch = {k: np.stack([o[k] for o in obs_list]) for k in ("grid", "ego")}
+        alone = np.stack([ens.act(o, env) for o in obs_list])
+        assert np.array_equal(ens.act_batch(batch, None), alone)
+    finally:
+        env.close()
+    assert ens.shared and ens.control == "jerk" and ens.name == f"ppo-ensemble:{a}+{b}"
+    assert policy_label(ens.name) == "PPO ensemble (paper-e1 + paper-e2)"
+    for spec, why in ((f"ppo-ensemble:{a}", "two or more"), (f"ppo-ensemble:{a}+{a}", "named twice"),
+                      (f"ppo-ensemble:{a}+", "two or more"), (f"ppo-ensemble:{a}+nowhere/model.zip", "not found")):
+        with pytest.raises(UserError, match=why):
+            make_policy(spec)

@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policies", nargs="+", required=True,
-                   help="ppo:PATH, ppo-mode:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, rule, rule:sumo, probe, "
+                   help="ppo:PATH, ppo-mode:PATH, ppo-ensemble:PATH+PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, "
+                        "rule, rule:sumo, probe, "
                         "random, scripted, sgan-mpc[:cv|:perfect|:PATH], shield:SPEC, shield@D:SPEC, shield-ahead:SPEC "
                         "(docs/api.md, \"Policy specs\")")
     p.add_argument("--trust-model-files", action="store_true",

@@ -8,6 +8,8 @@ A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct``
 - ``ppo:PATH`` — a trained stable-baselines3 PPO model (.zip), deterministic (the Beta mean);
 - ``ppo-mode:PATH`` — the same policy acting on the Beta mode (α − 1)/(α + β − 2), as the authors' evaluation
   did (their ``deterministic=True``), where the benchmark takes the mean;
+- ``ppo-ensemble:PATH+PATH[+…]`` — several trained Beta policies acting as one: the mean of their deterministic
+  actions (each the Beta mean, averaged in float64), e.g. a recipe's three seeds;
 - ``sb3:PATH`` — any stable-baselines3 PPO model.zip made elsewhere (SB3's ``PPO.load`` and
   ``predict(deterministic=True)``); loading it unpickles the objects in the zip's ``data`` entry, which can run
   code, so it is refused unless the command was given ``--trust-model-files`` (docs/training.md, "What a model
@@ -97,6 +99,38 @@ class PPOPolicy:
 
     def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
         return self.actor.act(obs)
+
+
+class PPOEnsemblePolicy:
+    """Several trained Beta policies acting as one: each step the mean of their deterministic actions (every
+    member's action computed as :class:`PPOPolicy` computes it, the mean in float64, rounded to float32), so a
+    batch still acts as its rows would alone. Members must see one frame (a multi-frame member would need a
+    history per slot)."""
+
+    control = "jerk"
+    shared = True
+
+    def __init__(self, paths: list[str]) -> None:
+        if len(paths) < 2 or any(not p for p in paths):
+            raise UserError(f"ppo-ensemble:{'+'.join(paths)}: expected two or more model paths joined by '+', "
+                            "e.g. ppo-ensemble:models/paper-e1/model.zip+runs/v3-e1-s1/model.zip")
+        if len(set(paths)) < len(paths):
+            raise UserError(f"ppo-ensemble:{'+'.join(paths)}: a model is named twice")
+        self.members = [PPOPolicy(p) for p in paths]
+        for p, m in zip(paths, self.members, strict=True):
+            if m.frames is not None:
+                raise UserError(f"ppo-ensemble: {p} sees {m.actor.history} frames; ensemble members must see one")
+        self.name = "ppo-ensemble:" + "+".join(paths)
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, obs, env) -> np.ndarray:
+        return self.act_batch(obs, None)
+
+    def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
+        actions = np.stack([m.actor.act(obs) for m in self.members]).astype(np.float64)
+        return actions.mean(axis=0).astype(np.float32)
 
 
 def _model_path(path: str | Path) -> Path:
@@ -364,6 +398,8 @@ def make_policy(spec: str) -> Policy:
         return PPOPolicy(spec[4:])
     if spec.startswith("ppo-mode:"):
         return PPOPolicy(spec[len("ppo-mode:"):], action="mode")
+    if spec.startswith("ppo-ensemble:"):
+        return PPOEnsemblePolicy(spec[len("ppo-ensemble:"):].split("+"))
     if spec.startswith("sb3:"):
         return SB3Policy(spec[4:])
     if spec.startswith(("mpc:", "mpc-paper:")):
@@ -374,6 +410,7 @@ def make_policy(spec: str) -> Policy:
               "scripted": ScriptedPolicy, "brake": BrakePolicy}
     if spec in simple:
         return simple[spec]()
-    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, ppo-mode:PATH, sb3:PATH, mpc:S,CF,CM, mpc-paper:S,CF,CM, "
+    raise UserError(f"unknown policy {spec!r}: use ppo:PATH, ppo-mode:PATH, ppo-ensemble:PATH+PATH, sb3:PATH, "
+                    "mpc:S,CF,CM, mpc-paper:S,CF,CM, "
                     "sgan-mpc[:cv|:perfect|:PATH], rule, rule:sumo, probe, random, scripted, brake, shield:SPEC, "
                     "shield@D:SPEC or shield-ahead:SPEC")

@@ -266,7 +266,12 @@ def fault_cell(s: dict[str, Any]) -> str:
 def policy_label(policy: str) -> str:
     """A column label: ``PPO (paper-e1)`` for ``models/paper-e1/model.zip``, ``PPO (v2/paper-e1)`` for
     ``models/v2/paper-e1/model.zip``, ``PPO (calibrated-e1-s1 @ 1600000)`` for a run's checkpoint
-    ``runs/calibrated-e1-s1/checkpoints/model_1600000_steps.zip``."""
+    ``runs/calibrated-e1-s1/checkpoints/model_1600000_steps.zip``; ``PPO ensemble (paper-e1 + v3-e1-s1)`` for
+    ``ppo-ensemble:models/paper-e1/model.zip+runs/v3-e1-s1/model.zip``."""
+    if policy.startswith("ppo-ensemble:"):
+        inner = [policy_label("ppo:" + p).removeprefix("PPO (").removesuffix(")")
+                 for p in policy[len("ppo-ensemble:"):].split("+")]
+        return f"PPO ensemble ({' + '.join(inner)})"
     for prefix, name in (("ppo:", "PPO"), ("ppo-mode:", "PPO-mode")):
         if policy.startswith(prefix):
             path = Path(policy[len(prefix):])
