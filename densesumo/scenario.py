@@ -207,3 +207,11 @@ def sample_episode(seed: int, cfg: ScenarioConfig, road: RoadGeometry) -> Episod
         lane_change_rng=np.random.default_rng(s_lc), lateral_rng=np.random.default_rng(s_lat),
         refill_rng=np.random.default_rng(s_refill),
     )
+
+
+def refill_past_end(episode: Episode, cfg: ScenarioConfig, road: RoadGeometry) -> bool:
+    """Whether a through lane's refill spawn line lies with its front past the approach end: the known defect of
+    benchmark version 3 (docs/fidelity.md, "Known defects"), where each refill stacks another car on the same
+    spot in the junction. Only short platoons have it (N ≤ 30 on the seeds measured)."""
+    front = episode.spawn_x[1:] + cfg.vehicle_length_m / 2.0
+    return bool(np.any(front > road.approach_end_x))

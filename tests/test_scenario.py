@@ -115,3 +115,19 @@ def test_same_seed_same_episode_and_seed_validation():
     assert not np.array_equal(a.x, c.x)
     with pytest.raises(ValueError, match="seed"):
         sample_episode(-1, cfg, road)
+
+
+def test_the_refill_defect_of_version_3_spares_the_tables_seeds():
+    """docs/fidelity.md, "Known defects": a refill spawn line past the approach end (cars stacked in the junction)
+    occurs on the Fig. 4 grid's N = 15 seed 2000000046 but on none of the Tables' N = 60 evaluation (500) or
+    validation (300) seeds, so the Tables' episodes do not have it."""
+    from densesumo.scenario import refill_past_end
+    from densesumo.seeds import EVAL_SEED_BASE, VALIDATION_SEED_BASE
+
+    road = load_geometry(3)
+    sparse = ScenarioConfig(n_vehicles=15, gap_min_m=4.0)
+    assert refill_past_end(sample_episode(2_000_000_046, sparse, road), sparse, road)
+    assert not refill_past_end(sample_episode(2_000_000_045, sparse, road), sparse, road)
+    tables = ScenarioConfig(n_vehicles=60, gap_min_m=0.5)
+    for base, n in ((EVAL_SEED_BASE, 500), (VALIDATION_SEED_BASE, 300)):
+        assert not any(refill_past_end(sample_episode(base + k, tables, road), tables, road) for k in range(n))
