@@ -141,6 +141,11 @@ class ScenarioConfig:
     refill: bool = True
     """Keep the through lanes dense: spawn vehicles at each lane's upstream platoon end (docs/benchmark.md,
     "Scenario")."""
+    refill_sees_junction: bool = False
+    """With the lane's approach edge empty, the refill also looks for the lane's rear car in the junction and on
+    the exit, and spawns a car only where it has room behind it: the fix of a known defect of benchmark version
+    3, off there (docs/fidelity.md, "Known defects": a spawn line past the lane end stacks cars in the junction,
+    one within a car length of it overlaps the car that has just left the approach; short platoons only)."""
     timeout_s: float = 40.0
     success_hold_s: float = 5.0
     max_episode_s: float = 80.0
@@ -205,6 +210,8 @@ class ScenarioConfig:
             raise ValueError(f"background_intrusion={self.background_intrusion!r}: must be True or False")
         if not isinstance(self.refill, bool):
             raise ValueError(f"refill={self.refill!r}: must be True or False")
+        if not isinstance(self.refill_sees_junction, bool):
+            raise ValueError(f"refill_sees_junction={self.refill_sees_junction!r}: must be True or False")
         _check_number("timeout_s", self.timeout_s, self.dt_s, 3600.0)
         _check_number("success_hold_s", self.success_hold_s, self.dt_s, 600.0)
         _check_number("max_episode_s", self.max_episode_s, self.timeout_s, 7200.0)

@@ -250,6 +250,11 @@ class Traffic:
             rear = self.sim.rear_vehicle(self.names.approach_lane(k))
             spawn_x = ep.spawn_x[k]
             if rear is None:
+                if cfg.refill_sees_junction:  # the car that has just left the approach still covers its end
+                    ahead = (self.sim.rear_vehicle(self.names.junction_lane(k - 1))
+                             or self.sim.rear_vehicle(self.names.exit_lane(k - 1)))
+                    if ahead is not None and spawn_x > ahead[1] - self._half_len - self._next_spacing[k]:
+                        continue
                 x_new, v_new = spawn_x, float(np.mean(cfg.initial_speed_mps))
             else:
                 x_new = rear[1] - self._half_len - self._next_spacing[k]

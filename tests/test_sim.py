@@ -408,3 +408,42 @@ def test_ballistic_update_a_car_stopping_within_a_step_covers_half_its_speed_tim
     assert stopped.sum() >= 3  # the dense start: cars placed inside their safe gap stop at once
     np.testing.assert_allclose(moved[stopped], v0[stopped] * 0.2 / 2, atol=1e-9)
     np.testing.assert_allclose(moved, (v0 + v1) / 2 * 0.2, atol=1e-9)
+
+
+def _closest_through_lane_cars(n: int, seed: int, fix: bool, gap: float, steps: int = 120):
+    """The smallest centre spacing of two cars in one through lane over an episode of the rule ego, and the
+    positions of every step."""
+    from densesumo.env import DenseMergeEnv
+    from densesumo.evaluation.policy import make_policy
+
+    ego = make_policy("rule")
+    env = DenseMergeEnv(n_vehicles=n, gap_min=gap, control=ego.control, refill_sees_junction=fix)
+    try:
+        obs, _ = env.reset(seed=seed)
+        ego.reset(seed)
+        closest, trace = np.inf, []
+        for _ in range(steps):
+            obs, _, term, trunc, _ = env.step(ego.act(obs, env))
+            f = env.state
+            for lane in (1, 2):
+                x = np.sort(f.x[f.lane == lane])
+                if len(x) > 1:
+                    closest = min(closest, float(np.diff(x).min()))
+            trace.append(np.concatenate([[f.ego.x, f.ego.y], f.x, f.y]))
+            if term or trunc:
+                break
+        return closest, trace
+    finally:
+        env.close()
+
+
+def test_the_refill_that_sees_the_junction_never_inserts_a_car_onto_another():
+    """docs/fidelity.md, "Known defects": version 3's refill stacks cars in the junction (seed 2000000046, N = 15)
+    or inserts one onto the car that has just left the approach (2000000101); ``refill_sees_junction`` keeps every
+    through-lane pair at least a car length apart there, and changes nothing where the approach never empties
+    (N = 60: the same positions every step)."""
+    for seed in (2_000_000_046, 2_000_000_101):
+        assert _closest_through_lane_cars(15, seed, fix=False, gap=4.0)[0] < 3.0
+        assert _closest_through_lane_cars(15, seed, fix=True, gap=4.0)[0] > 4.0
+    plain, fixed = (_closest_through_lane_cars(60, 2_000_000_000, fix=f, gap=0.5, steps=200)[1] for f in (False, True))
+    assert len(plain) == len(fixed) and all(np.array_equal(a, b) for a, b in zip(plain, fixed, strict=True))
