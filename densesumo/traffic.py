@@ -253,18 +253,21 @@ class Traffic:
                 if cfg.refill_sees_junction:  # the car that has just left the approach still covers its end
                     ahead = (self.sim.rear_vehicle(self.names.junction_lane(k - 1))
                              or self.sim.rear_vehicle(self.names.exit_lane(k - 1)))
-                    if ahead is not None and spawn_x > ahead[1] - self._half_len - self._next_spacing[k]:
+                    if ahead is not None and spawn_x > self._behind(ahead, k):
                         continue
                 x_new, v_new = spawn_x, float(np.mean(cfg.initial_speed_mps))
             else:
-                x_new = rear[1] - self._half_len - self._next_spacing[k]
-                v_new = rear[2]
+                x_new, v_new = self._behind(rear, k), rear[2]
                 if x_new < spawn_x:
                     continue
             idx = self._register(sample_drivers(ep.refill_rng, 1, cfg))
             self._insert(idx, np.array([x_new]), np.array([k]), np.array([v_new]))
             self._v_last[idx] = v_new
             self._next_spacing[k] = self.model.vehicle_length_m + ep.refill_rng.uniform(*cfg.gap_range_m)
+
+    def _behind(self, car: tuple[str, float, float], k: int) -> float:
+        """The centre x of the next refill car of lane ``k`` behind ``car`` (its id, front x, speed)."""
+        return car[1] - self._half_len - self._next_spacing[k]
 
     def driver_models(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         """The true driver models of registry vehicles ``idx`` (privileged: for bounds such as

@@ -269,20 +269,23 @@ def policy_label(policy: str) -> str:
     ``runs/calibrated-e1-s1/checkpoints/model_1600000_steps.zip``; ``PPO ensemble (paper-e1 + v3-e1-s1)`` for
     ``ppo-ensemble:models/paper-e1/model.zip+runs/v3-e1-s1/model.zip``."""
     if policy.startswith("ppo-ensemble:"):
-        inner = [policy_label("ppo:" + p).removeprefix("PPO (").removesuffix(")")
-                 for p in policy[len("ppo-ensemble:"):].split("+")]
-        return f"PPO ensemble ({' + '.join(inner)})"
+        members = policy[len("ppo-ensemble:"):].split("+")
+        return f"PPO ensemble ({' + '.join(_model_label(Path(p)) for p in members)})"
     for prefix, name in (("ppo:", "PPO"), ("ppo-mode:", "PPO-mode")):
         if policy.startswith(prefix):
-            path = Path(policy[len(prefix):])
-            if path.parent.name == "checkpoints":
-                steps = path.stem.removeprefix("model_").removesuffix("_steps")
-                return f"{name} ({path.parent.parent.name} @ {steps})"
-            if len(path.parts) > 3 and path.parts[0] == "models":  # models/v2/paper-e1/model.zip: a shelved one
-                return f"{name} ({'/'.join(path.parts[1:-1])})"
-            return f"{name} ({path.parent.name or path.stem})"
+            return f"{name} ({_model_label(Path(policy[len(prefix):]))})"
     return policy
 
+
+
+def _model_label(path: Path) -> str:
+    """A model's short name: the run and steps of a checkpoint, the shelf of a shelved model, else its folder."""
+    if path.parent.name == "checkpoints":
+        steps = path.stem.removeprefix("model_").removesuffix("_steps")
+        return f"{path.parent.parent.name} @ {steps}"
+    if len(path.parts) > 3 and path.parts[0] == "models":  # models/v2/paper-e1/model.zip: a shelved one
+        return "/".join(path.parts[1:-1])
+    return path.parent.name or path.stem
 
 HEATMAP_RULES = (("success_rate", "strict", ""), ("paper_success_rate", "paper", "_paper"),
                  ("authors_success_rate", "authors' scoring", "_authors"),
