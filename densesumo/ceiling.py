@@ -326,6 +326,11 @@ def is_boxed(room: float | None) -> bool:
     return room is not None and room < -ROOM_MARGIN_M
 
 
+def boxed_seeds(rooms: dict[int, float | None]) -> list[int]:
+    """The seeds of a :func:`boxed_in` answer that are boxed in (:func:`is_boxed`), in order."""
+    return sorted(s for s, room in rooms.items() if is_boxed(room))
+
+
 def dense_start_ceiling(seeds: Iterable[int], k: int = 16, **env_kwargs: Any) -> Ceiling:
     """The dense-start ceiling of ``seeds`` in the scenario of ``env_kwargs`` (``DenseMergeEnv``'s arguments)."""
     seeds = list(seeds)

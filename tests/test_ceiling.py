@@ -6,7 +6,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from densesumo.ceiling import Queue, boxed_in, dense_start_ceiling, env_merge_room, is_boxed, merge_room, queue_room
+from densesumo.ceiling import (
+    Queue,
+    boxed_in,
+    boxed_seeds,
+    dense_start_ceiling,
+    env_merge_room,
+    is_boxed,
+    merge_room,
+    queue_room,
+)
 from densesumo.config import EgoConfig
 from densesumo.ego import EgoState, step_jerk
 from densesumo.env import DenseMergeEnv
@@ -150,6 +159,7 @@ def test_an_ego_right_behind_a_standing_car_is_boxed_in_and_one_with_room_to_tur
     assert queue(ego_at(), queue_ahead(0.6, offset_m=-0.7)) > rooms[1]  # a car farther right leaves more room
     assert queue(ego_at(), Queue(np.empty(0), np.empty(0), np.empty(0))) == np.inf
     assert not is_boxed(None)  # braking collided: the ceiling's seed, not this one's
+    assert boxed_seeds({7: rooms[-1], 5: rooms[0], 3: None, 2: rooms[0]}) == [2, 5]
 
 
 def test_no_control_gets_out_where_the_queue_boxes_the_ego_in():

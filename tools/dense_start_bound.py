@@ -31,12 +31,12 @@ from densesumo.evaluation.experiments import EXPERIMENTS
 def bound(cell, seeds: list[int]) -> dict:
     """The dense-start ceiling of ``seeds`` in ``cell`` (an evaluation ``Cell``; ``densesumo.ceiling``), the
     seeds boxed in by the lane-0 queue (``densesumo.ceiling.boxed_in``) and the share outside all three."""
-    from densesumo.ceiling import boxed_in, dense_start_ceiling, is_boxed
+    from densesumo.ceiling import boxed_in, boxed_seeds, dense_start_ceiling
 
     kw = {k: v for k, v in cell.env_kwargs().items() if k != "end_rule"}
     out = dense_start_ceiling(seeds, **kw).to_dict()
     rooms = boxed_in(seeds, **kw)
-    boxed = sorted(s for s, room in rooms.items() if is_boxed(room))
+    boxed = boxed_seeds(rooms)
     out["boxed"] = boxed
     out["boxed_room_m"] = [round(rooms[s], 3) for s in boxed]
     out["boxed_share"] = len(boxed) / len(seeds)

@@ -221,7 +221,7 @@ def cell_ceilings(out: Path, cells: list[ex.Cell], seeds: list[int], slots: int)
     (``boxed``, :func:`~densesumo.ceiling.boxed_in`). Measured once per cell and seed, and again only for seeds
     it lacks (all of a cell's seeds where a file written before ``no_room`` existed lacks that list; a file
     written before ``boxed`` existed gains it)."""
-    from densesumo.ceiling import boxed_in, dense_start_ceiling, is_boxed
+    from densesumo.ceiling import boxed_in, boxed_seeds, dense_start_ceiling
 
     path = out / "ceiling.json"
     known: dict[str, dict] = json.loads(path.read_text()) if path.exists() else {}
@@ -245,7 +245,7 @@ def cell_ceilings(out: Path, cells: list[ex.Cell], seeds: list[int], slots: int)
             print(f"seeds boxed in by the lane-0 queue in {c.id}: {len(todo)} seeds", flush=True)
             rooms = boxed_in(todo, k=k, **kw)
             have = {**have, "boxed_measured": sorted({*have.get("boxed_measured", []), *todo}),
-                    "boxed": sorted({*have.get("boxed", []), *(s for s, room in rooms.items() if is_boxed(room))})}
+                    "boxed": sorted({*have.get("boxed", []), *boxed_seeds(rooms)})}
             changed = True
         known[c.id] = have
     if changed:
