@@ -142,6 +142,13 @@ def test_a_batched_policy_evaluates_and_a_subproc_run_resumes_batched(tmp_path):
     assert len(rows) == 2 and all(r["outcome"] for r in rows)
 
 
+def test_the_fine_curriculum_preset_is_the_curriculum_preset_at_a_fifth_of_the_learning_rate():
+    base, fine = PRESETS["curriculum"], PRESETS["curriculum-fine"]
+    diff = {f.name for f in dataclasses.fields(fine) if getattr(fine, f.name) != getattr(base, f.name)}
+    assert diff == {"preset", "learning_rate"} and fine.learning_rate == base.learning_rate / 5
+    assert fine.lr_linear_decay and fine.curriculum == "fig4"
+
+
 def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     paper = PRESETS["paper-e1"]
     assert RECIPES and set(RECIPES) < set(PRESETS)

@@ -122,3 +122,8 @@ PRESETS.update({
     "e1-16-envs": _recipe("e1-16-envs", n_envs=16, n_steps=64),
     "e1-frame-history-3": _recipe("e1-frame-history-3", frame_history=3),
 })
+
+# A continuation (issue 24): the curriculum preset with a fifth of the learning rate, still decayed to 0, to go on
+# from a trained policy. A second 10M schedule at the paper's 2.5e-4 shook the shipped E1 and E2 policies for
+# millions of steps and ended where they began (docs/results.md, "20M steps").
+PRESETS["curriculum-fine"] = PRESETS["curriculum"].replace(preset="curriculum-fine", learning_rate=5e-5)
