@@ -33,7 +33,7 @@ def bound(cell, seeds: list[int]) -> dict:
     seeds boxed in by the lane-0 queue (``densesumo.ceiling.boxed_in``) and the share outside all three."""
     from densesumo.ceiling import boxed_in, boxed_seeds, dense_start_ceiling
 
-    kw = {k: v for k, v in cell.env_kwargs().items() if k != "end_rule"}
+    kw = cell.scenario_kwargs()
     out = dense_start_ceiling(seeds, **kw).to_dict()
     rooms = boxed_in(seeds, **kw)
     boxed = boxed_seeds(rooms)

@@ -231,7 +231,7 @@ def cell_ceilings(out: Path, cells: list[ex.Cell], seeds: list[int], slots: int)
         have = known.get(c.id, {"measured": [], "seeds": [], "no_room": []})
         if "no_room" not in have:
             have = {**have, "measured": [], "no_room": []}
-        kw = {key: v for key, v in c.env_kwargs().items() if key != "end_rule"}
+        kw = c.scenario_kwargs()
         new = sorted(set(seeds) - set(have["measured"]))
         if new:
             print(f"dense-start ceiling of {c.id}: {len(new)} seeds", flush=True)

@@ -30,11 +30,15 @@ class Cell:
     def id(self) -> str:
         return f"{self.experiment}/{self.drivers}/N{self.n_vehicles}/gap{self.gap_min_m:g}/L{self.lanes}"
 
+    def scenario_kwargs(self) -> dict:
+        """The env's arguments for this cell's scenario alone (what the ceiling bounds take), without an end rule."""
+        return dict(lanes=self.lanes, n_vehicles=self.n_vehicles, drivers=self.drivers,
+                    stop_and_go=self.stop_and_go, gap_min=self.gap_min_m)
+
     def env_kwargs(self) -> dict:
         """The env's arguments for this cell; an evaluation episode runs until the strict rule ends it, every
         success rule decided from that one run (``densesumo.episode``)."""
-        return dict(lanes=self.lanes, n_vehicles=self.n_vehicles, drivers=self.drivers,
-                    stop_and_go=self.stop_and_go, gap_min=self.gap_min_m, end_rule="strict")
+        return {**self.scenario_kwargs(), "end_rule": "strict"}
 
     def to_dict(self) -> dict:
         return {**asdict(self), "stop_and_go": self.stop_and_go, "cell": self.id}

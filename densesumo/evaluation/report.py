@@ -277,7 +277,6 @@ def policy_label(policy: str) -> str:
     return policy
 
 
-
 def _model_label(path: Path) -> str:
     """A model's short name: the run and steps of a checkpoint, the shelf of a shelved model, else its folder."""
     if path.parent.name == "checkpoints":
@@ -286,6 +285,7 @@ def _model_label(path: Path) -> str:
     if len(path.parts) > 3 and path.parts[0] == "models":  # models/v2/paper-e1/model.zip: a shelved one
         return "/".join(path.parts[1:-1])
     return path.parent.name or path.stem
+
 
 HEATMAP_RULES = (("success_rate", "strict", ""), ("paper_success_rate", "paper", "_paper"),
                  ("authors_success_rate", "authors' scoring", "_authors"),
