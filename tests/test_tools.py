@@ -4,6 +4,7 @@ import importlib.util
 import json
 import sys
 
+import numpy as np
 import pytest
 
 from densesumo.errors import UserError
@@ -233,3 +234,53 @@ def test_the_heatmap_table_counts_cells_over_the_threshold_and_above_each_other_
         heatmap.main([str(a), "--policy", "ppo:nope"])
     with pytest.raises(SystemExit, match="in an earlier folder"):
         heatmap.main([str(a), str(a), "--policy", "ppo:c"])
+
+
+def test_averaging_policies_gives_the_weighted_mean_of_their_weights_and_overwrites_nothing(tmp_path, capsys):
+    import io
+    import zipfile
+
+    import torch as th
+
+    from densesumo.actor import load_actor, load_state
+    from densesumo.paths import locate
+
+    average = _tool("average_policies")
+    shipped = locate("models/paper-e1/model.zip")
+    state = load_state(shipped)
+    shifted = tmp_path / "shifted" / "model.zip"  # the shipped model with every weight 2 higher
+    shifted.parent.mkdir()
+    blob = io.BytesIO()
+    th.save({k: v + 2.0 for k, v in state.items()}, blob)
+    with zipfile.ZipFile(shipped) as src, zipfile.ZipFile(shifted, "w") as dst:
+        for item in src.infolist():
+            dst.writestr(item, blob.getvalue() if item.filename == "policy.pth" else src.read(item.filename))
+
+    assert average.main([str(tmp_path / "mean"), str(shipped), str(shifted), "--weights", "3", "1"]) == 0
+    mean = load_state(tmp_path / "mean" / "model.zip")
+    assert all(th.allclose(mean[k], state[k] + 0.5, atol=1e-6) for k in state)
+    assert (tmp_path / "mean" / "vecnormalize.json").read_bytes() == (shipped.parent / "vecnormalize.json").read_bytes()
+    source = json.loads((tmp_path / "mean" / "SOURCE.json").read_text())
+    assert [a["weight"] for a in source["averaged"]] == [0.75, 0.25]
+    with zipfile.ZipFile(tmp_path / "mean" / "model.zip") as z, zipfile.ZipFile(shipped) as s:
+        assert sorted(z.namelist()) == sorted(s.namelist())  # the first model's layout: --init-from takes it
+
+    # a policy averaged with itself acts exactly as it does
+    assert average.main([str(tmp_path / "self"), str(shipped), str(shipped)]) == 0
+    obs = {"grid": np.random.default_rng(0).random((4, 3, 101)).astype(np.float32),
+           "ego": np.linspace(-1, 1, 9).astype(np.float32)}
+    assert (load_actor(tmp_path / "self" / "model.zip").act(obs) == load_actor(shipped).act(obs)).all()
+
+    before = (tmp_path / "mean" / "model.zip").read_bytes()
+    assert average.main([str(tmp_path / "mean"), str(shipped), str(shifted)]) == 2
+    assert "does not overwrite" in capsys.readouterr().err
+    assert (tmp_path / "mean" / "model.zip").read_bytes() == before
+    with pytest.raises(UserError, match="at least two"):
+        average.average_states([state], [1.0])
+    with pytest.raises(UserError, match="other tensors"):
+        average.average_states([state, {k: v for k, v in state.items() if k != "action_net.bias"}], [1.0, 1.0])
+    with pytest.raises(UserError, match="≥ 0"):
+        average.average_states([state, state], [1.0, -1.0])
+    (tmp_path / "junk.zip").write_bytes(b"not a zip")
+    assert average.main([str(tmp_path / "junk-mean"), str(shipped), str(tmp_path / "junk.zip")]) == 2
+    assert not (tmp_path / "junk-mean").exists()

@@ -306,17 +306,17 @@ def test_sigterm_stops_training_with_a_checkpoint_that_resumes(tmp_path, group):
 
 
 def test_init_from_finds_the_normaliser_saved_with_the_model(tmp_path):
-    from training.train import _normaliser_beside
+    from training.train import normaliser_beside
 
     (tmp_path / "model.zip").write_bytes(b"")
-    assert _normaliser_beside(tmp_path / "model.zip") is None
+    assert normaliser_beside(tmp_path / "model.zip") is None
     (tmp_path / "vecnormalize.pkl").write_bytes(b"")  # SB3's pickle, of a run before the JSON format
-    assert _normaliser_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.pkl"
+    assert normaliser_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.pkl"
     (tmp_path / "vecnormalize.json").write_bytes(b"")  # the JSON first
-    assert _normaliser_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.json"
+    assert normaliser_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.json"
     (tmp_path / "vecnormalize_1024_steps.json").write_bytes(b"")
-    assert _normaliser_beside(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize_1024_steps.json"
-    assert _normaliser_beside(tmp_path / "model_2048_steps.zip") is None
+    assert normaliser_beside(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize_1024_steps.json"
+    assert normaliser_beside(tmp_path / "model_2048_steps.zip") is None
 
 
 class _Payload:

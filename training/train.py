@@ -126,7 +126,7 @@ def _append_row(path: Path, row: dict[str, Any]) -> None:
         csv.DictWriter(f, header, restval="").writerow(row)
 
 
-def _normaliser_beside(model: Path) -> Path | None:
+def normaliser_beside(model: Path) -> Path | None:
     """The reward normaliser saved with ``model``: ``vecnormalize.json`` beside a final ``model.zip``, or
     ``vecnormalize_<N>_steps.json`` beside a checkpoint ``model_<N>_steps.zip`` (or ``.pkl``, SB3's pickle of
     runs before the JSON format, read allow-listed); None if there is none."""
@@ -163,7 +163,7 @@ def _checkpoints(run_dir: Path) -> list[tuple[Path, Path, int]]:
             steps = int(model.stem.split("_")[1])
         except (IndexError, ValueError):
             continue
-        norm = _normaliser_beside(model) or run_dir / "checkpoints" / f"vecnormalize_{steps}_steps.json"
+        norm = normaliser_beside(model) or run_dir / "checkpoints" / f"vecnormalize_{steps}_steps.json"
         found.append((model, norm, steps))
     return sorted(found, key=lambda c: -c[2])
 
@@ -376,7 +376,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
             {"from_steps": steps, "checkpoint": model_path.name, "benchmark_version": BENCHMARK_VERSION,
              "backend": cfg.backend, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
     else:
-        start_norm = _normaliser_beside(Path(cfg.init_from)) if cfg.init_from else None
+        start_norm = normaliser_beside(Path(cfg.init_from)) if cfg.init_from else None
         if start_norm is not None:
             # the reward scale the initial policy's critic was trained on: a fresh normaliser would rescale the
             # returns under a critic whose updates are clipped to 0.1 (clip_range_vf), and the early updates
