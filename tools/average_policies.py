@@ -6,8 +6,9 @@
 
 Policies that share a start and differ by more training (the end of one learning-rate schedule and the end of
 the next, as in stochastic weight averaging) may lie in one basin of the loss, where the average of their
-weights can act better than either; policies trained apart usually do not (docs/ablation.md, "Averaging
-weights", measured both ways). OUT is a new folder holding ``model.zip`` like the first input's — its
+weights can act better than either; they need not (docs/ablation.md, "The two schedules' ends as one policy":
+the shipped E1 seed's two ends do, and their average acts as they do; the E2 seed's do not, and theirs is far
+worse). OUT is a new folder holding ``model.zip`` like the first input's — its
 ``policy.pth`` the weighted mean of the inputs' (every tensor, the value net's too), the rest (SB3's ``data``,
 Adam's moments) the first input's — so ``ppo:OUT/model.zip`` evaluates it and ``densesumo train --init-from
 OUT/model.zip`` starts from it; the first input's reward normaliser beside it (``vecnormalize.json``), and
