@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from typing import Any
 
 import gymnasium as gym
@@ -37,6 +38,48 @@ CURRICULA = (False, True, "authors", "fig4")
 FIG4_N = (min(HEATMAP_N), max(HEATMAP_N))
 FIG4_GAP_M = (min(HEATMAP_GAPS), max(HEATMAP_GAPS))
 """The Fig. 4 heatmap's ranges of N and gap_min, sampled by ``curriculum="fig4"``."""
+REPLAY_TIMES = 2
+"""How often ``replay_failures`` replays a failed training episode at most (while it keeps failing)."""
+REPLAY_SIZE = 64
+"""Failed episodes an env keeps for replay; the oldest is dropped beyond this."""
+
+
+class FailureReplay:
+    """The training episodes an env failed, to play again (``replay_failures``): a replay of prioritised levels
+    (Jiang et al., ICML 2021) in its simplest form, each failure's score 1, a success's 0. A seedless reset
+    replays the oldest failure with probability p (its seed and its scenario: the same episode while the
+    policy acts the same); a failure is replayed at most :data:`REPLAY_TIMES` times, and no more once won."""
+
+    def __init__(self, times: int = REPLAY_TIMES, size: int = REPLAY_SIZE) -> None:
+        self.times = times
+        self._queue: deque[tuple[int, ScenarioConfig | None, int]] = deque(maxlen=size)
+        self._current: tuple[int, ScenarioConfig | None, int] | None = None
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def draw(self, rng: np.random.Generator, p: float) -> tuple[int, ScenarioConfig | None] | None:
+        """At a seedless reset: the (seed, scenario) to replay, or None for a fresh episode. Draws from ``rng``
+        only while a failure waits."""
+        self._current = None
+        if self._queue and rng.random() < p:
+            self._current = self._queue.popleft()
+            return self._current[0], self._current[1]
+        return None
+
+    def forget(self) -> None:
+        """At a seeded reset: the episode is not a replay."""
+        self._current = None
+
+    def record(self, seed: int, scenario: ScenarioConfig | None, success: bool) -> None:
+        """At an episode's end: a failure waits to be replayed (a replayed one, if it has replays left)."""
+        current, self._current = self._current, None
+        if success:
+            return
+        if current is None:
+            self._queue.append((seed, scenario, self.times))
+        elif current[2] > 1:
+            self._queue.append((current[0], current[1], current[2] - 1))
 
 class DenseMergeEnv(gym.Env):
     """Merge from an ending lane into dense traffic (Saxena et al., ICRA 2020) with SUMO traffic.
@@ -140,8 +183,10 @@ class DenseMergeEnv(gym.Env):
     ``render_mode`` (None / "rgb_array"), ``curriculum`` (``True`` or ``"authors"``: resample N ~ U{10..N} and
     sparser gaps gap_min ~ U[2, 6.4] m each reset, the authors' training curriculum; ``"fig4"``: N ~ U{15..90},
     gap_min ~ U[0.5, 8] m and E1 or E2 (stop-and-go 0 or 0.5, even odds) each reset, the ranges of the Fig. 4
-    heatmap, for one policy over all its cells), and every other :class:`~densesumo.config.ScenarioConfig` field
-    by name. ``scenario=``, ``ego=``, ``reward=``, ``observation=``, ``sumo=`` take whole configs.
+    heatmap, for one policy over all its cells), ``replay_failures`` (training: the probability that a seedless
+    reset plays again a failed episode of this env, :class:`FailureReplay`; 0, the default, never), and every
+    other :class:`~densesumo.config.ScenarioConfig` field by name. ``scenario=``, ``ego=``, ``reward=``,
+    ``observation=``, ``sumo=`` take whole configs.
 
     ## Seeding
     ``reset(seed=s)`` plays episode ``s`` (SUMO's ``--seed`` and every Python draw derive from it), so the
@@ -170,7 +215,7 @@ class DenseMergeEnv(gym.Env):
                  reward: RewardConfig | None = None, observation: ObservationConfig | None = None,
                  sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
                  shield_penalty: float | None = None, courtesy_cost: float | None = None,
-                 collision_penalty: float | None = None,
+                 collision_penalty: float | None = None, replay_failures: float = 0.0,
                  world: World | None = None, **scenario_kwargs: Any) -> None:
         control = Control.parse(control)
         if render_mode not in (None, "rgb_array"):
@@ -197,6 +242,11 @@ class DenseMergeEnv(gym.Env):
         if curriculum not in CURRICULA:
             raise ValueError(f"curriculum={curriculum!r}: one of False, True (= 'authors'), 'authors', 'fig4'")
         self.curriculum = "authors" if curriculum is True else (curriculum or False)
+        if not (isinstance(replay_failures, (int, float)) and 0.0 <= replay_failures < 1.0):
+            raise ValueError(f"replay_failures={replay_failures!r}: a probability in [0, 1)")
+        self.replay_failures = float(replay_failures)
+        self._replay: FailureReplay | None = FailureReplay() if replay_failures else None
+        self._episode_scenario: ScenarioConfig | None = None
         self.render_mode = render_mode
         self._world: World | None = world
         """Made lazily in the process that steps it; given: a scenario slot of a ``DenseMergeVecEnv``."""
@@ -335,14 +385,24 @@ class DenseMergeEnv(gym.Env):
         first observation is the scene as placed, at t = 0 (no SUMO step: ``World.reset``), so a slot of a
         ``DenseMergeVecEnv`` is reset between two of its steps."""
         super().reset(seed=seed)
-        if seed is None:
-            seed = int(self.np_random.integers(0, TRAIN_SEED_LIMIT))
+        replayed = None
+        if self._replay is not None:
+            if seed is None and not options:
+                replayed = self._replay.draw(self.np_random, self.replay_failures)
+            else:
+                self._replay.forget()
+        if replayed is not None:
+            seed, episode_scenario = replayed
+        else:
+            if seed is None:
+                seed = int(self.np_random.integers(0, TRAIN_SEED_LIMIT))
+            episode_scenario = None
+            if options and "scenario" in options:
+                episode_scenario = scenario_from_kwargs(self.scenario, **options["scenario"])
+            elif self.curriculum:
+                episode_scenario = self._curriculum_scenario()
         self.episode_seed = int(seed)
-        episode_scenario = None
-        if options and "scenario" in options:
-            episode_scenario = scenario_from_kwargs(self.scenario, **options["scenario"])
-        elif self.curriculum:
-            episode_scenario = self._curriculum_scenario()
+        self._episode_scenario = episode_scenario
         # every reset names its scenario, so a one-off options['scenario'] does not stick
         frame = self.world.reset(self.episode_seed, episode_scenario or self.scenario)
         if self._shield_filter is not None:
@@ -351,6 +411,8 @@ class DenseMergeEnv(gym.Env):
         self._phi = self._potential(frame)
         info = {"episode_seed": self.episode_seed, "outcome": None,
                 "n_vehicles": self.world.cfg.n_vehicles, "gap_min_m": self.world.cfg.gap_min_m}
+        if self._replay is not None:
+            info["replayed"] = replayed is not None
         return self._obs(frame), info
 
     # --- the phases around SUMO's step (``DenseMergeVecEnv`` steps one SUMO for all its slots) -----
@@ -392,6 +454,8 @@ class DenseMergeEnv(gym.Env):
             info.update(tracker.summary())
             info.update(self.world.courtesy.summary())
             info["episode_seed"] = self.episode_seed
+            if self._replay is not None:
+                self._replay.record(self.episode_seed, self._episode_scenario, bool(info.get("is_success")))
         if grid is None:
             obs = self._obs(frame)
         else:

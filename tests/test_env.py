@@ -478,3 +478,44 @@ def test_the_layers_read_the_world_model_the_env_was_made_with():
         assert world.model == world.traffic.model == ScenarioConfig().world_model
     finally:
         e.close()
+
+
+def test_failed_training_episodes_are_replayed_with_their_scenario_at_most_twice():
+    from densesumo.env import REPLAY_TIMES, FailureReplay
+
+    e = DenseMergeEnv(curriculum="fig4", replay_failures=0.5)  # a replay must bring back its scenario too
+    try:
+        obs, info = e.reset(seed=3)
+        played = []  # (seed, scenario, first grid, replayed) of each episode
+        for _ in range(14):
+            played.append((info["episode_seed"], e.world.cfg, obs["grid"].copy(), info["replayed"]))
+            done = False
+            while not done:  # full throttle, straight on: into the car ahead or the dead end, a failure
+                obs, _, term, trunc, end = e.step(np.array([1.0, 0.0], dtype=np.float32))
+                done = term or trunc
+            assert not end["is_success"]
+            obs, info = e.reset()
+        first = {}
+        for seed, cfg, grid, replayed in played:
+            if replayed:
+                assert seed in first  # an episode failed before, played again as it was
+                assert cfg == first[seed][0] and np.array_equal(grid, first[seed][1])
+            else:
+                first.setdefault(seed, (cfg, grid))
+        counts = [sum(s == seed for s, *_ in played) for seed in first]
+        assert any(r for *_, r in played) and max(counts) == 1 + REPLAY_TIMES
+        _, info = e.reset(seed=3, options={"scenario": {"n_vehicles": 20}})  # a chosen episode is never replaced
+        assert info["episode_seed"] == 3 and not info["replayed"]
+    finally:
+        e.close()
+    plain = DenseMergeEnv()
+    assert "replayed" not in plain.reset(seed=3)[1]  # off by default: the env draws as it always did
+    plain.close()
+
+    replay, rng = FailureReplay(times=2), np.random.default_rng(0)
+    replay.record(7, None, success=False)
+    assert replay.draw(rng, 0.999) == (7, None) and len(replay) == 0
+    replay.record(7, None, success=True)  # won on its replay: not played again
+    assert len(replay) == 0 and replay.draw(rng, 0.999) is None
+    with pytest.raises(ValueError, match="replay_failures=1.5"):
+        DenseMergeEnv(replay_failures=1.5)

@@ -172,6 +172,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-constant-lr": ({"lr_linear_decay"}, set()),
         "e1-16-envs": ({"n_envs", "n_steps"}, set()),
         "e1-frame-history-3": ({"frame_history"}, set()),
+        "e1-replay-failures": (set(), {"replay_failures"}),
     }
 
 

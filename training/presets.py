@@ -76,7 +76,6 @@ class TrainConfig:
 ALIGNED = dict(success_offset_m=STRICT_OFFSET_M, success_heading_rad=STRICT_HEADING_RAD)
 
 
-
 def _paper(experiment: str) -> dict[str, Any]:
     """The env of a paper experiment's cell (mixed drivers, 3 lanes, N = 60, gap_min 0.5 m), aligned success."""
     return dict(lanes=3, n_vehicles=TABLE_N, drivers="mixed", stop_and_go=stop_and_go(experiment),
@@ -110,6 +109,8 @@ RECIPES: dict[str, str] = {
     "e1-constant-lr": "a constant learning rate of 2.5e-4 (the paper: decayed linearly to 0)",
     "e1-16-envs": "16 parallel scenarios (the paper preset: 8), the same 1,024-step rollouts per update",
     "e1-frame-history-3": "the last 3 observations at once (the paper: 1), so that how drivers respond shows",
+    "e1-replay-failures": "half the resets replay a failed episode while one waits (each at most twice; the paper: "
+                          "every episode fresh)",
 }
 PRESETS.update({
     "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
@@ -121,6 +122,7 @@ PRESETS.update({
     "e1-constant-lr": _recipe("e1-constant-lr", lr_linear_decay=False),
     "e1-16-envs": _recipe("e1-16-envs", n_envs=16, n_steps=64),
     "e1-frame-history-3": _recipe("e1-frame-history-3", frame_history=3),
+    "e1-replay-failures": _recipe("e1-replay-failures", env=dict(replay_failures=0.5)),
 })
 
 # A continuation (issue 24): the curriculum preset with a fifth of the learning rate, still decayed to 0, to go on
