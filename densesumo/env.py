@@ -48,7 +48,8 @@ class FailureReplay:
     """The training episodes an env failed, to play again (``replay_failures``): a replay of prioritised levels
     (Jiang et al., ICML 2021) in its simplest form, each failure's score 1, a success's 0. A seedless reset
     replays the oldest failure with probability p (its seed and its scenario: the same episode while the
-    policy acts the same); a failure is replayed at most :data:`REPLAY_TIMES` times, and no more once won."""
+    policy acts the same); a failure is replayed at most :data:`REPLAY_TIMES` times, and no more once won. Kept in
+    memory only: a resumed training run starts with none waiting."""
 
     def __init__(self, times: int = REPLAY_TIMES, size: int = REPLAY_SIZE) -> None:
         self.times = times
