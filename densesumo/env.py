@@ -82,6 +82,7 @@ class FailureReplay:
         elif current[2] > 1:
             self._queue.append((current[0], current[1], current[2] - 1))
 
+
 class DenseMergeEnv(gym.Env):
     """Merge from an ending lane into dense traffic (Saxena et al., ICRA 2020) with SUMO traffic.
 
