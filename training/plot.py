@@ -132,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
+    if len(groups) > 10:  # past the default cycle's 10 colours two curves would share one
+        ax.set_prop_cycle(color=plt.get_cmap("tab20").colors)
     colours = {}
     for label, specs in groups.items():
         try:
