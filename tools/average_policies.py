@@ -53,9 +53,15 @@ def average_states(states: list[dict[str, th.Tensor]], weights: list[float]) -> 
         for key, tensor in state.items():
             if tensor.shape != first[key].shape:
                 raise UserError(f"policy {i}: {key} is {tuple(tensor.shape)}, policy 1's {tuple(first[key].shape)}")
-    total = float(sum(weights))
-    return {key: sum((w / total) * s[key].double() for w, s in zip(weights, states, strict=True)).to(first[key].dtype)
+    shares = _shares(weights)
+    return {key: sum(w * s[key].double() for w, s in zip(shares, states, strict=True)).to(first[key].dtype)
             for key in first}
+
+
+def _shares(weights: list[float]) -> list[float]:
+    """``weights`` normalised to sum to 1."""
+    total = float(sum(weights))
+    return [w / total for w in weights]
 
 
 def _sha256(path: Path) -> str:
@@ -86,9 +92,8 @@ def write_average(out: Path, models: list[Path], weights: list[float] | None = N
     norm = normaliser_beside(models[0])
     if norm is not None:
         write_bytes(out / f"vecnormalize{norm.suffix}", norm.read_bytes())
-    total = float(sum(weights))
-    inputs = [{"model": str(m), "weight": w / total, "sha256": _sha256(m)}
-              for m, w in zip(models, weights, strict=True)]
+    inputs = [{"model": str(m), "weight": w, "sha256": _sha256(m)}
+              for m, w in zip(models, _shares(weights), strict=True)]
     write_text(out / "SOURCE.json", json.dumps({
         "averaged": inputs,
         "layout_and_normaliser_from": str(models[0]),
