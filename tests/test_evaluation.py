@@ -21,10 +21,16 @@ ARGS = ["--policies", "scripted", "random", "--experiment", "custom", "--experim
         "--drivers", "cooperative", "--n-vehicles", "15", "--episodes", "4", "--no-renders", "--quiet"]
 
 
+def _sigint_as_from_a_terminal() -> None:
+    # a test run started in the background (`cmd &` without job control, some `setsid nohup`) inherits SIGINT
+    # ignored, and so would the command: Ctrl-C reaches a command started in a terminal's foreground
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def evaluate(out: Path, *extra: str, **popen):
     cmd = [sys.executable, "-m", "densesumo.cli", "evaluate", *ARGS, "--out", str(out), *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True, **popen)
+                            start_new_session=True, preexec_fn=_sigint_as_from_a_terminal, **popen)
 
 
 def rows_without_wall(path: Path):
