@@ -53,34 +53,31 @@ class FailureReplay:
 
     def __init__(self, times: int = REPLAY_TIMES, size: int = REPLAY_SIZE) -> None:
         self.times = times
+        # (seed, scenario, replays left) of each failure waiting, and of the episode under way
         self._queue: deque[tuple[int, ScenarioConfig | None, int]] = deque(maxlen=size)
         self._current: tuple[int, ScenarioConfig | None, int] | None = None
 
     def __len__(self) -> int:
         return len(self._queue)
 
-    def draw(self, rng: np.random.Generator, p: float) -> tuple[int, ScenarioConfig | None] | None:
-        """At a seedless reset: the (seed, scenario) to replay, or None for a fresh episode. Draws from ``rng``
-        only while a failure waits."""
-        self._current = None
+    def draw(self, rng: np.random.Generator, p: float) -> tuple[int, ScenarioConfig | None, int] | None:
+        """At a seedless reset: the failure to play again — its seed, its scenario and the replays it has left
+        after this one — or None for a fresh episode. Draws from ``rng`` only while a failure waits."""
         if self._queue and rng.random() < p:
-            self._current = self._queue.popleft()
-            return self._current[0], self._current[1]
+            seed, scenario, left = self._queue.popleft()
+            return seed, scenario, left - 1
         return None
 
-    def forget(self) -> None:
-        """At a seeded reset: the episode is not a replay."""
-        self._current = None
+    def start(self, seed: int, scenario: ScenarioConfig | None, left: int | None = None) -> None:
+        """At every reset: the episode under way (``left``: a drawn failure's replays left; a fresh episode has
+        :attr:`times`)."""
+        self._current = (seed, scenario, self.times if left is None else left)
 
-    def record(self, seed: int, scenario: ScenarioConfig | None, success: bool) -> None:
-        """At an episode's end: a failure waits to be replayed (a replayed one, if it has replays left)."""
+    def end(self, success: bool) -> None:
+        """At the episode's end: a failure waits to be played again while it has replays left."""
         current, self._current = self._current, None
-        if success:
-            return
-        if current is None:
-            self._queue.append((seed, scenario, self.times))
-        elif current[2] > 1:
-            self._queue.append((current[0], current[1], current[2] - 1))
+        if current is not None and not success and current[2] > 0:
+            self._queue.append(current)
 
 
 class DenseMergeEnv(gym.Env):
@@ -248,7 +245,6 @@ class DenseMergeEnv(gym.Env):
             raise ValueError(f"replay_failures={replay_failures!r}: a probability in [0, 1)")
         self.replay_failures = float(replay_failures)
         self._replay: FailureReplay | None = FailureReplay() if replay_failures else None
-        self._episode_scenario: ScenarioConfig | None = None
         self.render_mode = render_mode
         self._world: World | None = world
         """Made lazily in the process that steps it; given: a scenario slot of a ``DenseMergeVecEnv``."""
@@ -388,13 +384,10 @@ class DenseMergeEnv(gym.Env):
         ``DenseMergeVecEnv`` is reset between two of its steps."""
         super().reset(seed=seed)
         replayed = None
-        if self._replay is not None:
-            if seed is None and not options:
-                replayed = self._replay.draw(self.np_random, self.replay_failures)
-            else:
-                self._replay.forget()
+        if self._replay is not None and seed is None and not options:
+            replayed = self._replay.draw(self.np_random, self.replay_failures)
         if replayed is not None:
-            seed, episode_scenario = replayed
+            seed, episode_scenario, _ = replayed
         else:
             if seed is None:
                 seed = int(self.np_random.integers(0, TRAIN_SEED_LIMIT))
@@ -404,7 +397,8 @@ class DenseMergeEnv(gym.Env):
             elif self.curriculum:
                 episode_scenario = self._curriculum_scenario()
         self.episode_seed = int(seed)
-        self._episode_scenario = episode_scenario
+        if self._replay is not None:
+            self._replay.start(self.episode_seed, episode_scenario, None if replayed is None else replayed[2])
         # every reset names its scenario, so a one-off options['scenario'] does not stick
         frame = self.world.reset(self.episode_seed, episode_scenario or self.scenario)
         if self._shield_filter is not None:
@@ -457,7 +451,7 @@ class DenseMergeEnv(gym.Env):
             info.update(self.world.courtesy.summary())
             info["episode_seed"] = self.episode_seed
             if self._replay is not None:
-                self._replay.record(self.episode_seed, self._episode_scenario, bool(info.get("is_success")))
+                self._replay.end(bool(info.get("is_success")))
         if grid is None:
             obs = self._obs(frame)
         else:

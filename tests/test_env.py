@@ -513,9 +513,20 @@ def test_failed_training_episodes_are_replayed_with_their_scenario_at_most_twice
     plain.close()
 
     replay, rng = FailureReplay(times=2), np.random.default_rng(0)
-    replay.record(7, None, success=False)
-    assert replay.draw(rng, 0.999) == (7, None) and len(replay) == 0
-    replay.record(7, None, success=True)  # won on its replay: not played again
+    replay.start(7, None)
+    replay.end(success=False)
+    drawn = replay.draw(rng, 0.999)
+    assert drawn == (7, None, 1) and len(replay) == 0
+    replay.start(*drawn)
+    replay.end(success=True)  # won on its replay: not played again
     assert len(replay) == 0 and replay.draw(rng, 0.999) is None
+    replay.start(8, None)
+    replay.end(success=False)
+    for left in (1, 0):  # failed each time: played again twice, then no more
+        drawn = replay.draw(rng, 0.999)
+        assert drawn == (8, None, left)
+        replay.start(*drawn)
+        replay.end(success=False)
+    assert len(replay) == 0
     with pytest.raises(ValueError, match="replay_failures=1.5"):
         DenseMergeEnv(replay_failures=1.5)
