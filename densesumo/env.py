@@ -383,11 +383,11 @@ class DenseMergeEnv(gym.Env):
         first observation is the scene as placed, at t = 0 (no SUMO step: ``World.reset``), so a slot of a
         ``DenseMergeVecEnv`` is reset between two of its steps."""
         super().reset(seed=seed)
-        replayed = None
+        replayed, left = None, None  # left: a replayed failure's replays after this one
         if self._replay is not None and seed is None and not options:
             replayed = self._replay.draw(self.np_random, self.replay_failures)
         if replayed is not None:
-            seed, episode_scenario, _ = replayed
+            seed, episode_scenario, left = replayed
         else:
             if seed is None:
                 seed = int(self.np_random.integers(0, TRAIN_SEED_LIMIT))
@@ -398,7 +398,7 @@ class DenseMergeEnv(gym.Env):
                 episode_scenario = self._curriculum_scenario()
         self.episode_seed = int(seed)
         if self._replay is not None:
-            self._replay.start(self.episode_seed, episode_scenario, None if replayed is None else replayed[2])
+            self._replay.start(self.episode_seed, episode_scenario, left)
         # every reset names its scenario, so a one-off options['scenario'] does not stick
         frame = self.world.reset(self.episode_seed, episode_scenario or self.scenario)
         if self._shield_filter is not None:
