@@ -284,3 +284,41 @@ def test_averaging_policies_gives_the_weighted_mean_of_their_weights_and_overwri
     (tmp_path / "junk.zip").write_bytes(b"not a zip")
     assert average.main([str(tmp_path / "junk-mean"), str(shipped), str(tmp_path / "junk.zip")]) == 2
     assert not (tmp_path / "junk-mean").exists()
+
+
+def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split(tmp_path, capsys):
+    import csv
+
+    from densesumo.evaluation.runner import COLUMNS
+
+    paired = _tool("paired_seeds")
+    assert paired.sign_test(0, 0) == 1.0
+    assert paired.sign_test(33, 15) == paired.sign_test(15, 33) == pytest.approx(0.0133, abs=1e-4)
+    assert paired.sign_test(5, 0) == pytest.approx(2 / 32)
+
+    def folder(name: str, rows: list[tuple[str, str, int, bool]]):
+        (tmp_path / name).mkdir()
+        with (tmp_path / name / "episodes.csv").open("w", newline="") as f:
+            w = csv.DictWriter(f, COLUMNS, restval="")
+            w.writeheader()
+            w.writerows(dict(policy=p, experiment=c[:2], cell=c, seed=s, strict_success=ok, paper_success=True)
+                        for p, c, s, ok in rows)
+        return str(tmp_path / name)
+
+    # A wins seeds 1-6 of E1 alone, B wins seed 7 alone; E2's seed is a tie; seed 9 has no pair
+    a = folder("a", [("A", "E1/x", s, s <= 6) for s in range(1, 8)] + [("A", "E2/x", 8, True), ("A", "E2/x", 9, True)])
+    b = folder("b", [("B", "E1/x", s, s == 7) for s in range(1, 8)] + [("B", "E2/x", 8, True)])
+    assert paired.main([a, b, "A", "B"]) == 0
+    out = capsys.readouterr().out
+    assert f"| E1 | 7 | 6 | 1 | {paired.sign_test(6, 1):.3g} |" in out
+    assert "| E2 | 1 | 0 | 0 | 1 |" in out
+    assert "| all | 8 | 6 | 1 |" in out
+    assert "1 episodes of one policy only" in out
+    assert paired.main([a, b, "A", "B", "--rule", "paper"]) == 0  # by the paper's rule both always succeed
+    assert "| all | 8 | 0 | 0 | 1 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="C: no episodes"):
+        paired.main([a, b, "A", "C"])
+    with pytest.raises(SystemExit, match="name one of them"):
+        paired.main([a, b, folder("c", [("A", "E1/x", 1, True)]), "A", "B"])
+    with pytest.raises(SystemExit, match="rows without authors_success"):
+        paired.main([a, b, "A", "B", "--rule", "authors"])

@@ -1,0 +1,99 @@
+#!/usr/bin/env python3
+"""Two policies seed by seed: on how many of the same episodes one wins and the other loses, and whether that is luck.
+
+    python tools/paired_seeds.py results/selection-v3-curriculum \\
+        ppo:runs/v3-curriculum-s1-20m/model.zip ppo:models/curriculum/model.zip
+
+Two policies evaluated on the same seeds face the same traffic, so most episodes end alike for both; what
+tells them apart is the episodes where exactly one of them succeeds. This pairs the rows of the folders'
+``episodes.csv`` by (experiment, cell, seed), counts ``+`` (A succeeds and B fails) and ``−`` (B succeeds
+and A fails), and gives the exact two-sided sign test on those (the chance of a split at least this uneven
+if either policy were as likely to win each such seed: ``p < 0.05`` is better beyond the seeds' luck). One
+line per experiment and one for all (where there are two); ``--rule`` picks the success rule (strict by default, as the
+headline). The policies may lie in different folders (a checkpoint evaluated apart from the shipped
+policy), on the same seed set; a policy's episodes must come from one folder only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+from math import comb
+from pathlib import Path
+
+from densesumo.evaluation.runner import read_rows
+
+RULES = {"strict": "strict_success", "paper": "paper_success", "authors": "authors_success",
+         "relaxed": "relaxed_success"}
+
+
+def sign_test(plus: int, minus: int) -> float:
+    """Exact two-sided sign test: P(a split at least as uneven as ``plus``/``minus`` | each side ½)."""
+    n = plus + minus
+    if n == 0:
+        return 1.0
+    tail = sum(comb(n, k) for k in range(min(plus, minus) + 1))
+    return min(1.0, 2 * tail / 2 ** n)
+
+
+def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, str, str], bool]:
+    """``policy``'s success by (experiment, cell, seed), from the one folder that holds its episodes."""
+    found: dict[Path, dict] = {}
+    for folder in folders:
+        path = folder / "episodes.csv"
+        if not path.is_file():
+            raise SystemExit(f"{path}: not found (is {folder} a densesumo evaluate folder?)")
+        rows = [r for r in read_rows(path, repair=False) if r["policy"] == policy]
+        if rows:
+            found[folder] = {(r["experiment"], r["cell"], r["seed"]): r[column] for r in rows}
+    if not found:
+        raise SystemExit(f"{policy}: no episodes in {', '.join(map(str, folders))}")
+    if len(found) > 1:
+        raise SystemExit(f"{policy}: episodes in {' and '.join(map(str, found))}; name one of them")
+    (by_seed,) = found.values()
+    if "" in by_seed.values():
+        raise SystemExit(f"{policy}: rows without {column} (written by an older densesumo); try another --rule")
+    return {k: v == "True" for k, v in by_seed.items()}
+
+
+def table(a: dict, b: dict, label_a: str, label_b: str) -> str:
+    both = sorted(a.keys() & b.keys())
+    counts: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])  # paired, +, −
+    for key in both:
+        for group in (key[0], "all"):
+            c = counts[group]
+            c[0] += 1
+            c[1] += a[key] and not b[key]
+            c[2] += b[key] and not a[key]
+    lines = [f"A = {label_a}", f"B = {label_b}", "",
+             "| | paired episodes | A succeeds, B fails (+) | B succeeds, A fails (−) | sign test p (two-sided) |",
+             "|---|---|---|---|---|"]
+    groups = sorted(g for g in counts if g != "all")
+    for group in groups + ["all"] * (len(groups) > 1):  # one experiment: its line is the total
+        n, plus, minus = counts[group]
+        lines.append(f"| {group} | {n} | {plus} | {minus} | {sign_test(plus, minus):.3g} |")
+    if alone := len(a.keys() ^ b.keys()):
+        lines += ["", f"{alone} episodes of one policy only (no pair on that seed) left out"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("folders", type=Path, nargs="+", help="densesumo evaluate folders (--out)")
+    p.add_argument("a", metavar="A", help="a policy as evaluate named it, e.g. ppo:runs/x/model.zip")
+    p.add_argument("b", metavar="B", help="the policy A is compared with")
+    p.add_argument("--rule", choices=sorted(RULES), default="strict", help="the success rule (default strict)")
+    a = p.parse_args(argv)
+    if a.a == a.b:
+        p.error(f"{a.a}: A and B are the same policy")
+    column = RULES[a.rule]
+    wins_a, wins_b = outcomes(a.folders, a.a, column), outcomes(a.folders, a.b, column)
+    if not wins_a.keys() & wins_b.keys():
+        raise SystemExit(f"{a.a} and {a.b}: no seed in common (another --seed-set, or other cells?)")
+    print(table(wins_a, wins_b, a.a, a.b))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
