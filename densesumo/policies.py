@@ -29,6 +29,11 @@ _EPS = 1e-6
 _LOG2 = math.log(2.0)
 
 
+WIDTHS = dict(channels=32, hidden=64, pi=(64, 64), vf=(64,))
+"""The paper's layer widths (the authors' network): grid channels, the grid branch's hidden units, the actor's and
+the critic's MLP."""
+
+
 class BetaDistribution(Distribution):
     """Independent Betas, one per action dimension, on [−1, 1] (x ∈ [0, 1] ↦ 2x − 1)."""
 
@@ -77,7 +82,8 @@ class BetaDistribution(Distribution):
 class GridEgoExtractor(BaseFeaturesExtractor):
     """The authors' "others" branch on the grid, with the ego vector concatenated raw."""
 
-    def __init__(self, observation_space: gym.spaces.Dict, channels: int = 32, hidden: int = 64) -> None:
+    def __init__(self, observation_space: gym.spaces.Dict, channels: int = WIDTHS["channels"],
+                 hidden: int = WIDTHS["hidden"]) -> None:
         grid = observation_space["grid"]
         ego = observation_space["ego"]
         c, lanes, cells = grid.shape
@@ -106,7 +112,7 @@ class BetaPolicy(ActorCriticPolicy):
             raise ValueError(f"BetaPolicy needs the action space Box(-1, 1), got {action_space}")
         kwargs.setdefault("features_extractor_class", GridEgoExtractor)
         kwargs.setdefault("share_features_extractor", False)
-        kwargs.setdefault("net_arch", dict(pi=[64, 64], vf=[64]))
+        kwargs.setdefault("net_arch", dict(pi=list(WIDTHS["pi"]), vf=list(WIDTHS["vf"])))
         kwargs.setdefault("activation_fn", nn.ReLU)
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
@@ -151,6 +157,47 @@ def widen_history(tensors: dict[str, th.Tensor], history: int, frames: int) -> d
             cut = t.shape[1] - EGO_FEATURES * frames  # the grid features, then the ego vectors
             pad = th.zeros(t.shape[0], EGO_FEATURES * (history - frames), dtype=t.dtype)
             t = th.cat([t[:, :cut], pad, t[:, cut:]], dim=1)
+        out[name] = t
+    return out
+
+
+def policy_widths(width: int) -> dict[str, Any]:
+    """``BetaPolicy`` keyword arguments for every layer ``width`` times as wide as the paper's (1: none, the paper's
+    network as the defaults build it)."""
+    if width == 1:
+        return {}
+    return dict(features_extractor_kwargs=dict(channels=WIDTHS["channels"] * width, hidden=WIDTHS["hidden"] * width),
+                net_arch=dict(pi=[n * width for n in WIDTHS["pi"]], vf=[n * width for n in WIDTHS["vf"]]))
+
+
+def widen_layers(tensors: dict[str, th.Tensor], like: dict[str, th.Tensor], frames: int = 1) -> dict[str, th.Tensor]:
+    """Weights of a policy (a state dict, or its optimizer's moments by parameter name) put into a wider network of
+    the same layers, so that the wider one acts (and values) exactly as the narrower did: each layer's first units
+    are the old ones and read only the old units below them; the units added read everything, with ``like``'s
+    values (a fresh wider network's initialisation; zeros for Adam's moments), and nothing reads them yet, so they
+    start to count only as training moves the weights on them. ``like`` gives every tensor's wider shape. The
+    inputs of the first layers after the extractors (``mlp_extractor.*_net.0.weight``) are the grid features, then
+    the 9·``frames`` ego values: the old grid features come first and the ego values last."""
+    out = {}
+    for name, new in like.items():
+        old = tensors[name]
+        if old.shape == new.shape:
+            out[name] = old
+            continue
+        if old.dim() != new.dim() or any(o > n for o, n in zip(old.shape, new.shape, strict=True)):
+            raise ValueError(f"{name}: {tuple(old.shape)} does not fit into {tuple(new.shape)}")
+        t = new.detach().clone()
+        rows = old.shape[0]
+        if old.dim() == 1:
+            t[:rows] = old
+        else:
+            n_old, n_new = old.shape[1], new.shape[1]
+            cols = th.arange(n_old)
+            if name.startswith("mlp_extractor.") and name.endswith("_net.0.weight"):  # grid features, then ego
+                ego = EGO_FEATURES * frames
+                cols = th.cat([th.arange(n_old - ego), th.arange(n_new - ego, n_new)])
+            t[:rows] = 0.0  # the old units read no new unit
+            t[:rows, cols] = old
         out[name] = t
     return out
 

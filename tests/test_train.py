@@ -173,6 +173,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-16-envs": ({"n_envs", "n_steps"}, set()),
         "e1-frame-history-3": ({"frame_history"}, set()),
         "e1-replay-failures": (set(), {"replay_failures"}),
+        "e1-wide": ({"net_width"}, set()),
     }
 
 
@@ -214,19 +215,66 @@ def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_pa
         _initialise(None, tmp_path / "wide.zip", narrow_cfg)
 
 
+def test_a_twice_as_wide_policy_starts_from_the_narrow_one_acting_and_valuing_as_it_did(tmp_path):
+    import torch as th
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from densesumo.actor import BetaActor, load_state
+    from densesumo.policies import BetaPolicy, policy_widths
+    from training.train import _initialise
+
+    start = ROOT_MODELS / "paper-e1" / "model.zip"
+    venv = DummyVecEnv([lambda: DenseMergeEnv(n_vehicles=15)])
+    try:
+        def model(cfg):
+            m = PPO(BetaPolicy, venv, n_steps=64, batch_size=64, device="cpu",
+                    policy_kwargs=policy_widths(cfg.net_width))
+            _initialise(m, start, cfg.replace(init_from=str(start)))
+            return m
+
+        narrow, wide = model(PRESETS["paper-e1"]), model(PRESETS["e1-wide"])
+        state = {k: v.detach() for k, v in wide.policy.state_dict().items()}
+        assert state["pi_features_extractor.grid_net.0.weight"].shape[0] == 64
+        assert state["mlp_extractor.value_net.0.weight"].shape == (128, 128 + 9)
+        actors = BetaActor(load_state(start)), BetaActor(state)
+        env = venv.envs[0]
+        obs, _ = env.reset(seed=11)
+        for _ in range(30):
+            a = actors[0].act(obs)
+            assert np.allclose(actors[1].act(obs), a, atol=1e-6)
+            batch = {k: th.as_tensor(v[None]) for k, v in obs.items()}
+            with th.no_grad():
+                assert th.allclose(wide.policy.predict_values(batch), narrow.policy.predict_values(batch), atol=1e-5)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+        moments = wide.policy.optimizer.state_dict()["state"]
+        names = [n for n, _ in wide.policy.named_parameters()]
+        conv = moments[names.index("features_extractor.grid_net.0.weight")]["exp_avg_sq"]
+        assert conv.shape[0] == 64 and conv[:32].any() and not conv[32:].any()  # Adam's too: the new units' 0
+        wide.save(tmp_path / "wide.zip")
+    finally:
+        venv.close()
+    with pytest.raises(UserError, match="wider than this run's"):
+        _initialise(narrow, tmp_path / "wide.zip", PRESETS["paper-e1"])
+
+
 @pytest.mark.slow
-def test_a_frame_history_run_trains_resumes_and_evaluates_with_its_history(tmp_path):
+def test_a_frame_history_run_of_a_wider_network_trains_resumes_and_evaluates_with_its_history(tmp_path):
     from densesumo.evaluation.cli import main as evaluate
     from densesumo.evaluation.policy import PPOPolicy
 
     run = tmp_path / "history"
     init = str(ROOT_MODELS / "paper-e1" / "model.zip")
-    cfg = PRESETS["smoke"].replace(frame_history=2, init_from=init, total_steps=512)
-    train(cfg, run)
-    assert json.loads((run / "config.json").read_text())["config"]["frame_history"] == 2
+    cfg = PRESETS["smoke"].replace(frame_history=2, net_width=2, init_from=init, total_steps=512)
+    train(cfg, run)  # both widenings at once: the 1-frame paper network into a 2-frame one twice as wide
+    config = json.loads((run / "config.json").read_text())["config"]
+    assert (config["frame_history"], config["net_width"]) == (2, 2)
     assert main(["--resume", str(run), "--total-steps", "1024"]) == 0
     policy = PPOPolicy(run / "model.zip")
     assert policy.actor.history == 2 and not policy.shared  # one per slot: each keeps its episode's frames
+    assert policy.actor.conv.out_channels == 64
     out = tmp_path / "eval"
     assert evaluate(["--policies", f"ppo:{run / 'model.zip'}", "--experiment", "custom", "--experiments", "E1",
                      "--drivers", "cooperative", "--n-vehicles", "15", "--gaps", "0.5", "--episodes", "3",

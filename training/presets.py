@@ -62,6 +62,10 @@ class TrainConfig:
     """Observations the policy sees at once, the newest last (SB3's ``VecFrameStack``: 4·h grid channels, 9·h
     ego values); 1 = the paper's. A policy of fewer frames warm-starts a wider one acting as it did
     (``densesumo.policies.widen_history``)."""
+    net_width: int = 1
+    """Every layer of the network this many times as wide (1 = the paper's: 32 grid channels, 64 hidden units;
+    ``densesumo.policies.policy_widths``). A narrower policy warm-starts a wider one acting exactly as it did
+    (``densesumo.policies.widen_layers``)."""
     init_from: str = ""
     """Optional model .zip to start from (e.g. E2 fine-tuned from the E1 policy)."""
 
@@ -109,6 +113,8 @@ RECIPES: dict[str, str] = {
     "e1-constant-lr": "a constant learning rate of 2.5e-4 (the paper: decayed linearly to 0)",
     "e1-16-envs": "16 parallel scenarios (the paper preset: 8), the same 1,024-step rollouts per update",
     "e1-frame-history-3": "the last 3 observations at once (the paper: 1), so that how drivers respond shows",
+    "e1-wide": "every layer twice as wide (64 grid channels, 128 hidden units; the paper: 32, 64), started from the "
+               "narrower policy acting exactly as it did",
     "e1-replay-failures": "half the resets replay a failed episode while one waits (each at most twice; the paper: "
                           "every episode fresh)",
 }
@@ -123,6 +129,7 @@ PRESETS.update({
     "e1-16-envs": _recipe("e1-16-envs", n_envs=16, n_steps=64),
     "e1-frame-history-3": _recipe("e1-frame-history-3", frame_history=3),
     "e1-replay-failures": _recipe("e1-replay-failures", env=dict(replay_failures=0.5)),
+    "e1-wide": _recipe("e1-wide", net_width=2),
 })
 
 # A continuation (issue 24): the curriculum preset with a fifth of the learning rate, still decayed to 0, to go on

@@ -338,7 +338,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecFrameStack, VecMonitor, VecNormalize
 
-    from densesumo.policies import BetaPolicy, count_parameters
+    from densesumo.policies import BetaPolicy, count_parameters, policy_widths
     from densesumo.sb3 import BackendLost
 
     th.set_num_threads(1)
@@ -392,7 +392,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
             n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
             clip_range_vf=cfg.clip_range_vf, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
             max_grad_norm=cfg.max_grad_norm, seed=cfg.seed, device=cfg.device,
-            policy_kwargs=dict(optimizer_kwargs=dict(eps=cfg.adam_eps)), verbose=0,
+            policy_kwargs=dict(optimizer_kwargs=dict(eps=cfg.adam_eps), **policy_widths(cfg.net_width)), verbose=0,
         )
         if cfg.init_from:
             _initialise(model, Path(cfg.init_from), cfg)
@@ -428,31 +428,44 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
 
 def _initialise(model, path: Path, cfg: TrainConfig) -> None:
     """Start ``model`` from the weights (and the optimizer's moments) of the model at ``path``; a policy of fewer
-    frames is widened to ``cfg.frame_history`` (``densesumo.policies.widen_history``: it acts as before)."""
+    frames is widened to ``cfg.frame_history`` (``densesumo.policies.widen_history``), a narrower network to this
+    run's widths (``densesumo.policies.widen_layers``): either way it acts as before."""
     import io
     import zipfile
 
     import torch as th
 
     from densesumo.actor import load_state
-    from densesumo.policies import frames_of, widen_history
+    from densesumo.policies import frames_of, widen_history, widen_layers
 
     state = load_state(path)
     frames = frames_of(state)
-    if frames == cfg.frame_history:
-        model.set_parameters(str(path), exact_match=True, device=cfg.device)
-        return
     if frames > cfg.frame_history:
         raise UserError(f"--init-from {path}: a policy of {frames} frames; this run's policy sees "
                         f"{cfg.frame_history}")
-    model.policy.load_state_dict(widen_history(state, cfg.frame_history, frames))
+    target = {k: v.detach() for k, v in model.policy.state_dict().items()}
+    if state.keys() != target.keys():
+        raise UserError(f"--init-from {path}: its layers are not this run's policy's")
+    if frames == cfg.frame_history and all(state[k].shape == t.shape for k, t in target.items()):
+        model.set_parameters(str(path), exact_match=True, device=cfg.device)
+        return
+
+    def widened(tensors: dict[str, th.Tensor], like: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
+        try:
+            return widen_layers(widen_history(tensors, cfg.frame_history, frames), like, cfg.frame_history)
+        except ValueError as exc:
+            raise UserError(f"--init-from {path}: a network wider than this run's (net_width "
+                            f"{cfg.net_width}): {exc}") from None
+
+    model.policy.load_state_dict(widened(state, target))
     with zipfile.ZipFile(path) as z:  # Adam's moments, widened as the weights (weights only: nothing runs)
         if "policy.optimizer.pth" not in z.namelist():
             return
         opt = th.load(io.BytesIO(z.read("policy.optimizer.pth")), map_location="cpu", weights_only=True)
     names = [n for n, _ in model.policy.named_parameters()]
     for key in ("exp_avg", "exp_avg_sq"):
-        moments = widen_history({names[i]: st[key] for i, st in opt["state"].items()}, cfg.frame_history, frames)
+        moments = widened({names[i]: st[key] for i, st in opt["state"].items()},
+                          {names[i]: th.zeros_like(target[names[i]]) for i in opt["state"]})
         for i, st in opt["state"].items():
             st[key] = moments[names[i]]
     model.policy.optimizer.load_state_dict(opt)
