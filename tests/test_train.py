@@ -178,6 +178,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
 
 
 def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_path):
+    import torch as th
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
@@ -205,8 +206,10 @@ def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_pa
                 break
         moments = model.policy.optimizer.state_dict()["state"]
         names = [n for n, _ in model.policy.named_parameters()]
-        conv = moments[names.index("features_extractor.grid_net.0.weight")]["exp_avg_sq"]  # (the pi extractor's)
-        assert conv.shape[1] == 12 and not conv[:, :8].any() and conv[:, 8:].any()  # Adam's too, the new frames 0
+        conv = moments[names.index("features_extractor.grid_net.0.weight")]  # (the pi extractor's)
+        assert conv["exp_avg"].shape[1] == 12 and not conv["exp_avg"][:, :8].any() and conv["exp_avg"][:, 8:].any()
+        v = conv["exp_avg_sq"]  # Adam's second moment of the new frames' weights: the old ones' mean, not 0
+        assert th.allclose(v[:, :8], v[:, 8:].mean()) and not th.allclose(v[:, 8:], v[:, 8:].mean())
     finally:
         venv.close()
     narrow_cfg = PRESETS["paper-e1"].replace(init_from=str(tmp_path / "wide.zip"))
@@ -251,8 +254,12 @@ def test_a_twice_as_wide_policy_starts_from_the_narrow_one_acting_and_valuing_as
                 break
         moments = wide.policy.optimizer.state_dict()["state"]
         names = [n for n, _ in wide.policy.named_parameters()]
-        conv = moments[names.index("features_extractor.grid_net.0.weight")]["exp_avg_sq"]
-        assert conv.shape[0] == 64 and conv[:32].any() and not conv[32:].any()  # Adam's too: the new units' 0
+        conv = moments[names.index("features_extractor.grid_net.0.weight")]
+        assert conv["exp_avg"].shape[0] == 64 and conv["exp_avg"][:32].any() and not conv["exp_avg"][32:].any()
+        v = conv["exp_avg_sq"]  # the new units' second moment: the old ones' mean (their first steps as large)
+        assert th.allclose(v[32:], v[:32].mean())
+        head = moments[names.index("action_net.weight")]["exp_avg_sq"]  # old units reading new ones: the same
+        assert th.allclose(head[:, 64:], head[:, :64].mean())
         wide.save(tmp_path / "wide.zip")
     finally:
         venv.close()

@@ -462,12 +462,19 @@ def _initialise(model, path: Path, cfg: TrainConfig) -> None:
         if "policy.optimizer.pth" not in z.namelist():
             return
         opt = th.load(io.BytesIO(z.read("policy.optimizer.pth")), map_location="cpu", weights_only=True)
-    names = [n for n, _ in model.policy.named_parameters()]
+    names = {i: n for i, (n, _) in enumerate(model.policy.named_parameters()) if i in opt["state"]}
+    zeros = {n: th.zeros_like(target[n]) for n in names.values()}
+    old = widened({n: th.ones_like(opt["state"][i]["exp_avg"]) for i, n in names.items()}, zeros)  # 1: a weight's own
     for key in ("exp_avg", "exp_avg_sq"):
-        moments = widened({names[i]: st[key] for i, st in opt["state"].items()},
-                          {names[i]: th.zeros_like(target[names[i]]) for i in opt["state"]})
-        for i, st in opt["state"].items():
-            st[key] = moments[names[i]]
+        moments = widened({n: opt["state"][i][key] for i, n in names.items()}, zeros)
+        for i, n in names.items():
+            m, mask = moments[n], old[n].bool()
+            if key == "exp_avg_sq" and not mask.all():
+                # the added weights' second moment: their tensor's old mean, not 0. The step count is the old
+                # weights' (no bias correction left), so from 0 the added weights' first steps would be 3-6 times
+                # the learning rate (m / sqrt(v) from 0.1 g / sqrt(0.001 g^2) up), and the wider policy would jump
+                m = th.where(mask, m, m[mask].mean())
+            opt["state"][i][key] = m
     model.policy.optimizer.load_state_dict(opt)
 
 
