@@ -176,8 +176,9 @@ def widen_layers(tensors: dict[str, th.Tensor], like: dict[str, th.Tensor], fram
     are the old ones and read only the old units below them; the units added read everything, with ``like``'s
     values (a fresh wider network's initialisation; for Adam's moments, what the trainer gives them), and nothing
     reads them yet, so they start to count only as training moves the weights on them. ``like`` gives every
-    tensor's wider shape. The inputs of the first layers after the extractors (``mlp_extractor.*_net.0.weight``) are the grid features, then
-    the 9·``frames`` ego values: the old grid features come first and the ego values last."""
+    tensor's wider shape. The inputs of the first layers after the extractors (``mlp_extractor.*_net.0.weight``)
+    are the grid features, then the 9·``frames`` ego values: the old grid features come first and the ego values
+    last."""
     out = {}
     for name, new in like.items():
         old = tensors[name]
