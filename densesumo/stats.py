@@ -1,4 +1,5 @@
-"""Intervals for the figures densesumo reports: shares of episodes (Wilson) and means over episodes."""
+"""Intervals for the figures densesumo reports: shares of episodes (Wilson) and means over episodes; two policies
+on the same seeds (the seeds one wins alone, and the sign test on them)."""
 
 from __future__ import annotations
 
@@ -29,3 +30,19 @@ def mean_interval(values: Sequence[float], z: float = Z95) -> tuple[float, float
     half = z * float(v.std(ddof=1)) / math.sqrt(v.size)
     m = float(v.mean())
     return (m - half, m + half)
+
+
+def paired_wins(a: dict, b: dict) -> tuple[int, int]:
+    """Two policies' successes keyed alike (by seed): how many keys both have that ``a`` wins and ``b`` loses, and
+    the other way round."""
+    common = a.keys() & b.keys()
+    return sum(a[k] and not b[k] for k in common), sum(b[k] and not a[k] for k in common)
+
+
+def sign_test(plus: int, minus: int) -> float:
+    """Exact two-sided sign test: P(a split at least as uneven as ``plus``/``minus`` | each side ½)."""
+    n = plus + minus
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(plus, minus) + 1))
+    return min(1.0, 2 * tail / 2 ** n)

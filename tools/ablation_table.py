@@ -21,6 +21,7 @@ import json
 import sys
 from pathlib import Path
 
+from densesumo.stats import paired_wins
 from training.presets import RECIPES
 
 REPO = Path(__file__).resolve().parent.parent
@@ -82,9 +83,7 @@ def _wins(rows: list[dict], spec: str, control: str) -> tuple[int, int]:
     won = {}
     for r in rows:
         won.setdefault(r["policy"], {})[r["seed"]] = r["strict_success"] == "True"
-    a, b = won[spec], won[control]
-    common = a.keys() & b.keys()
-    return sum(a[s] and not b[s] for s in common), sum(b[s] and not a[s] for s in common)
+    return paired_wins(won[spec], won[control])
 
 
 def _pct(cell: dict, key: str) -> str:

@@ -18,23 +18,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections import defaultdict
-from math import comb
 from pathlib import Path
 
+from densesumo.evaluation.report import RULE_COLUMNS
 from densesumo.evaluation.runner import read_rows
-
-RULES = {"strict": "strict_success", "paper": "paper_success", "authors": "authors_success",
-         "relaxed": "relaxed_success"}
-
-
-def sign_test(plus: int, minus: int) -> float:
-    """Exact two-sided sign test: P(a split at least as uneven as ``plus``/``minus`` | each side ½)."""
-    n = plus + minus
-    if n == 0:
-        return 1.0
-    tail = sum(comb(n, k) for k in range(min(plus, minus) + 1))
-    return min(1.0, 2 * tail / 2 ** n)
+from densesumo.stats import paired_wins, sign_test
 
 
 def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, str, str], bool]:
@@ -58,21 +46,14 @@ def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, s
 
 
 def table(a: dict, b: dict, label_a: str, label_b: str) -> str:
-    both = sorted(a.keys() & b.keys())
-    counts: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])  # paired, +, −
-    for key in both:
-        for group in (key[0], "all"):
-            c = counts[group]
-            c[0] += 1
-            c[1] += a[key] and not b[key]
-            c[2] += b[key] and not a[key]
     lines = [f"A = {label_a}", f"B = {label_b}", "",
              "| | paired episodes | A succeeds, B fails (+) | B succeeds, A fails (−) | sign test p (two-sided) |",
              "|---|---|---|---|---|"]
-    groups = sorted(g for g in counts if g != "all")
+    groups = sorted({key[0] for key in a.keys() & b.keys()})  # the experiments
     for group in groups + ["all"] * (len(groups) > 1):  # one experiment: its line is the total
-        n, plus, minus = counts[group]
-        lines.append(f"| {group} | {n} | {plus} | {minus} | {sign_test(plus, minus):.3g} |")
+        keys = [k for k in a.keys() & b.keys() if group in (k[0], "all")]
+        plus, minus = paired_wins({k: a[k] for k in keys}, {k: b[k] for k in keys})
+        lines.append(f"| {group} | {len(keys)} | {plus} | {minus} | {sign_test(plus, minus):.3g} |")
     if alone := len(a.keys() ^ b.keys()):
         lines += ["", f"{alone} episodes of one policy only (no pair on that seed) left out"]
     return "\n".join(lines)
@@ -83,11 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("folders", type=Path, nargs="+", help="densesumo evaluate folders (--out)")
     p.add_argument("a", metavar="A", help="a policy as evaluate named it, e.g. ppo:runs/x/model.zip")
     p.add_argument("b", metavar="B", help="the policy A is compared with")
-    p.add_argument("--rule", choices=sorted(RULES), default="strict", help="the success rule (default strict)")
+    p.add_argument("--rule", choices=sorted(RULE_COLUMNS), default="strict", help="the success rule (default strict)")
     a = p.parse_args(argv)
     if a.a == a.b:
         p.error(f"{a.a}: A and B are the same policy")
-    column = RULES[a.rule]
+    column = RULE_COLUMNS[a.rule][0]
     wins_a, wins_b = outcomes(a.folders, a.a, column), outcomes(a.folders, a.b, column)
     if not wins_a.keys() & wins_b.keys():
         raise SystemExit(f"{a.a} and {a.b}: no seed in common (another --seed-set, or other cells?)")
