@@ -322,3 +322,34 @@ def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split
         paired.main([a, b, folder("c", [("A", "E1/x", 1, True)]), "A", "B"])
     with pytest.raises(SystemExit, match="rows without authors_success"):
         paired.main([a, b, "A", "B", "--rule", "authors"])
+
+
+def test_the_run_queue_reads_its_file_again_takes_appended_runs_and_starts_each_once(tmp_path, monkeypatch):
+    queue_tool = _tool("run_queue")
+    queue = tmp_path / "queue.txt"
+    fake = tmp_path / "fake_train.py"  # a trainer that finishes at once: a model, or exit 3 with --fail
+    fake.write_text(
+        "import pathlib, sys\n"
+        "args = sys.argv[1:]\n"
+        "run = pathlib.Path(args[args.index('--run-dir') + 1])\n"
+        "run.mkdir(parents=True, exist_ok=True)\n"
+        "with open(run.parent / 'starts.txt', 'a') as f:\n"
+        "    f.write(run.name + '\\n')\n"
+        "if '--append' in args:  # a run appended to the queue while the queue runs\n"
+        "    with open(args[args.index('--append') + 1], 'a') as f:\n"
+        "        f.write('runs/b --seed 1\\nruns/c --fail\\n')\n"
+        "if '--fail' in args:\n"
+        "    sys.exit(3)\n"
+        "(run / 'model.zip').write_text('')\n")
+    monkeypatch.setattr(queue_tool, "TRAIN", [sys.executable, str(fake)])
+    monkeypatch.chdir(tmp_path)
+    queue.write_text(f"runs/a --append {queue}\n")
+    (tmp_path / "runs").mkdir()
+    assert queue_tool.run_queue(queue, parallel=1, poll_s=0.01) == 1  # c failed
+    assert (tmp_path / "runs/a/model.zip").is_file() and (tmp_path / "runs/b/model.zip").is_file()
+    assert (tmp_path / "runs/starts.txt").read_text().split() == ["a", "b", "c"]  # c tried once, not again
+    assert queue_tool.run_queue(queue, parallel=2, poll_s=0.01) == 1  # a and b done: only c again
+    assert (tmp_path / "runs/starts.txt").read_text().split() == ["a", "b", "c", "c"]
+    queue.write_text("runs/a\nruns/a\n")
+    with pytest.raises(queue_tool.QueueError, match="queued twice"):
+        queue_tool.read_queue(queue)

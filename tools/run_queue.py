@@ -12,9 +12,11 @@ The queue file has one run per line, ``<run folder> <densesumo train arguments>`
 In order, each run is skipped if finished (its ``model.zip`` is there), resumed (``densesumo train --resume``)
 if its folder has a ``config.json``, else started with its arguments; ``--parallel`` of them at once, each
 logging to ``<run folder>.log`` (``.resume<k>.log`` for its k-th resumed segment, as ``runs/README.md`` has
-them). A run whose folder another ``densesumo train`` holds is left to it. SIGTERM or Ctrl-C stops every run
-it started with a checkpoint (the trainer's own SIGTERM handling) and waits for them, so a session's end loses
-at most the rollout under way; the next session runs the same command to go on.
+them). A run whose folder another ``densesumo train`` holds is left to it. The file is read again whenever a
+slot is free, so a run appended while the queue runs is taken in turn (each run starts at most once a call).
+SIGTERM or Ctrl-C stops every run it started with a checkpoint (the trainer's own SIGTERM handling) and waits
+for them, so a session's end loses at most the rollout under way; the next session runs the same command to go
+on.
 """
 
 from __future__ import annotations
@@ -36,14 +38,14 @@ from training.train import _checkpoints
 TRAIN = [sys.executable, "-m", "densesumo", "train"]
 
 
+class QueueError(ValueError):
+    """A queue file that cannot be run; the message names the file and the line."""
+
+
 @dataclass
 class Entry:
     run: Path
     args: list[str]
-
-    @property
-    def name(self) -> str:
-        return self.run.name
 
 
 def read_queue(path: Path) -> list[Entry]:
@@ -54,9 +56,9 @@ def read_queue(path: Path) -> list[Entry]:
             continue
         run = Path(words[0])
         if run in seen:
-            raise SystemExit(f"{path}:{n}: {run} is queued twice")
+            raise QueueError(f"{path}:{n}: {run} is queued twice")
         if "--run-dir" in words or "--resume" in words:
-            raise SystemExit(f"{path}:{n}: the first word is the run folder; drop --run-dir / --resume")
+            raise QueueError(f"{path}:{n}: the first word is the run folder; drop --run-dir / --resume")
         seen.add(run)
         entries.append(Entry(run, words[1:]))
     return entries
@@ -125,10 +127,10 @@ def files(e: Entry) -> list[Path]:
     return out
 
 
-def run_queue(entries: list[Entry], parallel: int, poll_s: float = 5.0) -> int:
-    todo = [e for e in entries if status(e) != "done"]
-    running: dict[str, tuple[subprocess.Popen, Entry]] = {}
-    stopping = False
+def run_queue(path: Path, parallel: int, poll_s: float = 5.0) -> int:
+    running: dict[Path, tuple[subprocess.Popen, Entry]] = {}
+    started: set[Path] = set()  # each run starts (or is skipped as held) at most once a call
+    stopping, error = False, ""
 
     def stop(signum, frame):
         nonlocal stopping
@@ -137,28 +139,51 @@ def run_queue(entries: list[Entry], parallel: int, poll_s: float = 5.0) -> int:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
 
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    def pending() -> list[Entry]:
+        """The queue's runs not finished and not yet started by this call, from the file as it is now."""
+        nonlocal error
+        try:
+            entries = read_queue(path)
+        except (QueueError, OSError) as exc:  # edited into a bad state while it runs: go on with the runs under way
+            if str(exc) != error:
+                print(f"{time.strftime('%H:%M:%S')} {exc}; no new run starts until the file is mended", flush=True)
+            error = str(exc)
+            return []
+        error = ""
+        return [e for e in entries if e.run not in started and status(e) != "done"]
+
+    handlers = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     failed = 0
-    while (todo and not stopping) or running:
-        for name, (proc, e) in list(running.items()):
-            if proc.poll() is not None:
-                del running[name]
-                ok = proc.returncode == 0
-                failed += not ok and not stopping
-                print(f"{time.strftime('%H:%M:%S')} {e.run}: exit {proc.returncode} — {status(e)}", flush=True)
-        while todo and not stopping and len(running) < parallel:
-            e = todo.pop(0)
-            if _held(e.run):
-                print(f"{time.strftime('%H:%M:%S')} {e.run}: being trained by another process; skipped", flush=True)
-                continue
-            log = _segment_log(e.run)
-            cmd = command(e)
-            print(f"{time.strftime('%H:%M:%S')} {e.run}: {status(e)}; {shlex.join(cmd[2:])} > {log}", flush=True)
-            with log.open("a") as f:
-                running[e.name] = (subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), e)
-        time.sleep(poll_s)
-    return 1 if failed else 0
+    try:
+        while not stopping:
+            for run, (proc, e) in list(running.items()):
+                if proc.poll() is not None:
+                    del running[run]
+                    failed += proc.returncode != 0 and not stopping
+                    print(f"{time.strftime('%H:%M:%S')} {e.run}: exit {proc.returncode} — {status(e)}", flush=True)
+            todo = pending() if len(running) < parallel else []
+            while todo and len(running) < parallel and not stopping:
+                e = todo.pop(0)
+                started.add(e.run)
+                if _held(e.run):
+                    print(f"{time.strftime('%H:%M:%S')} {e.run}: being trained by another process; skipped",
+                          flush=True)
+                    continue
+                log = _segment_log(e.run)
+                cmd = command(e)
+                print(f"{time.strftime('%H:%M:%S')} {e.run}: {status(e)}; {shlex.join(cmd[2:])} > {log}", flush=True)
+                with log.open("a") as f:
+                    running[e.run] = (subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), e)
+            if not running and not todo:
+                break
+            time.sleep(poll_s)
+        for proc, e in running.values():  # stopped: each run checkpoints on its SIGTERM; wait for them
+            proc.wait()
+            print(f"{time.strftime('%H:%M:%S')} {e.run}: exit {proc.returncode} — {status(e)}", flush=True)
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    return 1 if failed or error else 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -172,7 +197,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"{a.queue}: not found")
     if a.parallel < 1:
         raise SystemExit(f"--parallel {a.parallel}: must be at least 1")
-    entries = read_queue(a.queue)
+    try:
+        entries = read_queue(a.queue)
+    except QueueError as exc:
+        raise SystemExit(str(exc)) from None
     if a.status:
         for e in entries:
             print(f"{e.run}: {status(e)}")
@@ -180,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.files:
         print("\n".join(str(f) for e in entries for f in files(e)))
         return 0
-    return run_queue(entries, a.parallel)
+    return run_queue(a.queue, a.parallel)
 
 
 if __name__ == "__main__":
