@@ -98,7 +98,8 @@ PRESETS: dict[str, TrainConfig] = {
 
 
 # Recipes beyond the paper (issue 24's ablation, docs/ablation.md): each the paper-e1 preset with one change,
-# named for it. ``RECIPES`` says what each changes, in words; the test holds each preset to its one change.
+# named for it (``e1-wide-half-lr``: a recipe with one more change, tried after its row). ``RECIPES`` says what each
+# changes, in words; the test holds each preset to its one change.
 def _recipe(name: str, *, env: dict[str, Any] | None = None, **fields: Any) -> TrainConfig:
     return PRESETS["paper-e1"].replace(preset=name, env={**_paper("E1"), **(env or {})}, **fields)
 
@@ -117,6 +118,8 @@ RECIPES: dict[str, str] = {
                "narrower policy acting exactly as it did",
     "e1-replay-failures": "half the resets replay a failed episode while one waits (each at most twice; the paper: "
                           "every episode fresh)",
+    "e1-wide-half-lr": "e1-wide at half the learning rate (1.25e-4, still decayed to 0): its updates moved 1.6 times "
+                       "as far as the paper network's",
 }
 PRESETS.update({
     "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
@@ -130,6 +133,7 @@ PRESETS.update({
     "e1-frame-history-3": _recipe("e1-frame-history-3", frame_history=3),
     "e1-replay-failures": _recipe("e1-replay-failures", env=dict(replay_failures=0.5)),
     "e1-wide": _recipe("e1-wide", net_width=2),
+    "e1-wide-half-lr": _recipe("e1-wide-half-lr", net_width=2, learning_rate=1.25e-4),
 })
 
 # A continuation (issue 24): the curriculum preset with a fifth of the learning rate, still decayed to 0, to go on
