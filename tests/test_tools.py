@@ -87,6 +87,29 @@ def test_the_ablation_table_pairs_each_row_with_the_control_seed_by_seed(tmp_pat
     assert ablation._split("shield:ppo-mode:p") == ("shield:ppo-mode:", "ppo:p")
 
 
+def test_the_ablation_table_says_what_each_run_was_trained_with_and_from_where_if_not_the_control_start(
+        tmp_path, monkeypatch):
+    ablation = _tool("ablation_table")
+    monkeypatch.setattr(ablation, "REPO", tmp_path)
+    monkeypatch.chdir(tmp_path)
+
+    def run(name: str, preset: str, init_from: str = "", steps: int = 2_000_000) -> str:
+        (tmp_path / "runs" / name).mkdir(parents=True)
+        (tmp_path / "runs" / name / "config.json").write_text(json.dumps(
+            {"config": dict(preset=preset, total_steps=steps, init_from=init_from)}))
+        return f"ppo:runs/{name}/model.zip"
+
+    start = "runs/start/model.zip"
+    assert ablation.describe(run("start", "paper-e1", "models/old.zip", 10_000_000), start) == (
+        "`paper-e1`: the paper preset, 10M steps")  # the start's own start is not the table's
+    assert ablation.describe(run("wide", "e1-wide", start), start).startswith("`e1-wide`: every layer twice as wide")
+    assert "from" not in ablation.describe("shield:" + run("ctl", "paper-e1", start), start)
+    other = ablation.describe(run("cur", "curriculum-fine", "runs/c10/model.zip", 10_000_000), start)
+    assert other == ("`curriculum-fine`: the curriculum preset (one policy for the Fig. 4 grid) at a fifth of the "
+                     "learning rate, 10M steps from `runs/c10/model.zip`")
+    assert ablation.describe("mpc:2,0.1,2", start) == "–"
+
+
 @pytest.mark.slow
 def test_the_run_queue_starts_stops_resumes_and_skips_finished_runs(tmp_path):
     import os

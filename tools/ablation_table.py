@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from densesumo.stats import paired_wins
-from training.presets import RECIPES
+from training.presets import NOTES, RECIPES
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -67,14 +67,21 @@ def _run_of(spec: str) -> Path | None:
     return run if (run / "config.json").is_file() else None
 
 
-def describe(spec: str) -> str:
+def describe(spec: str, start: str = "") -> str:
+    """The preset a run was trained with, its change in words, its steps, and where it started if not ``start``
+    (the control's start, which the table's other rows share)."""
     run = _run_of(spec)
     if run is None:
         return "–"
     cfg = json.loads((run / "config.json").read_text())["config"]
-    change = RECIPES.get(cfg["preset"], "the paper preset" if cfg["preset"] == "paper-e1" else "")
+    change = RECIPES.get(cfg["preset"]) or NOTES.get(cfg["preset"], "")
     prefix = _split(spec)[0]
-    steps = f", {cfg['total_steps'] / 1e6:g}M steps" + "".join(f", {how}" for v, how in VARIANTS.items() if v in prefix)
+    steps = f", {cfg['total_steps'] / 1e6:g}M steps"
+    init, start_at = cfg.get("init_from", ""), Path(start).resolve()
+    is_start = Path(_split(spec)[1].partition(":")[2]).resolve() == start_at
+    if start and init and not is_start and Path(init).resolve() != start_at:
+        steps += f" from `{init}`"
+    steps += "".join(f", {how}" for v, how in VARIANTS.items() if v in prefix)
     change = change.replace("|", "\\|")  # a table cell: |t| would split it
     return f"`{cfg['preset']}`: {change}{steps}" if change else f"`{cfg['preset']}`{steps}"
 
@@ -136,7 +143,8 @@ def table(folder: Path, control: str | None, cell: str | None = None) -> str:
             w, lost = _wins(rows, spec, paired)
             vs = f"+{w} / −{lost}" + (f" ({', '.join(PAIRED[v] for v in VARIANTS if v in prefix)})"
                                       if paired != control else "")
-        out.append(f"| `{spec}` | {describe(spec)} | **{100 * c['success_rate']:.1f}** [{100 * lo:.0f}–{100 * hi:.0f}] "
+        out.append(f"| `{spec}` | {describe(spec, start)} "
+                   f"| **{100 * c['success_rate']:.1f}** [{100 * lo:.0f}–{100 * hi:.0f}] "
                    f"| {100 * c['paper_success_rate']:.1f} | {vs} | {100 * c['at_fault_collision_rate']:.1f} "
                    f"| {_pct(c, 'at_fault_winnable_rate')} | {100 * c['hard_brake_rate']:.0f} "
                    f"| {c['time_to_merge_s']['mean']:.1f} |")

@@ -140,3 +140,11 @@ PRESETS.update({
 # from a trained policy. A second 10M schedule at the paper's 2.5e-4 shook the shipped E1 and E2 policies for
 # millions of steps and ended where they began (docs/results.md, "20M steps").
 PRESETS["curriculum-fine"] = PRESETS["curriculum"].replace(preset="curriculum-fine", learning_rate=5e-5)
+
+NOTES: dict[str, str] = {
+    "paper-e1": "the paper preset",
+    "paper-e2": "the paper's E2 preset",
+    "curriculum": "one policy for the Fig. 4 grid (N ~ U{15..90}, gap_min ~ U[0.5, 8] m, E1 and E2 mixed)",
+    "curriculum-fine": "the curriculum preset (one policy for the Fig. 4 grid) at a fifth of the learning rate",
+}
+"""What the presets other than the recipes are, in words (the recipes: ``RECIPES``)."""
