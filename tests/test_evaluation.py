@@ -274,6 +274,13 @@ def test_seed_table_pools_training_seeds(tmp_path, capsys):
     assert out[3] == "| a | **50** (50) | **50** (60) |"
     with pytest.raises(SystemExit, match="'d' is not in"):
         seed_table.main([str(tmp_path), "--policy", "d"])
+    # a policy played in some cells only: – where it was not (in a group: where any member was not)
+    summary["e"] = {"E2/mixed/N60/gap0.5/L3": cell(0.9, 0.9)}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    assert seed_table.main([str(tmp_path), "--group", "G=a,e", "--policy", "e", "--metric", "m1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "| policy | E1 coop. | E1 mixed | E2 mixed |"
+    assert out[2] == "| G | – | – | – |" and out[4] == "| e | – | – | **90** (90) |" and out[5].endswith("| 8.0 |")
 
 
 def test_bench_ab_refuses_a_bad_base_or_sizes(capsys):

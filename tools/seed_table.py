@@ -72,21 +72,28 @@ def main(argv: list[str] | None = None) -> int:
             if s not in summary:
                 raise SystemExit(f"{s!r} is not in {path}; it has: {', '.join(summary)}")
     order = {"cooperative": 0, "mixed": 1, "aggressive": 2}
-    cells = [c for c in next(iter(summary.values())) if a.experiment is None or c.startswith(a.experiment + "/")]
+    # the cells any row's policy has; a row shows – in a cell one of its policies was not played in
+    cells = sorted({c for _, specs in rows for s in specs for c in summary[s]}
+                   if rows else set(next(iter(summary.values()), {})))
+    cells = [c for c in cells if a.experiment is None or c.startswith(a.experiment + "/")]
     cells.sort(key=lambda c: (c.split("/")[0], order.get(c.split("/")[1], 3), c))
     names = [" ".join(c.split("/")[:2]).replace("cooperative", "coop.").replace("aggressive", "aggr.") for c in cells]
     print("| policy | " + " | ".join(names) + " |")
     print("|---|" + "---|" * len(cells))
     for label, specs in rows:
+        played = {c: all(c in summary[s] for s in specs) for c in cells}
         out = []
         for c in cells:
+            if not played[c]:
+                out.append("–")
+                continue
             strict = [100 * summary[s][c]["success_rate"] for s in specs]
             paper = [100 * summary[s][c]["paper_success_rate"] for s in specs]
             out.append(f"**{_fmt(strict, '{:.0f}')}** ({_fmt(paper, '{:.0f}')})")
         print(f"| {label} | " + " | ".join(out) + " |")
         for m in a.metric:
             name, get, fmt = METRICS[m]
-            vals = [_fmt([get(summary[s][c]) for s in specs], fmt) for c in cells]
+            vals = [_fmt([get(summary[s][c]) for s in specs], fmt) if played[c] else "–" for c in cells]
             print(f"| {label}: {name} | " + " | ".join(vals) + " |")
     return 0
 
