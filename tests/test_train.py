@@ -550,3 +550,15 @@ def test_widening_a_log_header_is_atomic(tmp_path, monkeypatch):
     _append_row(log, {"timesteps": 5, "success_rate": 0.5, "strict_success_rate": 0.4})
     rows = list(csv.DictReader(log.open()))
     assert [r["timesteps"] for r in rows] == ["0", "1", "2", "3", "4", "5"] and rows[-1]["strict_success_rate"] == "0.4"
+
+
+def test_every_preset_says_what_it_is_and_the_trainer_lists_them(capsys):
+    from training.presets import description
+    from training.train import main
+
+    assert all(description(name) for name in PRESETS)
+    assert description("no-such-preset") == ""
+    assert main(["--list-presets"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == sorted(PRESETS)
+    assert any(line.startswith("e1-wide-half-lr") and "half the learning rate" in line for line in lines)

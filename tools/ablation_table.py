@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from densesumo.stats import paired_wins
-from training.presets import NOTES, RECIPES
+from training.presets import description
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -74,7 +74,7 @@ def describe(spec: str, start: str = "") -> str:
     if run is None:
         return "–"
     cfg = json.loads((run / "config.json").read_text())["config"]
-    change = RECIPES.get(cfg["preset"]) or NOTES.get(cfg["preset"], "")
+    change = description(cfg["preset"])
     prefix = _split(spec)[0]
     steps = f", {cfg['total_steps'] / 1e6:g}M steps"
     init, start_at = cfg.get("init_from", ""), Path(start).resolve()

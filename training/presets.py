@@ -145,9 +145,15 @@ PRESETS.update({
 PRESETS["curriculum-fine"] = PRESETS["curriculum"].replace(preset="curriculum-fine", learning_rate=5e-5)
 
 NOTES: dict[str, str] = {
-    "paper-e1": "the paper preset",
-    "paper-e2": "the paper's E2 preset",
+    "paper-e1": "the paper preset (E1's table cell: N = 60, gap_min 0.5 m, mixed drivers)",
+    "paper-e2": "the paper preset of E2 (the same cell, half the drivers stop-and-go)",
     "curriculum": "one policy for the Fig. 4 grid (N ~ U{15..90}, gap_min ~ U[0.5, 8] m, E1 and E2 mixed)",
     "curriculum-fine": "the curriculum preset (one policy for the Fig. 4 grid) at a fifth of the learning rate",
+    "smoke": "1,024 steps on 15 cooperative drivers: seconds, to see that training runs (the tests')",
 }
 """What the presets other than the recipes are, in words (the recipes: ``RECIPES``)."""
+
+
+def description(preset: str) -> str:
+    """What a preset is, in words ("" for a name that is no preset: an old run's)."""
+    return RECIPES.get(preset) or NOTES.get(preset, "")

@@ -31,7 +31,7 @@ from densesumo.errors import Stopped, UserError
 from densesumo.evaluation.lock import FolderLock
 from densesumo.paths import locate, output_root
 from densesumo.provenance import git_commit, package_versions
-from training.presets import PRESETS, TrainConfig
+from training.presets import PRESETS, TrainConfig, description
 from training.safe_load import (
     NORMALISER_SUFFIXES,
     check_normaliser,
@@ -499,7 +499,8 @@ def _check_split(cfg: TrainConfig) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="densesumo train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", choices=sorted(PRESETS), default="paper-e1")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="paper-e1", help="see --list-presets")
+    p.add_argument("--list-presets", action="store_true", help="print each preset and what it is, and exit")
     p.add_argument("--run-dir", type=Path, help="run folder (default runs/<preset>-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue this run from its last checkpoint")
     p.add_argument("--total-steps", type=int)
@@ -538,6 +539,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fresh-normalizer", action="store_true",
                    help="with --resume: start a new reward normaliser if the checkpoint has none")
     args = p.parse_args(argv)
+    if args.list_presets:
+        width = max(map(len, PRESETS))
+        print("\n".join(f"{name:<{width}}  {description(name)}" for name in sorted(PRESETS)))
+        return 0
     if args.resume:
         config = args.resume / "config.json"
         if not config.is_file():
