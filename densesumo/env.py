@@ -215,7 +215,7 @@ class DenseMergeEnv(gym.Env):
                  sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
                  shield_penalty: float | None = None, courtesy_cost: float | None = None,
                  collision_penalty: float | None = None, replay_failures: float = 0.0,
-                 world: World | None = None, **scenario_kwargs: Any) -> None:
+                 shield_overrides: bool = True, world: World | None = None, **scenario_kwargs: Any) -> None:
         control = Control.parse(control)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: must be None or 'rgb_array'")
@@ -233,7 +233,12 @@ class DenseMergeEnv(gym.Env):
             self.reward_cfg = dataclasses.replace(self.reward_cfg, **extra)
         if shield and control == Control.SUMO:
             raise ValueError("shield=True needs an ego the env controls (control='jerk' or 'direct')")
+        if not shield_overrides and not shield:
+            raise ValueError("shield_overrides=False (the shield judges, the policy acts) needs shield=True")
         self.shield = bool(shield)
+        self.shield_overrides = bool(shield_overrides)
+        """With ``shield``: the shield's action replaces the policy's where it intervenes (True), or only judges it
+        — the policy's action is played and the step costs ``shield_penalty`` all the same (False)."""
         self._shield_filter = None
         self.obs_cfg = observation or ObservationConfig()
         self.sumo_cfg = sumo or SumoConfig()
@@ -426,7 +431,9 @@ class DenseMergeEnv(gym.Env):
             if controls is None:
                 controls = self.action_to_controls(action)
             if self.shield:
-                controls, self._intervened = self._shielded(controls)
+                shielded, self._intervened = self._shielded(controls)
+                if self.shield_overrides:
+                    controls = shielded
             begin(controls, self.control)
 
     def finish_step(self, frame=None, grid: np.ndarray | None = None, ego_vector: np.ndarray | None = None):

@@ -443,6 +443,37 @@ def test_shield_in_the_loop_and_the_courtesy_term_cost_what_they_say():
         DenseMergeEnv(shield=True, control="sumo")
 
 
+def test_a_shield_that_only_judges_costs_its_steps_but_plays_the_policy_s_action():
+    """``shield_overrides=False``: the episode is the unshielded one, step by step, and each step the shield
+    would have taken over costs shield_penalty; the overriding shield plays another episode."""
+    action = np.array([1.0, 1.0], dtype=np.float32)  # full throttle and steer left: the shield steps in
+
+    def play(**kw):
+        e = DenseMergeEnv(drivers="cooperative", **kw)
+        try:
+            e.reset(seed=2_000_000_001)
+            xs, flagged = [], []
+            for _ in range(40):
+                _, _, term, trunc, info = e.step(action)
+                xs.append((e.unwrapped._frame.ego.x, e.unwrapped._frame.ego.y))
+                flagged.append(info.get("shield_intervened", False))
+                if kw:
+                    assert info["reward_terms"]["shield_penalty"] == (-1.0 if flagged[-1] else 0.0)
+                if term or trunc:
+                    break
+            return xs, flagged
+        finally:
+            e.close()
+
+    free, _ = play()
+    judged, flagged = play(shield=True, shield_penalty=1.0, shield_overrides=False)
+    overridden, _ = play(shield=True, shield_penalty=1.0)
+    assert judged == free and any(flagged)
+    assert overridden != free
+    with pytest.raises(ValueError, match="needs shield=True"):
+        DenseMergeEnv(shield_overrides=False)
+
+
 @pytest.mark.parametrize("field, value", [("vehicle_length_m", 8.0), ("vehicle_width_m", 2.5), ("dt_s", 0.1),
                                           ("lanes", 2), ("emergency_decel_mps2", 7.0)])
 def test_a_per_episode_scenario_cannot_change_what_the_env_fixed(field, value):

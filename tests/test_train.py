@@ -176,6 +176,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-wide": ({"net_width"}, set()),
         "e1-wide-half-lr": ({"net_width", "learning_rate"}, set()),
         "e1-no-value-clip": ({"clip_range_vf"}, set()),
+        "e1-shield-cost": (set(), {"shield", "shield_penalty", "shield_overrides"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]

@@ -120,6 +120,8 @@ RECIPES: dict[str, str] = {
                           "every episode fresh)",
     "e1-wide-half-lr": "e1-wide at half the learning rate (1.25e-4, still decayed to 0): its updates moved 1.6 times "
                        "as far as the paper network's",
+    "e1-shield-cost": "the safety shield judges each step, -1 per step it would override the policy, but the "
+                      "policy's action is played (e1-shield-trained: the shield's), so it cannot lean on it",
     "e1-no-value-clip": "the critic's updates unclipped (the paper preset: its values kept within 0.1 of the "
                         "rollout's, as the authors' code; Andrychowicz et al. 2021 found such clipping no help)",
 }
@@ -137,6 +139,7 @@ PRESETS.update({
     "e1-wide": _recipe("e1-wide", net_width=2),
     "e1-wide-half-lr": _recipe("e1-wide-half-lr", net_width=2, learning_rate=1.25e-4),
     "e1-no-value-clip": _recipe("e1-no-value-clip", clip_range_vf=None),
+    "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
 # A continuation (issue 24): the curriculum preset with a fifth of the learning rate, still decayed to 0, to go on
