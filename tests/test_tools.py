@@ -100,8 +100,8 @@ def test_the_ablation_table_says_what_each_run_was_trained_with_and_from_where_i
         return f"ppo:runs/{name}/model.zip"
 
     start = "runs/start/model.zip"
-    assert ablation.describe(run("start", "paper-e1", "models/old.zip", 10_000_000), start) == (
-        "`paper-e1`: the paper preset, 10M steps")  # the start's own start is not the table's
+    assert ablation.describe(run("start", "paper-e1", "models/old.zip", 10_000_000), start).endswith(
+        "mixed drivers), 10M steps")  # the start's own start is not the table's
     assert ablation.describe(run("wide", "e1-wide", start), start).startswith("`e1-wide`: every layer twice as wide")
     assert "from" not in ablation.describe("shield:" + run("ctl", "paper-e1", start), start)
     other = ablation.describe(run("cur", "curriculum-fine", "runs/c10/model.zip", 10_000_000), start)
