@@ -3,6 +3,7 @@
 import importlib.util
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -376,3 +377,38 @@ def test_the_run_queue_reads_its_file_again_takes_appended_runs_and_starts_each_
     queue.write_text("runs/a\nruns/a\n")
     with pytest.raises(queue_tool.QueueError, match="queued twice"):
         queue_tool.read_queue(queue)
+
+
+def test_the_ablation_curves_draw_a_panel_per_run_over_the_control_and_leave_out_runs_without_a_curve(
+        tmp_path, capsys):
+    curves = _tool("ablation_curves")
+
+    def run(name: str, preset: str, strict: list[float], **env) -> Path:
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps({"config": {"preset": preset, "env": env}}))
+        if strict:
+            (folder / "eval.csv").write_text("timesteps,strict_success_rate\n" + "".join(
+                f"{500_000 * (k + 1)},{v}\n" for k, v in enumerate(strict)))
+        return folder
+
+    control = run("abl-paper-e1", "paper-e1", [0.8, 0.85])
+    shielded = run("abl-e1-shield-trained", "e1-shield-trained", [0.7, 0.75], shield=True)
+    again = run("abl-e1-wide-2", "e1-wide", [0.8, 0.9])
+    fresh = run("abl-e1-fresh", "e1-low-entropy", [])
+    assert curves.title(shielded) == "e1-shield-trained, validated behind the shield"
+    assert curves.title(again) == "e1-wide (e1-wide-2)"
+    summary = {f"ppo:{again}/model.zip": {"E1/mixed/N60/gap0.5/L3": {"success_rate": 0.88}}}
+    assert curves.final_rate(summary, again) == 0.88 and curves.final_rate(summary, control) is None
+    (tmp_path / "res").mkdir()
+    (tmp_path / "res" / "summary.json").write_text(json.dumps(summary))
+    out = tmp_path / "fig" / "curves.png"
+    assert curves.main([str(control), str(shielded), str(again), str(fresh), "--results", str(tmp_path / "res"),
+                        "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"{fresh}: no eval.csv yet; left out" in printed and "(2 panels)" in printed
+    assert out.read_bytes().startswith(b"\x89PNG")
+    with pytest.raises(SystemExit):
+        curves.main([str(control), str(fresh), "--out", str(out)])  # nothing to draw
+    with pytest.raises(SystemExit):
+        curves.main([str(control), str(tmp_path / "nowhere"), "--out", str(out)])
