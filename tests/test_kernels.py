@@ -17,9 +17,32 @@ from densesumo.world import min_distances
 LANES = np.array([-7.5, -4.5, -1.5])
 
 
+def _numpy_math_is_the_c_librarys() -> bool:
+    """Whether numpy's vectorised tan, arctan and hypot give the C library's doubles on this CPU. They do without
+    AVX-512; with it numpy dispatches to its own AVX-512 versions, a few ulp off on ~0.5 % of arguments. The
+    kernels (and so every episode: tests/test_golden.py) call the C library, so only the numpy *reference* of
+    these tests moves there, and the comparisons below fall back from bit-equality to a few ulp."""
+    x = np.random.default_rng(0).normal(0, 2, 20_000)
+    return (np.array_equal(np.tan(x), [math.tan(v) for v in x])
+            and np.array_equal(np.arctan(x), [math.atan(v) for v in x])
+            and np.array_equal(np.hypot(x, 3.0), [math.hypot(v, 3.0) for v in x]))
+
+
+NUMPY_IS_LIBM = _numpy_math_is_the_c_librarys()
+
+
+def _same(got, want) -> bool:
+    """Bit-equal where numpy's math is the C library's; else equal to ~1e-12 (a formula error is far larger)."""
+    got, want = np.asarray(got), np.asarray(want)
+    if NUMPY_IS_LIBM:
+        return np.array_equal(got, want)
+    return got.shape == want.shape and np.allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 def test_the_c_library_math_the_kernels_use_equals_numpys():
     # the kernels call cos, sin, hypot and sqrt car by car; numpy's vectorised versions must give the same
-    # doubles on this machine, or the kernels would not reproduce benchmark version 2's episodes
+    # doubles on this machine, or the kernels would not reproduce benchmark version 2's episodes (where numpy
+    # has AVX-512 versions of its own: within 4 ulp, and the golden trajectory hashes are the episodes' check)
     rng = np.random.default_rng(0)
     a, b = rng.normal(0, 2, 200_000), rng.normal(0, 30, 200_000)
 
@@ -33,8 +56,11 @@ def test_the_c_library_math_the_kernels_use_equals_numpys():
         return out
 
     got = each(a, b)
-    assert np.array_equal(got, np.stack([np.cos(a), np.sin(a), np.hypot(a, b), np.sqrt(np.abs(b)), np.tan(a),
-                                         np.arctan(b)]))
+    want = np.stack([np.cos(a), np.sin(a), np.hypot(a, b), np.sqrt(np.abs(b)), np.tan(a), np.arctan(b)])
+    if NUMPY_IS_LIBM:
+        assert np.array_equal(got, want)
+    else:
+        np.testing.assert_array_max_ulp(got, want, maxulp=4)
     wrapped = ((a + np.pi) % (2 * np.pi) - np.pi)
 
     @njit
@@ -139,7 +165,7 @@ def test_the_ego_arcs_equal_the_numpy_formulation_and_the_scalar_step():
     x, y, psi, v, a, d = _ego_states(rng, 20_000)
     got = kernels.bicycle_arcs(x, y, psi, v, a, d, 0.2, 1.5, 1.5)
     want = ref.propagate_batch(x, y, psi, v, a, d, 0.2, 1.5, 1.5)
-    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+    assert all(_same(g, w) for g, w in zip(got, want, strict=True))
     for i in range(0, 20_000, 997):  # and the env's own scalar step is the same function
         assert geometry.bicycle_arc(x[i], y[i], psi[i], v[i], a[i], d[i], 0.2, 1.5, 1.5) == tuple(g[i] for g in got)
 
@@ -162,7 +188,7 @@ def test_the_shields_braking_paths_equal_the_numpy_formulation():
     want = ref.fallback_paths(x, y, psi, v, a, d, home, *args)
     held = ref.held_paths(x, y, psi, v, a, d, rate, *args[:4], e.jerk_mps3[0], e.accel_mps2[0], *e.steer_rad)
     for g, w, h in zip(got, want, held, strict=True):
-        assert np.array_equal(g[~hold], w[~hold]) and np.array_equal(g[hold], h[hold])
+        assert _same(g[~hold], w[~hold]) and _same(g[hold], h[hold])
 
 
 def test_the_shields_path_check_equals_the_numpy_formulation():
