@@ -50,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("ablation_curves.png"))
     p.add_argument("--cols", type=int, default=4, help="panels per row (default 4)")
     a = p.parse_args(argv)
+    if a.cols < 1:
+        p.error(f"--cols {a.cols}: must be at least 1")
     for run in a.runs:
         if not (run / "config.json").is_file():
             p.error(f"{run}: no config.json (is it a training run folder?)")
@@ -69,8 +71,6 @@ def main(argv: list[str] | None = None) -> int:
         others.append(run)
     if not others:
         p.error("no run to compare with the control")
-    if a.cols < 1:
-        p.error(f"--cols {a.cols}: must be at least 1")
 
     import matplotlib
 
