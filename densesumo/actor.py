@@ -14,6 +14,10 @@ the authors' deterministic action) in float64 before rounding to the float32 the
   6·10⁻⁷), and an episode played in a batch would drift from the same episode played alone. In float64 those
   differences are ~10⁻¹⁶ and vanish in the rounding to float32 (``tests/test_actor.py``: no action of thousands
   differs), so the batched evaluation runner plays each seed as the single-env runner does.
+- **A policy with memory acts through a session.** A policy of several frames (``frame_history``) or with an LSTM
+  (:class:`~densesumo.policies.RecurrentBetaPolicy`: features + LSTM output, the LSTM cell written out here in
+  float64) needs each episode's past: :class:`ActorSession` keeps it per slot, cleared when a slot's episode
+  starts, as training cleared it.
 """
 
 from __future__ import annotations
@@ -67,8 +71,23 @@ class BetaActor(nn.Module):
         self.mlp = nn.ModuleList(nn.Linear(state[f"mlp_extractor.policy_net.{i}.weight"].shape[1],
                                            state[f"mlp_extractor.policy_net.{i}.weight"].shape[0]) for i in mlp)
         self.head = nn.Linear(head.shape[1], head.shape[0])
+        self.recurrent = "lstm_actor.weight_ih_l0" in state
+        """Whether the policy has an LSTM (its memory: :attr:`memory_units` hidden and as many cell values)."""
+        self.memory_units = 0
+        if self.recurrent:
+            w_ih, w_hh = state["lstm_actor.weight_ih_l0"], state["lstm_actor.weight_hh_l0"]
+            units = w_hh.shape[1]
+            if w_ih.shape != (4 * units, units) or w_hh.shape != (4 * units, units) or any(
+                    k.startswith("lstm_actor.") and k[-1] != "0" for k in state):
+                raise ModelFileError(f"the actor's LSTM ({tuple(w_ih.shape)}, {tuple(w_hh.shape)}) is not the "
+                                     f"one-layer residual LSTM of a densesumo recurrent policy")
+            self.memory_units = units
+            self.lstm_ih = nn.Linear(units, 4 * units)
+            self.lstm_hh = nn.Linear(units, 4 * units)
         mine = {"conv.weight": g + "0.weight", "conv.bias": g + "0.bias", "head.weight": "action_net.weight",
                 "head.bias": "action_net.bias"}
+        if self.recurrent:
+            mine.update({f"lstm_{w}.{p}": f"lstm_actor.{p}_{w}_l0" for w in ("ih", "hh") for p in ("weight", "bias")})
         mine.update({f"grid.{j}.{p}": f"{g}{i}.{p}" for j, i in enumerate(lin) for p in ("weight", "bias")})
         mine.update({f"mlp.{j}.{p}": f"mlp_extractor.policy_net.{i}.{p}" for j, i in enumerate(mlp)
                      for p in ("weight", "bias")})
@@ -79,28 +98,60 @@ class BetaActor(nn.Module):
         self.double().eval()
 
     @th.no_grad()
-    def concentrations(self, grid: th.Tensor, ego: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """The Beta's (α, β) per action dimension for a batch of observations."""
+    def features(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
+        """The actor extractor's output: the grid branch, then the ego vector."""
         x = th.relu(self.conv(grid)).flatten(1)
         for layer in self.grid:
             x = th.relu(layer(x))
-        x = th.cat([x, ego], dim=-1)
+        return th.cat([x, ego], dim=-1)
+
+    @th.no_grad()
+    def remember(self, x: th.Tensor, memory: th.Tensor) -> th.Tensor:
+        """One LSTM step (torch's gate order: input, forget, cell, output) from ``memory`` (hidden, cell: shape
+        (2, batch, units)); the new memory, whose hidden half the MLP reads added to the features."""
+        i, f, g, o = (self.lstm_ih(x) + self.lstm_hh(memory[0])).chunk(4, dim=-1)
+        c = th.sigmoid(f) * memory[1] + th.sigmoid(i) * th.tanh(g)
+        return th.stack([th.sigmoid(o) * th.tanh(c), c])
+
+    @th.no_grad()
+    def concentrations(self, grid: th.Tensor, ego: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The Beta's (α, β) per action dimension for a batch of observations (a stateless policy's)."""
+        if self.recurrent:
+            raise TypeError("a recurrent policy acts through an ActorSession, which keeps each episode's memory")
+        return self.concentrations_of(self.features(grid, ego))
+
+    @th.no_grad()
+    def concentrations_of(self, x: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The Beta's (α, β) per action dimension from the MLP's input (features, plus memory if any)."""
         for layer in self.mlp:
             x = th.relu(layer(x))
         alpha, beta = th.chunk(1.0 + nn.functional.softplus(self.head(x)), 2, dim=-1)
         return alpha, beta
 
     @th.no_grad()
-    def forward(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
-        alpha, beta = self.concentrations(grid, ego)
+    def action_of(self, x: th.Tensor) -> th.Tensor:
+        """The deterministic action on [−1, 1] from the MLP's input."""
+        alpha, beta = self.concentrations_of(x)
         unit = alpha / (alpha + beta)  # the action on [0, 1]: the mean, or the mode where the Beta has one
         if self.action == "mode":
             flat = alpha + beta - 2.0
             unit = th.where(flat > MODE_EPS, (alpha - 1.0) / flat.clamp(min=MODE_EPS), unit)
         return 2.0 * unit - 1.0
 
+    @th.no_grad()
+    def forward(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
+        if self.recurrent:
+            raise TypeError("a recurrent policy acts through an ActorSession, which keeps each episode's memory")
+        return self.action_of(self.features(grid, ego))
+
+    @property
+    def stateless(self) -> bool:
+        """Whether each action depends on its observation alone (no frame history, no LSTM)."""
+        return self.history == 1 and not self.recurrent
+
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """The deterministic action (float32) of one observation, or of a batch (a leading batch axis)."""
+        """The deterministic action (float32) of one observation, or of a batch (a leading batch axis), of a
+        stateless policy (one with memory: :class:`ActorSession`)."""
         grid = np.asarray(obs["grid"], dtype=np.float64)
         single = grid.ndim == 3
         ego = np.asarray(obs["ego"], dtype=np.float64)
@@ -108,6 +159,35 @@ class BetaActor(nn.Module):
             grid, ego = grid[None], ego[None]
         a = self(th.from_numpy(grid), th.from_numpy(ego)).numpy().astype(np.float32)
         return a[0] if single else a
+
+
+class ActorSession:
+    """An actor's episodes in ``slots`` slots, each with its own past: the last frames of a policy of several, the
+    LSTM memory of a recurrent one (nothing for a stateless actor). :meth:`start` clears a slot's past when its
+    episode begins; :meth:`act` takes every slot's newest observation (a leading slot axis) each step."""
+
+    def __init__(self, actor: BetaActor, slots: int = 1) -> None:
+        self.actor, self.slots = actor, int(slots)
+        self.frames = FrameHistory(actor.history, slots) if actor.history > 1 else None
+        self.memory = th.zeros(2, slots, actor.memory_units, dtype=th.float64) if actor.recurrent else None
+
+    def start(self, slot: int) -> None:
+        """A new episode in ``slot``: its earlier frames and memory are gone."""
+        if self.frames is not None:
+            self.frames.start(slot)
+        if self.memory is not None:
+            self.memory[:, slot] = 0.0
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Every slot's deterministic action (float32), each slot's past updated."""
+        if self.frames is not None:
+            obs = self.frames.push(obs)
+        if self.memory is None:
+            return self.actor.act(obs)
+        grid = th.from_numpy(np.asarray(obs["grid"], dtype=np.float64))
+        x = self.actor.features(grid, th.from_numpy(np.asarray(obs["ego"], dtype=np.float64)))
+        self.memory = self.actor.remember(x, self.memory)
+        return self.actor.action_of(x + self.memory[0]).numpy().astype(np.float32)
 
 
 class FrameHistory:

@@ -8,6 +8,10 @@
 - :class:`BetaDistribution`: a Beta per action dimension on [0, 1], mapped linearly onto ``Box(-1, 1)``
   (the env's action space, so SB3's clipping never changes an action). Deterministic = the Beta mean
   (the mode is 0/0 at α = β = 1).
+- :class:`RecurrentBetaPolicy` (the ``e1-recurrent`` recipe, docs/ablation.md): the same network with an LSTM
+  after each extractor whose output is *added* to the features (a residual memory, as many units as features).
+  Its weights start at zero, so it outputs 0 and the policy acts exactly as the feedforward one it was started
+  from; training grows it only as far as remembering earlier steps pays (sb3-contrib's ``RecurrentPPO``).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from typing import Any
 
 import gymnasium as gym
 import torch as th
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -101,20 +106,21 @@ class GridEgoExtractor(BaseFeaturesExtractor):
         return th.cat([self.grid_net(obs["grid"]), obs["ego"]], dim=-1)
 
 
-class BetaPolicy(ActorCriticPolicy):
-    """ActorCriticPolicy with a Beta action distribution and unshared actor / critic."""
+def _beta_defaults(action_space: gym.spaces.Space, kwargs: dict[str, Any]) -> None:
+    """Check the action space and fill in the paper's network (unshared extractors, ReLU, its widths)."""
+    if not isinstance(action_space, gym.spaces.Box) or not (
+        (action_space.low == -1).all() and (action_space.high == 1).all()
+    ):
+        raise ValueError(f"a Beta policy needs the action space Box(-1, 1), got {action_space}")
+    kwargs.setdefault("features_extractor_class", GridEgoExtractor)
+    kwargs.setdefault("share_features_extractor", False)
+    kwargs.setdefault("net_arch", dict(pi=list(WIDTHS["pi"]), vf=list(WIDTHS["vf"])))
+    kwargs.setdefault("activation_fn", nn.ReLU)
 
-    def __init__(self, observation_space: gym.spaces.Space, action_space: gym.spaces.Box, lr_schedule,
-                 **kwargs: Any) -> None:
-        if not isinstance(action_space, gym.spaces.Box) or not (
-            (action_space.low == -1).all() and (action_space.high == 1).all()
-        ):
-            raise ValueError(f"BetaPolicy needs the action space Box(-1, 1), got {action_space}")
-        kwargs.setdefault("features_extractor_class", GridEgoExtractor)
-        kwargs.setdefault("share_features_extractor", False)
-        kwargs.setdefault("net_arch", dict(pi=list(WIDTHS["pi"]), vf=list(WIDTHS["vf"])))
-        kwargs.setdefault("activation_fn", nn.ReLU)
-        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+class _BetaHeads:
+    """The Beta head and the value head on the MLP, initialised as SB3's orthogonal scheme (a mixin for an
+    ``ActorCriticPolicy``)."""
 
     def _build(self, lr_schedule) -> None:
         self.action_dist = BetaDistribution(int(self.action_space.shape[0]))
@@ -130,6 +136,69 @@ class BetaPolicy(ActorCriticPolicy):
 
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> BetaDistribution:
         return self.action_dist.proba_distribution(self.action_net(latent_pi))
+
+
+class BetaPolicy(_BetaHeads, ActorCriticPolicy):
+    """ActorCriticPolicy with a Beta action distribution and unshared actor / critic."""
+
+    def __init__(self, observation_space: gym.spaces.Space, action_space: gym.spaces.Box, lr_schedule,
+                 **kwargs: Any) -> None:
+        _beta_defaults(action_space, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+
+FORGET_BIAS = 1.0
+"""The LSTMs' forget-gate bias at the start (σ(1) = 0.73 of the memory kept per 0.2 s step; 0 would keep half)."""
+
+
+class RecurrentBetaPolicy(_BetaHeads, RecurrentActorCriticPolicy):
+    """:class:`BetaPolicy` with a residual LSTM after each extractor (actor and critic their own): the MLP reads
+    features + LSTM output. Every LSTM weight starts at 0 (the forget bias at :data:`FORGET_BIAS`), so the output
+    is 0 until training moves the weights from the cell input: started from a feedforward policy's weights
+    (``densesumo.policies.recurrent_from``) it acts exactly as that policy did."""
+
+    def __init__(self, observation_space: gym.spaces.Space, action_space: gym.spaces.Box, lr_schedule,
+                 **kwargs: Any) -> None:
+        _beta_defaults(action_space, kwargs)
+        if kwargs["features_extractor_class"] is not GridEgoExtractor:
+            raise ValueError("RecurrentBetaPolicy adds its LSTM to GridEgoExtractor's features")
+        hidden = (kwargs.get("features_extractor_kwargs") or {}).get("hidden", WIDTHS["hidden"])
+        kwargs["lstm_hidden_size"] = hidden + observation_space["ego"].shape[0]  # the residual: one unit a feature
+        kwargs.setdefault("enable_critic_lstm", True)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+        with th.no_grad():
+            for lstm in (self.lstm_actor, self.lstm_critic):
+                for p in lstm.parameters():
+                    p.zero_()
+                n = lstm.hidden_size  # torch's gate order: input, forget, cell, output
+                lstm.bias_ih_l0[n:2 * n] = FORGET_BIAS
+
+    @staticmethod
+    def _process_sequence(features: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor,
+                          lstm: nn.LSTM) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        out, states = RecurrentActorCriticPolicy._process_sequence(features, lstm_states, episode_starts, lstm)
+        return features + out, states  # the same row order (sb3-contrib flattens sequences back as it found them)
+
+
+def recurrent_from(state: dict[str, th.Tensor], like: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
+    """Weights of a :class:`RecurrentBetaPolicy` (a state dict, or its optimizer's moments by parameter name) that
+    acts as the feedforward policy of ``state`` did: every layer of ``state``, the LSTMs as ``like`` has them (a
+    fresh recurrent policy's: zero output). ``like`` gives the layers and their shapes."""
+    out = {}
+    for name, t in like.items():
+        if name.startswith(("lstm_actor.", "lstm_critic.")):
+            out[name] = t
+        elif name not in state or state[name].shape != t.shape:
+            raise ValueError(f"{name}: {tuple(t.shape)} in the recurrent policy, "
+                             f"{tuple(state[name].shape) if name in state else 'missing'} in the feedforward one")
+        else:
+            out[name] = state[name]
+    return out
+
+
+def is_recurrent(state: dict[str, th.Tensor]) -> bool:
+    """Whether a policy's weights have the actor's LSTM (:class:`RecurrentBetaPolicy`)."""
+    return "lstm_actor.weight_ih_l0" in state
 
 
 EGO_FEATURES = len(EGO_VECTOR_NAMES)

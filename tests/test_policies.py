@@ -244,3 +244,101 @@ def test_an_ensemble_acts_on_the_mean_of_its_members_actions_and_a_batch_as_its_
                       (f"ppo-ensemble:{a}+", "two or more"), (f"ppo-ensemble:{a}+nowhere/model.zip", "not found")):
         with pytest.raises(UserError, match=why):
             make_policy(spec)
+
+
+def _recurrent_policy(env):
+    from densesumo.policies import RecurrentBetaPolicy
+
+    return RecurrentBetaPolicy(env.observation_space, env.action_space, lambda _: 1e-4)
+
+
+def test_a_recurrent_policy_started_from_a_feedforward_one_acts_exactly_as_it_did():
+    """The LSTM's weights start at zero, so its output is 0 and features + output are the features: the recurrent
+    actor's actions are the feedforward one's, bit for bit, until training moves them."""
+    from densesumo.actor import ActorSession, BetaActor, load_state
+    from densesumo.policies import is_recurrent, recurrent_from
+
+    state = load_state("models/paper-e1/model.zip")
+    env = DenseMergeEnv(drivers="mixed")
+    try:
+        fresh = {k: v.detach() for k, v in _recurrent_policy(env).state_dict().items()}
+        assert is_recurrent(fresh) and not is_recurrent(state)
+        assert not fresh["lstm_actor.weight_ih_l0"].any() and fresh["lstm_critic.bias_ih_l0"].sum() == 73.0
+        grown = recurrent_from(state, fresh)
+        ff, rec = BetaActor(state), BetaActor(grown)
+        assert rec.recurrent and rec.memory_units == 73 and not rec.stateless
+        session = ActorSession(rec)
+        obs, _ = env.reset(seed=1_800_000_007)
+        for _ in range(60):
+            a = ff.act(obs)
+            assert np.array_equal(session.act({k: v[None] for k, v in obs.items()})[0], a)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+    finally:
+        env.close()
+    with pytest.raises(TypeError, match="ActorSession"):
+        rec.act(obs)
+    bad = dict(fresh, **{"pi_features_extractor.grid_net.0.weight": th.zeros(32, 8, 3, 9)})
+    with pytest.raises(ValueError, match="grid_net.0.weight"):
+        recurrent_from(bad, fresh)
+
+
+def test_the_recurrent_actor_is_sb3_contribs_policy_in_float64_and_a_batch_acts_as_its_slots():
+    """With memory that matters (random LSTM weights), the session's deterministic actions are the trained
+    RecurrentBetaPolicy's (its Beta mean, its LSTM states carried and cleared at an episode's start) to float32
+    rounding; two slots in one batch act as each alone, bit for bit; a cleared slot forgets."""
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+    from densesumo.actor import ActorSession, BetaActor
+
+    env = DenseMergeEnv(n_vehicles=30)
+    try:
+        policy = _recurrent_policy(env)
+        gen = th.Generator().manual_seed(0)
+        with th.no_grad():
+            for p in policy.lstm_actor.parameters():
+                p.copy_(th.randn(p.shape, generator=gen) * 0.3)
+        actor = BetaActor({k: v.detach() for k, v in policy.state_dict().items()})
+        shape = (1, 1, actor.memory_units)
+        episodes = []
+        for seed in (1_800_000_011, 1_800_000_012):
+            session, obs_seq, acts = ActorSession(actor), [], []
+            obs, _ = env.reset(seed=seed)
+            for _ in range(25):
+                ours = session.act({k: v[None] for k, v in obs.items()})[0]
+                obs_seq.append(obs)
+                acts.append(ours)
+                obs, _, term, trunc, _ = env.step(ours)
+                if term or trunc:
+                    break
+            episodes.append((obs_seq, acts))
+        # sb3-contrib's forward pass with the states carried, step by step, from a cleared memory
+        for obs_seq, acts in episodes:
+            states = RNNStates((th.zeros(shape), th.zeros(shape)), (th.zeros(shape), th.zeros(shape)))
+            for t, (obs, ours) in enumerate(zip(obs_seq, acts, strict=True)):
+                batch = {k: th.as_tensor(v[None]) for k, v in obs.items()}
+                with th.no_grad():
+                    theirs, _, _, states = policy.forward(batch, states, th.tensor([float(t == 0)]),
+                                                          deterministic=True)
+                assert np.allclose(theirs.numpy()[0], ours, atol=1e-5), t
+        # both episodes in one batch of two slots, the second begun three steps later: each acts as alone
+        both = ActorSession(actor, slots=2)
+        (o1, a1), (o2, a2) = episodes
+        n = min(len(o1), len(o2) + 3)
+        for t in range(n):
+            if t == 3:
+                both.start(1)
+            second = o2[t - 3] if t >= 3 else o1[t]
+            got = both.act({k: np.stack([o1[t][k], second[k]]) for k in ("grid", "ego")})
+            assert np.array_equal(got[0], a1[t])
+            if t >= 3:
+                assert np.array_equal(got[1], a2[t - 3]), t
+        forgetful = ActorSession(actor)
+        differs = 0
+        for t, obs in enumerate(o1):
+            forgetful.start(0)
+            differs += not np.array_equal(forgetful.act({k: v[None] for k, v in obs.items()})[0], a1[t])
+        assert differs >= len(o1) - 1  # the memory changes every action after the first
+    finally:
+        env.close()

@@ -177,6 +177,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-wide-half-lr": ({"net_width", "learning_rate"}, set()),
         "e1-no-value-clip": ({"clip_range_vf"}, set()),
         "e1-shield-cost": (set(), {"shield", "shield_penalty", "shield_overrides"}),
+        "e1-recurrent": ({"recurrent"}, set()),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]
@@ -270,6 +271,81 @@ def test_a_twice_as_wide_policy_starts_from_the_narrow_one_acting_and_valuing_as
         venv.close()
     with pytest.raises(UserError, match="wider than this run's"):
         _initialise(narrow, tmp_path / "wide.zip", PRESETS["paper-e1"])
+
+
+def test_a_recurrent_policy_starts_from_a_feedforward_one_acting_valuing_and_moving_as_it_did(tmp_path):
+    import io
+    import zipfile
+
+    import torch as th
+    from sb3_contrib import RecurrentPPO
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from densesumo.actor import ActorSession, BetaActor, load_state
+    from densesumo.policies import BetaPolicy, RecurrentBetaPolicy
+    from training.train import _initialise
+
+    start = ROOT_MODELS / "paper-e1" / "model.zip"
+    cfg = PRESETS["e1-recurrent"].replace(init_from=str(start))
+    venv = DummyVecEnv([lambda: DenseMergeEnv(n_vehicles=15)])
+    try:
+        model = RecurrentPPO(RecurrentBetaPolicy, venv, n_steps=64, batch_size=64, device="cpu")
+        _initialise(model, start, cfg)
+        ff = PPO(BetaPolicy, venv, n_steps=64, batch_size=64, device="cpu")
+        _initialise(ff, start, PRESETS["paper-e1"])
+        session = ActorSession(BetaActor({k: v.detach() for k, v in model.policy.state_dict().items()}))
+        narrow = BetaActor(load_state(start))
+        env = venv.envs[0]
+        obs, _ = env.reset(seed=11)
+        shape = (1, 1, 73)
+        states = RNNStates((th.zeros(shape), th.zeros(shape)), (th.zeros(shape), th.zeros(shape)))
+        for t in range(30):
+            a = narrow.act(obs)
+            assert np.array_equal(session.act({k: v[None] for k, v in obs.items()})[0], a)
+            batch = {k: th.as_tensor(v[None]) for k, v in obs.items()}
+            with th.no_grad():
+                value = model.policy.predict_values(batch, states.vf, th.tensor([float(t == 0)]))
+                assert th.allclose(value, ff.policy.predict_values(batch), atol=1e-6)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+        # Adam's moments: every old weight's under its name, the LSTMs' fresh (none yet)
+        with zipfile.ZipFile(start) as z:
+            saved = th.load(io.BytesIO(z.read("policy.optimizer.pth")), weights_only=True)["state"]
+        old_names = [n for n, _ in ff.policy.named_parameters()]
+        names = [n for n, _ in model.policy.named_parameters()]
+        moments = model.policy.optimizer.state_dict()["state"]
+        assert {names[i] for i in moments} == set(old_names)
+        for i, n in enumerate(old_names):
+            assert th.equal(moments[names.index(n)]["exp_avg_sq"], saved[i]["exp_avg_sq"]), n
+        model.save(tmp_path / "recurrent.zip")
+    finally:
+        venv.close()
+    with pytest.raises(UserError, match="a recurrent policy .*this run's is feedforward"):
+        _initialise(ff, tmp_path / "recurrent.zip", PRESETS["paper-e1"])
+
+
+@pytest.mark.slow
+def test_a_recurrent_run_trains_resumes_and_evaluates_with_its_memory(tmp_path):
+    from densesumo.evaluation.cli import main as evaluate
+    from densesumo.evaluation.policy import PPOPolicy, make_policy
+
+    run = tmp_path / "recurrent"
+    init = str(ROOT_MODELS / "paper-e1" / "model.zip")
+    train(PRESETS["smoke"].replace(recurrent=True, init_from=init, total_steps=512), run)
+    assert json.loads((run / "config.json").read_text())["config"]["recurrent"] is True
+    assert main(["--resume", str(run), "--total-steps", "1024"]) == 0
+    policy = PPOPolicy(run / "model.zip")
+    assert policy.actor.recurrent and not policy.shared  # one per slot: each keeps its episode's memory
+    out = tmp_path / "eval"
+    assert evaluate(["--policies", f"ppo:{run / 'model.zip'}", "--experiment", "custom", "--experiments", "E1",
+                     "--drivers", "cooperative", "--n-vehicles", "15", "--gaps", "0.5", "--episodes", "3",
+                     "--workers", "1", "--no-renders", "--quiet", "--out", str(out)]) == 0
+    assert len(list(csv.DictReader((out / "episodes.csv").open()))) == 3
+    with pytest.raises(UserError, match="with an LSTM; ensemble members"):
+        make_policy(f"ppo-ensemble:{init}+{run / 'model.zip'}")
 
 
 @pytest.mark.slow

@@ -66,6 +66,10 @@ class TrainConfig:
     """Every layer of the network this many times as wide (1 = the paper's: 32 grid channels, 64 hidden units;
     ``densesumo.policies.policy_widths``). A narrower policy warm-starts a wider one acting exactly as it did
     (``densesumo.policies.widen_layers``)."""
+    recurrent: bool = False
+    """An LSTM after each extractor, its output added to the features (``densesumo.policies.RecurrentBetaPolicy``,
+    sb3-contrib's ``RecurrentPPO``); False = the paper's feedforward network. A feedforward policy warm-starts a
+    recurrent one acting exactly as it did (``densesumo.policies.recurrent_from``)."""
     init_from: str = ""
     """Optional model .zip to start from (e.g. E2 fine-tuned from the E1 policy)."""
 
@@ -122,6 +126,8 @@ RECIPES: dict[str, str] = {
                        "as far as the paper network's",
     "e1-shield-cost": "the safety shield judges each step, -1 per step it would override the policy, but the "
                       "policy's action is played (e1-shield-trained: the shield's), so it cannot lean on it",
+    "e1-recurrent": "an LSTM memory after each extractor, added to its features (the paper: none), started at "
+                    "zero so that the policy acts as before, to tell drivers apart by how they responded",
     "e1-no-value-clip": "the critic's updates unclipped (the paper preset: its values kept within 0.1 of the "
                         "rollout's, as the authors' code; Andrychowicz et al. 2021 found such clipping no help)",
 }
@@ -139,6 +145,7 @@ PRESETS.update({
     "e1-wide": _recipe("e1-wide", net_width=2),
     "e1-wide-half-lr": _recipe("e1-wide-half-lr", net_width=2, learning_rate=1.25e-4),
     "e1-no-value-clip": _recipe("e1-no-value-clip", clip_range_vf=None),
+    "e1-recurrent": _recipe("e1-recurrent", recurrent=True),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 

@@ -82,21 +82,19 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int],
 
 
 class _ActorDriver:
-    """The deterministic actor in every slot (one batched forward pass per step), each slot's last frames
-    stacked for a policy of several."""
+    """The deterministic actor in every slot (one batched forward pass per step), each slot's past (its last
+    frames, its LSTM memory) kept for a policy with memory."""
 
     def __init__(self, actor, slots: int) -> None:
-        from densesumo.actor import FrameHistory
+        from densesumo.actor import ActorSession
 
-        self.actor = actor
-        self.frames = FrameHistory(actor.history, slots) if actor.history > 1 else None
+        self.session = ActorSession(actor, slots)
 
     def start(self, slot, seed, obs, env) -> None:
-        if self.frames is not None:
-            self.frames.start(slot)
+        self.session.start(slot)
 
     def actions(self, obs, envs):
-        return self.actor.act(obs if self.frames is None else self.frames.push(obs))
+        return self.session.act(obs)
 
     def observe(self, slot, obs, reward, done, info, env) -> bool:
         return False
@@ -334,11 +332,12 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
 
 def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None, fresh_normalizer: bool) -> Path:
     import torch as th
+    from sb3_contrib import RecurrentPPO
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecFrameStack, VecMonitor, VecNormalize
 
-    from densesumo.policies import BetaPolicy, count_parameters, policy_widths
+    from densesumo.policies import BetaPolicy, RecurrentBetaPolicy, count_parameters, policy_widths
     from densesumo.sb3 import BackendLost
 
     th.set_num_threads(1)
@@ -363,14 +362,15 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
     lr = cfg.learning_rate
     schedule = (lambda p: lr * p) if cfg.lr_linear_decay else lr
     batch = cfg.n_envs * cfg.n_steps // cfg.n_minibatches
+    algo, policy_class = (RecurrentPPO, RecurrentBetaPolicy) if cfg.recurrent else (PPO, BetaPolicy)
     if resume:
         model_path, norm_path, steps = found
         venv = load_normaliser(norm_path, venv) if norm_path is not None else VecNormalize(
             venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma, clip_reward=10.0)
-        known = {"learning_rate": schedule, "lr_schedule": schedule, "policy_class": BetaPolicy,
+        known = {"learning_rate": schedule, "lr_schedule": schedule, "policy_class": policy_class,
                  "observation_space": venv.observation_space, "action_space": venv.action_space,
                  "clip_range": cfg.clip_range, "clip_range_vf": cfg.clip_range_vf}
-        model = PPO.load(model_path, env=venv, device=cfg.device, custom_objects=ppo_custom_objects(model_path, known))
+        model = algo.load(model_path, env=venv, device=cfg.device, custom_objects=ppo_custom_objects(model_path, known))
         print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
         write_text(run_dir / f"resume{segment}.json", json.dumps(
             {"from_steps": steps, "checkpoint": model_path.name, "benchmark_version": BENCHMARK_VERSION,
@@ -387,8 +387,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
         else:
             venv = VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward,
                                 gamma=cfg.gamma, clip_reward=10.0)
-        model = PPO(
-            BetaPolicy, venv, learning_rate=schedule, n_steps=cfg.n_steps, batch_size=batch,
+        model = algo(
+            policy_class, venv, learning_rate=schedule, n_steps=cfg.n_steps, batch_size=batch,
             n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
             clip_range_vf=cfg.clip_range_vf, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
             max_grad_norm=cfg.max_grad_norm, seed=cfg.seed, device=cfg.device,
@@ -429,40 +429,52 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
 def _initialise(model, path: Path, cfg: TrainConfig) -> None:
     """Start ``model`` from the weights (and the optimizer's moments) of the model at ``path``; a policy of fewer
     frames is widened to ``cfg.frame_history`` (``densesumo.policies.widen_history``), a narrower network to this
-    run's widths (``densesumo.policies.widen_layers``): either way it acts as before."""
+    run's widths (``densesumo.policies.widen_layers``), a feedforward one given this run's LSTM at zero
+    (``densesumo.policies.recurrent_from``): either way it acts as before."""
     import io
     import zipfile
 
     import torch as th
 
     from densesumo.actor import load_state
-    from densesumo.policies import frames_of, widen_history, widen_layers
+    from densesumo.policies import frames_of, is_recurrent, recurrent_from, widen_history, widen_layers
 
     state = load_state(path)
     frames = frames_of(state)
     if frames > cfg.frame_history:
         raise UserError(f"--init-from {path}: a policy of {frames} frames; this run's policy sees "
                         f"{cfg.frame_history}")
+    if is_recurrent(state) and not cfg.recurrent:
+        raise UserError(f"--init-from {path}: a recurrent policy (an LSTM); this run's is feedforward (a recurrent "
+                        f"preset such as e1-recurrent continues it)")
+    grow = cfg.recurrent and not is_recurrent(state)  # a feedforward policy into this run's recurrent one
+
+    def added(name: str) -> bool:
+        return grow and name.startswith(("lstm_actor.", "lstm_critic."))
+
     target = {k: v.detach() for k, v in model.policy.state_dict().items()}
-    if state.keys() != target.keys():
+    if state.keys() != {k for k in target if not added(k)}:
         raise UserError(f"--init-from {path}: its layers are not this run's policy's")
-    if frames == cfg.frame_history and all(state[k].shape == t.shape for k, t in target.items()):
+    if not grow and frames == cfg.frame_history and all(state[k].shape == t.shape for k, t in target.items()):
         model.set_parameters(str(path), exact_match=True, device=cfg.device)
         return
 
     def widened(tensors: dict[str, th.Tensor], like: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
         try:
-            return widen_layers(widen_history(tensors, cfg.frame_history, frames), like, cfg.frame_history)
+            out = widen_layers(widen_history(tensors, cfg.frame_history, frames),
+                               {k: v for k, v in like.items() if not added(k)}, cfg.frame_history)
         except ValueError as exc:
             raise UserError(f"--init-from {path}: a network wider than this run's (net_width "
                             f"{cfg.net_width}): {exc}") from None
+        return recurrent_from(out, like) if grow else out
 
     model.policy.load_state_dict(widened(state, target))
     with zipfile.ZipFile(path) as z:  # Adam's moments, widened as the weights (weights only: nothing runs)
         if "policy.optimizer.pth" not in z.namelist():
             return
         opt = th.load(io.BytesIO(z.read("policy.optimizer.pth")), map_location="cpu", weights_only=True)
-    names = {i: n for i, (n, _) in enumerate(model.policy.named_parameters()) if i in opt["state"]}
+    order = [n for n, _ in model.policy.named_parameters()]  # an added LSTM's parameters come after the others'
+    names = {i: n for i, n in enumerate(n for n in order if not added(n)) if i in opt["state"]}
     zeros = {n: th.zeros_like(target[n]) for n in names.values()}
     old = widened({n: th.ones_like(opt["state"][i]["exp_avg"]) for i, n in names.items()}, zeros)  # 1: a weight's own
     for key in ("exp_avg", "exp_avg_sq"):
@@ -475,6 +487,10 @@ def _initialise(model, path: Path, cfg: TrainConfig) -> None:
                 # the learning rate (m / sqrt(v) from 0.1 g / sqrt(0.001 g^2) up), and the wider policy would jump
                 m = th.where(mask, m, m[mask].mean())
             opt["state"][i][key] = m
+    if grow:  # the old parameters' moments under their new positions; an added LSTM's start fresh (Adam's own)
+        opt["state"] = {order.index(n): opt["state"][i] for i, n in names.items()}
+        (group,) = opt["param_groups"]
+        group["params"] = list(range(len(order)))
     model.policy.optimizer.load_state_dict(opt)
 
 

@@ -74,7 +74,7 @@ class PPOPolicy:
     """One instance may act for every slot (no per-episode state)."""
 
     def __init__(self, path: str | Path, action: str = "mean") -> None:
-        from densesumo.actor import FrameHistory, ModelFileError, load_actor
+        from densesumo.actor import ActorSession, ModelFileError, load_actor
 
         spec = Path(path)
         path = _model_path(spec)
@@ -83,18 +83,18 @@ class PPOPolicy:
         except ModelFileError as exc:
             raise UserError(f"PPO model {exc}; is it a densesumo PPO model.zip?") from None
         self.name = f"ppo:{spec}" if action == "mean" else f"ppo-{action}:{spec}"
-        self.frames = None
-        if self.actor.history > 1:  # a policy of several frames keeps its episode's last ones: one per slot
+        self.session = None
+        if not self.actor.stateless:  # several frames or an LSTM: the episode's past, so one instance per slot
             self.shared = False
-            self.frames = FrameHistory(self.actor.history)
+            self.session = ActorSession(self.actor)
 
     def reset(self, seed: int) -> None:
-        if self.frames is not None:
-            self.frames.start(0)
+        if self.session is not None:
+            self.session.start(0)
 
     def act(self, obs, env) -> np.ndarray:
-        if self.frames is not None:
-            return self.actor.act(self.frames.push({k: np.asarray(v)[None] for k, v in obs.items()}))[0]
+        if self.session is not None:
+            return self.session.act({k: np.asarray(v)[None] for k, v in obs.items()})[0]
         return self.actor.act(obs)
 
     def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
@@ -105,7 +105,7 @@ class PPOEnsemblePolicy:
     """Several trained Beta policies acting as one: each step the mean of their deterministic actions (every
     member's action computed as :class:`PPOPolicy` computes it, the mean in float64, rounded to float32), so a
     batch still acts as its rows would alone. Members must see one frame (a multi-frame member would need a
-    history per slot)."""
+    past per slot)."""
 
     control = "jerk"
     shared = True
@@ -118,8 +118,10 @@ class PPOEnsemblePolicy:
             raise UserError(f"ppo-ensemble:{'+'.join(paths)}: a model is named twice")
         self.members = [PPOPolicy(p) for p in paths]
         for p, m in zip(paths, self.members, strict=True):
-            if m.frames is not None:
-                raise UserError(f"ppo-ensemble: {p} sees {m.actor.history} frames; ensemble members must see one")
+            if m.session is not None:
+                raise UserError(f"ppo-ensemble: {p} sees {m.actor.history} frames"
+                                f"{' with an LSTM' if m.actor.recurrent else ''}; ensemble members must see one "
+                                f"frame and have no memory")
         self.name = "ppo-ensemble:" + "+".join(paths)
 
     def reset(self, seed: int) -> None:
