@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import sys
+import textwrap
 from pathlib import Path
 
 from training.plot import eval_curve
@@ -102,12 +103,13 @@ def main(argv: list[str] | None = None) -> int:
     for ax in axes[:, 0]:
         ax.set_ylabel("strict success", fontsize=8)
     axes.flat[0].legend(fontsize=7, loc="lower right")
-    fig.suptitle(f"Validation strict success (100 seeds every 500k) against the control, {title(control)}"
-                 + ("; stars: the 300 seeds of " + str(a.results) if summary else ""), fontsize=9)
+    heading = (f"Validation strict success (100 seeds every 500k) against the control, {title(control)}"
+               + ("; stars: the 300 seeds of " + str(a.results) if summary else ""))
+    fig.suptitle(textwrap.fill(heading, width=int(3.0 * cols * 14)), fontsize=9)  # ≈ 14 characters an inch
     fig.tight_layout()
     a.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(a.out, dpi=120)
-    print(f"wrote {a.out} ({len(others)} panels)")
+    print(f"wrote {a.out} ({len(others)} panel{'' if len(others) == 1 else 's'})")
     return 0
 
 
