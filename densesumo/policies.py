@@ -176,8 +176,20 @@ class RecurrentBetaPolicy(_BetaHeads, RecurrentActorCriticPolicy):
     @staticmethod
     def _process_sequence(features: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor,
                           lstm: nn.LSTM) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
-        out, states = RecurrentActorCriticPolicy._process_sequence(features, lstm_states, episode_starts, lstm)
-        return features + out, states  # the same row order (sb3-contrib flattens sequences back as it found them)
+        """The LSTM over each sequence, its output added to the features. sb3-contrib's minibatches are sequences
+        cut where an episode starts, so a start is only ever a sequence's first step: then the memory of the
+        sequences that start an episode is cleared and the LSTM runs over all steps in one call (sb3-contrib
+        steps through them one call at a time whenever any episode starts). Otherwise, its way."""
+        n_seq = lstm_states[0].shape[1]
+        starts = episode_starts.reshape((n_seq, -1))
+        if starts[:, 1:].any():
+            out, states = RecurrentActorCriticPolicy._process_sequence(features, lstm_states, episode_starts, lstm)
+        else:
+            keep = (1.0 - starts[:, 0]).view(1, n_seq, 1)
+            seq = features.reshape((n_seq, -1, lstm.input_size)).swapaxes(0, 1)
+            out, states = lstm(seq, (keep * lstm_states[0], keep * lstm_states[1]))
+            out = th.flatten(out.transpose(0, 1), start_dim=0, end_dim=1)
+        return features + out, states  # the same row order (sequence by sequence, as sb3-contrib's)
 
 
 def recurrent_from(state: dict[str, th.Tensor], like: dict[str, th.Tensor]) -> dict[str, th.Tensor]:

@@ -342,3 +342,28 @@ def test_the_recurrent_actor_is_sb3_contribs_policy_in_float64_and_a_batch_acts_
         assert differs >= len(o1) - 1  # the memory changes every action after the first
     finally:
         env.close()
+
+
+def test_the_recurrent_policys_one_call_lstm_is_sb3_contribs_step_by_step_one():
+    """Where episodes start only at a sequence's first step (how sb3-contrib cuts its minibatches), one LSTM call
+    over the sequences gives sb3-contrib's step-by-step outputs and final states; a start mid-sequence takes its
+    way."""
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+    from densesumo.policies import RecurrentBetaPolicy
+
+    gen = th.Generator().manual_seed(1)
+    lstm = th.nn.LSTM(6, 6)
+    n_seq, length = 5, 7
+    features = th.randn(n_seq * length, 6, generator=gen)
+    states = (th.randn(1, n_seq, 6, generator=gen), th.randn(1, n_seq, 6, generator=gen))
+    for mid_start in (False, True):
+        starts = th.zeros(n_seq, length)
+        starts[[0, 3], 0] = 1.0
+        if mid_start:
+            starts[2, 4] = 1.0
+        with th.no_grad():
+            out, (h, c) = RecurrentBetaPolicy._process_sequence(features, states, starts.flatten(), lstm)
+            ref, (rh, rc) = RecurrentActorCriticPolicy._process_sequence(features, states, starts.flatten(), lstm)
+        assert th.allclose(out, features + ref, atol=1e-6) and th.allclose(h, rh, atol=1e-6)
+        assert th.allclose(c, rc, atol=1e-6)
