@@ -121,8 +121,22 @@ def test_the_frame_history_stacks_as_sb3s_frame_stack_does():
         got = ours.push(obs)
 
 
+def _play_alike(env, seed, reference, session, steps, atol=None):
+    """Play up to ``steps`` steps of ``seed`` on ``reference``'s actions, ``session`` (an ``ActorSession``) acting
+    the same at each (bit for bit, or within ``atol``); the last observation."""
+    obs, _ = env.reset(seed=seed)
+    for t in range(steps):
+        a = reference.act(obs)
+        got = session.act({k: v[None] for k, v in obs.items()})[0]
+        assert (np.array_equal(got, a) if atol is None else np.allclose(got, a, atol=atol)), t
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
+    return obs
+
+
 def test_a_widened_policy_acts_as_the_policy_it_was_widened_from():
-    from densesumo.actor import BetaActor, FrameHistory, load_state
+    from densesumo.actor import ActorSession, BetaActor, load_state
     from densesumo.policies import frames_of, widen_history
 
     state = load_state("models/paper-e1/model.zip")
@@ -131,16 +145,8 @@ def test_a_widened_policy_acts_as_the_policy_it_was_widened_from():
     narrow, widened = BetaActor(state), BetaActor(wide)
     assert (narrow.history, widened.history) == (1, 3)
     env = DenseMergeEnv(drivers="mixed")
-    frames = FrameHistory(3)
     try:
-        obs, _ = env.reset(seed=5)
-        for _ in range(40):
-            stacked = frames.push({k: v[None] for k, v in obs.items()})
-            a = narrow.act(obs)
-            assert np.allclose(widened.act(stacked)[0], a, atol=1e-6)  # the older frames weigh nothing yet
-            obs, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                break
+        _play_alike(env, 5, narrow, ActorSession(widened), 40, atol=1e-6)  # the older frames weigh nothing yet
     finally:
         env.close()
     with pytest.raises(ValueError, match="cannot be narrowed"):
@@ -267,14 +273,7 @@ def test_a_recurrent_policy_started_from_a_feedforward_one_acts_exactly_as_it_di
         grown = recurrent_from(state, fresh)
         ff, rec = BetaActor(state), BetaActor(grown)
         assert rec.recurrent and rec.memory_units == 73 and not rec.stateless
-        session = ActorSession(rec)
-        obs, _ = env.reset(seed=1_800_000_007)
-        for _ in range(60):
-            a = ff.act(obs)
-            assert np.array_equal(session.act({k: v[None] for k, v in obs.items()})[0], a)
-            obs, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                break
+        obs = _play_alike(env, 1_800_000_007, ff, ActorSession(rec), 60)
     finally:
         env.close()
     with pytest.raises(TypeError, match="ActorSession"):
