@@ -228,9 +228,13 @@ def load_state(path: str | Path) -> dict[str, th.Tensor]:
     try:
         if zipfile.is_zipfile(path):
             with zipfile.ZipFile(path) as z:
-                if "policy.pth" not in z.namelist():
+                names = z.namelist()
+                if "policy.pth" in names:
+                    blob = z.read("policy.pth")
+                elif any(n.endswith("/data.pkl") for n in names):  # torch's own file (a zip too): a bare state dict
+                    blob = path.read_bytes()
+                else:
                     raise ModelFileError(f"{path}: a zip without policy.pth, not a stable-baselines3 model")
-                blob = z.read("policy.pth")
         else:
             blob = path.read_bytes()
         state = th.load(io.BytesIO(blob), map_location="cpu", weights_only=True)

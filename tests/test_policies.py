@@ -366,3 +366,15 @@ def test_the_recurrent_policys_one_call_lstm_is_sb3_contribs_step_by_step_one():
             ref, (rh, rc) = RecurrentActorCriticPolicy._process_sequence(features, states, starts.flatten(), lstm)
         assert th.allclose(out, features + ref, atol=1e-6) and th.allclose(h, rh, atol=1e-6)
         assert th.allclose(c, rc, atol=1e-6)
+
+
+def test_a_bare_state_dict_file_loads_as_its_model_zip(tmp_path):
+    """torch saves a zip of its own: the actor reads it as a state dict (weights only), not as a SB3 zip."""
+    from densesumo.actor import BetaActor, load_state
+
+    state = load_state("models/paper-e1/model.zip")
+    th.save(state, tmp_path / "policy.pt")
+    again = load_state(tmp_path / "policy.pt")
+    assert again.keys() == state.keys() and all(th.equal(again[k], state[k]) for k in state)
+    obs = {"grid": np.zeros((4, 3, 101), np.float32), "ego": np.zeros(9, np.float32)}
+    assert np.array_equal(BetaActor(again).act(obs), BetaActor(state).act(obs))

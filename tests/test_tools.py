@@ -412,3 +412,31 @@ def test_the_ablation_curves_draw_a_panel_per_run_over_the_control_and_leave_out
         curves.main([str(control), str(fresh), "--out", str(out)])  # nothing to draw
     with pytest.raises(SystemExit):
         curves.main([str(control), str(tmp_path / "nowhere"), "--out", str(out)])
+
+
+def test_the_memory_tool_finds_no_effect_in_a_zero_memory_and_one_in_a_used_memory(tmp_path, capsys):
+    import torch as th
+
+    from densesumo.actor import load_state
+    from densesumo.env import DenseMergeEnv
+    from densesumo.policies import RecurrentBetaPolicy, recurrent_from
+
+    tool = _tool("memory_effect")
+    env = DenseMergeEnv()
+    try:
+        fresh = RecurrentBetaPolicy(env.observation_space, env.action_space, lambda _: 1e-4).state_dict()
+    finally:
+        env.close()
+    state = recurrent_from(load_state(REPO_ROOT / "models" / "paper-e1" / "model.zip"), fresh)
+    th.save(state, tmp_path / "zero.pt")
+    gen = th.Generator().manual_seed(0)
+    used = {k: (th.randn(v.shape, generator=gen) * 0.3 if k.startswith("lstm_actor.") else v) for k, v in state.items()}
+    th.save(used, tmp_path / "used.pt")
+    assert tool.main([str(tmp_path / "zero.pt"), "--episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "1 episodes" in out and "mean |difference| 0.000, 95th percentile 0.000" in out and ": 0.0 %" in out
+    assert tool.main([str(tmp_path / "used.pt"), "--episodes", "1"]) == 0
+    assert ": 0.0 %" not in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        tool.main([str(REPO_ROOT / "models" / "paper-e1" / "model.zip")])
+    assert "a feedforward policy" in capsys.readouterr().err

@@ -107,4 +107,6 @@ def test_policy_weights_holding_a_pickled_object_are_refused(tmp_path):
             z.writestr(name, b)
     with pytest.raises(UserError, match="weights only"):
         make_policy(f"ppo:{evil}")
+    with pytest.raises(UserError, match="weights only"):  # the bare torch file (a state-dict .pt) likewise
+        make_policy(f"ppo:{bad}")
     assert not marker.exists()
