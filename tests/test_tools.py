@@ -108,6 +108,7 @@ def test_the_ablation_table_says_what_each_run_was_trained_with_and_from_where_i
     other = ablation.describe(run("cur", "curriculum-fine", "runs/c10/model.zip", 10_000_000), start)
     assert other == ("`curriculum-fine`: the curriculum preset (one policy for the Fig. 4 grid) at a fifth of the "
                      "learning rate, 10M steps from `runs/c10/model.zip`")
+    assert ablation.describe(run("new", "paper-e1", "", 10_000_000), start).endswith("10M steps from scratch")
     assert ablation.describe("mpc:2,0.1,2", start) == "–"
 
 

@@ -69,7 +69,7 @@ def _run_of(spec: str) -> Path | None:
 
 def describe(spec: str, start: str = "") -> str:
     """The preset a run was trained with, its change in words, its steps, and where it started if not ``start``
-    (the control's start, which the table's other rows share)."""
+    (the control's start, which the table's other rows share): another policy, or from scratch."""
     run = _run_of(spec)
     if run is None:
         return "–"
@@ -81,6 +81,8 @@ def describe(spec: str, start: str = "") -> str:
     is_start = Path(_split(spec)[1].partition(":")[2]).resolve() == start_at
     if start and init and not is_start and Path(init).resolve() != start_at:
         steps += f" from `{init}`"
+    elif start and not init and not is_start:
+        steps += " from scratch"
     steps += "".join(f", {how}" for v, how in VARIANTS.items() if v in prefix)
     change = change.replace("|", "\\|")  # a table cell: |t| would split it
     return f"`{cfg['preset']}`: {change}{steps}" if change else f"`{cfg['preset']}`{steps}"
