@@ -77,7 +77,8 @@ class BetaActor(nn.Module):
         if self.recurrent:
             w_ih, w_hh = state["lstm_actor.weight_ih_l0"], state["lstm_actor.weight_hh_l0"]
             units = w_hh.shape[1]
-            if w_ih.shape != (4 * units, units) or w_hh.shape != (4 * units, units) or any(
+            reads = self.mlp[0].in_features if len(self.mlp) else head.shape[1]  # the residual: one unit a feature
+            if w_ih.shape != (4 * units, units) or w_hh.shape != (4 * units, units) or units != reads or any(
                     k.startswith("lstm_actor.") and k[-1] != "0" for k in state):
                 raise ModelFileError(f"the actor's LSTM ({tuple(w_ih.shape)}, {tuple(w_hh.shape)}) is not the "
                                      f"one-layer residual LSTM of a densesumo recurrent policy")

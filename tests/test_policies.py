@@ -378,3 +378,18 @@ def test_a_bare_state_dict_file_loads_as_its_model_zip(tmp_path):
     assert again.keys() == state.keys() and all(th.equal(again[k], state[k]) for k in state)
     obs = {"grid": np.zeros((4, 3, 101), np.float32), "ego": np.zeros(9, np.float32)}
     assert np.array_equal(BetaActor(again).act(obs), BetaActor(state).act(obs))
+
+
+def test_an_lstm_that_is_not_the_residual_one_is_refused_with_the_reason():
+    from densesumo.actor import BetaActor, ModelFileError, load_state
+
+    state = load_state("models/paper-e1/model.zip")
+    for units, layer in ((73, "l1"), (32, "l0")):
+        bad = dict(state, **{f"lstm_actor.weight_ih_{layer}": th.zeros(4 * units, units),
+                             f"lstm_actor.weight_hh_{layer}": th.zeros(4 * units, units),
+                             f"lstm_actor.bias_ih_{layer}": th.zeros(4 * units),
+                             f"lstm_actor.bias_hh_{layer}": th.zeros(4 * units)})
+        if layer == "l1":
+            bad.update({k.replace("_l1", "_l0"): v for k, v in bad.items() if k.endswith("_l1")})
+        with pytest.raises(ModelFileError, match="not the one-layer residual LSTM"):
+            BetaActor(bad)
