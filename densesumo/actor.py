@@ -117,9 +117,7 @@ class BetaActor(nn.Module):
     @th.no_grad()
     def concentrations(self, grid: th.Tensor, ego: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """The Beta's (α, β) per action dimension for a batch of observations (a stateless policy's)."""
-        if self.recurrent:
-            raise TypeError("a recurrent policy acts through an ActorSession, which keeps each episode's memory")
-        return self.concentrations_of(self.features(grid, ego))
+        return self.concentrations_of(self._features_alone(grid, ego))
 
     @th.no_grad()
     def concentrations_of(self, x: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -141,9 +139,13 @@ class BetaActor(nn.Module):
 
     @th.no_grad()
     def forward(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
+        return self.action_of(self._features_alone(grid, ego))
+
+    def _features_alone(self, grid: th.Tensor, ego: th.Tensor) -> th.Tensor:
+        """The features, for acting on them alone: refused for a recurrent policy, whose MLP also reads its memory."""
         if self.recurrent:
             raise TypeError("a recurrent policy acts through an ActorSession, which keeps each episode's memory")
-        return self.action_of(self.features(grid, ego))
+        return self.features(grid, ego)
 
     @property
     def stateless(self) -> bool:
@@ -168,7 +170,7 @@ class ActorSession:
     episode begins; :meth:`act` takes every slot's newest observation (a leading slot axis) each step."""
 
     def __init__(self, actor: BetaActor, slots: int = 1) -> None:
-        self.actor, self.slots = actor, int(slots)
+        self.actor = actor
         self.frames = FrameHistory(actor.history, slots) if actor.history > 1 else None
         self.memory = th.zeros(2, slots, actor.memory_units, dtype=th.float64) if actor.recurrent else None
 

@@ -19,34 +19,24 @@ from pathlib import Path
 
 import numpy as np
 
+from training.train import ActorDriver
 
-class _BesideMemoryless:
-    """The session's action in one slot, the action without its past beside it, the differences kept."""
+
+class _BesideMemoryless(ActorDriver):
+    """The actor in one slot, with each step's action beside the action of a session cleared before every step
+    (the same observation without its past); the differences kept."""
 
     def __init__(self, actor) -> None:
         from densesumo.actor import ActorSession
 
-        self.actor, self.session, self.diffs = actor, ActorSession(actor, 1), []
-
-    def start(self, slot, seed, obs, env) -> None:
-        self.session.start(slot)
+        super().__init__(actor, 1)
+        self.forgetful, self.diffs = ActorSession(actor), []
 
     def actions(self, obs, envs):
-        import torch as th
-
-        action = self.session.act(obs)
-        x = self.actor.features(th.from_numpy(np.asarray(obs["grid"], dtype=np.float64)),
-                                th.from_numpy(np.asarray(obs["ego"], dtype=np.float64)))
-        cleared = self.actor.remember(x, th.zeros(2, x.shape[0], self.actor.memory_units, dtype=th.float64))
-        alone = self.actor.action_of(x + cleared[0]).numpy().astype(np.float32)
-        self.diffs.append(np.abs(action - alone)[0])
+        action = super().actions(obs, envs)
+        self.forgetful.start(0)
+        self.diffs.append(np.abs(action - self.forgetful.act(obs))[0])
         return action
-
-    def observe(self, slot, obs, reward, done, info, env) -> bool:
-        return False
-
-    def finish(self, slot, seed, info, env) -> dict:
-        return info
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -68,7 +68,7 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int],
     k = max(1, min(slots, len(seeds)))
     infos = []
     with SlotRollout(k, **{**env_kwargs, "end_rule": "strict", "control": "jerk"}) as roll:
-        for _, info in roll.run(seeds, _ActorDriver(actor, k)):
+        for _, info in roll.run(seeds, ActorDriver(actor, k)):
             infos.append(info)
     n = len(infos)
     res = {"success_rate": sum(bool(i["paper_success"]) for i in infos) / n, "n": n}
@@ -81,7 +81,7 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int],
     return res
 
 
-class _ActorDriver:
+class ActorDriver:
     """The deterministic actor in every slot (one batched forward pass per step), each slot's past (its last
     frames, its LSTM memory) kept for a policy with memory."""
 
