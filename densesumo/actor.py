@@ -167,30 +167,45 @@ class BetaActor(nn.Module):
 class ActorSession:
     """An actor's episodes in ``slots`` slots, each with its own past: the last frames of a policy of several, the
     LSTM memory of a recurrent one (nothing for a stateless actor). :meth:`start` clears a slot's past when its
-    episode begins; :meth:`act` takes every slot's newest observation (a leading slot axis) each step."""
+    episode begins (a slot beyond the session's grows it); :meth:`act` takes the newest observation of slots
+    ``0 … B−1`` (a leading slot axis of B), so one session serves rollouts of any number of slots up to its own."""
 
     def __init__(self, actor: BetaActor, slots: int = 1) -> None:
         self.actor = actor
         self.frames = FrameHistory(actor.history, slots) if actor.history > 1 else None
         self.memory = th.zeros(2, slots, actor.memory_units, dtype=th.float64) if actor.recurrent else None
+        self.slots = int(slots)
 
     def start(self, slot: int) -> None:
         """A new episode in ``slot``: its earlier frames and memory are gone."""
+        if slot >= self.slots:
+            self._grow(slot + 1)
         if self.frames is not None:
             self.frames.start(slot)
         if self.memory is not None:
             self.memory[:, slot] = 0.0
 
+    def _grow(self, slots: int) -> None:
+        if self.frames is not None:
+            self.frames.grow(slots)
+        if self.memory is not None:
+            self.memory = th.cat([self.memory, self.memory.new_zeros(2, slots - self.slots, self.memory.shape[2])], 1)
+        self.slots = slots
+
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Every slot's deterministic action (float32), each slot's past updated."""
+        """The deterministic action (float32) of each of the first B slots (B: the observations' leading axis),
+        each slot's past updated."""
+        b = len(obs["grid"])
+        if b > self.slots:
+            raise ValueError(f"observations of {b} slots for a session of {self.slots}: start each slot first")
         if self.frames is not None:
             obs = self.frames.push(obs)
         if self.memory is None:
             return self.actor.act(obs)
         grid = th.from_numpy(np.asarray(obs["grid"], dtype=np.float64))
         x = self.actor.features(grid, th.from_numpy(np.asarray(obs["ego"], dtype=np.float64)))
-        self.memory = self.actor.remember(x, self.memory)
-        return self.actor.action_of(x + self.memory[0]).numpy().astype(np.float32)
+        self.memory[:, :b] = self.actor.remember(x, self.memory[:, :b])
+        return self.actor.action_of(x + self.memory[0, :b]).numpy().astype(np.float32)
 
 
 class FrameHistory:
@@ -209,18 +224,27 @@ class FrameHistory:
             self.grid[slot] = 0.0
             self.ego[slot] = 0.0
 
+    def grow(self, slots: int) -> None:
+        """Room for ``slots`` episodes; the new slots' past is empty."""
+        if self.grid is not None and slots > self.slots:
+            self.grid = np.concatenate([self.grid, np.zeros((slots - self.slots, *self.grid.shape[1:]),
+                                                            dtype=self.grid.dtype)])
+            self.ego = np.concatenate([self.ego, np.zeros((slots - self.slots, *self.ego.shape[1:]),
+                                                          dtype=self.ego.dtype)])
+        self.slots = max(self.slots, int(slots))
+
     def push(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Add every slot's newest observation (a leading slot axis) and return the stacks."""
+        """Add the newest observation of slots ``0 … B−1`` (a leading slot axis of B) and return their stacks."""
         grid, ego = np.asarray(obs["grid"]), np.asarray(obs["ego"])
         if self.grid is None:
             self.grid = np.zeros((self.slots, grid.shape[1] * self.history, *grid.shape[2:]), dtype=grid.dtype)
             self.ego = np.zeros((self.slots, ego.shape[-1] * self.history), dtype=ego.dtype)
-        c, e = grid.shape[1], ego.shape[-1]
-        self.grid[:, :-c] = self.grid[:, c:].copy()
-        self.grid[:, -c:] = grid
-        self.ego[:, :-e] = self.ego[:, e:].copy()
-        self.ego[:, -e:] = ego
-        return {"grid": self.grid.copy(), "ego": self.ego.copy()}
+        b, c, e = len(grid), grid.shape[1], ego.shape[-1]
+        self.grid[:b, :-c] = self.grid[:b, c:].copy()
+        self.grid[:b, -c:] = grid
+        self.ego[:b, :-e] = self.ego[:b, e:].copy()
+        self.ego[:b, -e:] = ego
+        return {"grid": self.grid[:b].copy(), "ego": self.ego[:b].copy()}
 
 
 def load_state(path: str | Path) -> dict[str, th.Tensor]:

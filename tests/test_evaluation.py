@@ -314,6 +314,60 @@ def test_the_batched_runner_plays_each_seed_as_the_single_env_runner():
     assert single == batched and len(single) == len(tasks)
 
 
+def _policies_with_memory(folder: Path) -> tuple[Path, Path]:
+    """Two bare state-dict files whose memory matters: the shipped E1 policy given three frames with random
+    weights on the older two, and a recurrent policy with a random LSTM."""
+    import torch as th
+
+    from densesumo.actor import load_state
+    from densesumo.env import DenseMergeEnv
+    from densesumo.policies import RecurrentBetaPolicy, frames_of, recurrent_from, widen_history
+
+    gen = th.Generator().manual_seed(0)
+    state = load_state("models/paper-e1/model.zip")
+    frames = widen_history(state, 3, frames_of(state))
+    w = frames["pi_features_extractor.grid_net.0.weight"]  # the older frames' channels come first
+    w[:, :8] = th.randn(w[:, :8].shape, generator=gen, dtype=w.dtype) * 0.05
+    env = DenseMergeEnv(n_vehicles=30)
+    try:
+        fresh = RecurrentBetaPolicy(env.observation_space, env.action_space, lambda _: 1e-4).state_dict()
+    finally:
+        env.close()
+    recurrent = recurrent_from(state, {k: v.detach() for k, v in fresh.items()})
+    for key in [k for k in recurrent if k.startswith("lstm_actor.")]:
+        recurrent[key] = th.randn(recurrent[key].shape, generator=gen, dtype=recurrent[key].dtype) * 0.3
+    paths = folder / "frames.pt", folder / "recurrent.pt"
+    th.save(frames, paths[0])
+    th.save(recurrent, paths[1])
+    return paths
+
+
+@pytest.mark.slow
+def test_policies_with_memory_play_batched_as_alone_with_one_instance_for_all_slots(tmp_path):
+    """A policy of three frames, a recurrent one and their ensemble act for all K slots in one forward pass, each
+    slot's past kept apart and cleared when its next seed starts (5 seeds on 3 slots: two slots start a second
+    episode mid-run): every row equals the single-env runner's."""
+    from densesumo.evaluation.runner import BatchRunner
+
+    frames, recurrent = _policies_with_memory(tmp_path)
+    cell = Cell("E1", "mixed", 30, 0.5)
+    specs = [f"ppo:{frames}", f"ppo:{recurrent}", f"ppo-ensemble:{frames}+{recurrent}"]
+    tasks = list(plan_tasks(specs, [cell], eval_seeds(5)))
+
+    def rows(slots):
+        out = []
+        run_local(tasks, 1, out.append, slots=slots)
+        return sorted(tuple((k, str(v)) for k, v in r.items() if k != "wall_s") for r in out)
+
+    single, batched = rows(1), rows(3)
+    assert single == batched and len(single) == len(tasks)
+    runner = BatchRunner(slots=3)
+    try:
+        assert all(len(runner.policies(spec, 3)) == 1 for spec in specs)
+    finally:
+        runner.close()
+
+
 def test_a_failure_during_the_repair_of_a_torn_file_loses_no_row(tmp_path, monkeypatch):
     """The repair of a torn last line writes a new file and renames it over the old one: a failure (or a kill)
     while it writes leaves the old file as it was, every row in it; the next repair succeeds."""

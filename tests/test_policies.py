@@ -153,6 +153,33 @@ def test_a_widened_policy_acts_as_the_policy_it_was_widened_from():
         widen_history(wide, 1, 3)
 
 
+def test_a_session_grows_to_the_slots_started_and_acts_for_the_first_b():
+    """One session serves rollouts of any size: starting slot 2 makes room for three; a batch of two acts for
+    slots 0 and 1 (as those slots alone would), leaving slot 2's frames as they were; more slots than started is
+    refused with the reason."""
+    from densesumo.actor import ActorSession, BetaActor, load_state
+    from densesumo.policies import frames_of, widen_history
+
+    state = load_state("models/paper-e1/model.zip")
+    actor = BetaActor(widen_history(state, 2, frames_of(state)))
+    rng = np.random.default_rng(0)
+
+    def draw(b):
+        return {"grid": rng.uniform(0, 1, (b, 4, 3, 101)).astype(np.float32),
+                "ego": rng.uniform(-1, 1, (b, 9)).astype(np.float32)}
+
+    grown, alone = ActorSession(actor), [ActorSession(actor) for _ in range(3)]
+    for slot in range(3):
+        grown.start(slot)
+    assert grown.slots == 3
+    for b in (3, 2, 2, 3):
+        obs = draw(b)
+        want = np.concatenate([alone[i].act({k: v[i:i + 1] for k, v in obs.items()}) for i in range(b)])
+        assert np.array_equal(grown.act(obs), want), b
+    with pytest.raises(ValueError, match="observations of 4 slots for a session of 3"):
+        grown.act(draw(4))
+
+
 def test_the_brake_policy_is_the_dense_start_ceilings_ego():
     """``brake`` never merges, stands still within the ceiling's 8 s, and collides while it still moves exactly on
     the seeds the ceiling counts as lost (1700000010, 12, 14 among these; results/fingerprint.json)."""

@@ -338,14 +338,13 @@ def test_a_recurrent_run_trains_resumes_and_evaluates_with_its_memory(tmp_path):
     assert json.loads((run / "config.json").read_text())["config"]["recurrent"] is True
     assert main(["--resume", str(run), "--total-steps", "1024"]) == 0
     policy = PPOPolicy(run / "model.zip")
-    assert policy.actor.recurrent and not policy.shared  # one per slot: each keeps its episode's memory
+    assert policy.actor.recurrent and policy.session is not None  # each slot's memory kept by its session
     out = tmp_path / "eval"
     assert evaluate(["--policies", f"ppo:{run / 'model.zip'}", "--experiment", "custom", "--experiments", "E1",
                      "--drivers", "cooperative", "--n-vehicles", "15", "--gaps", "0.5", "--episodes", "3",
                      "--workers", "1", "--no-renders", "--quiet", "--out", str(out)]) == 0
     assert len(list(csv.DictReader((out / "episodes.csv").open()))) == 3
-    with pytest.raises(UserError, match="with an LSTM; ensemble members"):
-        make_policy(f"ppo-ensemble:{init}+{run / 'model.zip'}")
+    assert make_policy(f"ppo-ensemble:{init}+{run / 'model.zip'}").members[1].actor.recurrent
 
 
 @pytest.mark.slow
@@ -361,7 +360,7 @@ def test_a_frame_history_run_of_a_wider_network_trains_resumes_and_evaluates_wit
     assert (config["frame_history"], config["net_width"]) == (2, 2)
     assert main(["--resume", str(run), "--total-steps", "1024"]) == 0
     policy = PPOPolicy(run / "model.zip")
-    assert policy.actor.history == 2 and not policy.shared  # one per slot: each keeps its episode's frames
+    assert policy.actor.history == 2 and policy.session is not None  # each slot's frames kept by its session
     assert policy.actor.conv.out_channels == 64
     out = tmp_path / "eval"
     assert evaluate(["--policies", f"ppo:{run / 'model.zip'}", "--experiment", "custom", "--experiments", "E1",

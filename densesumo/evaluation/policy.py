@@ -66,12 +66,13 @@ class Policy(Protocol):
 class PPOPolicy:
     """A trained Beta policy, deterministic (the Beta mean), from its weights alone (``densesumo.actor``: the
     model file's ``policy.pth`` read with ``weights_only=True``, so nothing in the file can run). One object
-    serves every slot of a batched runner: it holds no per-episode state, and :meth:`act_batch` computes all
-    slots' actions in one forward pass, each equal to the action of that observation alone."""
+    serves every slot of a batched runner: :meth:`act_batch` computes all slots' actions in one forward pass,
+    each equal to the action of that observation alone, and a policy with memory (several frames, an LSTM) keeps
+    each slot's past in its :class:`~densesumo.actor.ActorSession`, cleared by :meth:`reset_slot`."""
 
     control = "jerk"
     shared = True
-    """One instance may act for every slot (no per-episode state)."""
+    """One instance acts for every slot (its per-episode state, if any, is kept per slot)."""
 
     def __init__(self, path: str | Path, action: str = "mean") -> None:
         from densesumo.actor import ActorSession, ModelFileError, load_actor
@@ -83,29 +84,29 @@ class PPOPolicy:
         except ModelFileError as exc:
             raise UserError(f"PPO model {exc}; is it a densesumo PPO model.zip?") from None
         self.name = f"ppo:{spec}" if action == "mean" else f"ppo-{action}:{spec}"
-        self.session = None
-        if not self.actor.stateless:  # several frames or an LSTM: the episode's past, so one instance per slot
-            self.shared = False
-            self.session = ActorSession(self.actor)
+        self.session = None if self.actor.stateless else ActorSession(self.actor)
 
     def reset(self, seed: int) -> None:
+        """A new episode of the single-env runner (slot 0)."""
+        self.reset_slot(0, seed)
+
+    def reset_slot(self, slot: int, seed: int) -> None:
+        """Slot ``slot`` of a batched runner begins an episode: its past is gone."""
         if self.session is not None:
-            self.session.start(0)
+            self.session.start(slot)
 
     def act(self, obs, env) -> np.ndarray:
-        if self.session is not None:
-            return self.session.act({k: np.asarray(v)[None] for k, v in obs.items()})[0]
-        return self.actor.act(obs)
+        return self.act_batch({k: np.asarray(v)[None] for k, v in obs.items()}, [env])[0]
 
     def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
-        return self.actor.act(obs)
+        """The actions of slots 0 … B−1 (B: the observations' leading axis)."""
+        return self.actor.act(obs) if self.session is None else self.session.act(obs)
 
 
 class PPOEnsemblePolicy:
     """Several trained Beta policies acting as one: each step the mean of their deterministic actions (every
     member's action computed as :class:`PPOPolicy` computes it, the mean in float64, rounded to float32), so a
-    batch still acts as its rows would alone. Members must see one frame (a multi-frame member would need a
-    past per slot)."""
+    batch still acts as its rows would alone. A member with memory keeps its own past per slot."""
 
     control = "jerk"
     shared = True
@@ -117,21 +118,20 @@ class PPOEnsemblePolicy:
         if len(set(paths)) < len(paths):
             raise UserError(f"ppo-ensemble:{'+'.join(paths)}: a model is named twice")
         self.members = [PPOPolicy(p) for p in paths]
-        for p, m in zip(paths, self.members, strict=True):
-            if m.session is not None:
-                raise UserError(f"ppo-ensemble: {p} sees {m.actor.history} frames"
-                                f"{' with an LSTM' if m.actor.recurrent else ''}; ensemble members must see one "
-                                f"frame and have no memory")
         self.name = "ppo-ensemble:" + "+".join(paths)
 
     def reset(self, seed: int) -> None:
-        pass
+        self.reset_slot(0, seed)
+
+    def reset_slot(self, slot: int, seed: int) -> None:
+        for m in self.members:
+            m.reset_slot(slot, seed)
 
     def act(self, obs, env) -> np.ndarray:
-        return self.act_batch(obs, None)
+        return self.act_batch({k: np.asarray(v)[None] for k, v in obs.items()}, [env])[0]
 
     def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
-        actions = np.stack([m.actor.act(obs) for m in self.members]).astype(np.float64)
+        actions = np.stack([m.act_batch(obs, envs) for m in self.members]).astype(np.float64)
         return actions.mean(axis=0).astype(np.float32)
 
 

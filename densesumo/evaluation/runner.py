@@ -105,8 +105,9 @@ class EpisodeRunner:
 
 class PolicyDriver:
     """A policy in every slot of a :class:`~densesumo.rollout.SlotRollout`, turning each ended episode into
-    its ``episodes.csv`` row. A policy that is ``shared`` (no per-episode state) acts for all slots, in one
-    call of its ``act_batch`` where it has one; any other gets an instance per slot."""
+    its ``episodes.csv`` row. A policy that is ``shared`` acts for all slots, in one call of its ``act_batch``
+    where it has one (told by ``reset_slot(slot, seed)`` where it has one which slot begins an episode, so it
+    can keep each slot's past); any other gets an instance per slot."""
 
     def __init__(self, spec: str, cell: Cell, policies: list[Any]) -> None:
         self.spec, self.cell, self.policies = spec, cell, policies
@@ -117,7 +118,11 @@ class PolicyDriver:
         return self.policies[0] if self.shared else self.policies[slot]
 
     def start(self, slot: int, seed: int, obs, env) -> None:
-        self._policy(slot).reset(seed)
+        policy = self._policy(slot)
+        if self.shared and hasattr(policy, "reset_slot"):
+            policy.reset_slot(slot, seed)
+        else:
+            policy.reset(seed)
         self._t0[slot] = time.perf_counter()
 
     def actions(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
