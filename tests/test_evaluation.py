@@ -295,14 +295,9 @@ def test_bench_ab_refuses_a_bad_base_or_sizes(capsys):
     assert "need k ≥ 0, steps ≥ k" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_the_batched_runner_plays_each_seed_as_the_single_env_runner():
-    """K slots of one SUMO, one batched forward of the PPO actor per step: every row equals the single-env
-    runner's (wall time aside), for a shared batched policy and for per-slot policies with state."""
-    from densesumo.net import REPO_ROOT
-
-    cell = Cell("E2", "mixed", 30, 0.5)
-    specs = [f"ppo:{REPO_ROOT / 'models/paper-e1/model.zip'}", "rule", "shield:random"]
+def _assert_batched_plays_as_single(specs: list[str], cell: Cell) -> None:
+    """5 seeds of each spec on 3 slots (two slots start a second episode mid-run): the rows (wall time aside)
+    are the single-env runner's."""
     tasks = list(plan_tasks(specs, [cell], eval_seeds(5)))
 
     def rows(slots):
@@ -312,6 +307,17 @@ def test_the_batched_runner_plays_each_seed_as_the_single_env_runner():
 
     single, batched = rows(1), rows(3)
     assert single == batched and len(single) == len(tasks)
+
+
+@pytest.mark.slow
+def test_the_batched_runner_plays_each_seed_as_the_single_env_runner():
+    """K slots of one SUMO, one batched forward of the PPO actor per step: every row equals the single-env
+    runner's (wall time aside), for a shared batched policy and for per-slot policies with state."""
+    from densesumo.net import REPO_ROOT
+
+    cell = Cell("E2", "mixed", 30, 0.5)
+    specs = [f"ppo:{REPO_ROOT / 'models/paper-e1/model.zip'}", "rule", "shield:random"]
+    _assert_batched_plays_as_single(specs, cell)
 
 
 def _policies_with_memory(folder: Path) -> tuple[Path, Path]:
@@ -352,15 +358,7 @@ def test_policies_with_memory_play_batched_as_alone_with_one_instance_for_all_sl
     frames, recurrent = _policies_with_memory(tmp_path)
     cell = Cell("E1", "mixed", 30, 0.5)
     specs = [f"ppo:{frames}", f"ppo:{recurrent}", f"ppo-ensemble:{frames}+{recurrent}"]
-    tasks = list(plan_tasks(specs, [cell], eval_seeds(5)))
-
-    def rows(slots):
-        out = []
-        run_local(tasks, 1, out.append, slots=slots)
-        return sorted(tuple((k, str(v)) for k, v in r.items() if k != "wall_s") for r in out)
-
-    single, batched = rows(1), rows(3)
-    assert single == batched and len(single) == len(tasks)
+    _assert_batched_plays_as_single(specs, cell)
     runner = BatchRunner(slots=3)
     try:
         assert all(len(runner.policies(spec, 3)) == 1 for spec in specs)
