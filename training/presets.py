@@ -102,8 +102,8 @@ PRESETS: dict[str, TrainConfig] = {
 
 
 # Recipes beyond the paper (issue 24's ablation, docs/ablation.md): each the paper-e1 preset with one change,
-# named for it (``e1-wide-half-lr``: a recipe with one more change, tried after its row). ``RECIPES`` says what each
-# changes, in words; the test holds each preset to its one change.
+# named for it (``e1-wide-half-lr``: a recipe with one more change, tried after its row; ``e1-combined``: three rows'
+# changes at once). ``RECIPES`` says what each changes, in words; the test holds each preset to its changes.
 def _recipe(name: str, *, env: dict[str, Any] | None = None, **fields: Any) -> TrainConfig:
     return PRESETS["paper-e1"].replace(preset=name, env={**_paper("E1"), **(env or {})}, **fields)
 
@@ -130,6 +130,8 @@ RECIPES: dict[str, str] = {
                     "zero so that the policy acts as before, to tell drivers apart by how they responded",
     "e1-no-value-clip": "the critic's updates unclipped (the paper preset: its values kept within 0.1 of the "
                         "rollout's, as the authors' code; Andrychowicz et al. 2021 found such clipping no help)",
+    "e1-combined": "three rows that each won about as many seeds as they lost, together: training success at the "
+                   "authors' 0.15 m, entropy coefficient 0.001, the critic's updates unclipped",
 }
 PRESETS.update({
     "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
@@ -146,6 +148,7 @@ PRESETS.update({
     "e1-wide-half-lr": _recipe("e1-wide-half-lr", net_width=2, learning_rate=1.25e-4),
     "e1-no-value-clip": _recipe("e1-no-value-clip", clip_range_vf=None),
     "e1-recurrent": _recipe("e1-recurrent", recurrent=True),
+    "e1-combined": _recipe("e1-combined", env=dict(success_offset_m=0.15), ent_coef=0.001, clip_range_vf=None),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 

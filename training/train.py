@@ -473,7 +473,7 @@ def _initialise(model, path: Path, cfg: TrainConfig) -> None:
         if "policy.optimizer.pth" not in z.namelist():
             return
         opt = th.load(io.BytesIO(z.read("policy.optimizer.pth")), map_location="cpu", weights_only=True)
-    order = [n for n, _ in model.policy.named_parameters()]  # an added LSTM's parameters come after the others'
+    order = [n for n, _ in model.policy.named_parameters()]  # the old model's are these in order, less an added LSTM
     names = {i: n for i, n in enumerate(n for n in order if not added(n)) if i in opt["state"]}
     zeros = {n: th.zeros_like(target[n]) for n in names.values()}
     old = widened({n: th.ones_like(opt["state"][i]["exp_avg"]) for i, n in names.items()}, zeros)  # 1: a weight's own
