@@ -3,7 +3,9 @@
 A policy has a ``name``, the env ``control`` mode it needs (``jerk``, ``direct`` or ``sumo``), a
 ``reset(seed)`` and an ``act(obs, env)`` that returns the env action; ``env`` is the unwrapped
 :class:`~densesumo.env.DenseMergeEnv`, whose ``state`` (the current :class:`~densesumo.world.Frame`) and
-``road`` a model-based policy may read. :func:`make_policy` builds one from a spec string:
+``road`` a model-based policy may read. A policy that is ``shared`` serves every slot of the batched runner alone,
+through ``act_batch(obs, envs)`` (one action per slot) and, if it keeps each slot's past, ``reset_slot(slot, seed)``;
+any other gets one instance per slot. :func:`make_policy` builds one from a spec string:
 
 - ``ppo:PATH`` — a trained stable-baselines3 PPO model (.zip), deterministic (the Beta mean);
 - ``ppo-mode:PATH`` — the same policy acting on the Beta mode (α − 1)/(α + β − 2), as the authors' evaluation
