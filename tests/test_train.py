@@ -179,6 +179,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-shield-cost": (set(), {"shield", "shield_penalty", "shield_overrides"}),
         "e1-recurrent": ({"recurrent"}, set()),
         "e1-combined": ({"ent_coef", "clip_range_vf"}, {"success_offset_m"}),
+        "e1-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]
@@ -186,6 +187,9 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     parts = ("e1-authors-success", "e1-low-entropy", "e1-no-value-clip")
     assert set().union(*(changed[n][0] for n in parts)) == changed["e1-combined"][0]
     assert PRESETS["e1-combined"].env == PRESETS["e1-authors-success"].env
+    courteous = {**PRESETS["e1-combined"].env, "courtesy_cost": PRESETS["e1-courtesy"].env["courtesy_cost"]}
+    want = PRESETS["e1-combined"].replace(preset="e1-combined-courtesy", env=courteous)
+    assert want == PRESETS["e1-combined-courtesy"]
 
 
 def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_path):

@@ -132,6 +132,8 @@ RECIPES: dict[str, str] = {
                         "rollout's, as the authors' code; Andrychowicz et al. 2021 found such clipping no help)",
     "e1-combined": "three rows that each won about as many seeds as they lost, together: training success at the "
                    "authors' 0.15 m, entropy coefficient 0.001, the critic's updates unclipped",
+    "e1-combined-courtesy": "e1-combined with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond its "
+                            "comfortable deceleration: e1-combined's yielders braked hard in fewer episodes",
 }
 PRESETS.update({
     "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
@@ -149,6 +151,8 @@ PRESETS.update({
     "e1-no-value-clip": _recipe("e1-no-value-clip", clip_range_vf=None),
     "e1-recurrent": _recipe("e1-recurrent", recurrent=True),
     "e1-combined": _recipe("e1-combined", env=dict(success_offset_m=0.15), ent_coef=0.001, clip_range_vf=None),
+    "e1-combined-courtesy": _recipe("e1-combined-courtesy", env=dict(success_offset_m=0.15, courtesy_cost=2.0),
+                                    ent_coef=0.001, clip_range_vf=None),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
