@@ -326,8 +326,9 @@ def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split
         with (tmp_path / name / "episodes.csv").open("w", newline="") as f:
             w = csv.DictWriter(f, COLUMNS, restval="")
             w.writeheader()
-            w.writerows(dict(policy=p, experiment=c[:2], cell=c, seed=s, strict_success=ok, paper_success=True)
-                        for p, c, s, ok in rows)
+            w.writerows(dict(policy=p, experiment=c[:2], cell=c, seed=s, strict_success=ok, paper_success=True,
+                             hard_brake=not ok, outcome="success" if ok else "collision",
+                             ego_at_fault="" if ok else p == "A") for p, c, s, ok in rows)
         return str(tmp_path / name)
 
     # A wins seeds 1-6 of E1 alone, B wins seed 7 alone; E2's seed is a tie; seed 9 has no pair
@@ -341,6 +342,11 @@ def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split
     assert "1 episodes of one policy only" in out
     assert paired.main([a, b, "A", "B", "--rule", "paper"]) == 0  # by the paper's rule both always succeed
     assert "| all | 8 | 0 | 0 | 1 |" in capsys.readouterr().out
+    assert paired.main([a, b, "A", "B", "--event", "hard_brake"]) == 0  # here a failed episode braked hard
+    out = capsys.readouterr().out
+    assert "hard_brake in A's, not B's (+)" in out and "| all | 8 | 1 | 6 |" in out
+    assert paired.main([a, b, "A", "B", "--event", "ego_at_fault"]) == 0  # A's one collision is its fault, B's not
+    assert "| all | 8 | 1 | 0 |" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="C: no episodes"):
         paired.main([a, b, "A", "C"])
     with pytest.raises(SystemExit, match="name one of them"):

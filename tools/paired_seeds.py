@@ -10,8 +10,13 @@ tells them apart is the episodes where exactly one of them succeeds. This pairs 
 and A fails), and gives the exact two-sided sign test on those (the chance of a split at least this uneven
 if either policy were as likely to win each such seed: ``p < 0.05`` is better beyond the seeds' luck). One
 line per experiment and one for all (where there are two); ``--rule`` picks the success rule (strict by default, as the
-headline). The policies may lie in different folders (a checkpoint evaluated apart from the shipped
-policy), on the same seed set; a policy's episodes must come from one folder only.
+headline). ``--event hard_brake`` (or ``ego_at_fault``) pairs an episode's event instead of its success: ``+`` where
+A's episode has it and B's not (for these, fewer is better). The policies may lie in different folders (a
+checkpoint evaluated apart from the shipped policy), on the same seed set; a policy's episodes must come from one
+folder only.
+
+    python tools/paired_seeds.py results/ablation-e1 ppo:runs/abl-e1-combined/model.zip \
+        ppo:runs/abl-paper-e1/model.zip --event hard_brake
 """
 
 from __future__ import annotations
@@ -26,7 +31,8 @@ from densesumo.stats import paired_wins, sign_test
 
 
 def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, str, str], bool]:
-    """``policy``'s success by (experiment, cell, seed), from the one folder that holds its episodes."""
+    """``policy``'s success (or event: ``column``) by (experiment, cell, seed), from the one folder that holds its
+    episodes."""
     found: dict[Path, dict] = {}
     for folder in folders:
         path = folder / "episodes.csv"
@@ -34,7 +40,7 @@ def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, s
             raise SystemExit(f"{path}: not found (is {folder} a densesumo evaluate folder?)")
         rows = [r for r in read_rows(path, repair=False) if r["policy"] == policy]
         if rows:
-            found[folder] = {(r["experiment"], r["cell"], r["seed"]): r[column] for r in rows}
+            found[folder] = {(r["experiment"], r["cell"], r["seed"]): _value(r, column) for r in rows}
     if not found:
         raise SystemExit(f"{policy}: no episodes in {', '.join(map(str, folders))}")
     if len(found) > 1:
@@ -45,9 +51,22 @@ def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, s
     return {k: v == "True" for k, v in by_seed.items()}
 
 
-def table(a: dict, b: dict, label_a: str, label_b: str) -> str:
+EVENTS = ("hard_brake", "ego_at_fault")
+"""Per-episode events ``--event`` pairs: a yielder braked harder than 4.5 m/s², the ego was at fault."""
+
+
+def _value(row: dict[str, str], column: str) -> str:
+    """The row's ``column``; ``ego_at_fault`` is left empty for an episode without a collision: not at fault."""
+    if column == "ego_at_fault" and row["outcome"] != "collision":
+        return "False"
+    return row[column]
+
+
+def table(a: dict, b: dict, label_a: str, label_b: str, event: str | None = None) -> str:
+    plus, minus = (("A succeeds, B fails", "B succeeds, A fails") if event is None else
+                   (f"{event} in A's, not B's", f"{event} in B's, not A's"))
     lines = [f"A = {label_a}", f"B = {label_b}", "",
-             "| | paired episodes | A succeeds, B fails (+) | B succeeds, A fails (−) | sign test p (two-sided) |",
+             f"| | paired episodes | {plus} (+) | {minus} (−) | sign test p (two-sided) |",
              "|---|---|---|---|---|"]
     groups = sorted({key[0] for key in a.keys() & b.keys()})  # the experiments
     for group in groups + ["all"] * (len(groups) > 1):  # one experiment: its line is the total
@@ -65,14 +84,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("a", metavar="A", help="a policy as evaluate named it, e.g. ppo:runs/x/model.zip")
     p.add_argument("b", metavar="B", help="the policy A is compared with")
     p.add_argument("--rule", choices=sorted(RULE_COLUMNS), default="strict", help="the success rule (default strict)")
+    p.add_argument("--event", choices=EVENTS, help="pair this event of each episode instead of its success")
     a = p.parse_args(argv)
     if a.a == a.b:
         p.error(f"{a.a}: A and B are the same policy")
-    column = RULE_COLUMNS[a.rule][0]
+    column = a.event or RULE_COLUMNS[a.rule][0]
     wins_a, wins_b = outcomes(a.folders, a.a, column), outcomes(a.folders, a.b, column)
     if not wins_a.keys() & wins_b.keys():
         raise SystemExit(f"{a.a} and {a.b}: no seed in common (another --seed-set, or other cells?)")
-    print(table(wins_a, wins_b, a.a, a.b))
+    print(table(wins_a, wins_b, a.a, a.b, a.event))
     return 0
 
 
