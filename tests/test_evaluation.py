@@ -327,13 +327,15 @@ def _policies_with_memory(folder: Path) -> tuple[Path, Path]:
 
     from densesumo.actor import load_state
     from densesumo.env import DenseMergeEnv
+    from densesumo.observation import GRID_CHANNELS
     from densesumo.policies import RecurrentBetaPolicy, frames_of, recurrent_from, widen_history
 
     gen = th.Generator().manual_seed(0)
     state = load_state("models/paper-e1/model.zip")
     frames = widen_history(state, 3, frames_of(state))
-    w = frames["pi_features_extractor.grid_net.0.weight"]  # the older frames' channels come first
-    w[:, :8] = th.randn(w[:, :8].shape, generator=gen, dtype=w.dtype) * 0.05
+    older = slice(0, 2 * GRID_CHANNELS)  # the older two frames' channels come first
+    w = frames["pi_features_extractor.grid_net.0.weight"]
+    w[:, older] = th.randn(w[:, older].shape, generator=gen, dtype=w.dtype) * 0.05
     env = DenseMergeEnv(n_vehicles=30)
     try:
         fresh = RecurrentBetaPolicy(env.observation_space, env.action_space, lambda _: 1e-4).state_dict()

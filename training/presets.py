@@ -135,6 +135,8 @@ RECIPES: dict[str, str] = {
     "e1-combined-courtesy": "e1-combined with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond its "
                             "comfortable deceleration: e1-combined's yielders braked hard in fewer episodes",
 }
+_COMBINED_ENV, _COMBINED = dict(success_offset_m=0.15), dict(ent_coef=0.001, clip_range_vf=None)
+"""``e1-combined``'s changes: ``e1-authors-success``'s env, ``e1-low-entropy``'s and ``e1-no-value-clip``'s fields."""
 PRESETS.update({
     "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
     "e1-collision-200": _recipe("e1-collision-200", env=dict(collision_penalty=200.0)),
@@ -150,9 +152,8 @@ PRESETS.update({
     "e1-wide-half-lr": _recipe("e1-wide-half-lr", net_width=2, learning_rate=1.25e-4),
     "e1-no-value-clip": _recipe("e1-no-value-clip", clip_range_vf=None),
     "e1-recurrent": _recipe("e1-recurrent", recurrent=True),
-    "e1-combined": _recipe("e1-combined", env=dict(success_offset_m=0.15), ent_coef=0.001, clip_range_vf=None),
-    "e1-combined-courtesy": _recipe("e1-combined-courtesy", env=dict(success_offset_m=0.15, courtesy_cost=2.0),
-                                    ent_coef=0.001, clip_range_vf=None),
+    "e1-combined": _recipe("e1-combined", env=_COMBINED_ENV, **_COMBINED),
+    "e1-combined-courtesy": _recipe("e1-combined-courtesy", env={**_COMBINED_ENV, "courtesy_cost": 2.0}, **_COMBINED),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 

@@ -122,15 +122,12 @@ class PPOEnsemblePolicy:
         self.members = [PPOPolicy(p) for p in paths]
         self.name = "ppo-ensemble:" + "+".join(paths)
 
-    def reset(self, seed: int) -> None:
-        self.reset_slot(0, seed)
+    reset = PPOPolicy.reset  # slot 0; act: one observation as a batch of one
+    act = PPOPolicy.act
 
     def reset_slot(self, slot: int, seed: int) -> None:
         for m in self.members:
             m.reset_slot(slot, seed)
-
-    def act(self, obs, env) -> np.ndarray:
-        return self.act_batch({k: np.asarray(v)[None] for k, v in obs.items()}, [env])[0]
 
     def act_batch(self, obs: dict[str, np.ndarray], envs) -> np.ndarray:
         actions = np.stack([m.act_batch(obs, envs) for m in self.members]).astype(np.float64)
