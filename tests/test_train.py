@@ -11,7 +11,7 @@ import pytest
 from densesumo.env import DenseMergeEnv
 from densesumo.errors import UserError
 from densesumo.net import REPO_ROOT
-from training.presets import PRESETS, RECIPES
+from training.presets import PRESETS, RECIPES, base_preset
 from training.train import main, train
 
 ROOT_MODELS = REPO_ROOT / "models"
@@ -150,11 +150,10 @@ def test_the_fine_curriculum_preset_is_the_curriculum_preset_at_a_fifth_of_the_l
 
 
 def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
-    paper = PRESETS["paper-e1"]
     assert RECIPES and set(RECIPES) < set(PRESETS)
     changed = {}
     for name in RECIPES:
-        cfg = PRESETS[name]
+        cfg, paper = PRESETS[name], PRESETS[base_preset(name)]
         assert cfg.preset == name
         fields = {f.name for f in dataclasses.fields(cfg)
                   if f.name != "preset" and getattr(cfg, f.name) != getattr(paper, f.name)}
@@ -180,6 +179,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-recurrent": ({"recurrent"}, set()),
         "e1-combined": ({"ent_coef", "clip_range_vf"}, {"success_offset_m"}),
         "e1-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
+        "e2-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]
@@ -190,6 +190,11 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     courteous = {**PRESETS["e1-combined"].env, "courtesy_cost": PRESETS["e1-courtesy"].env["courtesy_cost"]}
     want = PRESETS["e1-combined"].replace(preset="e1-combined-courtesy", env=courteous)
     assert want == PRESETS["e1-combined-courtesy"]
+    # E1's recipe on E2: the same four changes on the paper-e2 preset (its stop-and-go drivers kept)
+    assert base_preset("e2-combined-courtesy") == "paper-e2"
+    e2 = {**PRESETS["paper-e2"].env, **{k: want.env[k] for k in ("success_offset_m", "courtesy_cost")}}
+    assert PRESETS["e2-combined-courtesy"] == PRESETS["paper-e2"].replace(
+        preset="e2-combined-courtesy", env=e2, ent_coef=want.ent_coef, clip_range_vf=want.clip_range_vf)
 
 
 def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_path):

@@ -101,11 +101,18 @@ PRESETS: dict[str, TrainConfig] = {
 }
 
 
-# Recipes beyond the paper (issue 24's ablation, docs/ablation.md): each the paper-e1 preset with one change,
-# named for it (``e1-wide-half-lr``: a recipe with one more change, tried after its row; ``e1-combined``: three rows'
-# changes at once). ``RECIPES`` says what each changes, in words; the test holds each preset to its changes.
+# Recipes beyond the paper (issue 24's ablation, docs/ablation.md): each the paper preset of its experiment (the
+# name's prefix: ``e1-`` paper-e1, ``e2-`` paper-e2) with one change, named for it (``e1-wide-half-lr``: a recipe with
+# one more change, tried after its row; ``e1-combined``: three rows' changes at once; ``e2-combined-courtesy``: E1's
+# best trade on E2). ``RECIPES`` says what each changes, in words; the test holds each preset to its changes.
+def base_preset(recipe: str) -> str:
+    """The paper preset a recipe changes: ``paper-e2`` for an ``e2-`` recipe, else ``paper-e1``."""
+    return "paper-e2" if recipe.startswith("e2-") else "paper-e1"
+
+
 def _recipe(name: str, *, env: dict[str, Any] | None = None, **fields: Any) -> TrainConfig:
-    return PRESETS["paper-e1"].replace(preset=name, env={**_paper("E1"), **(env or {})}, **fields)
+    base = base_preset(name)
+    return PRESETS[base].replace(preset=name, env={**PRESETS[base].env, **(env or {})}, **fields)
 
 
 RECIPES: dict[str, str] = {
@@ -134,6 +141,8 @@ RECIPES: dict[str, str] = {
                    "authors' 0.15 m, entropy coefficient 0.001, the critic's updates unclipped",
     "e1-combined-courtesy": "e1-combined with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond its "
                             "comfortable deceleration: e1-combined's yielders braked hard in fewer episodes",
+    "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
+                            "stop-and-go): E1's best trade of success against hard brakes, tried on E2",
 }
 _COMBINED_ENV, _COMBINED = dict(success_offset_m=0.15), dict(ent_coef=0.001, clip_range_vf=None)
 """``e1-combined``'s changes: ``e1-authors-success``'s env, ``e1-low-entropy``'s and ``e1-no-value-clip``'s fields."""
@@ -154,6 +163,7 @@ PRESETS.update({
     "e1-recurrent": _recipe("e1-recurrent", recurrent=True),
     "e1-combined": _recipe("e1-combined", env=_COMBINED_ENV, **_COMBINED),
     "e1-combined-courtesy": _recipe("e1-combined-courtesy", env={**_COMBINED_ENV, "courtesy_cost": 2.0}, **_COMBINED),
+    "e2-combined-courtesy": _recipe("e2-combined-courtesy", env={**_COMBINED_ENV, "courtesy_cost": 2.0}, **_COMBINED),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
