@@ -1,5 +1,5 @@
 """Intervals for the figures densesumo reports: shares of episodes (Wilson) and means over episodes; two policies
-on the same seeds (the seeds one wins alone, and the sign test on them)."""
+on the same seeds (the seeds one wins alone, the sign test on them, and the difference of their rates)."""
 
 from __future__ import annotations
 
@@ -46,3 +46,14 @@ def sign_test(plus: int, minus: int) -> float:
         return 1.0
     tail = sum(math.comb(n, k) for k in range(min(plus, minus) + 1))
     return min(1.0, 2 * tail / 2 ** n)
+
+
+def paired_difference(plus: int, minus: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The difference of two policies' rates over ``n`` paired episodes, ``plus`` won by the first alone and
+    ``minus`` by the second: ``(plus - minus) / n`` and the half-width of its normal 95 % interval (the per-seed
+    differences, each −1, 0 or +1, as the sample; nan for fewer than two pairs)."""
+    if n < 2:
+        return ((plus - minus) / n if n else math.nan, math.nan)
+    d = (plus - minus) / n
+    var = max(0.0, (plus + minus - n * d * d) / (n - 1))
+    return d, z * math.sqrt(var / n)

@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -320,6 +321,13 @@ def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split
     assert paired.sign_test(0, 0) == 1.0
     assert paired.sign_test(33, 15) == paired.sign_test(15, 33) == pytest.approx(0.0133, abs=1e-4)
     assert paired.sign_test(5, 0) == pytest.approx(2 / 32)
+    from densesumo.stats import paired_difference
+
+    # 900 pairs, 12 won by A alone and 11 by B: A 0.1 points above B, +-1.0 (from the per-seed differences' sd)
+    d, half = paired_difference(12, 11, 900)
+    assert d == pytest.approx(1 / 900) and half == pytest.approx(1.96 * math.sqrt((23 - 1 / 900) / 899 / 900))
+    assert paired_difference(3, 3, 10) == (0.0, pytest.approx(1.96 * math.sqrt(6 / 9 / 10)))
+    assert paired_difference(0, 0, 50) == (0.0, 0.0) and math.isnan(paired_difference(1, 0, 1)[1])
 
     def folder(name: str, rows: list[tuple[str, str, int, bool]]):
         (tmp_path / name).mkdir()
@@ -336,7 +344,7 @@ def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split
     b = folder("b", [("B", "E1/x", s, s == 7) for s in range(1, 8)] + [("B", "E2/x", 8, True)])
     assert paired.main([a, b, "A", "B"]) == 0
     out = capsys.readouterr().out
-    assert f"| E1 | 7 | 6 | 1 | {paired.sign_test(6, 1):.3g} |" in out
+    assert f"| E1 | 7 | 6 | 1 | {paired.sign_test(6, 1):.3g} | +71.4 ± " in out
     assert "| E2 | 1 | 0 | 0 | 1 |" in out
     assert "| all | 8 | 6 | 1 |" in out
     assert "1 episodes of one policy only" in out

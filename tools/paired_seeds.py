@@ -8,7 +8,9 @@ Two policies evaluated on the same seeds face the same traffic, so most episodes
 tells them apart is the episodes where exactly one of them succeeds. This pairs the rows of the folders'
 ``episodes.csv`` by (experiment, cell, seed), counts ``+`` (A succeeds and B fails) and ``−`` (B succeeds
 and A fails), and gives the exact two-sided sign test on those (the chance of a split at least this uneven
-if either policy were as likely to win each such seed: ``p < 0.05`` is better beyond the seeds' luck). One
+if either policy were as likely to win each such seed: ``p < 0.05`` is better beyond the seeds' luck) and A's rate
+minus B's in points with its 95 % interval (how large a difference these seeds can still hide: ±1 point on
+900 pairs that differ on 23). One
 line per experiment and one for all (where there are two); ``--rule`` picks the success rule (strict by default, as the
 headline). ``--event hard_brake`` (or ``ego_at_fault``) pairs an episode's event instead of its success: ``+`` where
 A's episode has it and B's not (for these, fewer is better). The policies may lie in different folders (a
@@ -27,7 +29,7 @@ from pathlib import Path
 
 from densesumo.evaluation.report import RULE_COLUMNS
 from densesumo.evaluation.runner import read_rows
-from densesumo.stats import paired_wins, sign_test
+from densesumo.stats import paired_difference, paired_wins, sign_test
 
 
 def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, str, str], bool]:
@@ -66,13 +68,15 @@ def table(a: dict, b: dict, label_a: str, label_b: str, event: str | None = None
     plus, minus = (("A succeeds, B fails", "B succeeds, A fails") if event is None else
                    (f"{event} in A's, not B's", f"{event} in B's, not A's"))
     lines = [f"A = {label_a}", f"B = {label_b}", "",
-             f"| | paired episodes | {plus} (+) | {minus} (−) | sign test p (two-sided) |",
-             "|---|---|---|---|---|"]
+             f"| | paired episodes | {plus} (+) | {minus} (−) | sign test p (two-sided) | A − B, points [95 %] |",
+             "|---|---|---|---|---|---|"]
     groups = sorted({key[0] for key in a.keys() & b.keys()})  # the experiments
     for group in groups + ["all"] * (len(groups) > 1):  # one experiment: its line is the total
         keys = [k for k in a.keys() & b.keys() if group in (k[0], "all")]
         plus, minus = paired_wins({k: a[k] for k in keys}, {k: b[k] for k in keys})
-        lines.append(f"| {group} | {len(keys)} | {plus} | {minus} | {sign_test(plus, minus):.3g} |")
+        diff, half = paired_difference(plus, minus, len(keys))
+        lines.append(f"| {group} | {len(keys)} | {plus} | {minus} | {sign_test(plus, minus):.3g} | "
+                     f"{100 * diff:+.1f} ± {100 * half:.1f} |")
     if alone := len(a.keys() ^ b.keys()):
         lines += ["", f"{alone} episodes of one policy only (no pair on that seed) left out"]
     return "\n".join(lines)
