@@ -11,10 +11,10 @@ and A fails), and gives the exact two-sided sign test on those (the chance of a 
 if either policy were as likely to win each such seed: ``p < 0.05`` is better beyond the seeds' luck) and A's rate
 minus B's in points with its 95 % interval (how large a difference these seeds can still hide: ±1 point on
 900 pairs that differ on 23). One line per experiment and one for all (where there are two); ``--rule`` picks
-the success rule (strict by default, as the headline). ``--event hard_brake`` (or ``ego_at_fault``) pairs an episode's event instead of its success: ``+`` where
-A's episode has it and B's not (for these, fewer is better). The policies may lie in different folders (a
-checkpoint evaluated apart from the shipped policy), on the same seed set; a policy's episodes must come from one
-folder only.
+the success rule (strict by default, as the headline). ``--event hard_brake`` (or ``ego_at_fault``) pairs an
+episode's event instead of its success: ``+`` where A's episode has it and B's not (for these, fewer is better).
+The policies may lie in different folders (a checkpoint evaluated apart from the shipped policy), on the same seed
+set; a policy's episodes must come from one folder only.
 
     python tools/paired_seeds.py results/ablation-e1 ppo:runs/abl-e1-combined/model.zip \
         ppo:runs/abl-paper-e1/model.zip --event hard_brake
