@@ -12,6 +12,7 @@ import pytest
 from densesumo.errors import UserError
 from densesumo.evaluation.lock import FolderLock
 from densesumo.net import REPO_ROOT
+from densesumo.stats import paired_difference
 
 
 def _tool(name: str):
@@ -321,8 +322,6 @@ def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split
     assert paired.sign_test(0, 0) == 1.0
     assert paired.sign_test(33, 15) == paired.sign_test(15, 33) == pytest.approx(0.0133, abs=1e-4)
     assert paired.sign_test(5, 0) == pytest.approx(2 / 32)
-    from densesumo.stats import paired_difference
-
     # 900 pairs, 12 won by A alone and 11 by B: A 0.1 points above B, +-1.0 (from the per-seed differences' sd)
     d, half = paired_difference(12, 11, 900)
     assert d == pytest.approx(1 / 900) and half == pytest.approx(1.96 * math.sqrt((23 - 1 / 900) / 899 / 900))

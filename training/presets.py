@@ -146,11 +146,13 @@ RECIPES: dict[str, str] = {
 }
 _COMBINED_ENV, _COMBINED = dict(success_offset_m=0.15), dict(ent_coef=0.001, clip_range_vf=None)
 """``e1-combined``'s changes: ``e1-authors-success``'s env, ``e1-low-entropy``'s and ``e1-no-value-clip``'s fields."""
+_COURTESY = dict(courtesy_cost=2.0)
+"""``e1-courtesy``'s change, which the courteous combinations (E1's and E2's) add to ``e1-combined``'s."""
 PRESETS.update({
     "e1-authors-success": _recipe("e1-authors-success", env=dict(success_offset_m=0.15)),
     "e1-collision-200": _recipe("e1-collision-200", env=dict(collision_penalty=200.0)),
     "e1-shield-trained": _recipe("e1-shield-trained", env=dict(shield=True, shield_penalty=1.0)),
-    "e1-courtesy": _recipe("e1-courtesy", env=dict(courtesy_cost=2.0)),
+    "e1-courtesy": _recipe("e1-courtesy", env=_COURTESY),
     "e1-courtesy-5": _recipe("e1-courtesy-5", env=dict(courtesy_cost=5.0)),
     "e1-low-entropy": _recipe("e1-low-entropy", ent_coef=0.001),
     "e1-constant-lr": _recipe("e1-constant-lr", lr_linear_decay=False),
@@ -162,8 +164,8 @@ PRESETS.update({
     "e1-no-value-clip": _recipe("e1-no-value-clip", clip_range_vf=None),
     "e1-recurrent": _recipe("e1-recurrent", recurrent=True),
     "e1-combined": _recipe("e1-combined", env=_COMBINED_ENV, **_COMBINED),
-    "e1-combined-courtesy": _recipe("e1-combined-courtesy", env={**_COMBINED_ENV, "courtesy_cost": 2.0}, **_COMBINED),
-    "e2-combined-courtesy": _recipe("e2-combined-courtesy", env={**_COMBINED_ENV, "courtesy_cost": 2.0}, **_COMBINED),
+    "e1-combined-courtesy": _recipe("e1-combined-courtesy", env={**_COMBINED_ENV, **_COURTESY}, **_COMBINED),
+    "e2-combined-courtesy": _recipe("e2-combined-courtesy", env={**_COMBINED_ENV, **_COURTESY}, **_COMBINED),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
