@@ -33,6 +33,15 @@ from torch import nn
 
 from densesumo.observation import GRID_CHANNELS
 
+OCCUPANCY_MARK = "occupancy_fraction"
+"""The buffer an extractor trained on the fractional occupancy grid carries (``ObservationConfig.occupancy``), so that
+its weights alone say which grid it reads (:func:`occupancy_of`)."""
+
+
+def occupancy_of(state: dict[str, th.Tensor]) -> str:
+    """The occupancy encoding the policy of these weights was trained on: ``"fraction"`` or the paper's ``"binary"``."""
+    return "fraction" if any(k.endswith("features_extractor." + OCCUPANCY_MARK) for k in state) else "binary"
+
 
 class ModelFileError(ValueError):
     """A model file that is not a densesumo Beta policy's weights; the message says what is wrong."""
@@ -64,6 +73,9 @@ class BetaActor(nn.Module):
         if in_c % GRID_CHANNELS:
             raise ModelFileError(f"the grid layer takes {in_c} channels, not a multiple of {GRID_CHANNELS}")
         self.history = in_c // GRID_CHANNELS
+        self.occupancy = occupancy_of(state)
+        """The grid's occupancy encoding the policy was trained on (``ObservationConfig.occupancy``): its env must
+        build the same grid."""
         """Frames the policy sees at once (1: the paper's; more: :class:`FrameHistory` stacks them)."""
         self.conv = nn.Conv2d(in_c, out_c, kernel_size=(kh, kw), stride=(1, 4))
         self.grid = nn.ModuleList(nn.Linear(state[f"{g}{i}.weight"].shape[1], state[f"{g}{i}.weight"].shape[0])

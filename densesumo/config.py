@@ -338,6 +338,10 @@ class RewardConfig:
                 _check_number(f.name, getattr(self, f.name), 0.0, 1e4)
 
 
+OCCUPANCY = ("binary", "fraction")
+"""The occupancy channel's encodings (:attr:`ObservationConfig.occupancy`): the paper's first."""
+
+
 @dataclass(frozen=True)
 class ObservationConfig:
     """Occupancy grid (paper §III-D): F one-metre cells ahead and behind the ego (docs/benchmark.md, "Observation")."""
@@ -347,9 +351,15 @@ class ObservationConfig:
     rel_speed_scale_mps: float = 5.0
     deadend_scale_m: float = 50.0
     speed_scale_mps: float = 10.0
+    occupancy: str = "binary"
+    """The occupancy channel: ``"binary"`` (the paper's: 1 where a cell's centre lies within a body) or
+    ``"fraction"`` (the share of each cell's length that bodies and walls cover, at most 1: a gap shorter than a
+    cell shows; a recipe's option, docs/benchmark.md, "Observation")."""
 
     def __post_init__(self) -> None:
         _normalise(self)
+        if self.occupancy not in OCCUPANCY:
+            raise ValueError(f"occupancy={self.occupancy!r}: one of {', '.join(map(repr, OCCUPANCY))}")
         _check_number("fov_cells", self.fov_cells, 1, 500, integer=True)
         _check_number("cell_m", self.cell_m, 0.1, 10.0)
         _check_number("rel_speed_scale_mps", self.rel_speed_scale_mps, 0.1, 100.0)

@@ -182,7 +182,9 @@ class DenseMergeEnv(gym.Env):
     ``render_mode`` (None / "rgb_array"), ``curriculum`` (``True`` or ``"authors"``: resample N ~ U{10..N} and
     sparser gaps gap_min ~ U[2, 6.4] m each reset, the authors' training curriculum; ``"fig4"``: N ~ U{15..90},
     gap_min ~ U[0.5, 8] m and E1 or E2 (stop-and-go 0 or 0.5, even odds) each reset, the ranges of the Fig. 4
-    heatmap, for one policy over all its cells), ``replay_failures`` (training: the probability that a seedless
+    heatmap, for one policy over all its cells), ``occupancy`` (``"fraction"``: the grid's occupancy the covered
+    share of each cell, :class:`~densesumo.config.ObservationConfig`; the paper's ``"binary"`` by default),
+    ``replay_failures`` (training: the probability that a seedless
     reset plays again a failed episode of this env, :class:`FailureReplay`; 0, the default, never), and every
     other :class:`~densesumo.config.ScenarioConfig` field by name. ``scenario=``, ``ego=``, ``reward=``,
     ``observation=``, ``sumo=`` take whole configs.
@@ -215,7 +217,8 @@ class DenseMergeEnv(gym.Env):
                  sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
                  shield_penalty: float | None = None, courtesy_cost: float | None = None,
                  collision_penalty: float | None = None, replay_failures: float = 0.0,
-                 shield_overrides: bool = True, world: World | None = None, **scenario_kwargs: Any) -> None:
+                 shield_overrides: bool = True, occupancy: str | None = None, world: World | None = None,
+                 **scenario_kwargs: Any) -> None:
         control = Control.parse(control)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: must be None or 'rgb_array'")
@@ -241,6 +244,8 @@ class DenseMergeEnv(gym.Env):
         — the policy's action is played and the step costs ``shield_penalty`` all the same (False)."""
         self._shield_filter = None
         self.obs_cfg = observation or ObservationConfig()
+        if occupancy is not None:
+            self.obs_cfg = dataclasses.replace(self.obs_cfg, occupancy=occupancy)
         self.sumo_cfg = sumo or SumoConfig()
         self.control = control
         if curriculum not in CURRICULA:

@@ -503,10 +503,14 @@ def lateral_envelope(offset_m, heading_rad, speeds, bias_draw, crawling, dt, kp,
 @njit(**_JIT)
 def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lane, lanes, fov_cells, cell_m,
                reach_m, max_span, length_m, width_m, start_x, end_x, deadend_x, inv_speed, inv_lane_width,
-               inv_pi):  # pragma: no cover - compiled
+               inv_pi, fraction):  # pragma: no cover - compiled
     """``ObservationBuilder.grids`` into ``g`` (K, 4, 3, n_cells) float32, zeros: the walls and the ego's
     body in the occupancy channel, then each scenario's cars (``off``) within ``reach_m`` of its ego along
-    the road, in order (a later car overwrites an earlier one's cell), each over at most ``max_span`` cells."""
+    the road, in order (a later car overwrites an earlier one's cell), each over at most ``max_span`` cells.
+
+    ``fraction``: the occupancy is the share of each cell's length that the ego's body and the cars cover (summed,
+    at most 1; walls 1), and a car writes its other channels into every cell it covers; else a body fills the
+    cells whose centres it covers, with 1."""
     f = fov_cells
     n_cells = g.shape[3]
     two_pi = 2.0 * np.pi
@@ -515,14 +519,19 @@ def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lan
         j_start = math.ceil(f + (start_x - ex) / cell_m)
         j_end = math.floor(f + (end_x - ex) / cell_m)
         j_dead = math.floor(f + (deadend_x - ex) / cell_m)
-        body = math.floor(_body_half_x(ep, length_m, width_m) / cell_m)
+        ehx = _body_half_x(ep, length_m, width_m)
+        body = math.floor(ehx / cell_m)
         for c in range(3):
             ln = el + 1 - c
             valid = 0 <= ln < lanes
             first = j_start if valid else n_cells
             last = (j_dead if ln == 0 else j_end) if valid else -1
             for j in range(n_cells):
-                if j < first or j > last or (c == 1 and abs(j - f) <= body):
+                if j < first or j > last:
+                    g[s, 0, c, j] = 1.0
+                elif c == 1 and fraction:
+                    g[s, 0, c, j] = _covered(-ehx, ehx, (j - f) * cell_m, cell_m)
+                elif c == 1 and abs(j - f) <= body:
                     g[s, 0, c, j] = 1.0
         for i in range(off[s], off[s + 1]):
             dx = x[i] - ex
@@ -531,18 +540,34 @@ def fill_grids(g, off, x, y, v, psi, lane, ego_x, ego_y, ego_v, ego_psi, ego_lan
                 continue
             p = psi[i]
             ohx = _body_half_x(p, length_m, width_m)
-            lo = max(math.ceil(f + (dx - ohx) / cell_m), 0)
-            hi = min(math.floor(f + (dx + ohx) / cell_m), n_cells - 1, lo + max_span - 1)
+            if fraction:  # every cell the body overlaps
+                lo = max(math.floor(f + (dx - ohx) / cell_m - 0.5) + 1, 0)
+                hi = min(math.ceil(f + (dx + ohx) / cell_m + 0.5) - 1, n_cells - 1, lo + max_span)
+            else:  # the cells whose centres it covers
+                lo = max(math.ceil(f + (dx - ohx) / cell_m), 0)
+                hi = min(math.floor(f + (dx + ohx) / cell_m), n_cells - 1, lo + max_span - 1)
             if hi < lo:
                 continue
             rel_v = min(max((v[i] - ego_v[s]) * inv_speed, -1.0), 1.0)
             rel_y = (y[i] - ego_y[s]) * inv_lane_width
             rel_h = ((p - ep + np.pi) % two_pi - np.pi) * inv_pi
             for j in range(lo, hi + 1):
-                g[s, 0, col, j] = 1.0
+                if fraction:
+                    share = _covered(dx - ohx, dx + ohx, (j - f) * cell_m, cell_m)
+                    if share <= 0.0:
+                        continue
+                    g[s, 0, col, j] = min(g[s, 0, col, j] + share, 1.0)
+                else:
+                    g[s, 0, col, j] = 1.0
                 g[s, 1, col, j] = rel_v
                 g[s, 2, col, j] = rel_y
                 g[s, 3, col, j] = rel_h
+
+
+@njit(**_JIT)
+def _covered(lo, hi, centre, cell_m):  # pragma: no cover - compiled
+    """The share of the cell of ``centre`` (``cell_m`` long) that the interval [``lo``, ``hi``] covers, in [0, 1]."""
+    return max(min(hi, centre + 0.5 * cell_m) - max(lo, centre - 0.5 * cell_m), 0.0) / cell_m
 
 
 @njit(**_JIT)

@@ -70,7 +70,8 @@ class ObservationBuilder:
         kernels.fill_grids(g, off, sc.x, sc.y, sc.v, sc.psi, sc.lane, ego_x, ego_y, ego_v, ego_psi, ego_lane,
                            road.lanes, cfg.fov_cells, cfg.cell_m, cfg.fov_cells * cfg.cell_m + self._len,
                            self._max_span, self._len, self._wid, road.approach_start_x, road.exit_end_x,
-                           road.deadend_x, 1.0 / cfg.rel_speed_scale_mps, 1.0 / road.lane_width_m, 1.0 / math.pi)
+                           road.deadend_x, 1.0 / cfg.rel_speed_scale_mps, 1.0 / road.lane_width_m, 1.0 / math.pi,
+                           cfg.occupancy == "fraction")
         return g
 
     def ego_vector(self, frame: Frame) -> np.ndarray:

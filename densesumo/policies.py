@@ -28,6 +28,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 from torch.distributions import Beta
 
+from densesumo.actor import OCCUPANCY_MARK
 from densesumo.observation import EGO_VECTOR_NAMES, GRID_CHANNELS
 
 _EPS = 1e-6
@@ -85,10 +86,11 @@ class BetaDistribution(Distribution):
 
 
 class GridEgoExtractor(BaseFeaturesExtractor):
-    """The authors' "others" branch on the grid, with the ego vector concatenated raw."""
+    """The authors' "others" branch on the grid, with the ego vector concatenated raw. ``occupancy``: the grid's
+    encoding the policy reads (``"fraction"`` leaves a mark in its weights, :data:`OCCUPANCY_MARK`)."""
 
     def __init__(self, observation_space: gym.spaces.Dict, channels: int = WIDTHS["channels"],
-                 hidden: int = WIDTHS["hidden"]) -> None:
+                 hidden: int = WIDTHS["hidden"], occupancy: str = "binary") -> None:
         grid = observation_space["grid"]
         ego = observation_space["ego"]
         c, lanes, cells = grid.shape
@@ -101,6 +103,10 @@ class GridEgoExtractor(BaseFeaturesExtractor):
             nn.ReLU(),
         )
         self.conv_out = flat
+        if occupancy not in ("binary", "fraction"):
+            raise ValueError(f"occupancy={occupancy!r}: 'binary' or 'fraction'")
+        if occupancy == "fraction":
+            self.register_buffer(OCCUPANCY_MARK, th.ones(()))
 
     def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
         return th.cat([self.grid_net(obs["grid"]), obs["ego"]], dim=-1)
@@ -242,13 +248,16 @@ def widen_history(tensors: dict[str, th.Tensor], history: int, frames: int) -> d
     return out
 
 
-def policy_widths(width: int) -> dict[str, Any]:
-    """``BetaPolicy`` keyword arguments for every layer ``width`` times as wide as the paper's (1: none, the paper's
-    network as the defaults build it)."""
-    if width == 1:
-        return {}
-    return dict(features_extractor_kwargs=dict(channels=WIDTHS["channels"] * width, hidden=WIDTHS["hidden"] * width),
-                net_arch=dict(pi=[n * width for n in WIDTHS["pi"]], vf=[n * width for n in WIDTHS["vf"]]))
+def policy_widths(width: int, occupancy: str = "binary") -> dict[str, Any]:
+    """``BetaPolicy`` keyword arguments for every layer ``width`` times as wide as the paper's, reading the grid of
+    ``occupancy`` (1 and ``"binary"``: none, the paper's network as the defaults build it)."""
+    out: dict[str, Any] = {}
+    if width != 1:
+        out = dict(features_extractor_kwargs=dict(channels=WIDTHS["channels"] * width, hidden=WIDTHS["hidden"] * width),
+                   net_arch=dict(pi=[n * width for n in WIDTHS["pi"]], vf=[n * width for n in WIDTHS["vf"]]))
+    if occupancy != "binary":
+        out.setdefault("features_extractor_kwargs", {})["occupancy"] = occupancy
+    return out
 
 
 def widen_layers(tensors: dict[str, th.Tensor], like: dict[str, th.Tensor], frames: int = 1) -> dict[str, th.Tensor]:

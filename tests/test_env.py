@@ -10,7 +10,7 @@ import pytest
 
 import densesumo
 from densesumo.baselines.scripted import GapSeeker
-from densesumo.config import FIXED_FIELDS, EgoConfig, RewardConfig, ScenarioConfig, WorldModel
+from densesumo.config import FIXED_FIELDS, EgoConfig, ObservationConfig, RewardConfig, ScenarioConfig, WorldModel
 from densesumo.ego import EgoState
 from densesumo.env import DenseMergeEnv
 from densesumo.fault import COLLISION_CLASSES
@@ -170,6 +170,51 @@ def test_deadend_is_a_wall_at_the_lane_end():
     vec = OBS.ego_vector(frame(ego))
     assert vec[0] == pytest.approx((12.0 - 2.0) / 50.0) and vec[1] == 0.0
     assert vec[2] == pytest.approx((y0 - ROAD.lane_center_y[1]) / 3.0)
+
+
+FRACTION = ObservationBuilder(ROAD, ScenarioConfig(), EgoConfig(), ObservationConfig(occupancy="fraction"))
+
+
+@pytest.mark.parametrize("gap", [0.1, 0.3, 0.45, 0.8, 1.2])
+def test_fractional_grid_tells_the_gap_to_a_car_queued_ahead(gap):
+    # the creep of issue 24's at-fault collisions: a standing car less than a metre ahead, which the paper's
+    # one-metre cells show the same for every gap below 1 m, and the fractional grid by how much the cells hold
+    y0 = ROAD.lane_center_y[0]
+    ego = EgoState(x=900.0, y=y0, psi=0.0, v=0.0, a=0.0, delta=0.0)
+    scene = frame(ego, [900.0 + 4.0 + gap], [y0], [0.0])
+    binary, g = OBS.grid(scene), FRACTION.grid(scene)
+    rear = 2.0 + gap  # the car's rear, metres ahead of the ego's centre; the ego's front at 2.0
+    # the paper's grid: the ego's cells, then the car's from the first centre it covers (3 m for every gap < 1 m)
+    assert list(np.flatnonzero(binary[0, 1, 50:60])) == [0, 1, 2] + [j for j in range(3, 10) if rear <= j <= rear + 4]
+    expected = [min(max(min(2.0, j + 0.5) - max(-2.0, j - 0.5), 0.0) + max(min(j + 0.5, rear + 4.0)
+                                                                           - max(j - 0.5, rear), 0.0), 1.0)
+                for j in range(-3, 10)]
+    assert np.allclose(g[0, 1, 47:60], expected, atol=1e-6)
+    covered = np.flatnonzero(g[0, 1, 53:60]) + 53  # the car's cells: all its values, partly covered ones too
+    assert np.allclose(g[1, 1, covered], 0.0) and np.allclose(g[2, 1, covered], 0.0)
+    assert g[0, 1, 52] == pytest.approx(min(0.5 + max(2.5 - rear, 0.0), 1.0))
+    # a smaller gap, a fuller cell between the bodies: the gap can be read back from the grid
+    free = (1.0 - g[0, 1, 52]) + (1.0 - g[0, 1, 53])
+    assert free == pytest.approx(gap, abs=1e-6)
+
+
+def test_fractional_grid_keeps_walls_and_the_paper_cells_inside_bodies():
+    y0, y1 = ROAD.lane_center_y[0], ROAD.lane_center_y[1]
+    ego = EgoState(x=ROAD.deadend_x - 12.0, y=y0 + 0.3, psi=0.0, v=2.0, a=0.0, delta=0.0)
+    scene = frame(ego, [ROAD.deadend_x - 2.0], [y1], [3.0], [0.1])
+    binary, g = OBS.grid(scene), FRACTION.grid(scene)
+    inside = binary[0] == 1.0
+    assert np.array_equal(g[0][inside] >= 0.5, np.ones(inside.sum(), bool))  # a covered centre: at least half
+    assert (g[0][~inside] < 0.5).all()  # an uncovered centre: less than half
+    assert g[0, 2].all() and g[0, 1, 63:].all()  # the road's side and the dead end: walls, as the paper's
+    assert np.array_equal(binary[1:][:, inside], g[1:][:, inside])  # the car's values where the paper has them
+
+
+def test_occupancy_is_validated():
+    with pytest.raises(ValueError, match="occupancy='half'"):
+        ObservationConfig(occupancy="half")
+    with pytest.raises(ValueError, match="occupancy"):
+        DenseMergeEnv(occupancy="half")
 
 
 def test_relative_heading_wraps_to_plus_minus_pi():

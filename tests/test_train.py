@@ -180,6 +180,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-combined": ({"ent_coef", "clip_range_vf"}, {"success_offset_m"}),
         "e1-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
         "e2-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
+        "e1-fractional-grid": (set(), {"occupancy"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]
@@ -236,6 +237,61 @@ def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_pa
     model.save(tmp_path / "wide.zip")
     with pytest.raises(UserError, match="a policy of 3 frames; this run's policy sees 1"):
         _initialise(None, tmp_path / "wide.zip", narrow_cfg)
+
+
+@pytest.mark.slow
+def test_a_fractional_grid_policy_starts_from_the_papers_with_its_weights_and_carries_its_grid(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from densesumo.actor import BetaActor, load_state, occupancy_of
+    from densesumo.policies import BetaPolicy, policy_widths
+    from training.train import _initialise
+
+    start = ROOT_MODELS / "paper-e1" / "model.zip"
+    cfg = PRESETS["e1-fractional-grid"].replace(init_from=str(start))
+    venv = DummyVecEnv([lambda: DenseMergeEnv(n_vehicles=15, occupancy="fraction")])
+    try:
+        model = PPO(BetaPolicy, venv, n_steps=64, batch_size=64, device="cpu",
+                    policy_kwargs=policy_widths(1, cfg.env["occupancy"]))
+        _initialise(model, start, cfg)
+        state = {k: v.detach() for k, v in model.policy.state_dict().items()}
+        old = load_state(start)
+        assert occupancy_of(old) == "binary" and occupancy_of(state) == "fraction"
+        assert all(np.array_equal(old[k].numpy(), state[k].numpy()) for k in old)  # the same weights, the mark added
+        assert BetaActor(state).occupancy == "fraction" and BetaActor(old).occupancy == "binary"
+        model.save(tmp_path / "fraction.zip")
+    finally:
+        venv.close()
+    assert occupancy_of(load_state(tmp_path / "fraction.zip")) == "fraction"  # the mark is in every saved model
+    with pytest.raises(UserError, match="fractional occupancy grid; this run's reads the paper's"):
+        _initialise(None, tmp_path / "fraction.zip", PRESETS["paper-e1"].replace(init_from="x"))
+
+
+@pytest.mark.slow
+def test_a_fractional_grid_run_resumes_and_evaluates_on_its_own_grid(tmp_path):
+    from densesumo.evaluation.cli import main as evaluate
+    from densesumo.evaluation.policy import PPOPolicy, make_policy, occupancy, run_episode
+
+    run = tmp_path / "fraction"
+    cfg = PRESETS["smoke"].replace(env={**PRESETS["smoke"].env, "occupancy": "fraction"}, total_steps=512,
+                                   checkpoint_every=256)
+    train(cfg, run)
+    assert main(["--resume", str(run), "--total-steps", "1024"]) == 0
+    policy = PPOPolicy(run / "model.zip")
+    assert policy.occupancy == "fraction" and occupancy(make_policy(f"shield:ppo:{run / 'model.zip'}")) == "fraction"
+    out = tmp_path / "eval"
+    assert evaluate(["--policies", f"ppo:{run / 'model.zip'}", "--experiment", "custom", "--experiments", "E1",
+                     "--drivers", "cooperative", "--n-vehicles", "15", "--gaps", "0.5", "--episodes", "3",
+                     "--workers", "1", "--no-renders", "--quiet", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    env = DenseMergeEnv(n_vehicles=15, drivers="cooperative", occupancy="fraction", end_rule="strict")
+    try:  # each evaluated episode is the one the policy plays on its own grid
+        for r in rows:
+            info = run_episode(policy, env, int(r["seed"]))
+            assert (r["outcome"], int(r["steps"])) == (str(info["outcome"]), info["steps"])
+    finally:
+        env.close()
 
 
 def test_a_twice_as_wide_policy_starts_from_the_narrow_one_acting_and_valuing_as_it_did(tmp_path):

@@ -141,6 +141,9 @@ RECIPES: dict[str, str] = {
                    "authors' 0.15 m, entropy coefficient 0.001, the critic's updates unclipped",
     "e1-combined-courtesy": "e1-combined with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond its "
                             "comfortable deceleration: e1-combined's yielders braked hard in fewer episodes",
+    "e1-fractional-grid": "the grid's occupancy the share of each one-metre cell a body covers (the paper: 1 where a "
+                          "cell's centre lies within a body), so that a gap shorter than a cell shows: the policy's "
+                          "at-fault collisions are mostly a creep into a car queued less than a metre ahead",
     "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
                             "stop-and-go): E1's best trade of success against hard brakes, tried on E2",
 }
@@ -166,6 +169,7 @@ PRESETS.update({
     "e1-combined": _recipe("e1-combined", env=_COMBINED_ENV, **_COMBINED),
     "e1-combined-courtesy": _recipe("e1-combined-courtesy", env={**_COMBINED_ENV, **_COURTESY}, **_COMBINED),
     "e2-combined-courtesy": _recipe("e2-combined-courtesy", env={**_COMBINED_ENV, **_COURTESY}, **_COMBINED),
+    "e1-fractional-grid": _recipe("e1-fractional-grid", env=dict(occupancy="fraction")),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 

@@ -392,7 +392,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
             n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
             clip_range_vf=cfg.clip_range_vf, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
             max_grad_norm=cfg.max_grad_norm, seed=cfg.seed, device=cfg.device,
-            policy_kwargs=dict(optimizer_kwargs=dict(eps=cfg.adam_eps), **policy_widths(cfg.net_width)), verbose=0,
+            policy_kwargs=dict(optimizer_kwargs=dict(eps=cfg.adam_eps),
+                               **policy_widths(cfg.net_width, cfg.env.get("occupancy", "binary"))), verbose=0,
         )
         if cfg.init_from:
             _initialise(model, Path(cfg.init_from), cfg)
@@ -436,7 +437,7 @@ def _initialise(model, path: Path, cfg: TrainConfig) -> None:
 
     import torch as th
 
-    from densesumo.actor import load_state
+    from densesumo.actor import OCCUPANCY_MARK, load_state, occupancy_of
     from densesumo.policies import frames_of, is_recurrent, recurrent_from, widen_history, widen_layers
 
     state = load_state(path)
@@ -452,10 +453,17 @@ def _initialise(model, path: Path, cfg: TrainConfig) -> None:
     def added(name: str) -> bool:
         return grow and name.startswith(("lstm_actor.", "lstm_critic."))
 
+    if occupancy_of(state) == "fraction" and cfg.env.get("occupancy", "binary") != "fraction":
+        raise UserError(f"--init-from {path}: a policy of the fractional occupancy grid; this run's reads the "
+                        f"paper's (a preset such as e1-fractional-grid continues it)")
     target = {k: v.detach() for k, v in model.policy.state_dict().items()}
+    grow_mark = occupancy_of(state) != occupancy_of(target)
+    if grow_mark:  # a policy of the paper's grid into this run's fractional one: the same weights, the mark added
+        state = {**state, **{k: v for k, v in target.items() if k.endswith(OCCUPANCY_MARK)}}
     if state.keys() != {k for k in target if not added(k)}:
         raise UserError(f"--init-from {path}: its layers are not this run's policy's")
-    if not grow and frames == cfg.frame_history and all(state[k].shape == t.shape for k, t in target.items()):
+    if not grow and not grow_mark and frames == cfg.frame_history and all(
+            state[k].shape == t.shape for k, t in target.items()):
         model.set_parameters(str(path), exact_match=True, device=cfg.device)
         return
 

@@ -59,6 +59,8 @@ TRUST_MODEL_FILES = "DENSESUMO_TRUST_MODEL_FILES"
 class Policy(Protocol):
     name: str
     control: str
+    occupancy: str
+    """The grid the policy reads (``ObservationConfig.occupancy``); optional, :func:`occupancy` reads it."""
 
     def reset(self, seed: int) -> None: ...
 
@@ -87,6 +89,7 @@ class PPOPolicy:
             raise UserError(f"PPO model {exc}; is it a densesumo PPO model.zip?") from None
         self.name = f"ppo:{spec}" if action == "mean" else f"ppo-{action}:{spec}"
         self.session = None if self.actor.stateless else ActorSession(self.actor)
+        self.occupancy = self.actor.occupancy
 
     def reset(self, seed: int) -> None:
         """A new episode of the single-env runner (slot 0)."""
@@ -121,6 +124,11 @@ class PPOEnsemblePolicy:
             raise UserError(f"ppo-ensemble:{'+'.join(paths)}: a model is named twice")
         self.members = [PPOPolicy(p) for p in paths]
         self.name = "ppo-ensemble:" + "+".join(paths)
+        grids = {m.occupancy for m in self.members}
+        if len(grids) > 1:
+            raise UserError(f"{self.name}: its members read different grids (occupancy "
+                            f"{', '.join(m.occupancy for m in self.members)}); an ensemble's members share one env")
+        (self.occupancy,) = grids
 
     reset = PPOPolicy.reset  # slot 0; act: one observation as a batch of one
     act = PPOPolicy.act
@@ -160,7 +168,10 @@ class SB3Policy:
             raise
         except Exception as exc:  # whatever the file held
             raise UserError(f"sb3:{path}: stable-baselines3 could not load it ({type(exc).__name__}: {exc})") from None
+        from densesumo.actor import occupancy_of
+
         self.name = f"sb3:{path}"
+        self.occupancy = occupancy_of(self.model.policy.state_dict())
 
     def reset(self, seed: int) -> None:
         pass
@@ -339,6 +350,7 @@ class ShieldPolicy:
                             f"not one SUMO drives")
         self.inner = inner
         self.control = inner.control
+        self.occupancy = occupancy(inner)
         self.leader_decel_mps2 = leader_decel_mps2
         self.ahead_only = ahead_only
         at = "" if leader_decel_mps2 is None else f"@{leader_decel_mps2:g}"
@@ -368,6 +380,12 @@ class ShieldPolicy:
 
     def episode_stats(self) -> dict[str, float]:
         return {"shield_intervention_rate": 0.0 if self._filter is None else self._filter.intervention_rate}
+
+
+def occupancy(policy: Any) -> str:
+    """The occupancy grid ``policy`` reads: its ``occupancy`` (a learned policy's, from its weights), else the
+    paper's ``"binary"``. Its env must be made with it (``DenseMergeEnv(occupancy=…)``)."""
+    return getattr(policy, "occupancy", "binary")
 
 
 def run_episode(policy: Policy, env: Any, seed: int) -> dict[str, Any]:

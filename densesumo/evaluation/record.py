@@ -110,11 +110,13 @@ class _Recorder:
         veh: dict[str, list] = {c: [] for c in VEHICLE_COLUMNS}
         act: dict[str, list] = {c: [] for c in ACTION_COLUMNS}
         eps: dict[str, list] = {c: [] for c in EPISODE_COLUMNS}
+        from densesumo.evaluation.policy import occupancy
+
         cfg = self.cfg
         for k in range(index * cfg.shard_size, min((index + 1) * cfg.shard_size, cfg.episodes)):
             seed, spec, cell = cfg.episode_plan(k)
             policy = self._runner.policy(spec)
-            env = self._runner.env_for(policy.control, parse_cell(cell))
+            env = self._runner.env_for(policy.control, parse_cell(cell), occupancy(policy))
             policy.reset(seed)
             obs, info = env.reset(seed=seed)
             codes: dict[str, int] = {}

@@ -64,15 +64,16 @@ class EpisodeRunner:
         self._env_key: tuple | None = None
         self._policies: dict[str, Any] = {}
 
-    def env_for(self, control: str, cell: Cell):
-        """The env for ``control`` and ``cell`` (the last one made is reused; libsumo: one at a time)."""
-        key = (control, cell)
+    def env_for(self, control: str, cell: Cell, occupancy: str = "binary"):
+        """The env for ``control``, ``cell`` and a policy reading the ``occupancy`` grid (the last one made is
+        reused; libsumo: one at a time)."""
+        key = (control, cell, occupancy)
         if key != self._env_key:
             from densesumo.env import DenseMergeEnv
 
             if self._env is not None:
                 self._env.close()
-            self._env = DenseMergeEnv(control=control, **cell.env_kwargs())
+            self._env = DenseMergeEnv(control=control, occupancy=occupancy, **cell.env_kwargs())
             self._env_key = key
         return self._env
 
@@ -85,10 +86,10 @@ class EpisodeRunner:
         return self._policies[spec]
 
     def run(self, task: Task) -> dict[str, Any]:
-        from densesumo.evaluation.policy import run_episode
+        from densesumo.evaluation.policy import occupancy, run_episode
 
         policy = self.policy(task.policy)
-        env = self.env_for(policy.control, task.cell)
+        env = self.env_for(policy.control, task.cell, occupancy(policy))
         t0 = time.perf_counter()
         info = run_episode(policy, env, task.seed)
         return make_row(task.policy, task.cell, task.seed, info, policy, time.perf_counter() - t0)
@@ -168,13 +169,13 @@ class BatchRunner:
             have.append(make_policy(spec))
         return have[:k]
 
-    def rollout(self, control: str, cell: Cell, k: int):
+    def rollout(self, control: str, cell: Cell, k: int, occupancy: str = "binary"):
         from densesumo.rollout import SlotRollout
 
-        key = (control, cell, k)
+        key = (control, cell, k, occupancy)
         if key != self._roll_key:
             self.close()
-            self._roll = SlotRollout(k, control=control, **cell.env_kwargs())
+            self._roll = SlotRollout(k, control=control, occupancy=occupancy, **cell.env_kwargs())
             self._roll_key = key
         return self._roll
 
@@ -187,7 +188,9 @@ class BatchRunner:
             raise ValueError("a chunk holds tasks of one policy and one cell")
         k = max(1, min(self.slots, len(tasks)))
         policies = self.policies(spec, k)
-        roll = self.rollout(policies[0].control, cell, k)
+        from densesumo.evaluation.policy import occupancy
+
+        roll = self.rollout(policies[0].control, cell, k, occupancy(policies[0]))
         for _, row in roll.run([t.seed for t in tasks], PolicyDriver(spec, cell, policies)):
             yield row
 
