@@ -354,6 +354,17 @@ def test_paired_seeds_counts_the_seeds_one_policy_wins_alone_and_tests_the_split
     assert "hard_brake in A's, not B's (+)" in out and "| all | 8 | 1 | 6 |" in out
     assert paired.main([a, b, "A", "B", "--event", "ego_at_fault"]) == 0  # A's one collision is its fault, B's not
     assert "| all | 8 | 1 | 0 |" in capsys.readouterr().out
+    # a creep: into a standing car after the start (A's at step 30); a standing car hit at step 3 is the dense start's
+    (tmp_path / "creep").mkdir()
+    with (tmp_path / "creep" / "episodes.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS, restval="")
+        w.writeheader()
+        w.writerows(dict(policy=p, experiment="E1", cell="E1/x", seed=1, outcome="collision", steps=n,
+                         collision_class="stopped_vehicle", ego_at_fault=True) for p, n in (("A", 30), ("B", 3)))
+    assert paired.main([str(tmp_path / "creep"), "A", "B", "--event", "creep"]) == 0
+    assert "| E1 | 1 | 1 | 0 |" in capsys.readouterr().out
+    assert paired.main([str(tmp_path / "creep"), "A", "B", "--event", "ego_at_fault"]) == 0
+    assert "| E1 | 1 | 0 | 0 |" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="C: no episodes"):
         paired.main([a, b, "A", "C"])
     with pytest.raises(SystemExit, match="name one of them"):

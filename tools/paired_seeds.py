@@ -11,8 +11,9 @@ and A fails), and gives the exact two-sided sign test on those (the chance of a 
 if either policy were as likely to win each such seed: ``p < 0.05`` is better beyond the seeds' luck) and A's rate
 minus B's in points with its 95 % interval (how large a difference these seeds can still hide: ±1 point on
 900 pairs that differ on 23). One line per experiment and one for all (where there are two); ``--rule`` picks
-the success rule (strict by default, as the headline). ``--event hard_brake`` (or ``ego_at_fault``) pairs an
-episode's event instead of its success: ``+`` where A's episode has it and B's not (for these, fewer is better).
+the success rule (strict by default, as the headline). ``--event hard_brake`` (or ``ego_at_fault``, or ``creep``: the ego
+drove into a standing car after the start) pairs an episode's event instead of its success: ``+`` where A's episode
+has it and B's not (for these, fewer is better).
 The policies may lie in different folders (a checkpoint evaluated apart from the shipped policy), on the same seed
 set; a policy's episodes must come from one folder only.
 
@@ -52,12 +53,17 @@ def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, s
     return {k: v == "True" for k, v in by_seed.items()}
 
 
-EVENTS = ("hard_brake", "ego_at_fault")
-"""Per-episode events ``--event`` pairs: a yielder braked harder than 4.5 m/s², the ego was at fault."""
+EVENTS = ("hard_brake", "ego_at_fault", "creep")
+"""Per-episode events ``--event`` pairs: a yielder braked harder than 4.5 m/s², the ego was at fault, the ego drove
+into a standing car after the start (:data:`START_STEPS`; most often one queued in lane 0 less than a metre ahead)."""
+START_STEPS = 5
+"""The dense start's steps (1 s): every at-fault collision of full braking from t = 0 (``brake``) falls within them."""
 
 
 def _value(row: dict[str, str], column: str) -> str:
     """The row's ``column``; ``ego_at_fault`` is left empty for an episode without a collision: not at fault."""
+    if column == "creep":
+        return str(row["collision_class"] == "stopped_vehicle" and int(row["steps"]) > START_STEPS)
     if column == "ego_at_fault" and row["outcome"] != "collision":
         return "False"
     return row[column]
