@@ -181,6 +181,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
         "e2-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
         "e1-fractional-grid": (set(), {"occupancy"}),
+        "e2-fractional-grid": (set(), {"occupancy"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]
@@ -196,6 +197,9 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     e2 = {**PRESETS["paper-e2"].env, **{k: want.env[k] for k in ("success_offset_m", "courtesy_cost")}}
     assert PRESETS["e2-combined-courtesy"] == PRESETS["paper-e2"].replace(
         preset="e2-combined-courtesy", env=e2, ent_coef=want.ent_coef, clip_range_vf=want.clip_range_vf)
+    fraction = PRESETS["e1-fractional-grid"].env["occupancy"]
+    assert PRESETS["e2-fractional-grid"] == PRESETS["paper-e2"].replace(
+        preset="e2-fractional-grid", env={**PRESETS["paper-e2"].env, "occupancy": fraction})
 
 
 def test_a_policy_of_three_frames_starts_from_one_of_one_acting_as_it_did(tmp_path):

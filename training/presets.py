@@ -144,11 +144,15 @@ RECIPES: dict[str, str] = {
     "e1-fractional-grid": "the grid's occupancy the share of each one-metre cell a body covers (the paper: 1 where a "
                           "cell's centre lies within a body), so that a gap shorter than a cell shows: the policy's "
                           "at-fault collisions are mostly a creep into a car queued less than a metre ahead",
+    "e2-fractional-grid": "e1-fractional-grid's grid on the paper-e2 preset: the shipped E2 policy's at-fault "
+                          "collisions after the start are as often the same creep",
     "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
                             "stop-and-go): E1's best trade of success against hard brakes, tried on E2",
 }
 _COMBINED_ENV, _COMBINED = dict(success_offset_m=0.15), dict(ent_coef=0.001, clip_range_vf=None)
 """``e1-combined``'s changes: ``e1-authors-success``'s env, ``e1-low-entropy``'s and ``e1-no-value-clip``'s fields."""
+_FRACTION = dict(occupancy="fraction")
+"""``e1-fractional-grid``'s change, which ``e2-fractional-grid`` makes to ``paper-e2``."""
 _COURTESY = dict(courtesy_cost=2.0)
 """``e1-courtesy``'s change, which the courteous combinations (E1's and E2's) add to ``e1-combined``'s."""
 PRESETS.update({
@@ -169,7 +173,8 @@ PRESETS.update({
     "e1-combined": _recipe("e1-combined", env=_COMBINED_ENV, **_COMBINED),
     "e1-combined-courtesy": _recipe("e1-combined-courtesy", env={**_COMBINED_ENV, **_COURTESY}, **_COMBINED),
     "e2-combined-courtesy": _recipe("e2-combined-courtesy", env={**_COMBINED_ENV, **_COURTESY}, **_COMBINED),
-    "e1-fractional-grid": _recipe("e1-fractional-grid", env=dict(occupancy="fraction")),
+    "e1-fractional-grid": _recipe("e1-fractional-grid", env=_FRACTION),
+    "e2-fractional-grid": _recipe("e2-fractional-grid", env=_FRACTION),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
