@@ -28,6 +28,15 @@ COLLISION_CLASSES = ("ego_stopped", "stopped_vehicle", "rear_ended", "ego_front"
                      "lateral_other")
 AT_FAULT = {"stopped_vehicle", "ego_front", "lateral_spanning"}
 STOPPED_MPS = 0.1
+START_STEPS = 5
+"""The dense start's steps (1 s): every at-fault collision of full braking from t = 0 (the ``brake`` policy) falls
+within them. A ``stopped_vehicle`` collision after them is a *creep* (:func:`is_creep`)."""
+
+
+def is_creep(collision_class: str, steps: int) -> bool:
+    """Whether a collision of this class at this step is a creep: the ego, past the dense start, drove into a
+    standing car (most often one queued in lane 0 less than a metre ahead, which it tried to steer around)."""
+    return collision_class == "stopped_vehicle" and steps > START_STEPS
 
 
 def collision_class(ego_x: float, ego_y: float, ego_psi: float, ego_v: float, x: float, y: float, psi: float,

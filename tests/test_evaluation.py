@@ -147,6 +147,9 @@ def test_summary_and_torn_rows(tmp_path):
     assert s["at_fault_collision_rate"] == 0.25 and s["collision_classes"]["ego_front"] == 0.25
     assert s["failures"]["collision"] == 0.25 and s["time_to_merge_s"]["mean"] == 10.0
     assert s["at_fault_winnable_rate"] is None  # no ceiling measured
+    assert s["creep_rate"] == 0.0  # the collision is the ego's front into a moving car
+    creep = [dict(r, collision_class="stopped_vehicle") if r["outcome"] == "collision" else r for r in got]
+    assert summarize(creep)["p"]["E1/mixed/N60/gap0.5/L3"]["creep_rate"] == 0.25  # a standing car at step 30
     json.dumps(s)
     # the collision (seed 2) on a seed that even full braking from t = 0 cannot save, or on one it can
     for lost, want in (([2], 0.0), ([0, 3], 0.25)):

@@ -3,7 +3,7 @@ crafted two-car scenes."""
 
 import pytest
 
-from densesumo.fault import COLLISION_CLASSES, at_fault, collision_class
+from densesumo.fault import COLLISION_CLASSES, START_STEPS, at_fault, collision_class, is_creep
 
 LANES = (-7.5, -4.5, -1.5)
 
@@ -30,3 +30,10 @@ def test_classes_are_named_and_split_by_fault():
     assert set(COLLISION_CLASSES) == {"ego_stopped", "stopped_vehicle", "rear_ended", "ego_front",
                                       "lateral_spanning", "lateral_other"}
     assert sum(at_fault(c) for c in COLLISION_CLASSES) == 3
+
+
+def test_a_creep_is_a_standing_car_hit_after_the_dense_start():
+    assert is_creep("stopped_vehicle", START_STEPS + 1) and is_creep("stopped_vehicle", 120)
+    assert not is_creep("stopped_vehicle", START_STEPS)  # the start's: no policy avoids all of these (brake-floor)
+    assert not any(is_creep(c, 60) for c in COLLISION_CLASSES if c != "stopped_vehicle")
+    assert not is_creep("", 60)  # no collision

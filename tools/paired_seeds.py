@@ -11,9 +11,9 @@ and A fails), and gives the exact two-sided sign test on those (the chance of a 
 if either policy were as likely to win each such seed: ``p < 0.05`` is better beyond the seeds' luck) and A's rate
 minus B's in points with its 95 % interval (how large a difference these seeds can still hide: ±1 point on
 900 pairs that differ on 23). One line per experiment and one for all (where there are two); ``--rule`` picks
-the success rule (strict by default, as the headline). ``--event hard_brake`` (or ``ego_at_fault``, or ``creep``: the ego
-drove into a standing car after the start) pairs an episode's event instead of its success: ``+`` where A's episode
-has it and B's not (for these, fewer is better).
+the success rule (strict by default, as the headline). ``--event hard_brake`` (or ``ego_at_fault``, or ``creep``:
+the ego drove into a standing car after the start) pairs an episode's event instead of its success: ``+`` where A's
+episode has it and B's not (for these, fewer is better).
 The policies may lie in different folders (a checkpoint evaluated apart from the shipped policy), on the same seed
 set; a policy's episodes must come from one folder only.
 
@@ -29,6 +29,7 @@ from pathlib import Path
 
 from densesumo.evaluation.report import RULE_COLUMNS
 from densesumo.evaluation.runner import read_rows
+from densesumo.fault import is_creep
 from densesumo.stats import paired_difference, paired_wins, sign_test
 
 
@@ -55,15 +56,13 @@ def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, s
 
 EVENTS = ("hard_brake", "ego_at_fault", "creep")
 """Per-episode events ``--event`` pairs: a yielder braked harder than 4.5 m/s², the ego was at fault, the ego drove
-into a standing car after the start (:data:`START_STEPS`; most often one queued in lane 0 less than a metre ahead)."""
-START_STEPS = 5
-"""The dense start's steps (1 s): every at-fault collision of full braking from t = 0 (``brake``) falls within them."""
+into a standing car after the start (``densesumo.fault.is_creep``)."""
 
 
 def _value(row: dict[str, str], column: str) -> str:
     """The row's ``column``; ``ego_at_fault`` is left empty for an episode without a collision: not at fault."""
     if column == "creep":
-        return str(row["collision_class"] == "stopped_vehicle" and int(row["steps"]) > START_STEPS)
+        return str(is_creep(row["collision_class"], int(row["steps"] or 0)))
     if column == "ego_at_fault" and row["outcome"] != "collision":
         return "False"
     return row[column]

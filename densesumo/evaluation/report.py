@@ -13,7 +13,7 @@ import numpy as np
 from densesumo.atomic import write_text
 from densesumo.episode import FAILURES, HARD_BRAKE_MPS2, RELAXED_MIN_STEPS
 from densesumo.evaluation.experiments import DRIVERS, HEATMAP_GAPS, HEATMAP_N
-from densesumo.fault import COLLISION_CLASSES
+from densesumo.fault import COLLISION_CLASSES, is_creep
 from densesumo.stats import wilson
 
 # The paper's Tables II and III (3 lanes, N = 60): success %, M1 mean ± std (s), M2 mean ± std (m).
@@ -136,6 +136,7 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             "hard_brake_rate": sum(_true(r["hard_brake"]) for r in rs) / n,
             "at_fault_collision_rate": sum(_true(r["ego_at_fault"]) for r in rs) / n,
             "at_fault_winnable_rate": at_fault_winnable,
+            "creep_rate": sum(is_creep(r["collision_class"], int(r["steps"] or 0)) for r in rs) / n,
             "collision_classes": {c: sum(r["collision_class"] == c for r in rs) / n for c in COLLISION_CLASSES},
             "collisions_unclassified": sum(r["outcome"] == "collision" and not r["collision_class"] for r in rs),
             "shield_intervention_rate": _mean_std([_f(r["shield_intervention_rate"]) for r in rs])[0],
