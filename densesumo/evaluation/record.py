@@ -107,11 +107,11 @@ class _Recorder:
         self._runner = EpisodeRunner()
 
     def shard(self, index: int) -> dict[str, np.ndarray]:
+        from densesumo.evaluation.policy import occupancy
+
         veh: dict[str, list] = {c: [] for c in VEHICLE_COLUMNS}
         act: dict[str, list] = {c: [] for c in ACTION_COLUMNS}
         eps: dict[str, list] = {c: [] for c in EPISODE_COLUMNS}
-        from densesumo.evaluation.policy import occupancy
-
         cfg = self.cfg
         for k in range(index * cfg.shard_size, min((index + 1) * cfg.shard_size, cfg.episodes)):
             seed, spec, cell = cfg.episode_plan(k)

@@ -181,6 +181,8 @@ class BatchRunner:
 
     def run_chunk(self, tasks: list[Task]) -> Iterator[dict[str, Any]]:
         """The rows of ``tasks`` (all of one policy and one cell), as each episode ends."""
+        from densesumo.evaluation.policy import occupancy
+
         if not tasks:
             return
         spec, cell = tasks[0].policy, tasks[0].cell
@@ -188,8 +190,6 @@ class BatchRunner:
             raise ValueError("a chunk holds tasks of one policy and one cell")
         k = max(1, min(self.slots, len(tasks)))
         policies = self.policies(spec, k)
-        from densesumo.evaluation.policy import occupancy
-
         roll = self.rollout(policies[0].control, cell, k, occupancy(policies[0]))
         for _, row in roll.run([t.seed for t in tasks], PolicyDriver(spec, cell, policies)):
             yield row
