@@ -163,22 +163,26 @@ def test_the_bound_tool_writes_every_cell_of_an_experiment_and_keeps_an_existing
 def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bounds(tmp_path, capsys):
     union = _tool("seed_union")
     cell = "E1/mixed/N60/gap0.5/L3"
-    header = "policy,cell,seed,strict_success,paper_success,authors_success\n"
+    header = "policy,cell,seed,strict_success,paper_success,authors_success,collision_class,steps\n"
     a, b = tmp_path / "a", tmp_path / "b"
     a.mkdir(), b.mkdir()
-    # seeds 1-6: 1 won by both, 2 by p only, 3 by q only; 4 ceiling, 5 boxed, 6 lost for no known reason
+    # seeds 1-6: 1 won by both, 2 by p only, 3 by q only; 4 ceiling, 5 boxed, 6 lost for no known reason;
+    # both creep on 5 and 6, q on 2 (half the policies), p into a standing car at the start of 4 (no creep)
     won = {"p": [1, 2], "q": [1, 3]}
+    creep = {"p": {5: 40, 6: 40, 4: 3}, "q": {5: 40, 6: 40, 2: 40}}
     for folder, policy in ((a, "p"), (b, "q")):
         (folder / "episodes.csv").write_text(header + "".join(
-            f"{policy},{cell},{s},{s in won[policy]},False,False\n" for s in range(1, 7)))
-    (b / "episodes.csv").write_text((b / "episodes.csv").read_text() + "q,E2/mixed/N60/gap0.5/L3,1,True,True,True\n")
+            f"{policy},{cell},{s},{s in won[policy]},False,False,"
+            f"{'stopped_vehicle' if s in creep[policy] else ''},{creep[policy].get(s, 200)}\n" for s in range(1, 7)))
+    (b / "episodes.csv").write_text((b / "episodes.csv").read_text() + "q,E2/mixed/N60/gap0.5/L3,1,True,True,True,,\n")
     bound = tmp_path / "bound.json"
     bound.write_text(json.dumps({"cells": {"E1 mixed": {"seeds": [4], "no_room": [], "boxed": [5]},
                                            "E2 mixed": {"seeds": [], "no_room": [], "boxed": []}}}))
     assert union.main([str(a), str(b), "--bound", str(bound)]) == 0
     out = capsys.readouterr().out
-    assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 | 4 | 50.0 % | 75.0 % |" in out
-    assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % | 0 | 0 | 0 | 0 | 1 | 100.0 % | 100.0 % |" in out
+    assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 | 4 | 50.0 % | 75.0 % | 3 | 2 | 1 |" in out
+    e2 = "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % | 0 | 0 | 0 | 0 | 1 | 100.0 % | 100.0 % | 0 | 0 | 0 |"
+    assert e2 in out
 
     # without --bound: the bounds the folders' ceiling.json measured (the boxed-in seeds only where measured)
     everyone = list(range(1, 7))
@@ -189,7 +193,8 @@ def test_the_union_counts_a_seed_won_by_any_policy_and_splits_the_rest_by_the_bo
     assert union.main([str(a), str(b)]) == 0
     out = capsys.readouterr().out
     assert f"| {cell} | 2 | 6 | 33.3 % | 50.0 % | 1 | 0 | 1 | 1 | 4 | 50.0 % | 75.0 % |" in out
-    assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % |" + " – |" * 7 in out  # boxed in not measured
+    # the boxed-in seeds not measured there
+    assert "| E2/mixed/N60/gap0.5/L3 | 1 | 1 | 100.0 % | 100.0 % |" + " – |" * 7 + " 0 | 0 | – |" in out
 
     with pytest.raises(SystemExit, match="not found"):
         union.main([str(tmp_path / "missing")])

@@ -8,7 +8,9 @@ played, the share of those won (by ``--rule``, strict by default) by the best po
 one of them (an oracle that picks the policy per seed: what no ensemble of these policies can beat), and how
 the seeds none of them wins split: the dense-start ceiling (full braking still collides), no room to merge, boxed
 in by the lane-0 queue, and the rest — seeds nothing shows to be lost that every policy still loses; and the share
-of the *reachable* seeds (outside all three) that the best policy and at least one of them win. The three bounds
+of the *reachable* seeds (outside all three) that the best policy and at least one of them win; and the seeds on
+which most of the policies (at least half) creep — drive into a standing car after the start
+(``densesumo.fault.is_creep``) — with how many of those none wins and how many are boxed in. The three bounds
 come from the folders' own ``ceiling.json`` (``densesumo evaluate`` measures them for every seed it plays), or
 from ``--bound`` (the JSON of ``tools/dense_start_bound.py`` for the same seeds) where given; a cell whose seeds
 no folder measured all three bounds for shows – there. The same policy in two folders (a shield before and after a
@@ -22,6 +24,8 @@ import csv
 import json
 from collections import defaultdict
 from pathlib import Path
+
+from densesumo.fault import is_creep
 
 RULES = {"strict": "strict_success", "paper": "paper_success", "authors": "authors_success"}
 
@@ -67,6 +71,11 @@ def bound_of(bound: dict, cell: str) -> dict | None:
     return cells.get(cell) or cells.get(" ".join(cell.split("/")[:2]))
 
 
+def _crept(row: dict[str, str]) -> bool:
+    """Whether the episode of ``row`` ended in a creep (a folder from before fault attribution: never)."""
+    return is_creep(row.get("collision_class", ""), int(row.get("steps") or 0))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folders", type=Path, nargs="+")
@@ -95,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print("| cell | policies | seeds | best policy alone | won by at least one "
           f"({a.rule}) | won by none: the ceiling | no room | boxed in | the rest | reachable seeds | of them: won by "
-          "the best policy | by at least one |")
-    print("|" + "---|" * 12)
+          "the best policy | by at least one | most policies creep | of them: won by none | boxed in |")
+    print("|" + "---|" * 15)
     for cell, by_policy in sorted(cells.items()):
         seeds = set.intersection(*(set(s) for s in by_policy.values()))
         if not seeds:
@@ -106,9 +115,11 @@ def main(argv: list[str] | None = None) -> int:
         best = max(map(len, wins.values()))
         line = (f"| {cell} | {len(by_policy)} | {len(seeds)} | {100 * best / len(seeds):.1f} % | "
                 f"{100 * len(won) / len(seeds):.1f} % |")
+        creeps = {s for s in seeds if 2 * sum(_crept(rows[s]) for rows in by_policy.values()) >= len(by_policy)}
+        tail = f" {len(creeps)} | {len(creeps - won)} |"
         parts = bounds(cell, seeds)
         if parts is None:
-            print(line + " – |" * 7)
+            print(line + " – |" * 7 + tail + " – |")
             continue
         lost = seeds - won
         named = set().union(*parts)
@@ -117,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         best_reach = max(len(w & reach) for w in wins.values())
         line += (f" {len(reach)} | {100 * best_reach / len(reach):.1f} % | "
                  f"{100 * len(won & reach) / len(reach):.1f} % |") if reach else " 0 | – | – |"
-        print(line)
+        print(line + tail + f" {len(creeps & parts[2])} |")
     return 0
 
 
