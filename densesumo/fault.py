@@ -30,13 +30,16 @@ AT_FAULT = {"stopped_vehicle", "ego_front", "lateral_spanning"}
 STOPPED_MPS = 0.1
 START_STEPS = 5
 """The dense start's steps (1 s): every at-fault collision of full braking from t = 0 (the ``brake`` policy) falls
-within them. A ``stopped_vehicle`` collision after them is a *creep* (:func:`is_creep`)."""
+within them. A ``stopped_vehicle`` collision after them and before the ego reached the target lane is a *creep*
+(:func:`is_creep`)."""
 
 
-def is_creep(collision_class: str, steps: int) -> bool:
-    """Whether a collision of this class at this step is a creep: the ego, past the dense start, drove into a
-    standing car (most often one queued in lane 0 less than a metre ahead, which it tried to steer around)."""
-    return collision_class == "stopped_vehicle" and steps > START_STEPS
+def is_creep(collision_class: str, steps: int, merged: bool) -> bool:
+    """Whether a collision of this class at this step is a creep: the ego, past the dense start and not yet merged
+    (its centre never in the target lane), drove into a standing car — most often one queued in lane 0 a few
+    decimetres ahead, which it tried to steer around from a standstill. (After merging, a standing car hit is a
+    stop-and-go driver of the target lane run into: another failure.)"""
+    return collision_class == "stopped_vehicle" and steps > START_STEPS and not merged
 
 
 def collision_class(ego_x: float, ego_y: float, ego_psi: float, ego_v: float, x: float, y: float, psi: float,

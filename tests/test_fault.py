@@ -32,8 +32,9 @@ def test_classes_are_named_and_split_by_fault():
     assert sum(at_fault(c) for c in COLLISION_CLASSES) == 3
 
 
-def test_a_creep_is_a_standing_car_hit_after_the_dense_start():
-    assert is_creep("stopped_vehicle", START_STEPS + 1) and is_creep("stopped_vehicle", 120)
-    assert not is_creep("stopped_vehicle", START_STEPS)  # the start's: no policy avoids all of these (brake-floor)
-    assert not any(is_creep(c, 60) for c in COLLISION_CLASSES if c != "stopped_vehicle")
-    assert not is_creep("", 60)  # no collision
+def test_a_creep_is_a_standing_car_hit_after_the_dense_start_before_merging():
+    assert is_creep("stopped_vehicle", START_STEPS + 1, False) and is_creep("stopped_vehicle", 120, False)
+    assert not is_creep("stopped_vehicle", START_STEPS, False)  # the start's: no policy avoids all (brake-floor)
+    assert not is_creep("stopped_vehicle", 60, True)  # after merging: a stop-and-go driver run into
+    assert not any(is_creep(c, 60, False) for c in COLLISION_CLASSES if c != "stopped_vehicle")
+    assert not is_creep("", 60, False)  # no collision

@@ -12,8 +12,8 @@ if either policy were as likely to win each such seed: ``p < 0.05`` is better be
 minus B's in points with its 95 % interval (how large a difference these seeds can still hide: ±1 point on
 900 pairs that differ on 23). One line per experiment and one for all (where there are two); ``--rule`` picks
 the success rule (strict by default, as the headline). ``--event hard_brake`` (or ``ego_at_fault``, or ``creep``:
-the ego drove into a standing car after the start) pairs an episode's event instead of its success: ``+`` where A's
-episode has it and B's not (for these, fewer is better).
+the ego drove into a standing car after the start, before it merged) pairs an episode's event instead of its
+success: ``+`` where A's episode has it and B's not (for these, fewer is better).
 The policies may lie in different folders (a checkpoint evaluated apart from the shipped policy), on the same seed
 set; a policy's episodes must come from one folder only.
 
@@ -27,9 +27,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from densesumo.evaluation.report import RULE_COLUMNS
+from densesumo.evaluation.report import RULE_COLUMNS, row_creep
 from densesumo.evaluation.runner import read_rows
-from densesumo.fault import is_creep
 from densesumo.stats import paired_difference, paired_wins, sign_test
 
 
@@ -56,13 +55,13 @@ def outcomes(folders: list[Path], policy: str, column: str) -> dict[tuple[str, s
 
 EVENTS = ("hard_brake", "ego_at_fault", "creep")
 """Per-episode events ``--event`` pairs: a yielder braked harder than 4.5 m/s², the ego was at fault, the ego drove
-into a standing car after the start (``densesumo.fault.is_creep``)."""
+into a standing car after the start, before it merged (``densesumo.fault.is_creep``)."""
 
 
 def _value(row: dict[str, str], column: str) -> str:
     """The row's ``column``; ``ego_at_fault`` is left empty for an episode without a collision: not at fault."""
     if column == "creep":
-        return str(is_creep(row["collision_class"], int(row["steps"] or 0)))
+        return str(row_creep(row))
     if column == "ego_at_fault" and row["outcome"] != "collision":
         return "False"
     return row[column]

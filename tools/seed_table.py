@@ -11,7 +11,8 @@ folder's ``summary.json``: strict success % (bold) with the paper's rule in brac
 ``m1`` (time to merge, s, over strictly successful episodes), ``hard-brake`` (% of episodes), ``at-fault``
 (% of episodes with an ego-at-fault collision), ``at-fault-winnable`` (the same on the seeds outside the
 dense-start ceiling: where braking in time would have saved the ego; needs the folder's ceiling.json),
-``creep`` (% of episodes in which the ego drove into a standing car after the start, ``densesumo.fault.is_creep``),
+``creep`` (% of episodes in which the ego drove into a standing car after the start, before it merged:
+``densesumo.fault.is_creep``),
 ``winnable`` (strict success on the seeds outside the ceiling and with room to merge, where a policy can win),
 ``reachable`` (the same outside the seeds boxed in by the lane-0 queue too; needs a ceiling.json that has them).
 """
@@ -35,7 +36,7 @@ METRICS = {
     "hard-brake": ("hard-brake episodes (%)", _pct("hard_brake_rate"), "{:.0f}"),
     "at-fault": ("ego-at-fault collisions (%)", _pct("at_fault_collision_rate"), "{:.0f}"),
     "at-fault-winnable": ("ego-at-fault collisions on winnable seeds (%)", _pct("at_fault_winnable_rate"), "{:.1f}"),
-    "creep": ("creeps: into a standing car after the start (%)", _pct("creep_rate"), "{:.1f}"),
+    "creep": ("creeps: into a standing car after the start, unmerged (%)", _pct("creep_rate"), "{:.1f}"),
     "winnable": ("strict success on the winnable seeds (%)", _pct("winnable_success_rate"), "{:.1f}"),
     "reachable": ("strict success on the reachable seeds (%)", _pct("reachable_success_rate"), "{:.1f}"),
 }

@@ -9,7 +9,7 @@ one of them (an oracle that picks the policy per seed: what no ensemble of these
 the seeds none of them wins split: the dense-start ceiling (full braking still collides), no room to merge, boxed
 in by the lane-0 queue, and the rest — seeds nothing shows to be lost that every policy still loses; and the share
 of the *reachable* seeds (outside all three) that the best policy and at least one of them win; and the seeds on
-which most of the policies (at least half) creep — drive into a standing car after the start
+which most of the policies (at least half) creep — drive into a standing car after the start, before merging
 (``densesumo.fault.is_creep``) — with how many of those none wins and how many are boxed in. The three bounds
 come from the folders' own ``ceiling.json`` (``densesumo evaluate`` measures them for every seed it plays), or
 from ``--bound`` (the JSON of ``tools/dense_start_bound.py`` for the same seeds) where given; a cell whose seeds
@@ -25,7 +25,7 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-from densesumo.fault import is_creep
+from densesumo.evaluation.report import row_creep
 
 RULES = {"strict": "strict_success", "paper": "paper_success", "authors": "authors_success"}
 
@@ -71,11 +71,6 @@ def bound_of(bound: dict, cell: str) -> dict | None:
     return cells.get(cell) or cells.get(" ".join(cell.split("/")[:2]))
 
 
-def _crept(row: dict[str, str]) -> bool:
-    """Whether the episode of ``row`` ended in a creep (a folder from before fault attribution: never)."""
-    return is_creep(row.get("collision_class", ""), int(row.get("steps") or 0))
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folders", type=Path, nargs="+")
@@ -115,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         best = max(map(len, wins.values()))
         line = (f"| {cell} | {len(by_policy)} | {len(seeds)} | {100 * best / len(seeds):.1f} % | "
                 f"{100 * len(won) / len(seeds):.1f} % |")
-        creeps = {s for s in seeds if 2 * sum(_crept(rows[s]) for rows in by_policy.values()) >= len(by_policy)}
+        creeps = {s for s in seeds if 2 * sum(row_creep(rows[s]) for rows in by_policy.values()) >= len(by_policy)}
         tail = f" {len(creeps)} | {len(creeps - won)} |"
         parts = bounds(cell, seeds)
         if parts is None:

@@ -136,7 +136,7 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             "hard_brake_rate": sum(_true(r["hard_brake"]) for r in rs) / n,
             "at_fault_collision_rate": sum(_true(r["ego_at_fault"]) for r in rs) / n,
             "at_fault_winnable_rate": at_fault_winnable,
-            "creep_rate": sum(is_creep(r["collision_class"], int(r["steps"] or 0)) for r in rs) / n,
+            "creep_rate": sum(map(row_creep, rs)) / n,
             "collision_classes": {c: sum(r["collision_class"] == c for r in rs) / n for c in COLLISION_CLASSES},
             "collisions_unclassified": sum(r["outcome"] == "collision" and not r["collision_class"] for r in rs),
             "shield_intervention_rate": _mean_std([_f(r["shield_intervention_rate"]) for r in rs])[0],
@@ -145,6 +145,12 @@ def summarize(rows: list[dict[str, str]], ceilings: dict[str, dict] | None = Non
             "failures": {o: sum(r["outcome"] == o for r in rs) / n for o in FAILURES},
         }
     return out
+
+
+def row_creep(row: dict[str, str]) -> bool:
+    """Whether the episode of an ``episodes.csv`` row ended in a creep (``densesumo.fault.is_creep``; a row from before
+    fault attribution: never)."""
+    return is_creep(row.get("collision_class") or "", int(row.get("steps") or 0), bool(row.get("time_to_merge")))
 
 
 def _pm(mean, std, digits=2) -> str:
