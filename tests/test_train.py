@@ -182,6 +182,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e2-combined-courtesy": ({"ent_coef", "clip_range_vf"}, {"success_offset_m", "courtesy_cost"}),
         "e1-fractional-grid": (set(), {"occupancy"}),
         "e2-fractional-grid": (set(), {"occupancy"}),
+        "e1-fractional-grid-collision-200": (set(), {"occupancy", "collision_penalty"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]
@@ -198,6 +199,9 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     assert PRESETS["e2-combined-courtesy"] == PRESETS["paper-e2"].replace(
         preset="e2-combined-courtesy", env=e2, ent_coef=want.ent_coef, clip_range_vf=want.clip_range_vf)
     fraction = PRESETS["e1-fractional-grid"].env["occupancy"]
+    both = {**PRESETS["e1-fractional-grid"].env, **PRESETS["e1-collision-200"].env}  # two rows' changes at once
+    assert PRESETS["e1-fractional-grid-collision-200"] == PRESETS["paper-e1"].replace(
+        preset="e1-fractional-grid-collision-200", env=both)
     assert PRESETS["e2-fractional-grid"] == PRESETS["paper-e2"].replace(
         preset="e2-fractional-grid", env={**PRESETS["paper-e2"].env, "occupancy": fraction})
 

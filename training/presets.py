@@ -144,6 +144,9 @@ RECIPES: dict[str, str] = {
     "e1-fractional-grid": "the grid's occupancy the share of each one-metre cell a body covers (the paper: 1 where a "
                           "cell's centre lies within a body), so that a gap shorter than a cell shows: the policy's "
                           "at-fault collisions are mostly a creep into a car queued less than a metre ahead",
+    "e1-fractional-grid-collision-200": "e1-fractional-grid with e1-collision-200's -200 for a collision: the grid "
+                                        "shows the gap to the car queued ahead, the penalty makes a creep into it "
+                                        "cost more than waiting",
     "e2-fractional-grid": "e1-fractional-grid's grid on the paper-e2 preset: the shipped E2 policy's at-fault "
                           "collisions after the start are as often the same creep",
     "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
@@ -175,6 +178,8 @@ PRESETS.update({
     "e2-combined-courtesy": _recipe("e2-combined-courtesy", env={**_COMBINED_ENV, **_COURTESY}, **_COMBINED),
     "e1-fractional-grid": _recipe("e1-fractional-grid", env=_FRACTION),
     "e2-fractional-grid": _recipe("e2-fractional-grid", env=_FRACTION),
+    "e1-fractional-grid-collision-200": _recipe("e1-fractional-grid-collision-200",
+                                                env={**_FRACTION, "collision_penalty": 200.0}),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
