@@ -73,10 +73,10 @@ class BetaActor(nn.Module):
         if in_c % GRID_CHANNELS:
             raise ModelFileError(f"the grid layer takes {in_c} channels, not a multiple of {GRID_CHANNELS}")
         self.history = in_c // GRID_CHANNELS
+        """Frames the policy sees at once (1: the paper's; more: :class:`FrameHistory` stacks them)."""
         self.occupancy = occupancy_of(state)
         """The grid's occupancy encoding the policy was trained on (``ObservationConfig.occupancy``): its env must
         build the same grid."""
-        """Frames the policy sees at once (1: the paper's; more: :class:`FrameHistory` stacks them)."""
         self.conv = nn.Conv2d(in_c, out_c, kernel_size=(kh, kw), stride=(1, 4))
         self.grid = nn.ModuleList(nn.Linear(state[f"{g}{i}.weight"].shape[1], state[f"{g}{i}.weight"].shape[0])
                                   for i in lin)

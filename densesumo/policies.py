@@ -29,6 +29,7 @@ from torch import nn
 from torch.distributions import Beta
 
 from densesumo.actor import OCCUPANCY_MARK
+from densesumo.config import OCCUPANCY
 from densesumo.observation import EGO_VECTOR_NAMES, GRID_CHANNELS
 
 _EPS = 1e-6
@@ -103,8 +104,8 @@ class GridEgoExtractor(BaseFeaturesExtractor):
             nn.ReLU(),
         )
         self.conv_out = flat
-        if occupancy not in ("binary", "fraction"):
-            raise ValueError(f"occupancy={occupancy!r}: 'binary' or 'fraction'")
+        if occupancy not in OCCUPANCY:
+            raise ValueError(f"occupancy={occupancy!r}: one of {', '.join(map(repr, OCCUPANCY))}")
         if occupancy == "fraction":
             self.register_buffer(OCCUPANCY_MARK, th.ones(()))
 
