@@ -31,10 +31,10 @@ def merging_seed(rows_csv: Path, policy: str, tries: int = 30) -> int:
             if r["policy"] == policy and r["cell"].startswith("E1/mixed/") and r["strict_success"] == "True":
                 return int(r["seed"])
     from densesumo.env import DenseMergeEnv
-    from densesumo.evaluation.policy import make_policy, occupancy, run_episode
+    from densesumo.evaluation.policy import env_options, make_policy, run_episode
 
     pol = make_policy(policy)
-    env = DenseMergeEnv(control=pol.control, occupancy=occupancy(pol), end_rule="strict")
+    env = DenseMergeEnv(**env_options(pol), end_rule="strict")
     try:
         for seed in eval_seeds(tries):
             if run_episode(pol, env, seed)["strict_success"]:

@@ -27,7 +27,7 @@ def main() -> None:
     import torch
 
     from densesumo.env import DenseMergeEnv
-    from densesumo.evaluation.policy import ShieldPolicy, make_policy, occupancy
+    from densesumo.evaluation.policy import ShieldPolicy, env_options, make_policy
     from densesumo.experiments import stop_and_go
     from densesumo.seeds import eval_seeds
 
@@ -35,8 +35,7 @@ def main() -> None:
     pol = make_policy(a.policy)
     if not isinstance(pol, ShieldPolicy):
         raise SystemExit(f"--policy {a.policy!r}: expected shield:SPEC or shield@D:SPEC")
-    env = DenseMergeEnv(control=pol.control, occupancy=occupancy(pol), drivers="mixed",
-                        stop_and_go=stop_and_go(a.experiment))
+    env = DenseMergeEnv(**env_options(pol), drivers="mixed", stop_and_go=stop_and_go(a.experiment))
     shield_ms, rates = [], []
     try:
         for seed in eval_seeds(a.episodes):

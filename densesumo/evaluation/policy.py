@@ -384,8 +384,14 @@ class ShieldPolicy:
 
 def occupancy(policy: Any) -> str:
     """The occupancy grid ``policy`` reads: its ``occupancy`` (a learned policy's, from its weights), else the
-    paper's ``"binary"``. Its env must be made with it (``DenseMergeEnv(occupancy=…)``)."""
+    paper's ``"binary"``."""
     return getattr(policy, "occupancy", "binary")
+
+
+def env_options(policy: Any) -> dict[str, str]:
+    """The ``DenseMergeEnv`` keyword arguments every env that ``policy`` plays in needs: its ``control`` mode and the
+    :func:`occupancy` grid it reads."""
+    return {"control": policy.control, "occupancy": occupancy(policy)}
 
 
 def run_episode(policy: Policy, env: Any, seed: int) -> dict[str, Any]:

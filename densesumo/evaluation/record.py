@@ -107,8 +107,6 @@ class _Recorder:
         self._runner = EpisodeRunner()
 
     def shard(self, index: int) -> dict[str, np.ndarray]:
-        from densesumo.evaluation.policy import occupancy
-
         veh: dict[str, list] = {c: [] for c in VEHICLE_COLUMNS}
         act: dict[str, list] = {c: [] for c in ACTION_COLUMNS}
         eps: dict[str, list] = {c: [] for c in EPISODE_COLUMNS}
@@ -116,7 +114,7 @@ class _Recorder:
         for k in range(index * cfg.shard_size, min((index + 1) * cfg.shard_size, cfg.episodes)):
             seed, spec, cell = cfg.episode_plan(k)
             policy = self._runner.policy(spec)
-            env = self._runner.env_for(policy.control, parse_cell(cell), occupancy(policy))
+            env = self._runner.env_for(policy, parse_cell(cell))
             policy.reset(seed)
             obs, info = env.reset(seed=seed)
             codes: dict[str, int] = {}

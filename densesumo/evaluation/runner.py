@@ -64,16 +64,19 @@ class EpisodeRunner:
         self._env_key: tuple | None = None
         self._policies: dict[str, Any] = {}
 
-    def env_for(self, control: str, cell: Cell, occupancy: str = "binary"):
-        """The env for ``control``, ``cell`` and a policy reading the ``occupancy`` grid (the last one made is
-        reused; libsumo: one at a time)."""
-        key = (control, cell, occupancy)
+    def env_for(self, policy, cell: Cell):
+        """The env for ``policy`` (its ``env_options``) and ``cell`` (the last one made is reused; libsumo: one at a
+        time)."""
+        from densesumo.evaluation.policy import env_options
+
+        options = env_options(policy)
+        key = (tuple(options.items()), cell)
         if key != self._env_key:
             from densesumo.env import DenseMergeEnv
 
             if self._env is not None:
                 self._env.close()
-            self._env = DenseMergeEnv(control=control, occupancy=occupancy, **cell.env_kwargs())
+            self._env = DenseMergeEnv(**options, **cell.env_kwargs())
             self._env_key = key
         return self._env
 
@@ -86,10 +89,10 @@ class EpisodeRunner:
         return self._policies[spec]
 
     def run(self, task: Task) -> dict[str, Any]:
-        from densesumo.evaluation.policy import occupancy, run_episode
+        from densesumo.evaluation.policy import run_episode
 
         policy = self.policy(task.policy)
-        env = self.env_for(policy.control, task.cell, occupancy(policy))
+        env = self.env_for(policy, task.cell)
         t0 = time.perf_counter()
         info = run_episode(policy, env, task.seed)
         return make_row(task.policy, task.cell, task.seed, info, policy, time.perf_counter() - t0)
@@ -169,20 +172,21 @@ class BatchRunner:
             have.append(make_policy(spec))
         return have[:k]
 
-    def rollout(self, control: str, cell: Cell, k: int, occupancy: str = "binary"):
+    def rollout(self, policy, cell: Cell, k: int):
+        """``k`` slots of one SUMO for ``policy`` (its ``env_options``) and ``cell``, the last one made reused."""
+        from densesumo.evaluation.policy import env_options
         from densesumo.rollout import SlotRollout
 
-        key = (control, cell, k, occupancy)
+        options = env_options(policy)
+        key = (tuple(options.items()), cell, k)
         if key != self._roll_key:
             self.close()
-            self._roll = SlotRollout(k, control=control, occupancy=occupancy, **cell.env_kwargs())
+            self._roll = SlotRollout(k, **options, **cell.env_kwargs())
             self._roll_key = key
         return self._roll
 
     def run_chunk(self, tasks: list[Task]) -> Iterator[dict[str, Any]]:
         """The rows of ``tasks`` (all of one policy and one cell), as each episode ends."""
-        from densesumo.evaluation.policy import occupancy
-
         if not tasks:
             return
         spec, cell = tasks[0].policy, tasks[0].cell
@@ -190,7 +194,7 @@ class BatchRunner:
             raise ValueError("a chunk holds tasks of one policy and one cell")
         k = max(1, min(self.slots, len(tasks)))
         policies = self.policies(spec, k)
-        roll = self.rollout(policies[0].control, cell, k, occupancy(policies[0]))
+        roll = self.rollout(policies[0], cell, k)
         for _, row in roll.run([t.seed for t in tasks], PolicyDriver(spec, cell, policies)):
             yield row
 

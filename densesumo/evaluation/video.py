@@ -19,7 +19,7 @@ def render_episode(policy_spec: str, seed: int, out, *, fps: int = 10, aligned: 
 
     from densesumo.env import DenseMergeEnv
     from densesumo.errors import UserError
-    from densesumo.evaluation.policy import make_policy, occupancy
+    from densesumo.evaluation.policy import env_options, make_policy
 
     out = Path(out)
     if fps < 1:
@@ -29,7 +29,7 @@ def render_episode(policy_spec: str, seed: int, out, *, fps: int = 10, aligned: 
     policy = make_policy(policy_spec)
     if aligned:
         env_kwargs = {"end_rule": "strict", **env_kwargs}
-    env = DenseMergeEnv(control=policy.control, occupancy=occupancy(policy), **env_kwargs)
+    env = DenseMergeEnv(**env_options(policy), **env_kwargs)
     try:
         policy.reset(seed)
         obs, _ = env.reset(seed=seed)
