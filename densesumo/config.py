@@ -318,6 +318,11 @@ class RewardConfig:
     jerk_cost: float = 0.001
     steer_rate_cost: float = 0.01
     stall_penalty: float = 2.0
+    stall_on_stop_only: bool = False
+    """False (the authors' code, the paper presets): ``stall_penalty`` is charged on every step on which braking would
+    take v below 0 without easing (a ≤ the previous a), so a standstill held on the brake costs it each step; True
+    (a recipe's option): only on the step a moving ego comes to a stop, so that waiting costs nothing
+    (docs/ablation.md, "The creep")."""
     terminal_reward: float = 100.0
     shield_penalty: float = 0.1
     """With the env's ``shield=True`` (training with the shield in the loop): cost of each step on which
@@ -333,8 +338,10 @@ class RewardConfig:
         _normalise(self)
         if self.form not in ("potential", "per_step"):
             raise ValueError(f"form={self.form!r}: must be 'potential' or 'per_step'")
+        if not isinstance(self.stall_on_stop_only, bool):
+            raise ValueError(f"stall_on_stop_only={self.stall_on_stop_only!r}: must be True or False")
         for f in dataclasses.fields(self):
-            if f.name != "form":
+            if f.name not in ("form", "stall_on_stop_only"):
                 _check_number(f.name, getattr(self, f.name), 0.0, 1e4)
 
 

@@ -184,6 +184,8 @@ class DenseMergeEnv(gym.Env):
     gap_min ~ U[0.5, 8] m and E1 or E2 (stop-and-go 0 or 0.5, even odds) each reset, the ranges of the Fig. 4
     heatmap, for one policy over all its cells), ``occupancy`` (``"fraction"``: the grid's occupancy the covered
     share of each cell, :class:`~densesumo.config.ObservationConfig`; the paper's ``"binary"`` by default),
+    ``stall_on_stop_only`` (True: the stall penalty only on the step a moving ego stops, not on each step it holds
+    a standstill on the brake; :class:`~densesumo.config.RewardConfig`; the authors' False by default),
     ``replay_failures`` (training: the probability that a seedless
     reset plays again a failed episode of this env, :class:`FailureReplay`; 0, the default, never), and every
     other :class:`~densesumo.config.ScenarioConfig` field by name. ``scenario=``, ``ego=``, ``reward=``,
@@ -217,7 +219,8 @@ class DenseMergeEnv(gym.Env):
                  sumo: SumoConfig | None = None, curriculum: bool = False, shield: bool = False,
                  shield_penalty: float | None = None, courtesy_cost: float | None = None,
                  collision_penalty: float | None = None, replay_failures: float = 0.0,
-                 shield_overrides: bool = True, occupancy: str | None = None, world: World | None = None,
+                 shield_overrides: bool = True, occupancy: str | None = None,
+                 stall_on_stop_only: bool | None = None, world: World | None = None,
                  **scenario_kwargs: Any) -> None:
         control = Control.parse(control)
         if render_mode not in (None, "rgb_array"):
@@ -231,7 +234,8 @@ class DenseMergeEnv(gym.Env):
         self.ego_cfg = ego or EgoConfig()
         self.reward_cfg = reward or RewardConfig(form=reward_form)
         extra = {k: v for k, v in (("shield_penalty", shield_penalty), ("courtesy_cost", courtesy_cost),
-                                   ("collision_penalty", collision_penalty)) if v is not None}
+                                   ("collision_penalty", collision_penalty),
+                                   ("stall_on_stop_only", stall_on_stop_only)) if v is not None}
         if extra:
             self.reward_cfg = dataclasses.replace(self.reward_cfg, **extra)
         if shield and control == Control.SUMO:
@@ -447,10 +451,12 @@ class DenseMergeEnv(gym.Env):
         if frame is None:
             frame = self.world.finish_step()
         intervened = self._intervened
+        was_moving = self._frame.ego.v > 0.0
         self._frame = frame
         phi = self._potential(frame)
         ego = frame.ego
-        reward, terms = step_reward(phi, self._phi, ego.jerk, ego.steer_rate, ego.stalled, frame.outcome,
+        stalled = ego.stalled and (was_moving or not self.reward_cfg.stall_on_stop_only)
+        reward, terms = step_reward(phi, self._phi, ego.jerk, ego.steer_rate, stalled, frame.outcome,
                                     self.reward_cfg, shield_intervened=intervened,
                                     excess_yield_decel=self.world.courtesy.step_excess_mps2)
         self._phi = phi

@@ -283,6 +283,33 @@ def open_lane_seed(e) -> int:
     raise AssertionError("no such seed")
 
 
+def test_stall_penalty_holds_at_a_standstill_unless_only_the_stop_is_charged():
+    """The authors' stall penalty charges every step a standstill is held on the brake; ``stall_on_stop_only`` (the
+    ``e1-stall-on-stop`` recipe) charges the step the ego stops, once: a wait then costs nothing."""
+    charged = {}
+    for only in (False, True):
+        e = DenseMergeEnv(control="direct", drivers="cooperative", stall_on_stop_only=only)
+        try:
+            e.reset(seed=open_lane_seed(e))
+            straighten(e.world)
+            stops, rewards = [], []
+            for _ in range(40):
+                _, r, term, trunc, info = e.step(np.array([-4.0, 0.0], dtype=np.float32))
+                stops.append(info["reward_terms"]["stall_penalty"] != 0.0)
+                rewards.append(r)
+                assert not (term or trunc)
+            charged[only] = (stops, rewards, e.state.ego.v)
+        finally:
+            e.close()
+    (held, r_held, v), (once, r_once, _) = charged[False], charged[True]
+    assert v == 0.0 and sum(once) == 1 and held.index(True) == once.index(True)  # the same step it stops
+    assert all(held[held.index(True):])  # every step after, on the authors' rule
+    assert r_held[:held.index(True) + 1] == r_once[:once.index(True) + 1]  # the same episode up to there
+    assert r_once[-1] == 0.0 and r_held[-1] == -2.0  # standing still: free, or −2 a step
+    with pytest.raises(ValueError, match="stall_on_stop_only"):
+        RewardConfig(stall_on_stop_only=1)
+
+
 def test_every_outcome_is_reached_and_reported():
     keys = {"outcome", "is_success", "strict_success", "paper_success", "relaxed_success", "time_to_merge",
             "time_to_success", "min_distance", "max_abs_jerk", "max_abs_accel", "steps", "episode_seed",

@@ -183,6 +183,8 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e1-fractional-grid": (set(), {"occupancy"}),
         "e2-fractional-grid": (set(), {"occupancy"}),
         "e1-fractional-grid-collision-200": (set(), {"occupancy", "collision_penalty"}),
+        "e1-stall-on-stop": (set(), {"stall_on_stop_only"}),
+        "e2-stall-on-stop": (set(), {"stall_on_stop_only"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]

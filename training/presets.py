@@ -147,6 +147,10 @@ RECIPES: dict[str, str] = {
     "e1-fractional-grid-collision-200": "e1-fractional-grid with e1-collision-200's -200 for a collision: the grid "
                                         "shows the gap to the car queued ahead, the penalty makes a creep into it "
                                         "cost more than waiting",
+    "e1-stall-on-stop": "the -2 stall penalty only on the step a moving ego comes to a stop (the paper's words: v "
+                        "hit 0 while braking; the paper preset, as the authors' code: every step braking would take "
+                        "v below 0, a standstill held on the brake included), so that waiting costs nothing",
+    "e2-stall-on-stop": "e1-stall-on-stop's stall penalty on the paper-e2 preset, from the shipped E2 seed",
     "e2-fractional-grid": "e1-fractional-grid's grid on the paper-e2 preset: the shipped E2 policy's at-fault "
                           "collisions after the start are as often the same creep",
     "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
@@ -180,6 +184,8 @@ PRESETS.update({
     "e2-fractional-grid": _recipe("e2-fractional-grid", env=_FRACTION),
     "e1-fractional-grid-collision-200": _recipe("e1-fractional-grid-collision-200",
                                                 env={**_FRACTION, "collision_penalty": 200.0}),
+    "e1-stall-on-stop": _recipe("e1-stall-on-stop", env=dict(stall_on_stop_only=True)),
+    "e2-stall-on-stop": _recipe("e2-stall-on-stop", env=dict(stall_on_stop_only=True)),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
