@@ -438,10 +438,16 @@ def test_the_ablation_curves_draw_a_panel_per_run_over_the_control_and_leave_out
     printed = capsys.readouterr().out
     assert f"{fresh}: no eval.csv yet; left out" in printed and "(2 panels)" in printed
     assert out.read_bytes().startswith(b"\x89PNG")
+    drawn = out.read_bytes()
     with pytest.raises(SystemExit):
-        curves.main([str(control), str(fresh), "--out", str(out)])  # nothing to draw
+        curves.main([str(control), str(again), "--out", str(out)])  # it exists: redrawn only with --force
+    assert out.read_bytes() == drawn
+    assert curves.main([str(control), str(again), "--out", str(out), "--force"]) == 0
+    assert out.read_bytes() != drawn  # one panel now
     with pytest.raises(SystemExit):
-        curves.main([str(control), str(tmp_path / "nowhere"), "--out", str(out)])
+        curves.main([str(control), str(fresh), "--out", str(out), "--force"])  # nothing to draw
+    with pytest.raises(SystemExit):
+        curves.main([str(control), str(tmp_path / "nowhere"), "--out", str(out), "--force"])
 
 
 def test_the_memory_tool_finds_no_effect_in_a_zero_memory_and_one_in_a_used_memory(tmp_path, capsys):

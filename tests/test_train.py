@@ -478,10 +478,16 @@ def test_fig2_shows_the_mean_and_range_over_seeds(tmp_path, capsys):
                  "--level", "E1=0.905:paper", "--out", str(out)]) == 0
     assert out.stat().st_size > 1000
     assert "2 runs over 200000–600000 steps, last strict mean 0.700 (range 0.600–0.800)" in capsys.readouterr().out
+    drawn = out.read_bytes()
     with pytest.raises(SystemExit):
-        plot(["--run", f"E1={tmp_path / 's0'}", "--level", "E9=0.5", "--out", str(out)])  # no such curve
+        plot(["--metric", "strict", "--run", f"E1={tmp_path / 's0'}", "--out", str(out)])  # exists: needs --force
+    assert out.read_bytes() == drawn
+    assert plot(["--metric", "strict", "--run", f"E1={tmp_path / 's0'}", "--out", str(out), "--force"]) == 0
+    assert out.read_bytes() != drawn
     with pytest.raises(SystemExit):
-        plot(["--metric", "strict", "--run", f"E1={tmp_path}", "--out", str(out)])  # not a run folder
+        plot(["--run", f"E1={tmp_path / 's0'}", "--level", "E9=0.5", "--out", str(out), "--force"])  # no such curve
+    with pytest.raises(SystemExit):
+        plot(["--metric", "strict", "--run", f"E1={tmp_path}", "--out", str(out), "--force"])  # not a run folder
 
 
 @pytest.mark.slow

@@ -2,13 +2,14 @@
 """docs/ablation.md's curves: one small panel per ablation run, its validation curve over the control's.
 
     python tools/ablation_curves.py runs/abl-paper-e1 runs/abl-e1-* --results results/ablation-e1 \\
-        --out docs/ablation_curves.png
+        --out docs/ablation_curves.png --force
 
 The first run is the control; every other one gets a panel with its strict validation success (``eval.csv``:
 100 validation seeds every 500k steps) in colour and the control's in grey, and — where ``--results`` has the
 run's final model — its strict success on that folder's seeds (the 300 that decide) as a star at its last step,
 the control's as a grey one. A run whose training env put the shield in charge (``e1-shield-trained``) was
 validated behind it, and its panel says so. A run without an ``eval.csv`` yet (just started) is left out, named.
+An existing ``--out`` is redrawn only with ``--force`` (the docs' own figure: as above).
 """
 
 from __future__ import annotations
@@ -50,9 +51,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--results", type=Path, help="the evaluate folder of the 300 validation seeds (its stars)")
     p.add_argument("--out", type=Path, default=Path("ablation_curves.png"))
     p.add_argument("--cols", type=int, default=4, help="panels per row (default 4)")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     a = p.parse_args(argv)
     if a.cols < 1:
         p.error(f"--cols {a.cols}: must be at least 1")
+    if a.out.exists() and not a.force:
+        p.error(f"--out {a.out}: exists already; choose another file or pass --force to redraw it")
     for run in a.runs:
         if not (run / "config.json").is_file():
             p.error(f"{run}: no config.json (is it a training run folder?)")

@@ -7,7 +7,8 @@ success rate on the validation seeds, against env steps, one curve per experimen
                             --level "E1=0.905:paper (its rule)" --out docs/fig2_seeds.png
 
 A curve is a chain of run folders, ``DIR[:MAX_STEPS]``: a run initialised from another's checkpoint
-continues that run's step count (MAX_STEPS cuts a run at the checkpoint the next one started from).
+continues that run's step count (MAX_STEPS cuts a run at the checkpoint the next one started from). An
+existing ``--out`` is redrawn only with ``--force``.
 Several ``--run`` with the same label are training seeds of one experiment: the plot shows their mean and,
 shaded, their range (min to max) over the steps all of them reached. ``--metric``: ``reward`` (monitor
 files), ``success`` or ``strict`` (the paper's or the strict rule, ``eval.csv``: validation seeds, since benchmark
@@ -107,7 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--level", action="append", default=[], metavar="LABEL=VALUE[:TEXT]",
                    help="a horizontal line for LABEL's curve, e.g. 'E1=0.905:paper'")
     p.add_argument("--title", default="Training (paper Fig. 2)", help="the figure's title")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     args = p.parse_args(argv)
+    if args.out.exists() and not args.force:
+        p.error(f"--out {args.out}: exists already; choose another file or pass --force to redraw it")
     if args.window < 1:
         p.error(f"--window {args.window}: must be at least 1")
     groups: dict[str, list[str]] = {}
