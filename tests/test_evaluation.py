@@ -259,6 +259,24 @@ def test_validation_seeds_for_model_selection_stay_in_their_own_folder(tmp_path)
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"} == before
 
 
+def test_a_resumed_folder_keeps_its_policies_in_the_order_first_named(tmp_path):
+    from densesumo.evaluation.cli import main
+
+    out = tmp_path / "res"
+    args = ["--experiment", "custom", "--experiments", "E1", "--drivers", "mixed", "--n-vehicles", "15",
+            "--episodes", "1", "--workers", "1", "--no-renders", "--quiet", "--out", str(out)]
+
+    def rows_of_report() -> list[str]:
+        table = (out / "report.md").read_text().split("## Every cell")[1].splitlines()[4:]
+        return [line.split(" | ")[0].removeprefix("| ") for line in table if line.startswith("| ")]
+
+    assert main(["--policies", "brake", "random", *args]) == 0
+    assert rows_of_report() == ["brake", "random"]
+    assert main(["--policies", "rule", "random", *args]) == 0  # one new policy, one played already
+    assert rows_of_report() == ["brake", "random", "rule"]  # the new one after the folder's own
+    assert list(json.loads((out / "summary.json").read_text())) == ["brake", "random", "rule"]
+
+
 def test_seed_table_pools_training_seeds(tmp_path, capsys):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     import seed_table
