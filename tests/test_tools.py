@@ -476,3 +476,40 @@ def test_the_memory_tool_finds_no_effect_in_a_zero_memory_and_one_in_a_used_memo
     with pytest.raises(SystemExit):
         tool.main([str(REPO_ROOT / "models" / "paper-e1" / "model.zip")])
     assert "a feedforward policy" in capsys.readouterr().err
+
+
+def test_the_creep_tool_holds_the_ego_behind_a_standing_car_and_prices_the_wait_under_both_stall_rules(
+        tmp_path, capsys):
+    """Seed 1800000028 of E1 mixed is a creep seed: its ego stands 0.2 m behind a car queued in lane 0 from the start's
+    first second on, and that car never leaves. Full braking waits there 194 steps to the timeout, charged −2 for
+    each on the authors' stall rule, and only for the step it stops on the recipe's."""
+    import csv
+
+    from densesumo.evaluation.runner import COLUMNS
+
+    creep_wait = _tool("creep_wait")
+    cell = dict(policy="brake", experiment="E1", cell="E1/mixed/N60/gap0.5/L3", lanes="3", n_vehicles="60",
+                drivers="mixed", stop_and_go="0.0", gap_min_m="0.5")
+    with open(tmp_path / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS, restval="")
+        w.writeheader()
+        w.writerow({**cell, "seed": "1800000028", "outcome": "collision", "steps": "30",
+                    "collision_class": "stopped_vehicle"})  # a creep's row (the brake policy's own episode: a timeout)
+        w.writerow({**cell, "seed": "7", "outcome": "success", "steps": "40", "time_to_merge": "6.0"})
+    assert creep_wait.main([str(tmp_path), "brake"]) == 0
+    out = capsys.readouterr().out
+    assert "brake: 1 creeps in 2 episodes" in out
+    line = next(x for x in out.splitlines() if "| 1800000028 |" in x).split(" | ")
+    step, gap = line[2].split(", ")
+    assert step == "6" and 0.0 < float(gap) < 1.0  # stood still within the start's first second, closer than 1 m
+    assert line[3] == "timeout" and int(line[4]) > 190 and line[5] == "timeout (194)"  # held every step after
+    authors, on_stop = ([float(v) for v in cellv.strip(" |").split(" / ")] for cellv in line[6:8])
+    assert authors[0] == authors[1] and on_stop[0] == on_stop[1]  # braking already: held changes nothing
+    assert on_stop[0] - authors[0] > 200.0  # ~ 2 a step over 194 discounted steps
+    assert "replayed as creeps: 0 of 1" in out
+    with pytest.raises(SystemExit):
+        creep_wait.main([str(tmp_path), "rule"])  # no episodes of it
+    with pytest.raises(SystemExit):
+        creep_wait.main([str(tmp_path / "nowhere"), "brake"])
+    with pytest.raises(SystemExit):
+        creep_wait.main([str(tmp_path), "brake", "--within", "0"])
