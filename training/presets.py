@@ -150,7 +150,7 @@ RECIPES: dict[str, str] = {
     "e1-stall-on-stop": "the -2 stall penalty only on the step a moving ego comes to a stop (the paper's words: v "
                         "hit 0 while braking; the paper preset, as the authors' code: every step braking would take "
                         "v below 0, a standstill held on the brake included), so that waiting costs nothing",
-    "e2-stall-on-stop": "e1-stall-on-stop's stall penalty on the paper-e2 preset, from the shipped E2 seed",
+    "e2-stall-on-stop": "e1-stall-on-stop's stall penalty on the paper-e2 preset (half the drivers stop-and-go)",
     "e2-fractional-grid": "e1-fractional-grid's grid on the paper-e2 preset: the shipped E2 policy's at-fault "
                           "collisions after the start are as often the same creep",
     "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
