@@ -33,7 +33,7 @@ from densesumo.evaluation.experiments import Cell
 from densesumo.evaluation.policy import env_options, make_policy
 from densesumo.evaluation.report import row_creep
 from densesumo.evaluation.runner import IncompatibleResults, read_rows
-from densesumo.fault import is_creep
+from densesumo.fault import START_STEPS, is_creep
 
 GAMMA = 0.995
 """The paper presets' discount (``training.presets.TrainConfig.gamma``)."""
@@ -59,7 +59,7 @@ def play(policy, env, seed: int, within: float | None) -> dict:
         frame = env.state
         merged = merged or frame.ego_lane == target
         action = policy.act(obs, env)
-        standing = not merged and frame.step > 5 and frame.ego.v < STANDSTILL_MPS
+        standing = not merged and frame.step > START_STEPS and frame.ego.v < STANDSTILL_MPS
         if standing and first_stop is None:
             first_stop = (frame.step, gap_ahead(frame))
         if within is not None and standing and gap_ahead(frame) < within:
