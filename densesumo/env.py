@@ -455,10 +455,9 @@ class DenseMergeEnv(gym.Env):
         self._frame = frame
         phi = self._potential(frame)
         ego = frame.ego
-        stalled = ego.stalled and (was_moving or not self.reward_cfg.stall_on_stop_only)
-        reward, terms = step_reward(phi, self._phi, ego.jerk, ego.steer_rate, stalled, frame.outcome,
+        reward, terms = step_reward(phi, self._phi, ego.jerk, ego.steer_rate, ego.stalled, frame.outcome,
                                     self.reward_cfg, shield_intervened=intervened,
-                                    excess_yield_decel=self.world.courtesy.step_excess_mps2)
+                                    excess_yield_decel=self.world.courtesy.step_excess_mps2, was_moving=was_moving)
         self._phi = phi
         tracker = self.world.tracker
         info: dict[str, Any] = {"reward_terms": terms, "outcome": frame.outcome}

@@ -25,10 +25,13 @@ def potential(v: float, t_m: float, phi_rad: float, in_lane: bool, d: float, cfg
 
 def step_reward(phi_now: float, phi_prev: float, jerk: float, steer_rate: float, stalled: bool,
                 outcome: str | None, cfg: RewardConfig, *, shield_intervened: bool = False,
-                excess_yield_decel: float = 0.0) -> tuple[float, dict[str, float]]:
+                excess_yield_decel: float = 0.0, was_moving: bool = True) -> tuple[float, dict[str, float]]:
     """(reward, its terms). ``phi_*`` are potentials Φ; the shield and courtesy terms are 0 unless asked
-    for (an intervention of the env's shield; yielders braking beyond their comfortable deceleration)."""
+    for (an intervention of the env's shield; yielders braking beyond their comfortable deceleration).
+    ``stalled`` is the authors' flag; with ``cfg.stall_on_stop_only`` it costs only where the ego ``was_moving``
+    before the step (the step it stops), not on each step a standstill is held."""
     shaping = phi_now - phi_prev if cfg.form == "potential" else phi_now
+    stalled = stalled and (was_moving or not cfg.stall_on_stop_only)
     terms = {
         "potential": phi_now,
         "shaping": shaping,

@@ -24,6 +24,7 @@ better than a wait.
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 
@@ -34,16 +35,17 @@ from densesumo.evaluation.policy import env_options, make_policy
 from densesumo.evaluation.report import row_creep
 from densesumo.evaluation.runner import IncompatibleResults, read_rows
 from densesumo.fault import START_STEPS, is_creep
+from densesumo.safety import gaps_ahead
 
 GAMMA = 0.995
 """The paper presets' discount (``training.presets.TrainConfig.gamma``)."""
 STANDSTILL_MPS = 0.3
 
 
-def gap_ahead(frame) -> float:
+def gap_ahead(frame, length_m: float) -> float:
     """Front bumper of the ego to the rear of the nearest car ahead in its lane (m; inf: none)."""
-    ahead = (frame.lane == frame.ego_lane) & (frame.x > frame.ego.x)
-    return float(np.min(frame.x[ahead] - frame.ego.x) - 4.0) if ahead.any() else float("inf")
+    x, lane = np.append(frame.x, frame.ego.x), np.append(frame.lane, frame.ego_lane)
+    return float(gaps_ahead(x, lane, length_m)[-1])
 
 
 def play(policy, env, seed: int, within: float | None) -> dict:
@@ -54,15 +56,16 @@ def play(policy, env, seed: int, within: float | None) -> dict:
     obs, info = env.reset(seed=seed)
     merged, first_stop, held, charged = False, None, 0, 0
     ret = {"authors": 0.0, "on_stop": 0.0}
-    target = env.road.target_lane
-    for t in range(10**6):
+    target, length = env.road.target_lane, env.scenario.vehicle_length_m
+    for t in itertools.count():
         frame = env.state
         merged = merged or frame.ego_lane == target
         action = policy.act(obs, env)
         standing = not merged and frame.step > START_STEPS and frame.ego.v < STANDSTILL_MPS
+        gap = gap_ahead(frame, length) if standing else float("inf")
         if standing and first_stop is None:
-            first_stop = (frame.step, gap_ahead(frame))
-        if within is not None and standing and gap_ahead(frame) < within:
+            first_stop = (frame.step, gap)
+        if within is not None and gap < within:
             action, held = brake_action(env), held + 1
         v_before = frame.ego.v
         obs, r, term, trunc, info = env.step(action)

@@ -201,12 +201,11 @@ def _run(args, cells, lock) -> int:
     all_rows = read_rows(csv_path)
     rows = [r for r in all_rows if r["seed"] in wanted]
     beyond = len(all_rows) - len(rows)
-    on_disk = set(r["policy"] for r in rows)
     # the folder's order, kept when it resumes: each policy where the commands of meta.json first named it (a renamed
     # one, named by none, last in its rows' order)
-    named = list(dict.fromkeys(p for run in runs for p in run.get("policies", [])))
-    order = [p for p in named if p in on_disk] + [p for p in dict.fromkeys(r["policy"] for r in rows)
-                                                 if p not in named]
+    on_disk = dict.fromkeys(r["policy"] for r in rows)
+    named = dict.fromkeys(p for run in runs for p in run.get("policies", []))
+    order = [p for p in named if p in on_disk] + [p for p in on_disk if p not in named]
     ceilings = cell_ceilings(args.out, cells, _seeds(args, args.episodes), args.slots)
     summary = write_report(args.out, rows, order, cells, runs[-1],
                            None if args.no_renders else _seeds(args, 1)[0], beyond=beyond, ceilings=ceilings)
