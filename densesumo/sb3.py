@@ -3,8 +3,10 @@
 Both run ``n_envs`` scenarios as ``workers × n_envs / workers``: a worker (a :class:`SlotServer`) holds one
 :class:`~densesumo.vector.DenseMergeVecEnv` — its scenarios on road copies of one SUMO, one ``simulationStep``
 for all of them — and is asked one round trip per step for all its scenarios. :class:`BatchedVecEnv` keeps
-its workers in local processes over pipes (one per core); :class:`RayVecEnv` in Ray actors, on this machine
-or a cluster. With the same layout (workers × scenarios) and seeds the two play the same episodes.
+its workers in local processes over pipes (one per core), worker 0 in the trainer's own process by default
+(``local_worker``: it steps its scenarios while the others step theirs, instead of waiting for them);
+:class:`RayVecEnv` in Ray actors, on this machine or a cluster. With the same layout (workers × scenarios) and
+seeds they all play the same episodes.
 
 SB3's conventions hold: a scenario whose episode ends is reset in the same step (a reset needs no SUMO
 step), ``infos[i]["terminal_observation"]`` is its last observation and ``"TimeLimit.truncated"`` says
@@ -21,11 +23,13 @@ from abc import abstractmethod
 from collections.abc import Callable
 from typing import Any
 
+import libsumo
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv, VecEnvStepReturn
 
 from densesumo.batch import NET_COPIES
 from densesumo.errors import UserError
+from densesumo.sim import SumoError
 
 _DEAD = (EOFError, ConnectionResetError, BrokenPipeError)
 """What a pipe to a dead worker raises."""
@@ -322,24 +326,41 @@ class _SlotVecEnv(VecEnv):
 
 
 class BatchedVecEnv(_SlotVecEnv):
-    """``n_envs`` merge scenarios for stable-baselines3, ``processes`` local SUMO processes × ``n_envs/processes``
+    """``n_envs`` merge scenarios for stable-baselines3, ``processes`` SUMO processes × ``n_envs/processes``
     scenarios (0 = one process per core: :func:`split_envs`), over pipes. ``env_kwargs``: those of
-    ``DenseMerge-v0``."""
+    ``DenseMerge-v0``.
+
+    ``local_worker``: worker 0 runs in this process (its SUMO in libsumo beside the policy) and steps its
+    scenarios while the worker processes step theirs; the others are ``processes - 1`` worker processes. The
+    episodes are the same either way; the trainer's wait becomes work, and a step needs one process fewer to
+    wake (about 1.7× the steps/s of env stepping and forward passes on 2 cores: docs/performance.md). This
+    process must not run another SUMO meanwhile (validation runs in a child process: ``training.train``). A
+    SUMO error in worker 0 loses its episodes and restarts its SUMO, as a dead worker process is replaced."""
 
     def __init__(self, n_envs: int, env_kwargs: dict[str, Any] | None = None, processes: int = 0,
-                 start_method: str = "forkserver") -> None:
+                 start_method: str = "forkserver", local_worker: bool = False) -> None:
         self._ctx = mp.get_context(start_method)
+        self.local_worker = bool(local_worker)
+        self._local: SlotServer | None = None
+        self._local_actions = None
         self.remotes: list = []
         self.procs: list = []
         self._sent: list[bool] = []
         super().__init__(n_envs, env_kwargs, processes)
 
+    def _is_local(self, w: int) -> bool:
+        return self.local_worker and w == 0
+
     def _start(self, w: int) -> None:
-        remote, work_remote = self._ctx.Pipe()
-        make = CloudpickleWrapper(_MakeServer(self.per_process, self.env_kwargs))
-        proc = self._ctx.Process(target=_worker, args=(work_remote, remote, make), daemon=True)
-        proc.start()
-        work_remote.close()
+        if self._is_local(w):
+            self._local = SlotServer(self.per_process, self.env_kwargs)
+            remote = proc = None
+        else:
+            remote, work_remote = self._ctx.Pipe()
+            make = CloudpickleWrapper(_MakeServer(self.per_process, self.env_kwargs))
+            proc = self._ctx.Process(target=_worker, args=(work_remote, remote, make), daemon=True)
+            proc.start()
+            work_remote.close()
         if w < len(self.remotes):
             self.remotes[w], self.procs[w] = remote, proc
         else:
@@ -347,26 +368,54 @@ class BatchedVecEnv(_SlotVecEnv):
             self.procs.append(proc)
 
     def _replace(self, w: int) -> None:
-        reap_worker(self.procs[w], self.remotes[w])
+        if self._is_local(w):
+            try:
+                self._local.close()
+            except Exception:  # its SUMO is broken already: the new one replaces it
+                pass
+        else:
+            reap_worker(self.procs[w], self.remotes[w])
         self._start(w)
 
+    def _first_remote(self) -> int:
+        return 1 if self.local_worker else 0
+
     def _call(self, w: int, cmd: str, *args):
+        if self._is_local(w):
+            return getattr(self._local, cmd)(*args)
         self.remotes[w].send((cmd, args))
         return self.remotes[w].recv()
 
     def _call_all(self, cmd: str, args: list[tuple]) -> list:
-        for remote, a in zip(self.remotes, args, strict=True):  # every worker at work at once
+        first = self._first_remote()
+        for remote, a in zip(self.remotes[first:], args[first:], strict=True):  # every worker at work at once
             remote.send((cmd, a))
-        return [remote.recv() for remote in self.remotes]
+        local = [getattr(self._local, cmd)(*args[0])] if self.local_worker else []
+        return local + [remote.recv() for remote in self.remotes[first:]]
 
     def _send_steps(self, chunks: list) -> None:
-        self._sent = send_steps(self.remotes, chunks)
+        first = self._first_remote()
+        self._local_actions = chunks[0] if self.local_worker else None
+        self._sent = [True] * first + send_steps(self.remotes[first:], chunks[first:])
 
     def _receive_steps(self, lost) -> list:
-        return receive_steps(self.remotes, self._sent, lost)
+        first = self._first_remote()
+        out = []
+        if self.local_worker:  # stepped here while the worker processes step theirs
+            actions, self._local_actions = self._local_actions, None
+            try:
+                out.append(self._local.step(actions))
+            except (libsumo.TraCIException, libsumo.FatalTraCIError, SumoError) as exc:
+                print(f"note: worker 0's SUMO failed ({type(exc).__name__}: {str(exc).strip()[:200]})", flush=True)
+                out.append(lost(0))
+        return out + receive_steps(self.remotes[first:], self._sent[first:], lambda i: lost(i + first))
 
     def _stop_workers(self) -> None:
-        close_workers(self.remotes, self.procs, self.waiting)
+        first = self._first_remote()
+        close_workers(self.remotes[first:], self.procs[first:], self.waiting)
+        if self._local is not None:
+            self._local.close()
+            self._local = None
 
 
 class RayVecEnv(_SlotVecEnv):

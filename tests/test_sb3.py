@@ -67,11 +67,64 @@ def test_each_env_plays_the_single_envs_episodes_in_sb3s_conventions():
             env.close()
 
 
+def test_the_local_worker_plays_the_episodes_the_worker_processes_play():
+    """Worker 0 in this process (the default of ``densesumo train``) or in a process of its own: the same
+    observations, rewards, dones and outcomes, episode ends and autoresets included."""
+    n, steps = 4, 70
+    acts = np.random.default_rng(8).uniform(-1, 1, (steps, n, 2)).astype(np.float32)
+    acts[..., 0] = np.abs(acts[..., 0])  # mostly accelerating: episodes end soon
+    logs = []
+    for local in (True, False):
+        venv = BatchedVecEnv(n, KWARGS, processes=2, local_worker=local)
+        try:
+            assert (venv._local is not None) == local and (venv.procs[0] is None) == local
+            venv.seed(31)
+            obs = venv.reset()
+            log = [obs]
+            for t in range(steps):
+                obs, rew, done, infos = venv.step(acts[t])
+                log.append((obs, rew, done, [i.get("outcome") for i in infos]))
+            logs.append(log)
+        finally:
+            venv.close()
+    assert sum(d.sum() for _, _, d, _ in logs[0][1:]) >= 2  # episodes ended and were reset
+    for a, b in zip(logs[0][1:], logs[1][1:], strict=True):
+        assert all(np.array_equal(a[0][k], b[0][k]) for k in a[0])
+        assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2]) and a[3] == b[3]
+
+
+def test_a_sumo_error_in_the_local_worker_loses_its_episodes_and_restarts_its_sumo():
+    import libsumo
+
+    venv = BatchedVecEnv(4, KWARGS, processes=2, local_worker=True)
+    try:
+        venv.reset()
+        actions = np.zeros((4, 2), dtype=np.float32)
+        venv.step(actions)
+        broken = venv._local
+
+        def fail(actions):
+            raise libsumo.TraCIException("vehicle 'x' is not known")
+
+        broken.step = fail
+        obs, rewards, dones, infos = venv.step(actions)
+        assert list(dones[:2]) == [True, True] and all(i.get("lost_episode") for i in infos[:2])
+        assert not any(i.get("lost_episode") for i in infos[2:]) and venv.lost_episodes == 2
+        assert venv._local is not broken and not broken.venv.batch.sim.running  # closed, and a new SUMO
+        for _ in range(3):
+            obs, rewards, dones, infos = venv.step(actions)
+        assert obs["grid"].shape == (4, 4, 3, 101) and not any(i.get("lost_episode") for i in infos)
+    finally:
+        venv.close()
+    assert venv._local is None
+
+
 @pytest.mark.slow
-def test_a_killed_worker_loses_its_episodes_and_the_run_goes_on():
+@pytest.mark.parametrize("local", [False, True])
+def test_a_killed_worker_loses_its_episodes_and_the_run_goes_on(local):
     from stable_baselines3.common.vec_env import VecMonitor
 
-    inner = BatchedVecEnv(4, KWARGS, processes=2)
+    inner = BatchedVecEnv(4, KWARGS, processes=2, local_worker=local)
     venv = VecMonitor(inner, info_keywords=("is_success", "time_to_merge"))  # as densesumo train logs episodes
     try:
         venv.reset()

@@ -142,6 +142,28 @@ def test_a_batched_policy_evaluates_and_a_subproc_run_resumes_batched(tmp_path):
     assert len(rows) == 2 and all(r["outcome"] for r in rows)
 
 
+@pytest.mark.slow
+def test_the_local_worker_trains_and_validates_as_the_worker_processes_do(tmp_path):
+    """``densesumo train``'s default (worker 0 in the trainer's process, validation then in a child process) and
+    ``--no-local-worker`` (every worker a process, validation in the trainer's): the same weights and the same
+    validation rows, bit for bit."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    runs = {}
+    for flag in ("--local-worker", "--no-local-worker"):
+        run = tmp_path / flag.lstrip("-")
+        assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "1024", "--processes", "2",
+                     "--eval-every", "512", flag]) == 0
+        config = json.loads((run / "config.json").read_text())["config"]
+        assert config["local_worker"] == (flag == "--local-worker")
+        evals = [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader((run / "eval.csv").open())]
+        runs[flag] = PPO.load(run / "model.zip", device="cpu").policy.state_dict(), evals
+    (local, local_evals), (pipes, pipes_evals) = runs.values()
+    assert len(local_evals) == 2 and local_evals == pipes_evals
+    assert local.keys() == pipes.keys() and all(th.equal(local[k], pipes[k]) for k in local)
+
+
 def test_the_fine_curriculum_preset_is_the_curriculum_preset_at_a_fifth_of_the_learning_rate():
     base, fine = PRESETS["curriculum"], PRESETS["curriculum-fine"]
     diff = {f.name for f in dataclasses.fields(fine) if getattr(fine, f.name) != getattr(base, f.name)}

@@ -29,6 +29,10 @@ class TrainConfig:
     ``ray``: the same workers as Ray actors (``densesumo.sb3.RayVecEnv``)."""
     processes: int = 0
     """Worker processes (Ray actors with ``ray``); 0 = one per core (``densesumo.sb3.split_envs``)."""
+    local_worker: bool = True
+    """``batched``: worker 0's scenarios stepped in the trainer's own process while the other workers step theirs
+    (``densesumo.sb3.BatchedVecEnv``); False = every worker a process of its own, as before 2026-12-25. The same
+    episodes either way; only the speed differs (docs/performance.md, "Training throughput")."""
     address: str = ""
     """The Ray cluster of the ``ray`` backend (``auto``, ``HOST:PORT``); empty: Ray started on this machine."""
     n_steps: int = 128

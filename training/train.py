@@ -47,7 +47,8 @@ def build_vec_env(cfg: TrainConfig):
     if cfg.backend == "batched":
         from densesumo.sb3 import BatchedVecEnv
 
-        return BatchedVecEnv(cfg.n_envs, dict(cfg.env, curriculum=cfg.curriculum), processes=cfg.processes)
+        return BatchedVecEnv(cfg.n_envs, dict(cfg.env, curriculum=cfg.curriculum), processes=cfg.processes,
+                             local_worker=cfg.local_worker)
     if cfg.backend == "ray":
         from densesumo.sb3 import RayVecEnv
 
@@ -56,15 +57,32 @@ def build_vec_env(cfg: TrainConfig):
     raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)}")
 
 
-def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int], slots: int = 16) -> dict[str, float]:
-    """Deterministic episodes of ``model``'s policy (the Beta mean) on fixed seeds, in this process: on the
-    batched core (``densesumo.evaluation.runner.BatchRunner``'s way, K slots of one SUMO), each episode run as
-    evaluation runs it, until the strict rule ends it, every rule decided from the one run.
-    ``success_rate`` is the paper rule's, ``strict_success_rate`` the strict rule's."""
+def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int], slots: int = 16,
+                            child: bool = False) -> dict[str, float]:
+    """Deterministic episodes of ``model``'s policy (the Beta mean) on fixed seeds: on the batched core
+    (``densesumo.evaluation.runner.BatchRunner``'s way, K slots of one SUMO), each episode run as evaluation runs
+    it, until the strict rule ends it, every rule decided from the one run. ``child``: in a child process (this
+    process runs a SUMO of its own: the batched backend's local worker), else in this one; the numbers are the
+    same. ``success_rate`` is the paper rule's, ``strict_success_rate`` the strict rule's."""
+    state = {k: v.detach().cpu() for k, v in model.policy.state_dict().items()}
+    if not child:
+        return _validate(state, env_kwargs, seeds, slots)
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as pool:
+        return pool.submit(_validate, state, env_kwargs, list(seeds), slots).result()
+
+
+def _validate(state: dict[str, Any], env_kwargs: dict[str, Any], seeds: list[int], slots: int) -> dict[str, float]:
+    """:func:`evaluate_policy_success` of the policy with these weights, in this process."""
+    import torch as th
+
     from densesumo.actor import BetaActor
     from densesumo.rollout import SlotRollout
 
-    actor = BetaActor({k: v.detach().cpu() for k, v in model.policy.state_dict().items()})
+    th.set_num_threads(1)
+    actor = BetaActor(state)
     k = max(1, min(slots, len(seeds)))
     infos = []
     with SlotRollout(k, **{**env_kwargs, "end_rule": "strict", "control": "jerk"}) as roll:
@@ -280,7 +298,8 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
                 env_kwargs = {k: v for k, v in cfg.env.items() if not k.startswith("success_")}
                 env_kwargs["drivers"] = cfg.eval_drivers
                 # validation seeds: disjoint from the evaluation seeds of the tables (model selection)
-                res = evaluate_policy_success(self.model, env_kwargs, validation_seeds(cfg.eval_episodes))
+                res = evaluate_policy_success(self.model, env_kwargs, validation_seeds(cfg.eval_episodes),
+                                              child=cfg.backend == "batched" and cfg.local_worker)
                 for k, v in res.items():
                     self.logger.record(f"eval/{k}", v)
                 _append_row(run_dir / "eval.csv", {"timesteps": n, "wall_s": round(time.time() - self.t0, 1), **res})
@@ -374,7 +393,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, progress: bool | None,
         print(f"resuming {run_dir} from {model_path.name} ({steps} steps)")
         write_text(run_dir / f"resume{segment}.json", json.dumps(
             {"from_steps": steps, "checkpoint": model_path.name, "benchmark_version": BENCHMARK_VERSION,
-             "backend": cfg.backend, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
+             "backend": cfg.backend, "local_worker": cfg.local_worker, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}))
     else:
         start_norm = normaliser_beside(Path(cfg.init_from)) if cfg.init_from else None
         if start_norm is not None:
@@ -538,6 +557,9 @@ def main(argv: list[str] | None = None) -> int:
                         "(docs/training.md)")
     p.add_argument("--processes", type=int,
                    help="worker processes of the batched backend (default: one per core; must divide --n-envs)")
+    p.add_argument("--local-worker", action=argparse.BooleanOptionalAction,
+                   help="batched backend: step one worker's scenarios in the trainer's own process while the worker "
+                        "processes step theirs (default: on; --no-local-worker: every worker a process of its own)")
     p.add_argument("--actors", type=int,
                    help="Ray actors of the ray backend, each one SUMO of --n-envs/--actors scenarios (default: one "
                         "per core of this machine; must divide --n-envs)")
@@ -582,6 +604,8 @@ def main(argv: list[str] | None = None) -> int:
             cfg = cfg.replace(backend=args.backend or cfg.backend,
                               processes=cfg.processes if workers is None else workers,
                               address=cfg.address if args.address is None else args.address)
+        if args.local_worker is not None:
+            cfg = cfg.replace(local_worker=args.local_worker)
         _check_split(cfg)
         train(cfg, args.resume, resume=True, fresh_normalizer=args.fresh_normalizer)
         return 0
@@ -592,7 +616,7 @@ def main(argv: list[str] | None = None) -> int:
                                        eval_episodes=args.eval_episodes,
                                        init_from=args.init_from and str(locate(args.init_from)),
                                        backend=args.backend, address=args.address,
-                                       update_threads=args.update_threads,
+                                       update_threads=args.update_threads, local_worker=args.local_worker,
                                        processes=args.actors if args.actors is not None else args.processes).items()
                  if v is not None}
     if args.curriculum:
