@@ -513,3 +513,23 @@ def test_the_creep_tool_holds_the_ego_behind_a_standing_car_and_prices_the_wait_
         creep_wait.main([str(tmp_path / "nowhere"), "brake"])
     with pytest.raises(SystemExit):
         creep_wait.main([str(tmp_path), "brake", "--within", "0"])
+
+
+@pytest.mark.slow
+def test_the_training_profile_times_every_phase_of_a_run_and_the_interleaved_steps(tmp_path, capsys):
+    tool = _tool("profile_train")
+    run = tmp_path / "run"
+    assert tool.main(["--", "--preset", "smoke", "--total-steps", "512", "--processes", "2", "--run-dir",
+                      str(run)]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ")[1:] for line in out.splitlines()
+            if line.startswith("| ") and not line.startswith("| phase")}
+    # the smoke preset: 2 scenarios as the local worker's 1 and a worker process's 1, 256 steps, one update
+    assert int(rows["local worker's step"][1]) == 256 and int(rows["wait for the worker processes"][1]) == 256
+    assert int(rows["policy forward pass"][1]) >= 256 and int(rows["PPO update"][1]) == 1
+    assert (run / "model.zip").is_file()
+    assert tool.interleave(rounds=1, block=3) == 0
+    out = capsys.readouterr().out
+    assert all(f"| {side} |" in out for side in ("nothing", "forward pass", "1 ms busy loop", "32 MB swept"))
+    with pytest.raises(SystemExit):
+        tool.main([])

@@ -155,6 +155,9 @@ RECIPES: dict[str, str] = {
                         "hit 0 while braking; the paper preset, as the authors' code: every step braking would take "
                         "v below 0, a standstill held on the brake included), so that waiting costs nothing",
     "e2-stall-on-stop": "e1-stall-on-stop's stall penalty on the paper-e2 preset (half the drivers stop-and-go)",
+    "e2-stall-on-stop-courtesy": "e2-stall-on-stop with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond "
+                                 "its comfortable deceleration: e2-stall-on-stop was at fault less often, but its "
+                                 "yielders braked hard in more episodes",
     "e2-fractional-grid": "e1-fractional-grid's grid on the paper-e2 preset: the shipped E2 policy's at-fault "
                           "collisions after the start are as often the same creep",
     "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
@@ -190,6 +193,7 @@ PRESETS.update({
                                                 env={**_FRACTION, "collision_penalty": 200.0}),
     "e1-stall-on-stop": _recipe("e1-stall-on-stop", env=dict(stall_on_stop_only=True)),
     "e2-stall-on-stop": _recipe("e2-stall-on-stop", env=dict(stall_on_stop_only=True)),
+    "e2-stall-on-stop-courtesy": _recipe("e2-stall-on-stop-courtesy", env=dict(stall_on_stop_only=True, **_COURTESY)),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })
 
