@@ -531,5 +531,8 @@ def test_the_training_profile_times_every_phase_of_a_run_and_the_interleaved_ste
     assert tool.interleave(rounds=1, block=3) == 0
     out = capsys.readouterr().out
     assert all(f"| {side} |" in out for side in ("nothing", "forward pass", "1 ms busy loop", "32 MB swept"))
+    assert tool.layouts(rounds=1, steps=5) == 0
+    out = capsys.readouterr().out
+    assert "| local |" in out and "| pipelined |" in out
     with pytest.raises(SystemExit):
         tool.main([])

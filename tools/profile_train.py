@@ -4,6 +4,7 @@
     python tools/profile_train.py -- --preset paper-e1 --total-steps 16384 --eval-every 1000000000 \\
         --checkpoint-every 1000000000 --run-dir /tmp/profile_run [--no-local-worker]
     python tools/profile_train.py --interleave
+    python tools/profile_train.py --layouts --rounds 3
 
 The first form runs ``densesumo train`` with the arguments after ``--`` (the run folder must be new) and prints,
 per phase, its total seconds, calls and milliseconds a call: the local worker's step, the wait for the worker
@@ -14,6 +15,12 @@ rollout. Plain timers (``time.perf_counter``), not a profiler, so the Python-hea
 of 150 steps with nothing, the policy's forward pass, a 1 ms busy loop or a sweep of 32 MB between two steps, and
 prints each side's median and minimum step time over 12 rounds: what the work beside SUMO in the same process
 costs its step (the caches it leaves cold).
+
+``--layouts`` times env stepping and forward passes alone (no SB3, no update), 8 scenarios of paper-e1, in
+alternating fresh processes: ``local`` (``densesumo train``'s layout: 4 scenarios in this process, 4 in a worker
+process, one forward pass for all 8 a step), ``pipelined`` (two worker processes of 4, each stepping while the
+other half's forward pass is computed: a prototype of stepping one process while the other's actions are
+computed) and ``pipelined-pinned`` (the same, both workers on core 1 and this process on core 0).
 """
 
 from __future__ import annotations
@@ -122,12 +129,103 @@ def interleave(rounds: int = 12, block: int = 150) -> int:
     return 0
 
 
+LAYOUTS = ("local", "pipelined", "pipelined-pinned")
+
+
+def time_layout(layout: str, steps: int = 2000, warmup: int = 200) -> float:
+    """ms per step of 8 scenarios of the layout (in this process: it starts SUMO)."""
+    import os
+
+    import torch as th
+
+    from densesumo.policies import BetaPolicy
+    from densesumo.sb3 import BatchedVecEnv
+    from training.presets import PRESETS
+
+    th.set_num_threads(1)
+    cfg = PRESETS["paper-e1"]
+    kwargs = dict(cfg.env, curriculum=cfg.curriculum)
+
+    def act(policy, obs):
+        with th.no_grad():
+            return policy({k: th.as_tensor(v) for k, v in obs.items()})[0].numpy()
+
+    if layout == "local":
+        venv = BatchedVecEnv(8, kwargs, processes=2, local_worker=True)
+        policy = BetaPolicy(venv.observation_space, venv.action_space, lambda _: 2.5e-4)
+        venv.seed(1)
+        obs = venv.reset()
+        try:
+            for i in range(steps + warmup):
+                if i == warmup:
+                    t0 = time.perf_counter()
+                obs = venv.step(act(policy, obs))[0]
+            return (time.perf_counter() - t0) / steps * 1e3
+        finally:
+            venv.close()
+    a, b = BatchedVecEnv(4, kwargs, processes=1), BatchedVecEnv(4, kwargs, processes=1)
+    try:
+        if layout == "pipelined-pinned":
+            os.sched_setaffinity(a.procs[0].pid, {1})
+            os.sched_setaffinity(b.procs[0].pid, {1})
+            os.sched_setaffinity(0, {0})
+        policy = BetaPolicy(a.observation_space, a.action_space, lambda _: 2.5e-4)
+        a.seed(1)
+        b.seed(5)
+        obs_a, obs_b = a.reset(), b.reset()
+        a.step_async(act(policy, obs_a))
+        for i in range(steps + warmup):
+            if i == warmup:
+                t0 = time.perf_counter()
+            b.step_async(act(policy, obs_b))  # B's actions sent while A steps, then A's while B steps
+            obs_a = a.step_wait()[0]
+            a.step_async(act(policy, obs_a))
+            obs_b = b.step_wait()[0]
+        spent = (time.perf_counter() - t0) / steps * 1e3
+        a.step_wait()
+        return spent
+    finally:
+        a.close()
+        b.close()
+
+
+def layouts(rounds: int, steps: int) -> int:
+    import os
+    import subprocess
+
+    names = LAYOUTS if len(os.sched_getaffinity(0)) >= 2 else LAYOUTS[:2]  # (pinning needs cores 0 and 1)
+    times: dict[str, list[float]] = {name: [] for name in names}
+    for r in range(rounds):
+        for name in names:
+            out = subprocess.run([sys.executable, __file__, "--layout", name, "--steps", str(steps)],
+                                 capture_output=True, text=True, check=True)
+            times[name].append(float(out.stdout.split()[-1]))
+            print(f"round {r + 1}: {name} {times[name][-1]:.3f} ms a step of 8", flush=True)
+    first = statistics.median(times[LAYOUTS[0]])
+    print(f"\nenv steps and forward passes, 8 scenarios, {steps} steps a run, {rounds} runs each, alternating")
+    print("| layout | ms a step of 8 (each run) | env steps/s (median) | median / local |")
+    print("|---|---|---|---|")
+    for name, ts in times.items():
+        med = statistics.median(ts)
+        print(f"| {name} | {' · '.join(f'{t:.2f}' for t in ts)} | {8e3 / med:.0f} | {first / med:.2f}× |")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ours, train_args = (argv[:argv.index("--")], argv[argv.index("--") + 1:]) if "--" in argv else (argv, [])
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--interleave", action="store_true", help="the step's cost with other work between steps")
+    p.add_argument("--layouts", action="store_true", help="env stepping and forward passes in three layouts")
+    p.add_argument("--rounds", type=int, default=3, help="--layouts: runs of each layout")
+    p.add_argument("--steps", type=int, default=2000, help="--layouts: steps of 8 scenarios a run")
+    p.add_argument("--layout", choices=LAYOUTS, help=argparse.SUPPRESS)  # one run, in a fresh process
     args = p.parse_args(ours)
+    if args.layout:
+        print(f"{time_layout(args.layout, args.steps, warmup=min(200, args.steps)):.4f}")
+        return 0
+    if args.layouts:
+        return layouts(args.rounds, args.steps)
     if args.interleave:
         return interleave()
     if not train_args:
