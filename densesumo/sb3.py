@@ -23,13 +23,12 @@ from abc import abstractmethod
 from collections.abc import Callable
 from typing import Any
 
-import libsumo
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv, VecEnvStepReturn
 
 from densesumo.batch import NET_COPIES
 from densesumo.errors import UserError
-from densesumo.sim import SumoError
+from densesumo.sim import SUMO_FAILURES
 
 _DEAD = (EOFError, ConnectionResetError, BrokenPipeError)
 """What a pipe to a dead worker raises."""
@@ -405,7 +404,7 @@ class BatchedVecEnv(_SlotVecEnv):
             actions, self._local_actions = self._local_actions, None
             try:
                 out.append(self._local.step(actions))
-            except (libsumo.TraCIException, libsumo.FatalTraCIError, SumoError) as exc:
+            except SUMO_FAILURES as exc:
                 print(f"note: worker 0's SUMO failed ({type(exc).__name__}: {str(exc).strip()[:200]})", flush=True)
                 out.append(lost(0))
         return out + receive_steps(self.remotes[first:], self._sent[first:], lambda i: lost(i + first))

@@ -64,6 +64,11 @@ class SumoError(RuntimeError):
     """SUMO could not do what was asked; the message says what and why."""
 
 
+SUMO_FAILURES = (libsumo.TraCIException, libsumo.FatalTraCIError, traci.TraCIException, traci.FatalTraCIError,
+                 SumoError)
+"""What a SUMO that fails raises to its caller (libsumo's or TraCI's errors, or ours)."""
+
+
 def base_options(dt_s: float) -> list[str]:
     """SUMO options of the benchmark (docs/benchmark.md, "Background drivers").
 

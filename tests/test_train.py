@@ -223,8 +223,9 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     e2 = {**PRESETS["paper-e2"].env, **{k: want.env[k] for k in ("success_offset_m", "courtesy_cost")}}
     assert PRESETS["e2-combined-courtesy"] == PRESETS["paper-e2"].replace(
         preset="e2-combined-courtesy", env=e2, ent_coef=want.ent_coef, clip_range_vf=want.clip_range_vf)
+    courtesy = PRESETS["e1-courtesy"].env["courtesy_cost"]
     assert PRESETS["e2-stall-on-stop-courtesy"] == PRESETS["e2-stall-on-stop"].replace(  # one more change
-        preset="e2-stall-on-stop-courtesy", env={**PRESETS["e2-stall-on-stop"].env, "courtesy_cost": PRESETS["e1-courtesy"].env["courtesy_cost"]})
+        preset="e2-stall-on-stop-courtesy", env={**PRESETS["e2-stall-on-stop"].env, "courtesy_cost": courtesy})
     fraction = PRESETS["e1-fractional-grid"].env["occupancy"]
     both = {**PRESETS["e1-fractional-grid"].env, **PRESETS["e1-collision-200"].env}  # two rows' changes at once
     assert PRESETS["e1-fractional-grid-collision-200"] == PRESETS["paper-e1"].replace(
