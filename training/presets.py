@@ -154,6 +154,8 @@ RECIPES: dict[str, str] = {
     "e1-stall-on-stop": "the -2 stall penalty only on the step a moving ego comes to a stop (the paper's words: v "
                         "hit 0 while braking; the paper preset, as the authors' code: every step braking would take "
                         "v below 0, a standstill held on the brake included), so that waiting costs nothing",
+    "e1-stall-on-stop-fractional-grid": "e1-stall-on-stop with e1-fractional-grid's grid: waiting behind a standing "
+                                        "car costs nothing, and the grid shows the gap of less than a metre to it",
     "e2-stall-on-stop": "e1-stall-on-stop's stall penalty on the paper-e2 preset (half the drivers stop-and-go)",
     "e2-stall-on-stop-courtesy": "e2-stall-on-stop with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond "
                                  "its comfortable deceleration: e2-stall-on-stop was at fault less often, but its "
@@ -192,6 +194,8 @@ PRESETS.update({
     "e1-fractional-grid-collision-200": _recipe("e1-fractional-grid-collision-200",
                                                 env={**_FRACTION, "collision_penalty": 200.0}),
     "e1-stall-on-stop": _recipe("e1-stall-on-stop", env=dict(stall_on_stop_only=True)),
+    "e1-stall-on-stop-fractional-grid": _recipe("e1-stall-on-stop-fractional-grid",
+                                                env=dict(stall_on_stop_only=True, **_FRACTION)),
     "e2-stall-on-stop": _recipe("e2-stall-on-stop", env=dict(stall_on_stop_only=True)),
     "e2-stall-on-stop-courtesy": _recipe("e2-stall-on-stop-courtesy", env=dict(stall_on_stop_only=True, **_COURTESY)),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
