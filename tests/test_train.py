@@ -145,22 +145,27 @@ def test_a_batched_policy_evaluates_and_a_subproc_run_resumes_batched(tmp_path):
 @pytest.mark.slow
 def test_the_local_worker_trains_and_validates_as_the_worker_processes_do(tmp_path):
     """``densesumo train``'s default (worker 0 in the trainer's process, validation then in a child process) and
-    ``--no-local-worker`` (every worker a process, validation in the trainer's): the same weights and the same
-    validation rows, bit for bit."""
+    ``--no-local-worker`` (every worker a process, validation in the trainer's): the same episodes, weights and
+    validation rows, bit for bit — validation never moves the rollouts' random streams, wherever it runs."""
     import torch as th
     from stable_baselines3 import PPO
 
     runs = {}
     for flag in ("--local-worker", "--no-local-worker"):
         run = tmp_path / flag.lstrip("-")
-        assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "1024", "--processes", "2",
+        # three rollouts of 512 steps with a validation after each: the last update's learning rate is not yet 0
+        assert main(["--preset", "smoke", "--run-dir", str(run), "--total-steps", "1536", "--processes", "2",
                      "--eval-every", "512", flag]) == 0
         config = json.loads((run / "config.json").read_text())["config"]
         assert config["local_worker"] == (flag == "--local-worker")
         evals = [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader((run / "eval.csv").open())]
-        runs[flag] = PPO.load(run / "model.zip", device="cpu").policy.state_dict(), evals
-    (local, local_evals), (pipes, pipes_evals) = runs.values()
-    assert len(local_evals) == 2 and local_evals == pipes_evals
+        with (run / "monitor.csv").open() as f:
+            next(f)  # SB3's JSON header
+            finished = [(r["r"], r["l"]) for r in csv.DictReader(f)]
+        runs[flag] = PPO.load(run / "model.zip", device="cpu").policy.state_dict(), evals, finished
+    (local, local_evals, local_eps), (pipes, pipes_evals, pipes_eps) = runs.values()
+    assert len(local_evals) == 3 and local_evals == pipes_evals
+    assert len(local_eps) >= 6 and local_eps == pipes_eps  # episodes after each validation included
     assert local.keys() == pipes.keys() and all(th.equal(local[k], pipes[k]) for k in local)
 
 

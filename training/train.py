@@ -12,6 +12,7 @@ end model.zip + vecnormalize.json. An existing run folder is never overwritten.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import io
@@ -66,12 +67,30 @@ def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int],
     same. ``success_rate`` is the paper rule's, ``strict_success_rate`` the strict rule's."""
     state = {k: v.detach().cpu() for k, v in model.policy.state_dict().items()}
     if not child:
-        return _validate(state, env_kwargs, seeds, slots)
+        with _random_streams_kept():  # (building the actor's layers draws torch's global stream: the rollouts'
+            return _validate(state, env_kwargs, seeds, slots)  # actions must not depend on where validation ran)
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as pool:
         return pool.submit(_validate, state, env_kwargs, list(seeds), slots).result()
+
+
+@contextlib.contextmanager
+def _random_streams_kept():
+    """Restore torch's, numpy's and Python's global random streams after the block, as if it never ran."""
+    import random
+
+    import torch as th
+
+    # (numpy's legacy global stream: SB3 draws its minibatches from it)
+    saved = th.random.get_rng_state(), np.random.get_state(), random.getstate()  # noqa: NPY002
+    try:
+        yield
+    finally:
+        th.random.set_rng_state(saved[0])
+        np.random.set_state(saved[1])  # noqa: NPY002
+        random.setstate(saved[2])
 
 
 def _validate(state: dict[str, Any], env_kwargs: dict[str, Any], seeds: list[int], slots: int) -> dict[str, float]:
