@@ -165,10 +165,11 @@ def time_layout(layout: str, steps: int = 2000, warmup: int = 200) -> float:
             venv.close()
     a, b = BatchedVecEnv(4, kwargs, processes=1), BatchedVecEnv(4, kwargs, processes=1)
     try:
-        if layout == "pipelined-pinned":
-            os.sched_setaffinity(a.procs[0].pid, {1})
-            os.sched_setaffinity(b.procs[0].pid, {1})
-            os.sched_setaffinity(0, {0})
+        if layout == "pipelined-pinned":  # (the first two cores this process may use: 0 and 1 on this VM)
+            trainer_core, worker_core = sorted(os.sched_getaffinity(0))[:2]
+            os.sched_setaffinity(a.procs[0].pid, {worker_core})
+            os.sched_setaffinity(b.procs[0].pid, {worker_core})
+            os.sched_setaffinity(0, {trainer_core})
         policy = BetaPolicy(a.observation_space, a.action_space, lambda _: 2.5e-4)
         a.seed(1)
         b.seed(5)
@@ -193,7 +194,7 @@ def layouts(rounds: int, steps: int) -> int:
     import os
     import subprocess
 
-    names = LAYOUTS if len(os.sched_getaffinity(0)) >= 2 else LAYOUTS[:2]  # (pinning needs cores 0 and 1)
+    names = LAYOUTS if len(os.sched_getaffinity(0)) >= 2 else LAYOUTS[:2]  # (pinning needs two cores)
     times: dict[str, list[float]] = {name: [] for name in names}
     for r in range(rounds):
         for name in names:
