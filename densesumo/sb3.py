@@ -332,7 +332,7 @@ class BatchedVecEnv(_SlotVecEnv):
     ``local_worker``: worker 0 runs in this process (its SUMO in libsumo beside the policy) and steps its
     scenarios while the worker processes step theirs; the others are ``processes - 1`` worker processes. The
     episodes are the same either way; the trainer's wait becomes work, and a step needs one process fewer to
-    wake (1.32× the env steps/s of ``densesumo train`` on 2 cores: docs/performance.md). This
+    wake (1.26–1.32× the env steps/s of ``densesumo train`` on 2 cores: docs/performance.md). This
     process must not run another SUMO meanwhile (validation runs in a child process: ``training.train``). A
     SUMO error in worker 0 loses its episodes and restarts its SUMO, as a dead worker process is replaced."""
 
