@@ -340,6 +340,8 @@ class BatchedVecEnv(_SlotVecEnv):
                  start_method: str = "forkserver", local_worker: bool = False) -> None:
         self._ctx = mp.get_context(start_method)
         self.local_worker = bool(local_worker)
+        self._first = int(self.local_worker)
+        """The first worker that is a process (1 with the local worker)."""
         self._local: SlotServer | None = None
         self._local_actions = None
         self.remotes: list = []
@@ -376,9 +378,6 @@ class BatchedVecEnv(_SlotVecEnv):
             reap_worker(self.procs[w], self.remotes[w])
         self._start(w)
 
-    def _first_remote(self) -> int:
-        return 1 if self.local_worker else 0
-
     def _call(self, w: int, cmd: str, *args):
         if self._is_local(w):
             return getattr(self._local, cmd)(*args)
@@ -386,19 +385,19 @@ class BatchedVecEnv(_SlotVecEnv):
         return self.remotes[w].recv()
 
     def _call_all(self, cmd: str, args: list[tuple]) -> list:
-        first = self._first_remote()
+        first = self._first
         for remote, a in zip(self.remotes[first:], args[first:], strict=True):  # every worker at work at once
             remote.send((cmd, a))
         local = [getattr(self._local, cmd)(*args[0])] if self.local_worker else []
         return local + [remote.recv() for remote in self.remotes[first:]]
 
     def _send_steps(self, chunks: list) -> None:
-        first = self._first_remote()
+        first = self._first
         self._local_actions = chunks[0] if self.local_worker else None
-        self._sent = [True] * first + send_steps(self.remotes[first:], chunks[first:])
+        self._sent = send_steps(self.remotes[first:], chunks[first:])  # (the worker processes')
 
     def _receive_steps(self, lost) -> list:
-        first = self._first_remote()
+        first = self._first
         out = []
         if self.local_worker:  # stepped here while the worker processes step theirs
             actions, self._local_actions = self._local_actions, None
@@ -407,11 +406,10 @@ class BatchedVecEnv(_SlotVecEnv):
             except SUMO_FAILURES as exc:
                 print(f"note: worker 0's SUMO failed ({type(exc).__name__}: {str(exc).strip()[:200]})", flush=True)
                 out.append(lost(0))
-        return out + receive_steps(self.remotes[first:], self._sent[first:], lambda i: lost(i + first))
+        return out + receive_steps(self.remotes[first:], self._sent, lambda i: lost(i + first))
 
     def _stop_workers(self) -> None:
-        first = self._first_remote()
-        close_workers(self.remotes[first:], self.procs[first:], self.waiting)
+        close_workers(self.remotes[self._first:], self.procs[self._first:], self.waiting)
         if self._local is not None:
             self._local.close()
             self._local = None

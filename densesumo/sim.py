@@ -69,6 +69,11 @@ SUMO_FAILURES = (libsumo.TraCIException, libsumo.FatalTraCIError, traci.TraCIExc
 """What a SUMO that fails raises to its caller (libsumo's or TraCI's errors, or ours)."""
 
 
+def libsumo_in_use() -> bool:
+    """Whether a simulation of this process holds libsumo (another one would run over TraCI: :class:`SumoSim`)."""
+    return _running is not None
+
+
 def base_options(dt_s: float) -> list[str]:
     """SUMO options of the benchmark (docs/benchmark.md, "Background drivers").
 

@@ -78,35 +78,50 @@ def profile_train(train_args: list[str]) -> int:
     return code
 
 
-def interleave(rounds: int = 12, block: int = 150) -> int:
+def _paper_e1():
+    """(paper-e1's env kwargs, the actions a fresh Beta policy of its spaces samples for a batch of observations),
+    torch on one thread: what ``--interleave`` and ``--layouts`` step and act with."""
     import gymnasium as gym
-    import numpy as np
     import torch as th
 
+    from densesumo.env import DenseMergeEnv
     from densesumo.policies import BetaPolicy
-    from densesumo.sb3 import SlotServer
     from training.presets import PRESETS
 
     th.set_num_threads(1)
     cfg = PRESETS["paper-e1"]
-    server = SlotServer(4, dict(cfg.env, curriculum=cfg.curriculum))
+    kwargs = dict(cfg.env, curriculum=cfg.curriculum)
+    probe = DenseMergeEnv(**kwargs)  # (its spaces; it never starts SUMO)
+    policy = BetaPolicy(gym.spaces.Dict(dict(probe.observation_space.items())), probe.action_space, lambda _: 2.5e-4)
+
+    def act(obs):
+        with th.no_grad():
+            return policy({k: th.as_tensor(v) for k, v in obs.items()})[0].numpy()
+
+    return kwargs, act
+
+
+def interleave(rounds: int = 12, block: int = 150) -> int:
+    import numpy as np
+
+    from densesumo.sb3 import SlotServer
+
+    kwargs, act = _paper_e1()
+    server = SlotServer(4, kwargs)
     try:
         obs = server.reset([1, 2, 3, 4], [None] * 4)[0]
-        obs_space, act_space = server.spaces()
-        policy = BetaPolicy(gym.spaces.Dict(dict(obs_space.items())), act_space, lambda _: 2.5e-4)
         rng = np.random.default_rng(0)
         junk = np.zeros(4_000_000)
 
         def between(side: str) -> None:
             if side == "forward pass":
-                with th.no_grad():
-                    policy({k: th.as_tensor(v) for k, v in obs.items()})
+                act(obs)
             elif side == "1 ms busy loop":
                 t = time.perf_counter()
                 while time.perf_counter() - t < 1e-3:
                     pass
             elif side == "32 MB swept":
-                junk.__iadd__(1.0)
+                np.add(junk, 1.0, out=junk)
 
         sides: dict[str, list[float]] = {s: [] for s in ("nothing", "forward pass", "1 ms busy loop", "32 MB swept")}
         for _ in range(rounds):
@@ -136,30 +151,18 @@ def time_layout(layout: str, steps: int = 2000, warmup: int = 200) -> float:
     """ms per step of 8 scenarios of the layout (in this process: it starts SUMO)."""
     import os
 
-    import torch as th
-
-    from densesumo.policies import BetaPolicy
     from densesumo.sb3 import BatchedVecEnv
-    from training.presets import PRESETS
 
-    th.set_num_threads(1)
-    cfg = PRESETS["paper-e1"]
-    kwargs = dict(cfg.env, curriculum=cfg.curriculum)
-
-    def act(policy, obs):
-        with th.no_grad():
-            return policy({k: th.as_tensor(v) for k, v in obs.items()})[0].numpy()
-
+    kwargs, act = _paper_e1()
     if layout == "local":
         venv = BatchedVecEnv(8, kwargs, processes=2, local_worker=True)
-        policy = BetaPolicy(venv.observation_space, venv.action_space, lambda _: 2.5e-4)
         venv.seed(1)
         obs = venv.reset()
         try:
             for i in range(steps + warmup):
                 if i == warmup:
                     t0 = time.perf_counter()
-                obs = venv.step(act(policy, obs))[0]
+                obs = venv.step(act(obs))[0]
             return (time.perf_counter() - t0) / steps * 1e3
         finally:
             venv.close()
@@ -170,17 +173,16 @@ def time_layout(layout: str, steps: int = 2000, warmup: int = 200) -> float:
             os.sched_setaffinity(a.procs[0].pid, {worker_core})
             os.sched_setaffinity(b.procs[0].pid, {worker_core})
             os.sched_setaffinity(0, {trainer_core})
-        policy = BetaPolicy(a.observation_space, a.action_space, lambda _: 2.5e-4)
         a.seed(1)
         b.seed(5)
         obs_a, obs_b = a.reset(), b.reset()
-        a.step_async(act(policy, obs_a))
+        a.step_async(act(obs_a))
         for i in range(steps + warmup):
             if i == warmup:
                 t0 = time.perf_counter()
-            b.step_async(act(policy, obs_b))  # B's actions sent while A steps, then A's while B steps
+            b.step_async(act(obs_b))  # B's actions sent while A steps, then A's while B steps
             obs_a = a.step_wait()[0]
-            a.step_async(act(policy, obs_a))
+            a.step_async(act(obs_a))
             obs_b = b.step_wait()[0]
         spent = (time.perf_counter() - t0) / steps * 1e3
         a.step_wait()

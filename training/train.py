@@ -58,22 +58,23 @@ def build_vec_env(cfg: TrainConfig):
     raise UserError(f"backend {cfg.backend!r}: must be one of {', '.join(BACKENDS)}")
 
 
-def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int], slots: int = 16,
-                            child: bool = False) -> dict[str, float]:
+def evaluate_policy_success(model, env_kwargs: dict[str, Any], seeds: list[int], slots: int = 16) -> dict[str, float]:
     """Deterministic episodes of ``model``'s policy (the Beta mean) on fixed seeds: on the batched core
     (``densesumo.evaluation.runner.BatchRunner``'s way, K slots of one SUMO), each episode run as evaluation runs
-    it, until the strict rule ends it, every rule decided from the one run. ``child``: in a child process (this
-    process runs a SUMO of its own: the batched backend's local worker), else in this one; the numbers are the
-    same. ``success_rate`` is the paper rule's, ``strict_success_rate`` the strict rule's."""
+    it, until the strict rule ends it, every rule decided from the one run. In this process, or in a child process
+    where this one's libsumo is taken (the batched backend's local worker); the numbers are the same.
+    ``success_rate`` is the paper rule's, ``strict_success_rate`` the strict rule's."""
+    from densesumo.sim import libsumo_in_use
+
     state = {k: v.detach().cpu() for k, v in model.policy.state_dict().items()}
-    if not child:
+    if not libsumo_in_use():
         with _random_streams_kept():  # (building the actor's layers draws torch's global stream: the rollouts'
             return _validate(state, env_kwargs, seeds, slots)  # actions must not depend on where validation ran)
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as pool:
-        return pool.submit(_validate, state, env_kwargs, list(seeds), slots).result()
+        return pool.submit(_validate_in_child, state, env_kwargs, list(seeds), slots).result()
 
 
 @contextlib.contextmanager
@@ -93,14 +94,19 @@ def _random_streams_kept():
         random.setstate(saved[2])
 
 
-def _validate(state: dict[str, Any], env_kwargs: dict[str, Any], seeds: list[int], slots: int) -> dict[str, float]:
-    """:func:`evaluate_policy_success` of the policy with these weights, in this process."""
+def _validate_in_child(*args) -> dict[str, float]:
+    """:func:`_validate` in a child process, on one thread (the trainer's process holds the other core)."""
     import torch as th
 
+    th.set_num_threads(1)
+    return _validate(*args)
+
+
+def _validate(state: dict[str, Any], env_kwargs: dict[str, Any], seeds: list[int], slots: int) -> dict[str, float]:
+    """:func:`evaluate_policy_success` of the policy with these weights, in this process."""
     from densesumo.actor import BetaActor
     from densesumo.rollout import SlotRollout
 
-    th.set_num_threads(1)
     actor = BetaActor(state)
     k = max(1, min(slots, len(seeds)))
     infos = []
@@ -317,8 +323,7 @@ def make_callback(cfg: TrainConfig, run_dir: Path):
                 env_kwargs = {k: v for k, v in cfg.env.items() if not k.startswith("success_")}
                 env_kwargs["drivers"] = cfg.eval_drivers
                 # validation seeds: disjoint from the evaluation seeds of the tables (model selection)
-                res = evaluate_policy_success(self.model, env_kwargs, validation_seeds(cfg.eval_episodes),
-                                              child=cfg.backend == "batched" and cfg.local_worker)
+                res = evaluate_policy_success(self.model, env_kwargs, validation_seeds(cfg.eval_episodes))
                 for k, v in res.items():
                     self.logger.record(f"eval/{k}", v)
                 _append_row(run_dir / "eval.csv", {"timesteps": n, "wall_s": round(time.time() - self.t0, 1), **res})
