@@ -176,6 +176,13 @@ def test_the_fine_curriculum_preset_is_the_curriculum_preset_at_a_fifth_of_the_l
     assert fine.lr_linear_decay and fine.curriculum == "fig4"
 
 
+def test_the_stall_curriculum_preset_is_the_curriculum_preset_with_the_stall_rule_only():
+    base, stall = PRESETS["curriculum"], PRESETS["curriculum-stall-on-stop"]
+    diff = {f.name for f in dataclasses.fields(stall) if getattr(stall, f.name) != getattr(base, f.name)}
+    assert diff == {"preset", "env"} and stall.env == {**base.env, "stall_on_stop_only": True}
+    assert stall.env["stall_on_stop_only"] == PRESETS["e1-stall-on-stop"].env["stall_on_stop_only"]
+
+
 def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
     assert RECIPES and set(RECIPES) < set(PRESETS)
     changed = {}

@@ -205,12 +205,19 @@ PRESETS.update({
 # from a trained policy. A second 10M schedule at the paper's 2.5e-4 shook the shipped E1 and E2 policies for
 # millions of steps and ended where they began (docs/results.md, "20M steps").
 PRESETS["curriculum-fine"] = PRESETS["curriculum"].replace(preset="curriculum-fine", learning_rate=5e-5)
+# The stall rule of ``e1-stall-on-stop`` on the curriculum preset: E2's stall-on-stop policies learned to wait behind a
+# car that never leaves instead of creeping into it (docs/ablation.md, "The creep"), and the heatmap's dense cells
+# are where a creep happens. At the paper's learning rate, as the 2M-step rows of the ablation.
+PRESETS["curriculum-stall-on-stop"] = PRESETS["curriculum"].replace(
+    preset="curriculum-stall-on-stop", env={**PRESETS["curriculum"].env, "stall_on_stop_only": True})
 
 NOTES: dict[str, str] = {
     "paper-e1": "the paper preset (E1's table cell: N = 60, gap_min 0.5 m, mixed drivers)",
     "paper-e2": "the paper preset of E2 (the same cell, half the drivers stop-and-go)",
     "curriculum": "one policy for the Fig. 4 grid (N ~ U{15..90}, gap_min ~ U[0.5, 8] m, E1 and E2 mixed)",
     "curriculum-fine": "the curriculum preset (one policy for the Fig. 4 grid) at a fifth of the learning rate",
+    "curriculum-stall-on-stop": "the curriculum preset (one policy for the Fig. 4 grid) with e1-stall-on-stop's "
+                                "stall penalty: -2 only on the step a moving ego comes to a stop",
     "smoke": "1,024 steps on 15 cooperative drivers: seconds, to see that training runs (the tests')",
 }
 """What the presets other than the recipes are, in words (the recipes: ``RECIPES``)."""
