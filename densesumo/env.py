@@ -34,7 +34,7 @@ def scenario_from_kwargs(base: ScenarioConfig | None = None, **kwargs: Any) -> S
     return dataclasses.replace(base or ScenarioConfig(), **fields)
 
 
-CURRICULA = (False, True, "authors", "fig4")
+CURRICULA = (False, True, "authors", "fig4", "experiments")
 FIG4_N = (min(HEATMAP_N), max(HEATMAP_N))
 FIG4_GAP_M = (min(HEATMAP_GAPS), max(HEATMAP_GAPS))
 """The Fig. 4 heatmap's ranges of N and gap_min, sampled by ``curriculum="fig4"``."""
@@ -182,8 +182,10 @@ class DenseMergeEnv(gym.Env):
     ``render_mode`` (None / "rgb_array"), ``curriculum`` (``True`` or ``"authors"``: resample N ~ U{10..N} and
     sparser gaps gap_min ~ U[2, 6.4] m each reset, the authors' training curriculum; ``"fig4"``: N ~ U{15..90},
     gap_min ~ U[0.5, 8] m and E1 or E2 (stop-and-go 0 or 0.5, even odds) each reset, the ranges of the Fig. 4
-    heatmap, for one policy over all its cells), ``occupancy`` (``"fraction"``: the grid's occupancy the covered
-    share of each cell, :class:`~densesumo.config.ObservationConfig`; the paper's ``"binary"`` by default),
+    heatmap, for one policy over all its cells; ``"experiments"``: the configured cell's N and gap_min, E1 or E2
+    at even odds each reset, so that a policy meets both experiments' traffic), ``occupancy`` (``"fraction"``: the
+    grid's occupancy the covered share of each cell, :class:`~densesumo.config.ObservationConfig`; the paper's
+    ``"binary"`` by default),
     ``stall_on_stop_only`` (True: the stall penalty only on the step a moving ego stops, not on each step it holds
     a standstill on the brake; :class:`~densesumo.config.RewardConfig`; the authors' False by default),
     ``replay_failures`` (training: the probability that a seedless
@@ -253,7 +255,8 @@ class DenseMergeEnv(gym.Env):
         self.sumo_cfg = sumo or SumoConfig()
         self.control = control
         if curriculum not in CURRICULA:
-            raise ValueError(f"curriculum={curriculum!r}: one of False, True (= 'authors'), 'authors', 'fig4'")
+            raise ValueError(f"curriculum={curriculum!r}: one of False, True (= 'authors'), 'authors', 'fig4', "
+                             "'experiments'")
         self.curriculum = "authors" if curriculum is True else (curriculum or False)
         if not (isinstance(replay_failures, (int, float)) and 0.0 <= replay_failures < 1.0):
             raise ValueError(f"replay_failures={replay_failures!r}: a probability in [0, 1)")
@@ -362,8 +365,12 @@ class DenseMergeEnv(gym.Env):
 
     def _curriculum_scenario(self) -> ScenarioConfig:
         """This reset's scenario under the curriculum (``authors``: N ~ U{10..N}, gap_min ~ U[2, 6.4] m;
-        ``fig4``: N ~ U{15..90}, gap_min ~ U[0.5, 8] m, stop-and-go 0 or 0.5)."""
+        ``fig4``: N ~ U{15..90}, gap_min ~ U[0.5, 8] m, stop-and-go 0 or 0.5; ``experiments``: stop-and-go 0 or
+        0.5 only)."""
         rng = self.np_random
+        if self.curriculum == "experiments":
+            experiment = "E2" if rng.integers(0, 2) else "E1"
+            return self.scenario.replace(stop_and_go=STOP_AND_GO[experiment])
         if self.curriculum == "fig4":
             n = int(rng.integers(FIG4_N[0], FIG4_N[1] + 1))
             gap = float(rng.uniform(*FIG4_GAP_M))

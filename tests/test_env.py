@@ -435,6 +435,17 @@ def test_per_episode_scenario_options_and_curriculum():
         assert {sg for *_, sg in draws} == {0.0, 0.5} and max(n for n, *_ in draws) > 60
     finally:
         f.close()
+    x = DenseMergeEnv(n_vehicles=40, gap_min=1.0, curriculum="experiments")  # the cell kept, E1 or E2
+    try:
+        draws = []
+        for s in range(12):
+            _, info = x.reset(seed=s)
+            draws.append((info["n_vehicles"], info["gap_min_m"], x.world.cfg.stop_and_go))
+        assert {(n, g) for n, g, _ in draws} == {(40, 1.0)} and {sg for *_, sg in draws} == {0.0, 0.5}
+        again = [x.reset(seed=s) and x.world.cfg.stop_and_go for s in range(12)]
+        assert again == [sg for *_, sg in draws]  # the seed decides the experiment
+    finally:
+        x.close()
     with pytest.raises(ValueError, match="curriculum='fig5'"):
         DenseMergeEnv(curriculum="fig5")
 

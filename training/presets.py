@@ -20,7 +20,7 @@ class TrainConfig:
     curriculum: bool | str = False
     """Resample the scenario at each reset: ``True``/``"authors"`` (N ~ U{10..N}, sparser gaps: the authors'
     heatmap models) or ``"fig4"`` (the Fig. 4 ranges of N and gap_min, E1 and E2 mixed: issue 14's one
-    policy for the whole heatmap)."""
+    policy for the whole heatmap) or ``"experiments"`` (the cell as configured, E1 or E2 at even odds)."""
     total_steps: int = 10_000_000
     seed: int = 0
     n_envs: int = 8
@@ -160,6 +160,9 @@ RECIPES: dict[str, str] = {
     "e2-stall-on-stop-courtesy": "e2-stall-on-stop with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond "
                                  "its comfortable deceleration: e2-stall-on-stop was at fault less often, but its "
                                  "yielders braked hard in more episodes",
+    "e1-stall-on-stop-e2-episodes": "e1-stall-on-stop with half the training episodes E2's (half their drivers "
+                                    "stop-and-go; the paper preset: E1's only): e2-stall-on-stop taught the E2 "
+                                    "policy to wait behind a car that never leaves, where standstills are common",
     "e2-fractional-grid": "e1-fractional-grid's grid on the paper-e2 preset: the shipped E2 policy's at-fault "
                           "collisions after the start are as often the same creep",
     "e2-combined-courtesy": "e1-combined-courtesy's four changes on the paper-e2 preset (half the drivers "
@@ -197,6 +200,8 @@ PRESETS.update({
     "e1-stall-on-stop-fractional-grid": _recipe("e1-stall-on-stop-fractional-grid",
                                                 env=dict(stall_on_stop_only=True, **_FRACTION)),
     "e2-stall-on-stop": _recipe("e2-stall-on-stop", env=dict(stall_on_stop_only=True)),
+    "e1-stall-on-stop-e2-episodes": _recipe("e1-stall-on-stop-e2-episodes", env=dict(stall_on_stop_only=True),
+                                            curriculum="experiments"),
     "e2-stall-on-stop-courtesy": _recipe("e2-stall-on-stop-courtesy", env=dict(stall_on_stop_only=True, **_COURTESY)),
     "e1-shield-cost": _recipe("e1-shield-cost", env=dict(shield=True, shield_penalty=1.0, shield_overrides=False)),
 })

@@ -589,9 +589,10 @@ def main(argv: list[str] | None = None) -> int:
                         "per core of this machine; must divide --n-envs)")
     p.add_argument("--address", help="the Ray cluster of the ray backend: auto or HOST:PORT (default: start Ray here)")
     p.add_argument("--seed", type=int)
-    p.add_argument("--curriculum", nargs="?", const="authors", choices=["authors", "fig4"],
+    p.add_argument("--curriculum", nargs="?", const="authors", choices=["authors", "fig4", "experiments"],
                    help="resample the scenario each reset: 'authors' (the default of the bare flag: N ~ U{10..60}, "
-                        "gap_min ~ U[2, 6.4] m) or 'fig4' (the heatmap's ranges, E1 and E2 mixed)")
+                        "gap_min ~ U[2, 6.4] m), 'fig4' (the heatmap's ranges, E1 and E2 mixed) or 'experiments' "
+                        "(the preset's cell, E1 or E2)")
     p.add_argument("--checkpoint-every", type=int)
     p.add_argument("--eval-every", type=int)
     p.add_argument("--eval-episodes", type=int)
