@@ -222,6 +222,7 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         "e2-stall-on-stop-courtesy": (set(), {"stall_on_stop_only", "courtesy_cost"}),
         "e1-stall-on-stop-fractional-grid": (set(), {"stall_on_stop_only", "occupancy"}),
         "e1-stall-on-stop-e2-episodes": ({"curriculum"}, {"stall_on_stop_only"}),
+        "e1-stall-on-stop-collision-200": (set(), {"stall_on_stop_only", "collision_penalty"}),
     }
     # a follow-up: its base recipe with one more change
     assert PRESETS["e1-wide"].replace(preset="e1-wide-half-lr", learning_rate=1.25e-4) == PRESETS["e1-wide-half-lr"]
@@ -245,6 +246,9 @@ def test_each_recipe_preset_is_the_paper_preset_with_its_one_named_change():
         preset="e1-stall-on-stop-fractional-grid", env={**PRESETS["e1-stall-on-stop"].env, "occupancy": fraction})
     assert PRESETS["e1-stall-on-stop-e2-episodes"] == PRESETS["e1-stall-on-stop"].replace(  # E2's episodes too
         preset="e1-stall-on-stop-e2-episodes", curriculum="experiments")
+    stall_200 = {**PRESETS["e1-stall-on-stop"].env, **PRESETS["e1-collision-200"].env}  # two rows' changes
+    assert PRESETS["e1-stall-on-stop-collision-200"] == PRESETS["paper-e1"].replace(
+        preset="e1-stall-on-stop-collision-200", env=stall_200)
     both = {**PRESETS["e1-fractional-grid"].env, **PRESETS["e1-collision-200"].env}  # two rows' changes at once
     assert PRESETS["e1-fractional-grid-collision-200"] == PRESETS["paper-e1"].replace(
         preset="e1-fractional-grid-collision-200", env=both)

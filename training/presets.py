@@ -156,6 +156,9 @@ RECIPES: dict[str, str] = {
                         "v below 0, a standstill held on the brake included), so that waiting costs nothing",
     "e1-stall-on-stop-fractional-grid": "e1-stall-on-stop with e1-fractional-grid's grid: waiting behind a standing "
                                         "car costs nothing, and the grid shows the gap of less than a metre to it",
+    "e1-stall-on-stop-collision-200": "e1-stall-on-stop with e1-collision-200's -200 for a collision: with the "
+                                      "stall rule a wait behind a car that never leaves costs less than a creep "
+                                      "into it, and the doubled penalty makes the creep cost twice a dead end",
     "e2-stall-on-stop": "e1-stall-on-stop's stall penalty on the paper-e2 preset (half the drivers stop-and-go)",
     "e2-stall-on-stop-courtesy": "e2-stall-on-stop with e1-courtesy's -2 per m/s^2 a yielding driver brakes beyond "
                                  "its comfortable deceleration: e2-stall-on-stop was at fault less often, but its "
@@ -200,6 +203,8 @@ PRESETS.update({
     "e1-stall-on-stop-fractional-grid": _recipe("e1-stall-on-stop-fractional-grid",
                                                 env=dict(stall_on_stop_only=True, **_FRACTION)),
     "e2-stall-on-stop": _recipe("e2-stall-on-stop", env=dict(stall_on_stop_only=True)),
+    "e1-stall-on-stop-collision-200": _recipe("e1-stall-on-stop-collision-200",
+                                              env=dict(stall_on_stop_only=True, collision_penalty=200.0)),
     "e1-stall-on-stop-e2-episodes": _recipe("e1-stall-on-stop-e2-episodes", env=dict(stall_on_stop_only=True),
                                             curriculum="experiments"),
     "e2-stall-on-stop-courtesy": _recipe("e2-stall-on-stop-courtesy", env=dict(stall_on_stop_only=True, **_COURTESY)),
