@@ -442,7 +442,10 @@ def test_per_episode_scenario_options_and_curriculum():
             _, info = x.reset(seed=s)
             draws.append((info["n_vehicles"], info["gap_min_m"], x.world.cfg.stop_and_go))
         assert {(n, g) for n, g, _ in draws} == {(40, 1.0)} and {sg for *_, sg in draws} == {0.0, 0.5}
-        again = [x.reset(seed=s) and x.world.cfg.stop_and_go for s in range(12)]
+        again = []
+        for s in range(12):
+            x.reset(seed=s)
+            again.append(x.world.cfg.stop_and_go)
         assert again == [sg for *_, sg in draws]  # the seed decides the experiment
     finally:
         x.close()
