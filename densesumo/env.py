@@ -368,17 +368,16 @@ class DenseMergeEnv(gym.Env):
         ``fig4``: N ~ U{15..90}, gap_min ~ U[0.5, 8] m, stop-and-go 0 or 0.5; ``experiments``: stop-and-go 0 or
         0.5 only)."""
         rng = self.np_random
-        if self.curriculum == "experiments":
-            experiment = "E2" if rng.integers(0, 2) else "E1"
-            return self.scenario.replace(stop_and_go=STOP_AND_GO[experiment])
+        if self.curriculum == "authors":
+            n_max = self.scenario.n_vehicles
+            n = int(rng.integers(min(10, n_max), n_max + 1))
+            return self.scenario.replace(n_vehicles=n, gap_min_m=float(rng.uniform(2.0, 6.4)))
+        scenario = self.scenario  # "experiments": the configured cell
         if self.curriculum == "fig4":
             n = int(rng.integers(FIG4_N[0], FIG4_N[1] + 1))
-            gap = float(rng.uniform(*FIG4_GAP_M))
-            experiment = "E2" if rng.integers(0, 2) else "E1"
-            return self.scenario.replace(n_vehicles=n, gap_min_m=gap, stop_and_go=STOP_AND_GO[experiment])
-        n_max = self.scenario.n_vehicles
-        n = int(rng.integers(min(10, n_max), n_max + 1))
-        return self.scenario.replace(n_vehicles=n, gap_min_m=float(rng.uniform(2.0, 6.4)))
+            scenario = scenario.replace(n_vehicles=n, gap_min_m=float(rng.uniform(*FIG4_GAP_M)))
+        experiment = "E2" if rng.integers(0, 2) else "E1"  # (drawn last: fig4's draws in their order)
+        return scenario.replace(stop_and_go=STOP_AND_GO[experiment])
 
     def _potential(self, frame) -> float:
         ego, road = frame.ego, self.road

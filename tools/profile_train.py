@@ -93,6 +93,7 @@ def _paper_e1():
     kwargs = dict(cfg.env, curriculum=cfg.curriculum)
     probe = DenseMergeEnv(**kwargs)  # (its spaces; it never starts SUMO)
     policy = BetaPolicy(gym.spaces.Dict(dict(probe.observation_space.items())), probe.action_space, lambda _: 2.5e-4)
+    probe.close()
 
     def act(obs):
         with th.no_grad():
